@@ -1,0 +1,79 @@
+"""The shipped URDF is what the generator writes; variants and bad parameters."""
+
+import math
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import softtip_pin as st
+from softtip_pin.cli import main
+
+
+def test_committed_urdf_equals_generator():
+    assert st.shipped_urdf_path().read_text() == st.arm_urdf_string(st.DEFAULT_ARM)
+
+
+def test_variant_via_cli(tmp_path, capsys):
+    out = tmp_path / "my_arm.urdf"
+    assert main(["urdf", "--l1", "0.5", "--m3", "0.4", "--tip-radius", "0.02", "--out", str(out)]) == 0
+    arm = st.load_arm(out)
+    np.testing.assert_allclose(arm.tip_position(arm.neutral()), [1.0, 0, 0])
+    assert math.isclose(arm.total_mass, 1.0 + 0.6 + 0.4)
+
+
+@pytest.mark.parametrize("field,value", [("l1", -0.1), ("m2", 0.0), ("tip_radius", float("nan")),
+                                          ("link_radius", 5.0)])
+def test_bad_params_raise_with_range(field, value):
+    with pytest.raises(st.ParameterError) as info:
+        st.ArmParams(**{field: value})
+    assert field in str(info.value) and "expected" in str(info.value)
+
+
+def test_cli_bad_param_exit_code(tmp_path, capsys):
+    assert main(["urdf", "--l1", "-1", "--out", str(tmp_path / "x.urdf")]) == 2
+    assert "l1" in capsys.readouterr().err
+    assert not (tmp_path / "x.urdf").exists()
+
+
+def test_unwritable_out(tmp_path, capsys):
+    assert main(["urdf", "--out", str(tmp_path / "missing" / "x.urdf")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_info_cli(capsys):
+    assert main(["info"]) == 0
+    out = capsys.readouterr().out
+    assert "joint3" in out and "1.9 kg" in out
+
+
+def test_import_does_not_load_viz():
+    code = "import sys, softtip_pin; print(any(m.startswith(('softtip_viz','meshcat','matplotlib')) for m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+
+
+@pytest.mark.slow
+def test_shipped_urdf_from_wheel(tmp_path):
+    """Build a wheel, install it (not editable) in a fresh venv, find the URDF from outside the checkout."""
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                    "-w", str(wheels), repo], check=True, capture_output=True)
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
+    py = venv / "bin" / "python"
+    whl = next(wheels.glob("softtip_pin-*.whl"))
+    subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "-q", str(whl)], check=True, capture_output=True)
+    code = textwrap.dedent("""
+        import softtip_pin, softtip_viz
+        arm = softtip_pin.load_arm()
+        assert 'site-packages' in arm.urdf_path, arm.urdf_path
+        print(arm.urdf_path)
+    """)
+    res = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    assert str(venv) in res.stdout

@@ -1,0 +1,1 @@
+"""Robot descriptions shipped with softtip-pin (installed as ``softtip_pin.urdf``)."""
