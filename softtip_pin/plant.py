@@ -1,0 +1,242 @@
+r"""The constrained plant: rigid arm, soft normal force, rolling tangent force, stick and slip.
+
+Equations of motion (MODEL.md §2), in contact (p > 0):
+
+.. math::
+
+    M(q)\ddot q + h(q,\dot q) = \tau + J_{O_4}^\top F + J_{\omega}^\top T + A(q)^\top\lambda
+
+with :math:`(F, T)` the contact law's force and torque at O4 (:mod:`softtip_pin.contact`)
+and :math:`A = [t_1\ t_2]^\top J_{O_5}` the rows of the rolling constraint: the velocity
+of the tip's material point at O5 along the surface tangents,
+
+.. math::
+
+    J_{O_5} = J_{O_4} - [O_5 - O_4]_\times J_\omega, \qquad A\dot q = 0
+    \quad(\text{planar: } \dot D_x + (r-p)\,\dot q_{123} = 0).
+
+**Stick** (rolling): :math:`\lambda` is the Lagrange multiplier (the tangent force), from
+:math:`A\ddot q = -\dot A\dot q - \kappa A\dot q` with the drift (sign derived in docs/model.md)
+
+.. math::
+
+    \dot A\dot q = T\,(\dot J_{O_4}\dot q - [r]_\times\dot J_\omega\dot q + \omega\times\dot r),
+    \quad r = O_5 - O_4 = -d\,n,\ \dot r = -(n\cdot v_{O_4})\,n
+
+and :math:`\kappa` (``drift_gain``) the velocity-level drift stabilisation.
+**Slip**: :math:`\lambda = -\mu N\,\hat s` with :math:`\hat s` the slip direction and
+*N* the normal component of the contact force. **Free**: no contact force.
+Rows of *A* that vanish identically (the out-of-plane tangent of a planar arm) are dropped.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import check_range
+from .contact import COS_THETA_MIN, SoftTip, Surface, contact_wrench, signed_angle
+from .model import Arm
+
+__all__ = ["Plant", "PlantState", "FREE", "STICK", "SLIP", "MODE_NAMES"]
+
+FREE, STICK, SLIP = 0, 1, 2
+MODE_NAMES = ("free", "stick", "slip")
+
+
+@dataclass
+class PlantState:
+    """What one evaluation of the plant computed (arrays are reused between calls)."""
+
+    qdd: np.ndarray  # [rad/s²] joint accelerations
+    lam: np.ndarray  # [N] tangent force along t1, t2 (the rolling multiplier, or friction)
+    o4: np.ndarray  # [m]
+    u: np.ndarray  # [-] tip axis
+    v_slip: np.ndarray  # [m/s] tangential velocity of the material point at O5 (t1, t2)
+    p: float = 0.0  # [m]
+    cos_theta: float = 1.0
+    f_n: float = 0.0  # [N] restitution force magnitude (the measured normal force)
+    normal: float = 0.0  # [N] normal component N (friction cone)
+    mode: int = FREE
+
+
+class Plant:
+    """The soft-tip arm on a plane; :meth:`evaluate` is the continuous dynamics in one mode.
+
+    Args:
+        arm: The robot model.
+        tip: The soft tip.
+        surface: The rigid plane.
+        drift_gain: κ [1/s] of the rolling constraint's drift stabilisation.
+        stick_velocity: Slip speed [m/s] under which touchdown starts rolling at once
+            (the residual is removed by an energy-decreasing M-orthogonal projection).
+    """
+
+    def __init__(self, arm: Arm, tip: SoftTip, surface: Surface, *, drift_gain: float = 20.0,
+                 stick_velocity: float = 1e-3) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.arm, self.tip, self.surface = arm, tip, surface
+        self.model = arm.model
+        self.data = arm.model.createData()
+        self.fid = arm.tip_frame_id
+        self.nv = arm.nv
+        self.drift_gain = check_range("drift_gain", drift_gain, 0.0, 1e4, unit="1/s")
+        self.stick_velocity = check_range("stick_velocity", stick_velocity, 0.0, 10.0, unit="m/s")
+        self.axis_local = np.array(tip.axis)
+        self.n = surface.n
+        self.s0 = surface.s0
+        self.bend = np.array(surface.bend_axis)
+        self.T = np.vstack([surface.t1, surface.t2])
+        n = self.n
+        self.Nx = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])  # [n]x
+        self.TNx = self.T @ self.Nx
+        self.E, self.xi, self.mu, self.r = tip.young_modulus, tip.damping, tip.friction, tip.radius
+        self.law = tip.law
+        self._LWA = pin.LOCAL_WORLD_ALIGNED
+        # scratch (reused: no per-call allocation of these)
+        self._F = np.zeros(3)
+        self._Tq = np.zeros(3)
+        self._tau_c = np.zeros(self.nv)
+        self.state = PlantState(np.zeros(self.nv), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(2))
+        self._A = np.zeros((2, self.nv))
+        self._active = np.ones(2, bool)
+        self.vector_space = self.model.nq == self.model.nv
+
+    # --- kinematics shared by all modes ---------------------------------------------
+    def _kinematics(self, q: np.ndarray, v: np.ndarray):
+        pin, m, d = self._pin, self.model, self.data
+        pin.computeAllTerms(m, d, q, v)  # M (upper), nle, joint Jacobians, v, bias accelerations
+        oMf = pin.updateFramePlacement(m, d, self.fid)
+        R = oMf.rotation
+        o4 = oMf.translation
+        u = R @ self.axis_local
+        return o4, u
+
+    def contact_geometry(self, q: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
+        """``(p, theta_p, O5, Op)`` for a configuration (world frame)."""
+        pin = self._pin
+        pin.framesForwardKinematics(self.model, self.data, q)
+        oMf = self.data.oMf[self.fid]
+        o4 = np.array(oMf.translation)
+        u = oMf.rotation @ self.axis_local
+        dist = float(self.n @ (o4 - self.s0))
+        c = float(-(u @ self.n))
+        o5 = o4 - dist * self.n
+        op = o4 + (dist / c) * u if abs(c) > 1e-12 else np.full(3, np.nan)
+        return self.r - dist, signed_angle(u, self.n, self.bend), o5, op
+
+    def evaluate(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, mode: int,
+                 slip_dir: np.ndarray | None = None) -> PlantState:
+        r"""Accelerations and contact forces at (q, v) under torque ``tau`` in ``mode``.
+
+        The contact is decided by the state (p > 0); ``mode`` says what the tangential
+        contact does while in contact (stick: constraint; slip: Coulomb along
+        ``slip_dir``, or along the current slip velocity when it is not negligible).
+        """
+        pin, d, s = self._pin, self.data, self.state
+        o4, u = self._kinematics(q, v)
+        s.o4[:] = o4
+        s.u[:] = u
+        n = self.n
+        dist = float(n[0] * (o4[0] - self.s0[0]) + n[1] * (o4[1] - self.s0[1]) + n[2] * (o4[2] - self.s0[2]))
+        p = self.r - dist
+        c = -float(u @ n)
+        s.p, s.cos_theta = p, c
+        pin.cholesky.decompose(self.model, d)
+        rhs = tau - d.nle
+        s.lam[:] = 0.0
+        s.v_slip[:] = 0.0
+        if p <= 0.0:
+            s.f_n = s.normal = 0.0
+            s.mode = FREE
+            s.qdd[:] = pin.cholesky.solve(self.model, d, rhs)
+            return s
+        if c <= COS_THETA_MIN:
+            # outside the hemisphere model: report it through a NaN the simulator catches
+            s.qdd[:] = np.nan
+            s.f_n = s.normal = float("nan")
+            return s
+        J = pin.getFrameJacobian(self.model, d, self.fid, self._LWA)
+        Jl, Jw = J[:3], J[3:]
+        vel = pin.getFrameVelocity(self.model, d, self.fid, self._LWA)
+        v4, w = vel.linear, vel.angular
+        pdot = -float(n @ v4)
+        s.f_n, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, n, self._F, self._Tq)
+        rhs += Jl.T @ self._F
+        if self.law != "seed":
+            rhs += Jw.T @ self._Tq
+        # rolling rows: A = T (Jl + dist [n]x Jw)   (r = O5 - O4 = -dist n)
+        A = self.T @ Jl + dist * (self.TNx @ Jw)
+        s.v_slip[:] = A @ v
+        if mode == SLIP or (mode == STICK and self.mu == 0.0):
+            vs = s.v_slip
+            speed = math.hypot(vs[0], vs[1])
+            if speed > 1e-9:
+                s.lam[0] = -self.mu * s.normal * vs[0] / speed
+                s.lam[1] = -self.mu * s.normal * vs[1] / speed
+            elif slip_dir is not None:
+                s.lam[:] = slip_dir
+                s.lam *= -self.mu * s.normal
+            rhs += A.T @ s.lam
+            s.qdd[:] = pin.cholesky.solve(self.model, d, rhs)
+            s.mode = SLIP
+            return s
+        if mode == FREE:
+            s.qdd[:] = pin.cholesky.solve(self.model, d, rhs)
+            s.mode = FREE
+            return s
+        # stick: KKT through the Schur complement S = A M^-1 A^T. Drift of the O5 material point:
+        # a4 + dist [n]x wdot + w x rdot, with rdot = pdot n (r = -dist n, d(dist)/dt = -pdot),
+        # and w x n = -[n]x w, so T (a4 + [n]x (dist wdot - pdot w)).
+        acc = pin.getFrameClassicalAcceleration(self.model, d, self.fid, self._LWA)
+        drift = self.T @ acc.linear + self.TNx @ (dist * acc.angular - pdot * w)
+        a_free = pin.cholesky.solve(self.model, d, rhs)
+        r0 = float(A[0] @ A[0]) > 1e-18
+        r1 = float(A[1] @ A[1]) > 1e-18
+        if r0 and r1:
+            m0 = pin.cholesky.solve(self.model, d, A[0])
+            m1 = pin.cholesky.solve(self.model, d, A[1])
+            s00, s01, s11 = float(A[0] @ m0), float(A[0] @ m1), float(A[1] @ m1)
+            g0 = -drift[0] - self.drift_gain * s.v_slip[0] - float(A[0] @ a_free)
+            g1 = -drift[1] - self.drift_gain * s.v_slip[1] - float(A[1] @ a_free)
+            det = s00 * s11 - s01 * s01
+            l0 = (s11 * g0 - s01 * g1) / det
+            l1 = (s00 * g1 - s01 * g0) / det
+            s.lam[0], s.lam[1] = l0, l1
+            s.qdd[:] = a_free + l0 * m0 + l1 * m1
+        elif r0 or r1:
+            i = 0 if r0 else 1
+            mi = pin.cholesky.solve(self.model, d, A[i])
+            li = (-drift[i] - self.drift_gain * s.v_slip[i] - float(A[i] @ a_free)) / float(A[i] @ mi)
+            s.lam[i] = li
+            s.qdd[:] = a_free + li * mi
+        else:
+            s.qdd[:] = a_free
+        s.mode = STICK
+        return s
+
+    def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        r"""Remove the slip velocity with the M-orthogonal projection
+        :math:`v^+ = v - M^{-1}A^\top (A M^{-1} A^\top)^{-1} A v`, which never adds kinetic energy."""
+        pin, d = self._pin, self.data
+        o4, _ = self._kinematics(q, v)
+        dist = float(self.n @ (o4 - self.s0))
+        J = pin.getFrameJacobian(self.model, d, self.fid, self._LWA)
+        A = self.T @ J[:3] + dist * (self.TNx @ J[3:])
+        A = A[np.einsum("ij,ij->i", A, A) > 1e-18]
+        if not A.size:
+            return v.copy()
+        pin.cholesky.decompose(self.model, d)
+        MinvAT = np.column_stack([pin.cholesky.solve(self.model, d, row) for row in A])
+        return v - MinvAT @ np.linalg.solve(A @ MinvAT, A @ v)
+
+    def elastic_energy(self) -> float:
+        """The ``energy`` law's potential at the last evaluated state [J] (NaN for ``seed``)."""
+        s = self.state
+        if self.law != "energy":
+            return float("nan")
+        return math.pi * self.E * s.p**3 / (3 * s.cos_theta**2) if s.p > 0 else 0.0

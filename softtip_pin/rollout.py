@@ -1,0 +1,122 @@
+"""The result of a simulation: a dataclass that knows its time grid, states, torques and forces."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import numpy as np
+
+from ._io import atomic_write
+from .exceptions import SofttipError
+
+__all__ = ["Rollout", "ARRAY_FIELDS"]
+
+ARRAY_FIELDS = (
+    "t", "q", "v", "tau", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "contact", "slip",
+    "cone_margin", "o4", "o5", "op", "f_n_des", "f_t_des", "kinetic", "potential", "elastic",
+)
+
+
+@dataclass
+class Rollout:
+    """A simulated trajectory on the grid ``t`` (N samples).
+
+    Forces are those of the sample instant under the torque applied from it on.
+    """
+
+    t: np.ndarray  # [s] (N,)
+    q: np.ndarray  # [rad] (N, nq)
+    v: np.ndarray  # [rad/s] (N, nv)
+    tau: np.ndarray  # [N·m] (N, nv) applied torque (zero-order hold until the next sample)
+    p: np.ndarray  # [m] penetration r - d
+    theta_p: np.ndarray  # [rad] contact angle
+    f_n: np.ndarray  # [N] restitution (normal) force magnitude
+    f_t: np.ndarray  # [N] tangent force along t1 (rolling multiplier lambda, or Coulomb friction)
+    f_t2: np.ndarray  # [N] tangent force along t2 (zero for the planar arm)
+    normal: np.ndarray  # [N] normal component N of the contact force (friction cone)
+    contact: np.ndarray  # [bool] p > 0
+    slip: np.ndarray  # [bool] the tip slides (Coulomb) instead of rolling
+    cone_margin: np.ndarray  # [N] mu N - |lambda| (>= 0 while the friction cone holds; nan out of contact)
+    o4: np.ndarray  # [m] (N, 3) tip centre
+    o5: np.ndarray  # [m] (N, 3) point of maximum penetration depth
+    op: np.ndarray  # [m] (N, 3) where the tip axis meets the plane
+    f_n_des: np.ndarray  # [N] the controller's normal-force set-point (nan if none)
+    f_t_des: np.ndarray  # [N] the controller's tangent-force set-point (nan if none)
+    kinetic: np.ndarray  # [J]
+    potential: np.ndarray  # [J] gravitational
+    elastic: np.ndarray  # [J] elastic potential of the energy law (nan for the seed law)
+    internals: dict[str, np.ndarray] = field(default_factory=dict)  # the controller's logged signals
+    success: bool = True
+    message: str = ""
+    meta: dict = field(default_factory=dict)  # parameters and names (JSON-serialisable)
+
+    @property
+    def duration(self) -> float:
+        """Simulated time span [s]."""
+        return float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+
+    @property
+    def energy(self) -> np.ndarray:
+        """Kinetic + gravitational + elastic energy [J] (elastic counted as 0 when nan)."""
+        return self.kinetic + self.potential + np.nan_to_num(self.elastic)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def truncated(self, n: int) -> Rollout:
+        """The first ``n`` samples."""
+        kw = {f: getattr(self, f)[:n] for f in ARRAY_FIELDS}
+        return Rollout(**kw, internals={k: v[:n] for k, v in self.internals.items()},
+                       success=self.success, message=self.message, meta=dict(self.meta))
+
+    def save(self, path: str | Path) -> Path:
+        """Write the rollout to ``path`` (``.npz``) atomically: temporary file, then rename."""
+        path = Path(path)
+        arrays = {f: np.asarray(getattr(self, f)) for f in ARRAY_FIELDS}
+        arrays.update({f"internal__{k}": np.asarray(v) for k, v in self.internals.items()})
+        header = {"success": self.success, "message": self.message, "meta": self.meta, "format": 1}
+        arrays["header_json"] = np.array(json.dumps(header, default=_jsonable))
+
+        def write(tmp: Path) -> None:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+
+        return atomic_write(path, write)
+
+    @classmethod
+    def load(cls, path: str | Path) -> Rollout:
+        """Read a rollout written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise SofttipError(f"{path}: no such rollout file (expected a rollout.npz written by softtip run)")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                header = json.loads(str(z["header_json"]))
+                kw = {f: z[f] for f in ARRAY_FIELDS}
+                internals = {k[len("internal__"):]: z[k] for k in z.files if k.startswith("internal__")}
+        except (OSError, ValueError, KeyError) as e:
+            raise SofttipError(f"{path}: not a softtip rollout file ({e})") from None
+        return cls(**kw, internals=internals, success=bool(header["success"]),
+                   message=str(header["message"]), meta=header["meta"])
+
+    def equals(self, other: Rollout) -> bool:
+        """True when every array, internal signal and header field is identical."""
+        same = all(np.array_equal(getattr(self, f), getattr(other, f), equal_nan=True)
+                   for f in ARRAY_FIELDS if f not in ("contact", "slip"))
+        same &= all(np.array_equal(getattr(self, f), getattr(other, f)) for f in ("contact", "slip"))
+        same &= self.internals.keys() == other.internals.keys() and all(
+            np.array_equal(v, other.internals[k], equal_nan=True) for k, v in self.internals.items())
+        return bool(same and self.success == other.success and self.message == other.message
+                    and json.loads(json.dumps(self.meta, default=_jsonable)) == other.meta)
+
+
+def _jsonable(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    if hasattr(x, "__dataclass_fields__"):
+        return {f.name: getattr(x, f.name) for f in fields(x) if f.init}
+    return str(x)

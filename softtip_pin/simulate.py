@@ -1,0 +1,261 @@
+r"""Fixed-step simulation of the soft-tip plant under a controller.
+
+**The controller callback** (one signature everywhere)::
+
+    tau = controller(t, q, v, sensors)
+
+with ``t`` [s], ``q`` (nq,), ``v`` (nv,) and ``sensors`` a :class:`Sensors` holding the
+measured normal force ``f_n`` [N] and tangent forces ``f_t``, ``f_t2`` [N] of the
+previous sample (a force sensor's sample-and-hold: one step of delay) and the contact
+flag. It returns the joint torque (nv,) [N·m], held constant over the step.
+A controller may also define ``reset(arm, q0, v0)``, ``setpoints(t) -> (f_n_des, f_t_des)``
+and ``record() -> dict`` (signals logged every sample into ``Rollout.internals``).
+
+**The integrator** is explicit and fixed-step; the tangential contact mode (free, stick,
+slip) is decided at the start of each step and frozen over it, the normal force follows
+the state within the step. ``rk4`` is the default: docs/integrator.md has the measured
+error-versus-step curves that chose it and the default step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import as_vector, check_range
+from .contact import COS_THETA_MIN, SoftTip, Surface, signed_angle
+from .exceptions import ParameterError, SimulationError
+from .model import Arm
+from .plant import FREE, SLIP, STICK, Plant
+from .rollout import Rollout
+
+__all__ = ["Sensors", "simulate", "INTEGRATORS", "DEFAULT_DT", "zero_torque"]
+
+INTEGRATORS = {"euler": 1, "heun": 2, "rk4": 4}
+"""Available integrators and their order (semi-implicit Euler, Heun's RK2, classical RK4)."""
+
+DEFAULT_DT = 1e-3
+"""Default step [s]: keeps the paper scenario's force trajectory within 1 % of a 10× finer
+reference with ``rk4`` (docs/integrator.md)."""
+
+V_MAX = 1e3  # [rad/s] a joint faster than this means the integration diverged
+
+
+@dataclass
+class Sensors:
+    """What the controller measures at a sample (reused object: copy what you keep)."""
+
+    f_n: float = 0.0  # [N] normal force magnitude
+    f_t: float = 0.0  # [N] tangent force along the surface's t1
+    f_t2: float = 0.0  # [N] tangent force along t2
+    in_contact: bool = False
+
+
+def zero_torque(t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
+    """The passive controller: no torque at all."""
+    return np.zeros_like(v)
+
+
+def _setup(controller, arm, q0, v0):
+    if hasattr(controller, "reset"):
+        controller.reset(arm, q0.copy(), v0.copy())
+
+
+def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0, v0=None,
+             duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "rk4",
+             raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
+             meta: dict | None = None, plant: Plant | None = None) -> Rollout:
+    """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
+
+    Args:
+        arm, tip, surface: The plant.
+        controller: The callback ``tau = controller(t, q, v, sensors)``.
+        q0, v0: Initial state (v0 defaults to zero).
+        duration: [s] > 0. dt: [s] step, in (0, 0.05].
+        integrator: ``"rk4"`` (default), ``"heun"`` or ``"euler"``.
+        raise_on_error: Raise :class:`SimulationError` (carrying the partial rollout) when the
+            state turns non-finite or diverges; otherwise return the partial rollout with
+            ``success=False``.
+        progress: Called with the fraction done, about 100 times in a rollout.
+        meta: Extra JSON-serialisable entries for ``Rollout.meta``.
+        plant: A prebuilt :class:`Plant` (its tip and surface are used).
+    """
+    duration = check_range("duration", duration, 0.0, 1e5, low_open=True, unit="s")
+    dt = check_range("dt", dt, 0.0, 0.05, low_open=True, unit="s")
+    if integrator not in INTEGRATORS:
+        raise ParameterError("integrator", integrator, f"one of {tuple(INTEGRATORS)}")
+    q = as_vector("q0", q0, arm.nq)
+    v = np.zeros(arm.nv) if v0 is None else as_vector("v0", v0, arm.nv)
+    plant = plant or Plant(arm, tip, surface)
+    tip, surface = plant.tip, plant.surface
+    import pinocchio as pin
+
+    model = arm.model
+    n_steps = int(round(duration / dt))
+    N = n_steps + 1
+    nq, nv = arm.nq, arm.nv
+    rec = {k: np.full(N, np.nan) for k in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "cone_margin",
+                                           "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
+    rec.update(q=np.zeros((N, nq)), v=np.zeros((N, nv)), tau=np.zeros((N, nv)),
+               o4=np.zeros((N, 3)), o5=np.zeros((N, 3)), op=np.zeros((N, 3)),
+               contact=np.zeros(N, bool), slip=np.zeros(N, bool))
+    internals: dict[str, np.ndarray] = {}
+    record = getattr(controller, "record", None)
+    setpoints = getattr(controller, "setpoints", None)
+    _setup(controller, arm, q, v)
+    sensors = Sensors()
+    mode, slip_dir = FREE, np.zeros(2)
+    vector_space = plant.vector_space
+    mu = tip.friction
+    data_e = model.createData()
+
+    def advance(qa, dq, h):
+        return qa + h * dq if vector_space else pin.integrate(model, qa, h * dq)
+
+    def stage(qs, vs, tau):
+        return plant.evaluate(qs, vs, tau, mode, slip_dir).qdd.copy()
+
+    def fail(k, why):
+        part = _build(rec, internals, k, False, why, arm, tip, surface, dt, integrator, meta, controller)
+        if raise_on_error:
+            raise SimulationError(why, float(rec["t"][k - 1]) if k else 0.0, part)
+        return part
+
+    t = 0.0
+    wall = time.perf_counter()
+    next_report = 0
+    for k in range(N):
+        t = k * dt
+        try:
+            tau = np.asarray(controller(t, q, v, sensors), dtype=float)
+        except ParameterError:
+            raise
+        if tau.shape != (nv,) or not np.all(np.isfinite(tau)):
+            return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
+        # --- tangential mode at the start of the step ---------------------------------
+        ev = plant.evaluate(q, v, tau, mode, slip_dir)
+        if ev.p <= 0.0:
+            mode = FREE
+        else:
+            if mode == FREE or mode == SLIP:
+                vs = ev.v_slip
+                speed = math.hypot(vs[0], vs[1])
+                reversed_ = mode == SLIP and float(vs @ slip_dir) <= 0.0
+                if speed <= plant.stick_velocity or reversed_ or mu == math.inf:
+                    v = plant.project_to_rolling(q, v)
+                    mode = STICK
+                elif mode == FREE:
+                    mode, slip_dir = SLIP, vs / speed
+                ev = plant.evaluate(q, v, tau, mode, slip_dir)
+            if mode == STICK and math.isfinite(mu):
+                lam_norm = math.hypot(ev.lam[0], ev.lam[1])
+                if lam_norm > mu * ev.normal * (1.0 + 1e-9) + 1e-12:
+                    mode, slip_dir = SLIP, -ev.lam / lam_norm
+                    ev = plant.evaluate(q, v, tau, mode, slip_dir)
+        if not np.all(np.isfinite(ev.qdd)):
+            why = (_angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
+                   f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
+            return fail(k, why)
+        # --- record the sample ---------------------------------------------------------
+        rec["t"][k] = t
+        rec["q"][k] = q
+        rec["v"][k] = v
+        rec["tau"][k] = tau
+        rec["p"][k] = ev.p
+        rec["f_n"][k] = ev.f_n
+        rec["f_t"][k] = ev.lam[0]
+        rec["f_t2"][k] = ev.lam[1]
+        rec["normal"][k] = ev.normal
+        in_contact = ev.p > 0.0
+        rec["contact"][k] = in_contact
+        rec["slip"][k] = in_contact and mode == SLIP
+        rec["cone_margin"][k] = (mu * ev.normal - math.hypot(ev.lam[0], ev.lam[1])) if in_contact else np.nan
+        o4, u = ev.o4, ev.u
+        rec["o4"][k] = o4
+        dist = plant.r - ev.p
+        rec["o5"][k] = o4 - dist * plant.n
+        rec["op"][k] = o4 + (dist / ev.cos_theta) * u if abs(ev.cos_theta) > 1e-12 else np.nan
+        rec["theta_p"][k] = signed_angle(u, plant.n, plant.bend)
+        rec["kinetic"][k] = pin.computeKineticEnergy(model, data_e, q, v)
+        rec["potential"][k] = pin.computePotentialEnergy(model, data_e, q)
+        rec["elastic"][k] = plant.elastic_energy()
+        if setpoints is not None:
+            rec["f_n_des"][k], rec["f_t_des"][k] = setpoints(t)
+        if record is not None:
+            for key, val in record().items():
+                arr = internals.get(key)
+                if arr is None:
+                    shape = (N,) + np.shape(val)
+                    arr = internals[key] = np.full(shape, np.nan)
+                arr[k] = val
+        sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
+        if k == n_steps:
+            break
+        # --- one step with the mode frozen ----------------------------------------------
+        a1 = ev.qdd.copy()
+        if integrator == "rk4":
+            h2 = 0.5 * dt
+            q2, v2 = advance(q, v, h2), v + h2 * a1
+            a2 = stage(q2, v2, tau)
+            q3, v3 = advance(q, v2, h2), v + h2 * a2
+            a3 = stage(q3, v3, tau)
+            q4, v4 = advance(q, v3, dt), v + dt * a3
+            a4 = stage(q4, v4, tau)
+            v_new = v + (dt / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+            q_new = advance(q, (v + 2 * v2 + 2 * v3 + v4) / 6.0, dt)
+        elif integrator == "heun":
+            q2, v2 = advance(q, v, dt), v + dt * a1
+            a2 = stage(q2, v2, tau)
+            v_new = v + 0.5 * dt * (a1 + a2)
+            q_new = advance(q, 0.5 * (v + v2), dt)
+        else:  # semi-implicit (symplectic) Euler
+            v_new = v + dt * a1
+            q_new = advance(q, v_new, dt)
+        if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(v_new))) or np.max(np.abs(v_new)) > V_MAX:
+            last = plant.state
+            if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN:
+                return fail(k + 1, _angle_message(t + dt, last.cos_theta))
+            return fail(k + 1, f"t = {t + dt:.4f} s: the state diverged (|v| > {V_MAX:g} rad/s or non-finite) "
+                        f"from q = {np.round(q, 4)}, v = {np.round(v, 3)}; likely cause: the step dt = {dt:g} s is "
+                        f"too large for the contact stiffness (E = {tip.young_modulus:g} Pa); try dt = {dt / 4:g}")
+        q, v = q_new, v_new
+        if progress is not None and k >= next_report:
+            progress(k / n_steps)
+            next_report += max(1, n_steps // 100)
+        pen = plant.r - float(plant.n @ (rec["o4"][k] - plant.s0))
+        if pen > plant.r:
+            return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {pen * 1e3:.2f} mm > r); "
+                        f"likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
+    if progress is not None:
+        progress(1.0)
+    out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller)
+    out.meta["wall_time"] = time.perf_counter() - wall
+    out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
+    return out
+
+
+def _angle_message(t: float, cos_theta: float) -> str:
+    ang = math.degrees(math.acos(max(-1.0, min(1.0, cos_theta))))
+    return (f"t = {t:.4f} s: the tip met the surface at |theta_p| = {ang:.0f} deg, beyond the hemispherical "
+            "tip model's 75 deg (the side or back of the tip, or link 3, touched); the rollout stops here. "
+            "Keep the tip axis within 75 deg of the surface normal (e.g. hold the arm with a controller).")
+
+
+def _build(rec, internals, n, success, message, arm, tip, surface, dt, integrator, meta, controller) -> Rollout:
+    from dataclasses import asdict
+
+    kw = {k: val[:n] for k, val in rec.items()}
+    info = {
+        "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
+        "tip": asdict(tip), "surface": {"point": surface.point, "normal": surface.normal,
+                                        "bend_axis": surface.bend_axis},
+        "dt": dt, "integrator": integrator,
+        "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
+    }
+    info.update(meta or {})
+    return Rollout(**kw, internals={k: v[:n] for k, v in internals.items()}, success=success,
+                   message=message, meta=info)
