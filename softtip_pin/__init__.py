@@ -8,6 +8,15 @@ package never imports it.
 """
 
 from .arm_params import DEFAULT_ARM, ArmParams, arm_urdf_string, write_arm_urdf
+from .contact import (
+    CONTACT_LAWS,
+    SoftTip,
+    Surface,
+    contact_geometry,
+    elastic_energy,
+    penetration_for_force,
+    restitution_force,
+)
 from .exceptions import (
     BackendNotFoundError,
     FrameNotFoundError,
@@ -17,8 +26,12 @@ from .exceptions import (
     StateError,
     URDFError,
 )
+from .kinematics import planar_ik
 from .model import Arm, load_arm
+from .plant import Plant
 from .resources import example_robot_data_share, example_robot_urdf, shipped_urdf_path
+from .rollout import Rollout
+from .simulate import DEFAULT_DT, INTEGRATORS, Sensors, simulate, zero_torque
 from .urdf_check import URDFSummary, validate_urdf
 
 __version__ = "0.1.0"
@@ -26,6 +39,21 @@ __version__ = "0.1.0"
 __all__ = [
     "__version__",
     "Arm",
+    "CONTACT_LAWS",
+    "DEFAULT_DT",
+    "INTEGRATORS",
+    "Plant",
+    "Rollout",
+    "Sensors",
+    "SoftTip",
+    "Surface",
+    "contact_geometry",
+    "elastic_energy",
+    "penetration_for_force",
+    "planar_ik",
+    "restitution_force",
+    "simulate",
+    "zero_torque",
     "ArmParams",
     "DEFAULT_ARM",
     "BackendNotFoundError",

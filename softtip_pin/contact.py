@@ -78,6 +78,7 @@ def restitution_force(p: float, theta_p: float, young_modulus: float) -> float:
         p: Penetration [m].
         theta_p: Contact relative angle [rad], |θp| < 75°.
         young_modulus: E [Pa], > 0.
+
     """
     E = check_range("young_modulus", young_modulus, 0.0, low_open=True, unit="Pa")
     c = math.cos(theta_p)
@@ -253,6 +254,7 @@ def contact_wrench(law: str, E: float, xi: float, p: float, cos_theta: float, pd
     Returns:
         ``(f_n, normal_component)``: the law's force magnitude [N] (the measured normal
         force) and its component along the surface normal [N] (for the friction cone).
+
     """
     if p <= 0.0:
         force_out[:] = 0.0

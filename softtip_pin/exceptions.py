@@ -31,6 +31,7 @@ class URDFError(SofttipError, ValueError):
     Args:
         path: The file (or ``"<string>"``) that holds the description.
         fault: One plain sentence describing what is wrong and how to fix it.
+
     """
 
     def __init__(self, path: str, fault: str) -> None:
@@ -61,6 +62,7 @@ class ParameterError(SofttipError, ValueError):
         name: The parameter's name, as the user wrote it.
         value: The value that was refused.
         allowed: The accepted range or set, in words, with the unit.
+
     """
 
     def __init__(self, name: str, value: object, allowed: str) -> None:
@@ -80,6 +82,7 @@ class SimulationError(SofttipError, RuntimeError):
     Attributes:
         time: Simulation time [s] at which the rollout stopped.
         rollout: The partial :class:`~softtip_pin.Rollout` up to that time.
+
     """
 
     def __init__(self, message: str, time: float, rollout: object = None) -> None:

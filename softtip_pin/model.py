@@ -184,7 +184,8 @@ class Arm:
 
     def tip_jacobian_dot_times_v(self, q, v) -> np.ndarray:
         r"""Drift :math:`\dot J(q,\dot q)\,\dot q` of the tip (6,): classical linear acceleration
-        [m/s²] and angular acceleration [rad/s²] at zero joint acceleration, world-aligned."""
+        [m/s²] and angular acceleration [rad/s²] at zero joint acceleration, world-aligned.
+        """
         pin = self._pin
         q, v = self._q(q), self._v(v)
         pin.forwardKinematics(self.model, self.data, q, v, np.zeros(self.nv))
@@ -210,6 +211,7 @@ def load_arm(urdf: str | Path | None = None, *, tip_frame: str = "tip",
         URDFError: The file is missing, hostile, malformed or physically invalid, or
             Pinocchio refuses it. The message names the file and the fault.
         FrameNotFoundError: ``tip_frame`` is not in the model (the message lists the frames).
+
     """
     import pinocchio as pin
 

@@ -72,6 +72,7 @@ class Plant:
         drift_gain: κ [1/s] of the rolling constraint's drift stabilisation.
         stick_velocity: Slip speed [m/s] under which touchdown starts rolling at once
             (the residual is removed by an energy-decreasing M-orthogonal projection).
+
     """
 
     def __init__(self, arm: Arm, tip: SoftTip, surface: Surface, *, drift_gain: float = 20.0,
@@ -221,7 +222,8 @@ class Plant:
 
     def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         r"""Remove the slip velocity with the M-orthogonal projection
-        :math:`v^+ = v - M^{-1}A^\top (A M^{-1} A^\top)^{-1} A v`, which never adds kinetic energy."""
+        :math:`v^+ = v - M^{-1}A^\top (A M^{-1} A^\top)^{-1} A v`, which never adds kinetic energy.
+        """
         pin, d = self._pin, self.data
         o4, _ = self._kinematics(q, v)
         dist = float(self.n @ (o4 - self.s0))

@@ -109,7 +109,11 @@ class Rollout:
         same &= self.internals.keys() == other.internals.keys() and all(
             np.array_equal(v, other.internals[k], equal_nan=True) for k, v in self.internals.items())
         return bool(same and self.success == other.success and self.message == other.message
-                    and json.loads(json.dumps(self.meta, default=_jsonable)) == other.meta)
+                    and _normalised(self.meta) == _normalised(other.meta))
+
+
+def _normalised(meta: dict) -> dict:
+    return json.loads(json.dumps(meta, default=_jsonable))
 
 
 def _jsonable(x):

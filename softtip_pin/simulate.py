@@ -43,6 +43,7 @@ DEFAULT_DT = 1e-3
 reference with ``rk4`` (docs/integrator.md)."""
 
 V_MAX = 1e3  # [rad/s] a joint faster than this means the integration diverged
+SUBSTEPS = 10  # steps in which contact is made or broken are redone in this many pieces
 
 
 @dataclass
@@ -83,6 +84,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         progress: Called with the fraction done, about 100 times in a rollout.
         meta: Extra JSON-serialisable entries for ``Rollout.meta``.
         plant: A prebuilt :class:`Plant` (its tip and surface are used).
+
     """
     duration = check_range("duration", duration, 0.0, 1e5, low_open=True, unit="s")
     dt = check_range("dt", dt, 0.0, 0.05, low_open=True, unit="s")
@@ -125,6 +127,25 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             raise SimulationError(why, float(rec["t"][k - 1]) if k else 0.0, part)
         return part
 
+    def step(q, v, tau, a1, h):
+        if a1 is None:
+            a1 = stage(q, v, tau)
+        if integrator == "rk4":
+            h2 = 0.5 * h
+            q2, v2 = advance(q, v, h2), v + h2 * a1
+            a2 = stage(q2, v2, tau)
+            q3, v3 = advance(q, v2, h2), v + h2 * a2
+            a3 = stage(q3, v3, tau)
+            q4, v4 = advance(q, v3, h), v + h * a3
+            a4 = stage(q4, v4, tau)
+            return advance(q, (v + 2 * v2 + 2 * v3 + v4) / 6.0, h), v + (h / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
+        if integrator == "heun":
+            q2, v2 = advance(q, v, h), v + h * a1
+            a2 = stage(q2, v2, tau)
+            return advance(q, 0.5 * (v + v2), h), v + 0.5 * h * (a1 + a2)
+        v_new = v + h * a1  # semi-implicit (symplectic) Euler
+        return advance(q, v_new, h), v_new
+
     t = 0.0
     wall = time.perf_counter()
     next_report = 0
@@ -145,11 +166,11 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                 vs = ev.v_slip
                 speed = math.hypot(vs[0], vs[1])
                 reversed_ = mode == SLIP and float(vs @ slip_dir) <= 0.0
-                if speed <= plant.stick_velocity or reversed_ or mu == math.inf:
+                if mu > 0.0 and (speed <= plant.stick_velocity or reversed_ or mu == math.inf):
                     v = plant.project_to_rolling(q, v)
                     mode = STICK
                 elif mode == FREE:
-                    mode, slip_dir = SLIP, vs / speed
+                    mode, slip_dir = SLIP, vs / speed if speed > 0.0 else np.array([1.0, 0.0])
                 ev = plant.evaluate(q, v, tau, mode, slip_dir)
             if mode == STICK and math.isfinite(mu):
                 lam_norm = math.hypot(ev.lam[0], ev.lam[1])
@@ -157,7 +178,9 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                     mode, slip_dir = SLIP, -ev.lam / lam_norm
                     ev = plant.evaluate(q, v, tau, mode, slip_dir)
         if not np.all(np.isfinite(ev.qdd)):
-            why = (_angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
+            jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
+            why = (_divergence_message(t, q, v, dt, tip) if jumped else
+                   _angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
                    f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
             return fail(k, why)
         # --- record the sample ---------------------------------------------------------
@@ -196,32 +219,21 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         if k == n_steps:
             break
         # --- one step with the mode frozen ----------------------------------------------
-        a1 = ev.qdd.copy()
-        if integrator == "rk4":
-            h2 = 0.5 * dt
-            q2, v2 = advance(q, v, h2), v + h2 * a1
-            a2 = stage(q2, v2, tau)
-            q3, v3 = advance(q, v2, h2), v + h2 * a2
-            a3 = stage(q3, v3, tau)
-            q4, v4 = advance(q, v3, dt), v + dt * a3
-            a4 = stage(q4, v4, tau)
-            v_new = v + (dt / 6.0) * (a1 + 2 * a2 + 2 * a3 + a4)
-            q_new = advance(q, (v + 2 * v2 + 2 * v3 + v4) / 6.0, dt)
-        elif integrator == "heun":
-            q2, v2 = advance(q, v, dt), v + dt * a1
-            a2 = stage(q2, v2, tau)
-            v_new = v + 0.5 * dt * (a1 + a2)
-            q_new = advance(q, 0.5 * (v + v2), dt)
-        else:  # semi-implicit (symplectic) Euler
-            v_new = v + dt * a1
-            q_new = advance(q, v_new, dt)
+        q_new, v_new = step(q, v, tau, a1=ev.qdd.copy(), h=dt)
+        p_new = plant.r - float(plant.n @ (plant.state.o4 - plant.s0)) if integrator != "euler" else None
+        if p_new is not None and (p_new > 0.0) != in_contact:
+            # contact made or broken inside the step: the force law is only C1 at p = 0, so redo
+            # this step in SUBSTEPS pieces (the mode stays frozen) to keep the crossing accurate
+            qs, vs = q, v
+            hs = dt / SUBSTEPS
+            for _ in range(SUBSTEPS):
+                qs, vs = step(qs, vs, tau, a1=None, h=hs)
+            q_new, v_new = qs, vs
         if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(v_new))) or np.max(np.abs(v_new)) > V_MAX:
             last = plant.state
-            if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN:
+            if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN and not in_contact:
                 return fail(k + 1, _angle_message(t + dt, last.cos_theta))
-            return fail(k + 1, f"t = {t + dt:.4f} s: the state diverged (|v| > {V_MAX:g} rad/s or non-finite) "
-                        f"from q = {np.round(q, 4)}, v = {np.round(v, 3)}; likely cause: the step dt = {dt:g} s is "
-                        f"too large for the contact stiffness (E = {tip.young_modulus:g} Pa); try dt = {dt / 4:g}")
+            return fail(k + 1, _divergence_message(t + dt, q, v, dt, tip))
         q, v = q_new, v_new
         if progress is not None and k >= next_report:
             progress(k / n_steps)
@@ -236,6 +248,12 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
     return out
+
+
+def _divergence_message(t: float, q, v, dt: float, tip: SoftTip) -> str:
+    return (f"t = {t:.4f} s: the state diverged (non-finite, |v| > {V_MAX:g} rad/s, or the contact angle jumped "
+            f"past the model in one step) from q = {np.round(q, 4)}, v = {np.round(v, 3)}; likely cause: the step "
+            f"dt = {dt:g} s is too large for the contact stiffness (E = {tip.young_modulus:g} Pa); try dt = {dt / 4:g}")
 
 
 def _angle_message(t: float, cos_theta: float) -> str:

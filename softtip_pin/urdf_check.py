@@ -154,6 +154,7 @@ def validate_urdf(text: str, where: str = "<string>") -> URDFSummary:
     Args:
         text: The URDF XML.
         where: The file name used in messages.
+
     """
     from lxml import etree  # lxml>=6.1: the recovering parser of older releases resolves entities
 

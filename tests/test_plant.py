@@ -1,0 +1,279 @@
+"""The constrained plant against statics, conservation laws and its own constraint."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import fsolve
+
+import softtip_pin as st
+from softtip_pin.contact import SoftTip, Surface
+from softtip_pin.kinematics import planar_ik
+from softtip_pin.plant import Plant
+from softtip_pin.simulate import simulate, zero_torque
+
+L = np.array([0.4, 0.3, 0.2])
+R = 0.015
+
+
+class PushController:
+    """tau = g(q) - Kv v + tau_c: gravity compensation, damping and a constant push."""
+
+    def __init__(self, arm, tau_c, kv=0.5):
+        self.arm, self.tau_c, self.kv = arm, np.asarray(tau_c, float), kv
+
+    def __call__(self, t, q, v, sensors):
+        return self.arm.gravity(q) - self.kv * v + self.tau_c
+
+
+def _closed_form_statics(q, lam, tau_c, E):
+    """tau_c + J_O4^T (-u) f_c(q) + a(q) lam, all from closed-form planar kinematics."""
+    th = np.cumsum(q)
+    Dz = L @ np.sin(th)
+    dDx = np.array([-(L[k:] @ np.sin(th[k:])) for k in range(3)])
+    dDz = np.array([L[k:] @ np.cos(th[k:]) for k in range(3)])
+    u = np.array([math.cos(th[2]), math.sin(th[2])])
+    theta = -math.pi / 2 - th[2]
+    p = R - Dz
+    fc = E * math.pi * p * p / math.cos(theta) if p > 0 else 0.0
+    Jn = -(dDx * u[0] + dDz * u[1])  # generalized force of a unit force along -u at O4
+    a = dDx + Dz * np.ones(3)  # rolling row: Dx' + (r - p) q123'
+    return tau_c + Jn * fc + a * lam
+
+
+def test_static_equilibrium_matches_root_find(arm):
+    # frictionless plane: the push is balanced by the restitution force alone, an isolated equilibrium
+    E = 2e5
+    q0 = planar_ik(0.55, R, -math.pi / 2 - 0.2)
+    J = arm.tip_jacobian(q0)
+    tau_c = J[:3].T @ (1.5 * arm.tip_rotation(q0)[:, 0])  # 1.5 N along link 3 at O4
+    # Kv = 0.3: the sliding mode is slow (time constant ~1.2 s) and more damping only slows it further
+    r = simulate(arm, SoftTip(young_modulus=E, friction=0.0), Surface(), PushController(arm, tau_c, kv=0.3), q0,
+                 duration=8.0)
+    assert r.success and r.contact[-200:].all()
+    assert np.abs(r.v[-1]).max() < 1e-6, "did not settle"
+    # The seed force acts along link 3, through joint 3's axis: it puts no torque on joint 3, so the
+    # link-3 angle q123 is neutral (set by the path). Fix it at the rollout's value and solve the two
+    # remaining balance equations for (q1, q2).
+    q123 = r.q[-1].sum()
+    guess = planar_ik(0.55, R - 0.002, -math.pi / 2 - 0.2)  # not at p = 0, where f_c' = 0 is singular
+
+    def full(x):
+        return np.array([x[0], x[1], q123 - x[0] - x[1]])
+
+    sol = full(fsolve(lambda x: _closed_form_statics(full(x), 0.0, tau_c, E)[:2], x0=guess[:2], xtol=1e-14))
+    assert np.abs(_closed_form_statics(sol, 0.0, tau_c, E)).max() < 1e-10
+    # still creeping at |v| < 1e-6 rad/s with a 1.2 s time constant: within ~1e-6 rad of rest
+    np.testing.assert_allclose(r.q[-1], sol, atol=2e-6)
+    assert r.f_n[-1] == pytest.approx(1.5, rel=1e-4)
+
+
+def test_rolling_statics_forces_balance_the_push(arm):
+    # on a rough plane the rolling direction is neutral (a family of equilibria, a slow creep), but
+    # the normal and tangent forces settle to what the push asks for
+    E = 2e5
+    q0 = planar_ik(0.55, R, -math.pi / 2 - 0.2)
+    J = arm.tip_jacobian(q0)
+    tau_c = J[:3].T @ (1.5 * arm.tip_rotation(q0)[:, 0]) - 0.3 * (J[0] + R * np.ones(3))
+    r = simulate(arm, SoftTip(young_modulus=E, friction=math.inf), Surface(), PushController(arm, tau_c, kv=3.0),
+                 q0, duration=4.0)
+    assert np.abs(r.v[-1]).max() < 1e-4
+    assert r.f_n[-1] == pytest.approx(1.5, rel=2e-3)
+    assert r.f_t[-1] == pytest.approx(0.3, rel=1e-2)
+    # the closed-form statics hold at the final state up to the damping of the creep
+    assert np.abs(_closed_form_statics(r.q[-1], r.f_t[-1], tau_c, E)).max() < 3.0 * np.abs(r.v[-1]).max() + 1e-9
+
+
+def _rolling_start(arm, dz=-0.002, tilt=-0.25):
+    return planar_ik(0.55, R + dz, -math.pi / 2 + tilt)
+
+
+def test_rolling_keeps_o5_still_and_lambda_workless(arm):
+    # gravity compensation, a push, and a sinusoidal joint-3 torque make the tip roll back and forth
+    class Wobble(PushController):
+        def __call__(self, t, q, v, sensors):
+            return super().__call__(t, q, v, sensors) + np.array([0.0, 0.0, 0.3 * math.sin(4 * t)])
+
+    q0 = _rolling_start(arm)
+    J = arm.tip_jacobian(q0)
+    tau_c = J[:3].T @ (1.0 * arm.tip_rotation(q0)[:, 0])
+    plant = Plant(arm, SoftTip(friction=math.inf), Surface())
+    r = simulate(arm, plant.tip, plant.surface, Wobble(arm, tau_c, kv=0.2), q0, duration=3.0, plant=plant)
+    assert r.success and r.contact.all() and not r.slip.any()
+    slip_speed = []
+    for q, v in zip(r.q, r.v):
+        plant.evaluate(q, v, np.zeros(3), 1)
+        slip_speed.append(abs(plant.state.v_slip[0]))
+    assert max(slip_speed) < 1e-8  # [m/s]
+    power = r.f_t * np.array(slip_speed)
+    assert np.trapezoid(np.abs(power), r.t) < 1e-8  # [J] the multiplier does no work
+    assert np.ptp(r.o4[:, 0]) > 0.002  # [m] it really rolled
+
+
+def _hanging(arm, lift=0.004):
+    q0 = np.array([-math.pi / 2 + 0.35, -0.1, -0.1])
+    h = arm.tip_position(q0)[2] - R + lift  # plane `lift` above the lowest reach: bounce on the swing
+    return q0, h
+
+
+def test_energy_conserved_frictionless_bounces(arm):
+    q0, h = _hanging(arm, lift=0.004)
+    tip = SoftTip(law="energy", friction=0.0)
+    r = simulate(arm, tip, Surface.planar(height=h - 0.0), zero_torque, q0, duration=5.0)
+    c = r.contact.astype(int)
+    assert np.sum(np.diff(c) == 1) >= 5 and np.sum(np.diff(c) == -1) >= 5
+    E = r.energy
+    drift = np.ptp(E) / np.abs(E).max()
+    print(f"\nfrictionless bouncing, 5 s at dt=1 ms: relative energy drift {drift:.2e}")
+    assert drift < 1e-3
+
+
+def test_energy_conserved_rolling_from_rest(arm):
+    # start at rest in contact: rolling from the first instant, no touchdown impact
+    q0 = planar_ik(0.5, R - 0.004, -math.pi / 2 + 0.3)
+    tip = SoftTip(law="energy", friction=math.inf)
+    r = simulate(arm, tip, Surface(), zero_torque, q0, duration=0.25, raise_on_error=False)
+    assert r.contact.all() and not r.slip.any()
+    E = r.energy
+    drift = np.ptp(E) / np.abs(E).max()
+    assert drift < 1e-6
+
+
+def test_touchdown_rolling_liftoff_conserves_energy(arm):
+    """A touchdown with no slip velocity, built by running the free flight backwards in time."""
+    q_td = planar_ik(0.55, R, -math.pi / 2 + 0.1)
+    J = arm.tip_jacobian(q_td)
+    a = J[0] + R * (-J[4]) * -1  # rolling row at p = 0: Dx' + r q123'
+    a = J[0] + R * np.ones(3)
+    # a velocity that rolls (a . v = 0) and moves the tip down into the plane
+    basis = np.linalg.svd(a[None, :])[2][1:]
+    v_td = basis.T @ np.linalg.lstsq(J[[2]] @ basis.T, [-0.15], rcond=None)[0]
+    assert abs(a @ v_td) < 1e-12 and (J[2] @ v_td) < 0
+    # backwards free flight: simulate the time-reversed system (v -> -v) until the tip is 3 mm up
+    tip = SoftTip(law="energy", friction=math.inf)
+    back = simulate(arm, tip, Surface.planar(height=-1.0), zero_torque, q_td, -v_td, duration=0.02)
+    k = np.argmax(back.o4[:, 2] > R + 0.003) if (back.o4[:, 2] > R + 0.003).any() else -1
+    q_start, v_start = back.q[k], -back.v[k]
+    r = simulate(arm, tip, Surface(), zero_torque, q_start, v_start, duration=0.6, raise_on_error=False)
+    c = r.contact.astype(int)
+    first_td = np.argmax(c)
+    assert first_td > 0 and (np.diff(c) == -1).any(), "expected touchdown then lift-off"
+    liftoff = first_td + np.argmax(np.diff(c[first_td:]) == -1)
+    window = slice(0, liftoff + 20)
+    assert not r.slip[window].any()
+    E = r.energy[window]
+    drift = np.ptp(E) / np.abs(E).max()
+    print(f"\ntouchdown -> rolling -> lift-off: relative energy drift {drift:.2e}")
+    assert drift < 1e-5
+
+
+@pytest.mark.parametrize("law,mu,xi", [("seed", 0.6, 0.0), ("energy", 0.6, 0.0), ("seed", 1.0, 5.0),
+                                       ("energy", math.inf, 0.0)])
+def test_drop_onto_surface_no_nan_no_energy_injection(arm, law, mu, xi):
+    # the arm falls under gravity and lands on its tip: bounce or settle, never gain energy
+    q0, h = _hanging(arm, lift=0.004)
+    r = simulate(arm, SoftTip(law=law, friction=mu, damping=xi), Surface.planar(height=h), zero_torque,
+                 q0, duration=3.0)
+    assert r.success and np.isfinite(r.q).all() and r.contact.any()
+    assert np.abs(r.f_t).max() < 1e3
+    if law == "energy":
+        E = r.energy
+        assert np.max(E - E[0]) < 1e-4 * abs(E[0]) + 1e-6  # dissipation only (slip, impacts, damping)
+        # between consecutive samples energy may only drop by friction or stay (up to integration error)
+        assert np.max(np.diff(E)) < 1e-5
+
+
+def test_slip_under_large_tangential_push_obeys_coulomb(arm):
+    q0 = planar_ik(0.55, R - 0.002, -math.pi / 2)
+    J = arm.tip_jacobian(q0)
+    u = arm.tip_rotation(q0)[:, 0]
+    mu = 0.3
+    tau_c = J[:3].T @ (1.0 * u) + J[0] * 0.8  # push along x harder than mu * N allows
+    r = simulate(arm, SoftTip(friction=mu), Surface(), PushController(arm, tau_c, kv=0.5), q0, duration=0.5)
+    s = r.slip & r.contact
+    assert s.any()
+    np.testing.assert_allclose(np.abs(r.f_t[s]), mu * r.normal[s], rtol=1e-9)
+    assert np.all(r.cone_margin[r.contact & ~r.slip] >= -1e-9)
+
+
+def test_touchdown_while_sliding_slips_then_rolls(arm):
+    # come down with a sideways tip velocity: Coulomb slip first, rolling once the slip stops
+    q0 = planar_ik(0.55, R + 0.002, -math.pi / 2)
+    J = arm.tip_jacobian(q0)
+    v0 = np.linalg.lstsq(J[[0, 2, 4]], [0.05, -0.02, 0.0], rcond=None)[0]
+    tau_c = J[:3].T @ (1.0 * arm.tip_rotation(q0)[:, 0])
+    r = simulate(arm, SoftTip(friction=0.8, law="energy"), Surface(), PushController(arm, tau_c, kv=0.5), q0, v0,
+                 duration=1.0)
+    k_td = np.argmax(r.contact)
+    assert r.slip[k_td + 1], "touchdown with a sliding velocity must slip"
+    assert (r.contact & ~r.slip)[k_td:].any(), "the slip must end in rolling"
+    k_roll = k_td + np.argmax((r.contact & ~r.slip)[k_td:])
+    # during the slip phase the total energy, less the work of the controller, never rises
+    work = np.concatenate([[0], np.cumsum(np.einsum("ij,ij->i", r.tau[:-1], r.v[:-1] + r.v[1:]) / 2 * np.diff(r.t))])
+    E = r.energy - work
+    assert np.max(np.diff(E[k_td:k_roll + 1])) < 1e-6
+
+
+@pytest.mark.parametrize("integrator,order", [("euler", 1), ("heun", 2), ("rk4", 4)])
+def test_integrator_convergence_order(arm, integrator, order):
+    # smooth case: rolling contact throughout (energy law, no mode switch), error at T against a fine rk4
+    q0 = planar_ik(0.5, R - 0.004, -math.pi / 2 + 0.3)
+    tip = SoftTip(law="energy", friction=math.inf, young_modulus=5e4)
+    T = 0.2
+    ref = simulate(arm, tip, Surface(), zero_torque, q0, duration=T, dt=T / 3200)
+    errs = []
+    dts = [T / 100, T / 200, T / 400] if order < 4 else [T / 50, T / 100, T / 200]
+    for dt in dts:
+        r = simulate(arm, tip, Surface(), zero_torque, q0, duration=T, dt=dt, integrator=integrator)
+        errs.append(np.abs(r.q[-1] - ref.q[-1]).max())
+    rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    print(f"\n{integrator}: errors {errs}, observed orders {rates}")
+    assert np.all(rates > order - 0.35)
+
+
+def test_rollout_save_load_identical(arm, tmp_path):
+    q0 = _rolling_start(arm)
+    r = simulate(arm, SoftTip(), Surface(), zero_torque, q0, duration=0.05, meta={"note": "x"})
+    r.internals["beta"] = np.ones((len(r), 2))
+    path = r.save(tmp_path / "r.npz")
+    back = st.Rollout.load(path)
+    assert back.meta == json.loads(json.dumps(r.meta, default=str))
+    assert back.equals(r)
+    assert not list(tmp_path.glob("*.tmp"))
+
+
+def test_save_interrupted_leaves_no_file(arm, tmp_path, monkeypatch):
+    r = simulate(arm, SoftTip(), Surface(), zero_torque, _rolling_start(arm), duration=0.01)
+
+    def boom(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez_compressed", boom)
+    with pytest.raises(KeyboardInterrupt):
+        r.save(tmp_path / "r.npz")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_state_and_divergence(arm):
+    with pytest.raises(st.StateError, match="non-finite"):
+        simulate(arm, SoftTip(), Surface(), zero_torque, [0, np.nan, 0], duration=0.1)
+    with pytest.raises(st.ParameterError, match="dt"):
+        simulate(arm, SoftTip(), Surface(), zero_torque, [0, 0, 0], duration=0.1, dt=1.0)
+    # a very stiff tip pushed hard at a coarse step diverges: a SimulationError with the partial rollout
+    q0 = planar_ik(0.55, R - 0.001, -math.pi / 2)
+    J = arm.tip_jacobian(q0)
+    tau_c = J[:3].T @ (200.0 * arm.tip_rotation(q0)[:, 0])
+    with pytest.raises(st.SimulationError) as info:
+        simulate(arm, SoftTip(young_modulus=1e9), Surface(), PushController(arm, tau_c, 0.0), q0, duration=1.0,
+                 dt=0.02)
+    err = info.value
+    assert "t = " in str(err) and ("step" in str(err) or "stiff" in str(err))
+    assert err.rollout is not None and not err.rollout.success and len(err.rollout) >= 1
+    assert np.isfinite(err.rollout.q).all()
+
+
+def test_controller_returning_nan_stops_cleanly(arm):
+    r = simulate(arm, SoftTip(), Surface(), lambda t, q, v, s: np.full(3, np.nan), [0, 0, 0], duration=0.1,
+                 raise_on_error=False)
+    assert not r.success and "controller" in r.message
