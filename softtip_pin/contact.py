@@ -263,8 +263,8 @@ def contact_wrench(law: str, E: float, xi: float, p: float, cos_theta: float, pd
     if law == "seed":
         f = E * math.pi * p * p / cos_theta + xi * pdot
         f = f if f > 0.0 else 0.0
-        np.multiply(u, -f, out=force_out)
-        torque_out[:] = 0.0
+        force_out[:] = u
+        force_out *= -f
         return f, f * cos_theta
     # energy law: force along n, plus the torque from d(cos theta)/dq
     c2 = cos_theta * cos_theta

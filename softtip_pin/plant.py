@@ -101,21 +101,34 @@ class Plant:
         # scratch (reused: no per-call allocation of these)
         self._F = np.zeros(3)
         self._Tq = np.zeros(3)
-        self._tau_c = np.zeros(self.nv)
         self.state = PlantState(np.zeros(self.nv), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(2))
-        self._A = np.zeros((2, self.nv))
-        self._active = np.ones(2, bool)
         self.vector_space = self.model.nq == self.model.nv
+        self._nf = tuple(float(x) for x in self.n)
+        self._c0 = float(self.n @ self.s0)  # n . s0: dist = n . o4 - c0
+        self.rows = self._active_rows()
+        self._T_act = self.T[self.rows]
+        self._TNx_act = self.TNx[self.rows]
 
-    # --- kinematics shared by all modes ---------------------------------------------
-    def _kinematics(self, q: np.ndarray, v: np.ndarray):
-        pin, m, d = self._pin, self.model, self.data
-        pin.computeAllTerms(m, d, q, v)  # M (upper), nle, joint Jacobians, v, bias accelerations
-        oMf = pin.updateFramePlacement(m, d, self.fid)
-        R = oMf.rotation
-        o4 = oMf.translation
-        u = R @ self.axis_local
-        return o4, u
+    def _active_rows(self) -> np.ndarray:
+        """Tangent rows of the rolling constraint that are not identically zero.
+
+        A planar arm cannot move its tip out of its plane, so the row along t2 vanishes at
+        every configuration; it is dropped once here (probed at 16 random configurations).
+        """
+        pin = self._pin
+        rng = np.random.default_rng(0)
+        d = self.model.createData()
+        peak = np.zeros(2)
+        for _ in range(16):
+            q = pin.randomConfiguration(self.model, np.maximum(self.model.lowerPositionLimit, -np.pi),
+                                        np.minimum(self.model.upperPositionLimit, np.pi)) \
+                if self.vector_space else pin.randomConfiguration(self.model)
+            J = pin.computeFrameJacobian(self.model, d, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
+            dist = self.r * rng.uniform(0.2, 1.0)
+            A = self.T @ J[:3] + dist * (self.TNx @ J[3:])
+            peak = np.maximum(peak, np.abs(A).max(axis=1))
+        rows = np.flatnonzero(peak > 1e-12 * max(1.0, peak.max()))
+        return rows if rows.size else np.array([0])
 
     def contact_geometry(self, q: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
         """``(p, theta_p, O5, Op)`` for a configuration (world frame)."""
@@ -138,85 +151,86 @@ class Plant:
         contact does while in contact (stick: constraint; slip: Coulomb along
         ``slip_dir``, or along the current slip velocity when it is not negligible).
         """
-        pin, d, s = self._pin, self.data, self.state
-        o4, u = self._kinematics(q, v)
+        pin, d, s, m = self._pin, self.data, self.state, self.model
+        pin.computeAllTerms(m, d, q, v)  # M (upper), nle, joint Jacobians, velocities, bias accelerations
+        oMf = pin.updateFramePlacement(m, d, self.fid)
+        o4 = oMf.translation
+        u = oMf.rotation @ self.axis_local
         s.o4[:] = o4
         s.u[:] = u
-        n = self.n
-        dist = float(n[0] * (o4[0] - self.s0[0]) + n[1] * (o4[1] - self.s0[1]) + n[2] * (o4[2] - self.s0[2]))
+        nx, ny, nz = self._nf
+        ux, uy, uz = u
+        dist = nx * o4[0] + ny * o4[1] + nz * o4[2] - self._c0
         p = self.r - dist
-        c = -float(u @ n)
+        c = -(nx * ux + ny * uy + nz * uz)
         s.p, s.cos_theta = p, c
-        pin.cholesky.decompose(self.model, d)
+        pin.cholesky.decompose(m, d)
         rhs = tau - d.nle
-        s.lam[:] = 0.0
-        s.v_slip[:] = 0.0
+        s.lam.fill(0.0)
+        s.v_slip.fill(0.0)
         if p <= 0.0:
             s.f_n = s.normal = 0.0
             s.mode = FREE
-            s.qdd[:] = pin.cholesky.solve(self.model, d, rhs)
+            s.qdd[:] = pin.cholesky.solve(m, d, rhs)
             return s
         if c <= COS_THETA_MIN:
             # outside the hemisphere model: report it through a NaN the simulator catches
-            s.qdd[:] = np.nan
+            s.qdd.fill(np.nan)
             s.f_n = s.normal = float("nan")
             return s
-        J = pin.getFrameJacobian(self.model, d, self.fid, self._LWA)
+        J = pin.getFrameJacobian(m, d, self.fid, self._LWA)
         Jl, Jw = J[:3], J[3:]
-        vel = pin.getFrameVelocity(self.model, d, self.fid, self._LWA)
+        vel = pin.getFrameVelocity(m, d, self.fid, self._LWA)
         v4, w = vel.linear, vel.angular
-        pdot = -float(n @ v4)
-        s.f_n, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, n, self._F, self._Tq)
+        pdot = -(nx * v4[0] + ny * v4[1] + nz * v4[2])
+        s.f_n, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, self.n, self._F, self._Tq)
         rhs += Jl.T @ self._F
         if self.law != "seed":
             rhs += Jw.T @ self._Tq
         # rolling rows: A = T (Jl + dist [n]x Jw)   (r = O5 - O4 = -dist n)
-        A = self.T @ Jl + dist * (self.TNx @ Jw)
-        s.v_slip[:] = A @ v
+        rows = self.rows
+        A = self._T_act @ Jl + dist * (self._TNx_act @ Jw)
+        vs = A @ v
+        s.v_slip[rows] = vs
         if mode == SLIP or (mode == STICK and self.mu == 0.0):
-            vs = s.v_slip
-            speed = math.hypot(vs[0], vs[1])
+            speed = math.hypot(*s.v_slip)
             if speed > 1e-9:
-                s.lam[0] = -self.mu * s.normal * vs[0] / speed
-                s.lam[1] = -self.mu * s.normal * vs[1] / speed
+                s.lam[:] = s.v_slip
+                s.lam *= -self.mu * s.normal / speed
             elif slip_dir is not None:
                 s.lam[:] = slip_dir
                 s.lam *= -self.mu * s.normal
-            rhs += A.T @ s.lam
-            s.qdd[:] = pin.cholesky.solve(self.model, d, rhs)
+            rhs += A.T @ s.lam[rows]
+            s.qdd[:] = pin.cholesky.solve(m, d, rhs)
             s.mode = SLIP
             return s
         if mode == FREE:
-            s.qdd[:] = pin.cholesky.solve(self.model, d, rhs)
+            s.qdd[:] = pin.cholesky.solve(m, d, rhs)
             s.mode = FREE
             return s
         # stick: KKT through the Schur complement S = A M^-1 A^T. Drift of the O5 material point:
         # a4 + dist [n]x wdot + w x rdot, with rdot = pdot n (r = -dist n, d(dist)/dt = -pdot),
         # and w x n = -[n]x w, so T (a4 + [n]x (dist wdot - pdot w)).
-        acc = pin.getFrameClassicalAcceleration(self.model, d, self.fid, self._LWA)
-        drift = self.T @ acc.linear + self.TNx @ (dist * acc.angular - pdot * w)
-        a_free = pin.cholesky.solve(self.model, d, rhs)
-        r0 = float(A[0] @ A[0]) > 1e-18
-        r1 = float(A[1] @ A[1]) > 1e-18
-        if r0 and r1:
-            m0 = pin.cholesky.solve(self.model, d, A[0])
-            m1 = pin.cholesky.solve(self.model, d, A[1])
+        acc = pin.getFrameClassicalAcceleration(m, d, self.fid, self._LWA)
+        drift = self._T_act @ acc.linear + self._TNx_act @ (dist * acc.angular - pdot * w)
+        a_free = pin.cholesky.solve(m, d, rhs)
+        gamma = -drift - self.drift_gain * vs - A @ a_free
+        if rows.size == 1:
+            a0 = A[0]
+            m0 = pin.cholesky.solve(m, d, a0)
+            l0 = float(gamma[0]) / float(a0 @ m0)
+            s.lam[rows[0]] = l0
+            s.qdd[:] = a_free + l0 * m0
+        else:
+            m0 = pin.cholesky.solve(m, d, A[0])
+            m1 = pin.cholesky.solve(m, d, A[1])
             s00, s01, s11 = float(A[0] @ m0), float(A[0] @ m1), float(A[1] @ m1)
-            g0 = -drift[0] - self.drift_gain * s.v_slip[0] - float(A[0] @ a_free)
-            g1 = -drift[1] - self.drift_gain * s.v_slip[1] - float(A[1] @ a_free)
             det = s00 * s11 - s01 * s01
+            g0, g1 = float(gamma[0]), float(gamma[1])
             l0 = (s11 * g0 - s01 * g1) / det
             l1 = (s00 * g1 - s01 * g0) / det
             s.lam[0], s.lam[1] = l0, l1
             s.qdd[:] = a_free + l0 * m0 + l1 * m1
-        elif r0 or r1:
-            i = 0 if r0 else 1
-            mi = pin.cholesky.solve(self.model, d, A[i])
-            li = (-drift[i] - self.drift_gain * s.v_slip[i] - float(A[i] @ a_free)) / float(A[i] @ mi)
-            s.lam[i] = li
-            s.qdd[:] = a_free + li * mi
-        else:
-            s.qdd[:] = a_free
         s.mode = STICK
         return s
 
@@ -225,13 +239,11 @@ class Plant:
         :math:`v^+ = v - M^{-1}A^\top (A M^{-1} A^\top)^{-1} A v`, which never adds kinetic energy.
         """
         pin, d = self._pin, self.data
-        o4, _ = self._kinematics(q, v)
-        dist = float(self.n @ (o4 - self.s0))
+        pin.computeAllTerms(self.model, d, q, v)
+        o4 = pin.updateFramePlacement(self.model, d, self.fid).translation
+        dist = float(self.n @ o4) - self._c0
         J = pin.getFrameJacobian(self.model, d, self.fid, self._LWA)
-        A = self.T @ J[:3] + dist * (self.TNx @ J[3:])
-        A = A[np.einsum("ij,ij->i", A, A) > 1e-18]
-        if not A.size:
-            return v.copy()
+        A = self._T_act @ J[:3] + dist * (self._TNx_act @ J[3:])
         pin.cholesky.decompose(self.model, d)
         MinvAT = np.column_stack([pin.cholesky.solve(self.model, d, row) for row in A])
         return v - MinvAT @ np.linalg.solve(A @ MinvAT, A @ v)
