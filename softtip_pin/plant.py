@@ -234,6 +234,25 @@ class Plant:
         s.mode = STICK
         return s
 
+    def contact_directions(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        r"""The true generalized directions at q: ``(j_n, A)``.
+
+        ``j_n`` (nv,) is the joint torque that a unit restitution force exerts (the law's
+        wrench per newton: :math:`J_{O_4}^\top(-u)` for ``seed``, :math:`J_{O_4}^\top n +
+        \tfrac{2p}{3\cos\theta_p}J_\omega^\top(n\times u)` for ``energy``); ``A`` (rows, nv)
+        the rolling rows. Only the ``oracle`` controller may call this.
+        """
+        pin, d = self._pin, self.data
+        J = pin.computeFrameJacobian(self.model, d, q, self.fid, self._LWA)
+        oMf = d.oMf[self.fid]
+        u = oMf.rotation @ self.axis_local
+        dist = float(self.n @ oMf.translation) - self._c0
+        A = self._T_act @ J[:3] + dist * (self._TNx_act @ J[3:])
+        if self.law == "seed":
+            return J[:3].T @ (-u), A
+        p, c = self.r - dist, -float(u @ self.n)
+        return J[:3].T @ self.n + (2 * max(p, 0.0) / (3 * c)) * (J[3:].T @ np.cross(self.n, u)), A
+
     def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         r"""Remove the slip velocity with the M-orthogonal projection
         :math:`v^+ = v - M^{-1}A^\top (A M^{-1} A^\top)^{-1} A v`, which never adds kinetic energy.

@@ -1,0 +1,352 @@
+r"""Force controllers for the soft-tip arm: one structure, four ways to know the contact.
+
+All share (MODEL.md §3)
+
+.. math::
+
+    \tau = g(q) - K_v\dot q - \hat j_n(q)\,F - \hat a(q)\,\Lambda,\qquad
+    F = f_d + k_p e_n + k_i\!\int e_n,\quad \Lambda = \lambda_d + k_{pt} e_t + k_{it}\!\int e_t
+
+with :math:`e_n = f_d - f_n`, :math:`e_t = \lambda_d - \lambda` (measured forces), gravity
+compensation from Pinocchio's rigid model and damping injection :math:`K_v`. Sign: in a
+static contact the surface's generalized force :math:`j_n f_n + a\lambda` balances the
+robot's torque, so a robot that wants :math:`f_n = F` applies :math:`-j_n F`
+(docs/controllers.md). The controllers differ in :math:`\hat j_n` and :math:`\hat a`:
+
+``damping``  no force loop at all (:math:`\hat j_n = \hat a = 0`).
+``oracle``   the plant's true :math:`j_n` and rolling row (reads the true geometry and law).
+``nominal``  the rigid-tip nominal: p = 0, :math:`O_p = O_5`, the force along the assumed
+             surface normal :math:`\hat n`, the rolling row with the nominal radius.
+``mifrenn``  :math:`\hat j_n = J_{O_4}^\top \hat d(\hat\psi)`, the force direction turned from
+             :math:`\hat n` by an angle :math:`\hat\psi` that a MISO MiFRENN estimates from the
+             nominal contact angle and the normal-force error, initialised from knowledge and
+             self-tuned online (docs/controllers.md).
+
+The integrators run only in contact (anti-windup) and set-points ramp in smoothly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ._validate import check_range
+from .exceptions import ParameterError
+from .mifrenn import MiFRENN
+from .model import Arm
+from .plant import Plant
+from .simulate import Sensors
+
+__all__ = ["ForceGains", "Setpoints", "NominalContact", "MiFRENNSettings", "ForceController",
+           "DampingController", "OracleController", "NominalController", "MiFRENNController",
+           "CONTROLLERS", "make_controller"]
+
+
+@dataclass(frozen=True)
+class ForceGains:
+    """Gains shared by the force controllers."""
+
+    kv: float = 1.0  # [N·m·s/rad] damping injection Kv
+    kp_n: float = 0.5  # [-] normal force proportional gain
+    ki_n: float = 4.0  # [1/s] normal force integral gain (0: proportional + feed-forward only)
+    kp_t: float = 0.5  # [-] tangent force proportional gain
+    ki_t: float = 4.0  # [1/s] tangent force integral gain
+
+    def __post_init__(self) -> None:
+        check_range("kv", self.kv, 0.0, 1e3, unit="N·m·s/rad")
+        for name in ("kp_n", "kp_t"):
+            check_range(name, getattr(self, name), 0.0, 100.0)
+        for name in ("ki_n", "ki_t"):
+            check_range(name, getattr(self, name), 0.0, 1e3, unit="1/s")
+
+
+@dataclass(frozen=True)
+class Setpoints:
+    """Desired normal and tangent forces, ramped in with a smoothstep over ``ramp`` seconds.
+
+    ``steps`` adds set-point changes: ``((t0, f_n, f_t), ...)`` from time t0 on [s, N, N].
+    """
+
+    f_n: float = 1.0  # [N] desired normal force f_d
+    f_t: float = 0.3  # [N] desired tangent force lambda_d (along the surface's t1)
+    ramp: float = 0.5  # [s]
+    steps: tuple[tuple[float, float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        check_range("f_n", self.f_n, 0.0, 1e3, low_open=True, unit="N")
+        check_range("f_t", self.f_t, -1e3, 1e3, unit="N")
+        check_range("ramp", self.ramp, 0.0, 1e3, unit="s")
+        for st in self.steps:
+            if len(st) != 3 or st[1] <= 0:
+                raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])")
+
+    def __call__(self, t: float) -> tuple[float, float]:
+        fn, ft = self.f_n, self.f_t
+        for t0, fn_k, ft_k in self.steps:
+            if t >= t0:
+                fn, ft = fn_k, ft_k
+        if self.ramp > 0.0 and t < self.ramp:
+            s = t / self.ramp
+            w = s * s * (3.0 - 2.0 * s)
+            return fn * w, ft * w
+        return fn, ft
+
+
+@dataclass(frozen=True)
+class NominalContact:
+    """What the non-oracle controllers assume: a rigid tip of the nominal radius on the nominal plane."""
+
+    radius: float = 0.015  # [m] nominal tip radius
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # [-] assumed surface normal
+    bend_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # [-] signs the contact angle
+
+    def __post_init__(self) -> None:
+        check_range("radius", self.radius, 1e-4, 0.5, unit="m")
+        n = np.asarray(self.normal, float)
+        if n.shape != (3,) or np.linalg.norm(n) < 1e-9:
+            raise ParameterError("normal", self.normal, "a non-zero 3-vector")
+
+
+class ForceController:
+    """The shared structure; subclasses give the directions :meth:`directions`.
+
+    Args:
+        arm: The rigid-body model (gravity, Jacobians).
+        gains: :class:`ForceGains`.
+        setpoints: :class:`Setpoints`.
+        nominal: :class:`NominalContact` (the assumed contact).
+    """
+
+    name = "force"
+    force_loop = True
+
+    def __init__(self, arm: Arm, gains: ForceGains = ForceGains(), setpoints: Setpoints = Setpoints(),
+                 nominal: NominalContact = NominalContact()) -> None:
+        import pinocchio as pin
+
+        self._pin = pin
+        self.arm, self.gains, self.setpoints, self.nominal = arm, gains, setpoints, nominal
+        self.data = arm.model.createData()
+        self.fid = arm.tip_frame_id
+        n = np.asarray(nominal.normal, float)
+        self.n_hat = n / np.linalg.norm(n)
+        b = np.asarray(nominal.bend_axis, float)
+        t1 = np.cross(b, self.n_hat)
+        self.t1_hat = t1 / np.linalg.norm(t1)
+        self.t2_hat = np.cross(self.n_hat, self.t1_hat)
+        self.b_hat = b / np.linalg.norm(b)
+        self.axis_local = np.array([1.0, 0.0, 0.0])
+        self.reset(arm, None, None)
+
+    def reset(self, arm: Arm, q0, v0) -> None:
+        """Clear the integrators (called by :func:`~softtip_pin.simulate` at the start)."""
+        self.I_n = 0.0
+        self.I_t = 0.0
+        self._t_last: float | None = None
+        self._log: dict[str, float] = {}
+
+    # --- rigid-body quantities the controllers may use -------------------------------------
+    def _rigid(self, q: np.ndarray):
+        pin = self._pin
+        J = pin.computeFrameJacobian(self.arm.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
+        R = self.data.oMf[self.fid].rotation
+        return J, R @ self.axis_local
+
+    def nominal_rolling_row(self, J: np.ndarray) -> np.ndarray:
+        r"""Rolling row of the rigid nominal tip: :math:`\hat t_1^\top(J_{O_4} + \hat r[\hat n]_\times J_\omega)`."""
+        return self.t1_hat @ J[:3] + self.nominal.radius * (self.t1_hat @ np.cross(self.n_hat, J[3:], axis=0))
+
+    def nominal_angle(self, u: np.ndarray) -> float:
+        """Contact angle of the tip axis against the assumed normal, signed about the bend axis."""
+        m = -self.n_hat
+        cr = np.cross(m, u)
+        ang = math.atan2(float(np.linalg.norm(cr)), float(m @ u))
+        return -ang if float(cr @ self.b_hat) < 0.0 else ang
+
+    def directions(self, t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors,
+                   J: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(j_n_hat, a_hat)``: estimated generalized directions of the normal and tangent forces."""
+        raise NotImplementedError
+
+    def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
+        """Online adaptation hook (MiFRENN); nothing by default."""
+
+    # --- the control law ----------------------------------------------------------------
+    def __call__(self, t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
+        g = self._pin.computeGeneralizedGravity(self.arm.model, self.data, q)
+        tau = g - self.gains.kv * v
+        dt = 0.0 if self._t_last is None else t - self._t_last
+        self._t_last = t
+        f_d, l_d = self.setpoints(t)
+        e_n, e_t = f_d - sensors.f_n, l_d - sensors.f_t
+        if not self.force_loop:
+            self._log = {"e_n": e_n, "e_t": e_t}
+            return np.array(tau)
+        if sensors.in_contact:
+            self.I_n += e_n * dt
+            self.I_t += e_t * dt
+        G = self.gains
+        F = f_d + G.kp_n * e_n + G.ki_n * self.I_n
+        Lam = l_d + G.kp_t * e_t + G.ki_t * self.I_t
+        J, u = self._rigid(q)
+        j_n, a = self.directions(t, q, v, sensors, J, u)
+        if sensors.in_contact:
+            self.learn(t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt)
+        tau = tau - j_n * F - a * Lam
+        self._log = {"e_n": e_n, "e_t": e_t, "F_cmd": F, "Lam_cmd": Lam, "I_n": self.I_n, "I_t": self.I_t}
+        return tau
+
+    def setpoints_at(self, t: float) -> tuple[float, float]:
+        """The set-points (f_n_des, f_t_des) at t [N]."""
+        return self.setpoints(t)
+
+    def record(self) -> dict[str, float]:
+        """Signals logged every sample into ``Rollout.internals``."""
+        return dict(self._log)
+
+
+class DampingController(ForceController):
+    """Gravity compensation and damping injection only: no force regulation (the baseline)."""
+
+    name = "damping"
+    force_loop = False
+
+
+class OracleController(ForceController):
+    """The known-Jacobian regulator: the true normal and rolling directions from the plant."""
+
+    name = "oracle"
+
+    def __init__(self, arm: Arm, plant: Plant, **kw) -> None:
+        self.plant = plant
+        super().__init__(arm, **kw)
+
+    def directions(self, t, q, v, sensors, J, u):
+        j_n, A = self.plant.contact_directions(q)
+        return j_n, A[0]
+
+
+class NominalController(ForceController):
+    """Rigid-tip nominal directions (p = 0, Op = O5, force along the assumed normal), no learning."""
+
+    name = "nominal"
+
+    def directions(self, t, q, v, sensors, J, u):
+        return J[:3].T @ self.n_hat, self.nominal_rolling_row(J)
+
+
+@dataclass(frozen=True)
+class MiFRENNSettings:
+    r"""The MiFRENN of the ``mifrenn`` controller.
+
+    Inputs: the nominal contact angle :math:`\hat\theta` [rad] and the normalised normal-force
+    error :math:`\tilde e = \mathrm{clip}(e_n/f_d, -1, 1)`. Output: the angle :math:`\hat\psi`
+    [rad] that turns the force direction from the assumed normal.
+    Knowledge: :math:`\hat\psi_0(\hat\theta) = w\,\hat\theta` ("the soft tip pushes along link 3"
+    for w = 1, the rigid-tip nominal for w = 0, a wrong belief for w < 0).
+    """
+
+    knowledge: float = 1.0  # [-] w, the weight of "the force turns with link 3"
+    rate: float = 0.5  # [rad/N²] learning rate eta (clipped to the decrease bound)
+    angle_sets: int = 7  # linguistic sets on theta_hat over [-angle_range, angle_range]
+    angle_range: float = 1.0  # [rad]
+    error_sets: int = 5  # linguistic sets on e_tilde over [-1, 1]
+    psi_max: float = 1.2  # [rad] beta box: |beta| <= psi_max
+    dead_zone: float = 0.002  # [N] no learning while |e_n| and |e_t| are below it
+    learn: bool = True
+
+    def __post_init__(self) -> None:
+        check_range("knowledge", self.knowledge, -3.0, 3.0)
+        check_range("rate", self.rate, 0.0, 1e3, unit="rad/N²")
+        check_range("angle_range", self.angle_range, 0.05, 1.3, unit="rad")
+        check_range("psi_max", self.psi_max, 0.0, 1.4, low_open=True, unit="rad")
+        check_range("dead_zone", self.dead_zone, 0.0, 10.0, unit="N")
+        for name in ("angle_sets", "error_sets"):
+            if int(getattr(self, name)) < 2:
+                raise ParameterError(name, getattr(self, name), "an integer >= 2")
+
+    def build(self) -> MiFRENN:
+        """The network with knowledge-initialised consequents."""
+        net = MiFRENN([np.linspace(-self.angle_range, self.angle_range, self.angle_sets),
+                       np.linspace(-1.0, 1.0, self.error_sets)], n_outputs=1,
+                      beta_bounds=(-self.psi_max, self.psi_max))
+        w = self.knowledge
+        return net.init_from_function(lambda c: [w * c[0]])
+
+
+class MiFRENNController(ForceController):
+    r"""The paper's scheme: gravity compensation, damping injection, and a self-tuning MiFRENN
+    that estimates the normal-force direction :math:`\hat d = \cos\hat\psi\,\hat n + \sin\hat\psi\,\hat t_1`.
+
+    Self-tuning (docs/controllers.md): with the estimated directions as a certainty-equivalent
+    plant, the forces respond to a turn :math:`\delta\psi` by
+    :math:`s\,\delta\psi`, :math:`s = [\hat j_n\ \hat a]^{+} J_{O_4}^\top(\hat b\times\hat d)\,F`,
+    so descending :math:`E = \tfrac12(e_n^2+e_t^2)` moves ψ by :math:`\eta\,(e\cdot s)`: the network
+    is updated with that pseudo-error at its current input.
+    """
+
+    name = "mifrenn"
+
+    def __init__(self, arm: Arm, settings: MiFRENNSettings = MiFRENNSettings(), network: MiFRENN | None = None,
+                 **kw) -> None:
+        self.settings = settings
+        self.network0 = network.copy() if network is not None else settings.build()
+        super().__init__(arm, **kw)
+
+    def reset(self, arm, q0, v0) -> None:
+        super().reset(arm, q0, v0)
+        self.network = self.network0.copy()
+        self._x = np.zeros(2)
+        self._psi = 0.0
+
+    def _inputs(self, u: np.ndarray, e_n: float, f_d: float) -> np.ndarray:
+        self._x[0] = self.nominal_angle(u)
+        self._x[1] = max(-1.0, min(1.0, e_n / max(f_d, 1e-9)))
+        return self._x
+
+    def directions(self, t, q, v, sensors, J, u):
+        f_d, _ = self.setpoints(t)
+        x = self._inputs(u, f_d - sensors.f_n, f_d)
+        psi = float(self.network(x)[0])
+        self._psi = psi
+        d_hat = math.cos(psi) * self.n_hat + math.sin(psi) * self.t1_hat
+        self._d_hat = d_hat
+        return J[:3].T @ d_hat, self.nominal_rolling_row(J)
+
+    def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
+        st = self.settings
+        if not st.learn or dt <= 0.0 or max(abs(e_n), abs(e_t)) < st.dead_zone:
+            return
+        j_psi = J[:3].T @ np.cross(self.b_hat, self._d_hat)
+        B = np.column_stack([j_n, a])
+        s = np.linalg.lstsq(B, j_psi * F, rcond=None)[0]
+        pseudo = e_n * s[0] + e_t * s[1]
+        self.network.update(self._x, pseudo, st.rate * dt)
+
+    def record(self) -> dict[str, float | np.ndarray]:
+        out = super().record()
+        out["psi_hat"] = self._psi
+        out["beta"] = self.network.beta[0].copy()
+        return out
+
+
+CONTROLLERS = ("mifrenn", "oracle", "nominal", "damping")
+
+
+def make_controller(name: str, arm: Arm, plant: Plant | None = None, **kw) -> ForceController:
+    """Build a controller by name (``mifrenn``, ``oracle``, ``nominal``, ``damping``)."""
+    if name == "mifrenn":
+        return MiFRENNController(arm, **kw)
+    kw.pop("settings", None)
+    kw.pop("network", None)
+    if name == "oracle":
+        if plant is None:
+            raise ParameterError("plant", None, "the true Plant (the oracle reads its geometry)")
+        return OracleController(arm, plant, **kw)
+    if name == "nominal":
+        return NominalController(arm, **kw)
+    if name == "damping":
+        return DampingController(arm, **kw)
+    raise ParameterError("controller", name, f"one of {CONTROLLERS}")

@@ -1,0 +1,98 @@
+"""Named scenarios: every value of the paper scenario in one place.
+
+The excerpt gives no numbers for its simulations, so MODEL.md §5 asks for physically sensible
+ones, stated once and kept. They are here, and docs/scenario.md explains each choice.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from .contact import SoftTip, Surface
+from .controllers import ForceGains, MiFRENNSettings, NominalContact, Setpoints, make_controller
+from .exceptions import ParameterError
+from .kinematics import planar_ik
+from .model import Arm, load_arm
+from .plant import Plant
+from .rollout import Rollout
+from .simulate import DEFAULT_DT, simulate
+
+__all__ = ["Scenario", "PAPER", "SCENARIOS", "run_scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete experiment: plant truth, what the controllers assume, set-points, initial state."""
+
+    name: str = "paper"
+    # the plant's truth
+    tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
+    surface_height: float = 0.0  # [m]
+    surface_tilt: float = 0.0  # [rad] unknown to the controllers
+    # initial state: the tip centre at (x0, z0) with link 3 at theta_p0 from the normal, at rest
+    x0: float = 0.55  # [m]
+    z0: float = 0.015  # [m] = r: touching the plane (p = 0)
+    theta_p0: float = 0.3  # [rad] so that the force line (link 3) is not the surface normal
+    # what the controllers know and want
+    nominal: NominalContact = NominalContact(radius=0.015)
+    gains: ForceGains = ForceGains()
+    setpoints: Setpoints = Setpoints(f_n=1.0, f_t=0.3, ramp=0.5)
+    mifrenn: MiFRENNSettings = MiFRENNSettings()
+    duration: float = 5.0  # [s]
+    dt: float = DEFAULT_DT  # [s]
+    extras: dict = field(default_factory=dict)
+
+    def surface(self) -> Surface:
+        """The true plane."""
+        return Surface.planar(self.surface_height, self.surface_tilt)
+
+    def initial_state(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+        """(q0, v0): the tip touching at the configured point and angle, at rest."""
+        lengths = self.extras.get("lengths", (0.4, 0.3, 0.2))
+        # tip centre above the (possibly moved) plane by z0 along +z at x0
+        z = self.z0 + self.surface_height + math.tan(self.surface_tilt) * self.x0
+        return planar_ik(self.x0, z, -math.pi / 2 - self.theta_p0, lengths), np.zeros(arm.nv)
+
+    def with_(self, **changes) -> Scenario:
+        """A copy with fields replaced (``tip=``, ``gains=`` … or dotted ``"tip.young_modulus"``)."""
+        direct = {k: v for k, v in changes.items() if "." not in k}
+        out = replace(self, **direct)
+        for key, val in changes.items():
+            if "." in key:
+                head, attr = key.split(".", 1)
+                if not hasattr(out, head):
+                    raise ParameterError(key, val, f"a field of Scenario: {list(asdict(self))}")
+                out = replace(out, **{head: replace(getattr(out, head), **{attr: val})})
+        return out
+
+    def as_dict(self) -> dict:
+        """JSON-serialisable parameters."""
+        return asdict(self)
+
+
+PAPER = Scenario()
+"""The paper scenario: f_d = 1 N, lambda_d = 0.3 N (mu = 1), r = 15 mm, E = 100 kPa, theta_p0 = 0.3 rad."""
+
+SCENARIOS = {"paper": PAPER}
+
+
+def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
+                 duration: float | None = None, dt: float | None = None, progress=None,
+                 raise_on_error: bool = False, **controller_kw) -> Rollout:
+    """Simulate ``scenario`` under the named controller and return the rollout."""
+    arm = arm or load_arm()
+    plant = Plant(arm, scenario.tip, scenario.surface())
+    kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
+    if controller == "mifrenn":
+        kw["settings"] = scenario.mifrenn
+    kw.update(controller_kw)
+    ctrl = make_controller(controller, arm, plant, **kw)
+    q0, v0 = scenario.initial_state(arm)
+    return simulate(arm, scenario.tip, scenario.surface(), ctrl, q0, v0,
+                    duration if duration is not None else scenario.duration,
+                    dt if dt is not None else scenario.dt, plant=plant, progress=progress,
+                    raise_on_error=raise_on_error,
+                    meta={"scenario": scenario.as_dict(), "controller": controller})
