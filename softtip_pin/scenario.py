@@ -42,7 +42,8 @@ class Scenario:
     setpoints: Setpoints = Setpoints(f_n=1.0, f_t=0.3, ramp=0.5)
     mifrenn: MiFRENNSettings = MiFRENNSettings()
     duration: float = 5.0  # [s]
-    dt: float = DEFAULT_DT  # [s]
+    dt: float = DEFAULT_DT  # [s] integration step (divides control_period)
+    control_period: float = 1e-3  # [s] the force controller runs at 1 kHz
     extras: dict = field(default_factory=dict)
 
     def surface(self) -> Surface:
@@ -81,7 +82,7 @@ SCENARIOS = {"paper": PAPER}
 
 def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
                  duration: float | None = None, dt: float | None = None, progress=None,
-                 raise_on_error: bool = False, **controller_kw) -> Rollout:
+                 raise_on_error: bool = False, integrator: str = "rk4", **controller_kw) -> Rollout:
     """Simulate ``scenario`` under the named controller and return the rollout."""
     arm = arm or load_arm()
     plant = Plant(arm, scenario.tip, scenario.surface())
@@ -94,5 +95,6 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
     return simulate(arm, scenario.tip, scenario.surface(), ctrl, q0, v0,
                     duration if duration is not None else scenario.duration,
                     dt if dt is not None else scenario.dt, plant=plant, progress=progress,
-                    raise_on_error=raise_on_error,
+                    raise_on_error=raise_on_error, integrator=integrator,
+                    control_period=scenario.control_period,
                     meta={"scenario": scenario.as_dict(), "controller": controller})

@@ -69,7 +69,8 @@ def _setup(controller, arm, q0, v0):
 def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0, v0=None,
              duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "rk4",
              raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
-             meta: dict | None = None, plant: Plant | None = None) -> Rollout:
+             meta: dict | None = None, plant: Plant | None = None,
+             control_period: float | None = None) -> Rollout:
     """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
 
     Args:
@@ -90,6 +91,13 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     dt = check_range("dt", dt, 0.0, 0.05, low_open=True, unit="s")
     if integrator not in INTEGRATORS:
         raise ParameterError("integrator", integrator, f"one of {tuple(INTEGRATORS)}")
+    if control_period is None:
+        every = 1
+    else:
+        control_period = check_range("control_period", control_period, dt, 1.0, unit="s")
+        every = int(round(control_period / dt))
+        if abs(every * dt - control_period) > 1e-9 * control_period:
+            raise ParameterError("control_period", control_period, f"a whole multiple of dt = {dt:g} s")
     q = as_vector("q0", q0, arm.nq)
     v = np.zeros(arm.nv) if v0 is None else as_vector("v0", v0, arm.nv)
     plant = plant or Plant(arm, tip, surface)
@@ -122,7 +130,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         return plant.evaluate(qs, vs, tau, mode, slip_dir).qdd.copy()
 
     def fail(k, why):
-        part = _build(rec, internals, k, False, why, arm, tip, surface, dt, integrator, meta, controller)
+        part = _build(rec, internals, k, False, why, arm, tip, surface, dt, integrator, meta, controller, every)
         if raise_on_error:
             raise SimulationError(why, float(rec["t"][k - 1]) if k else 0.0, part)
         return part
@@ -151,12 +159,13 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     next_report = 0
     for k in range(N):
         t = k * dt
-        try:
+        control_instant = k % every == 0
+        if control_instant:
             tau = np.asarray(controller(t, q, v, sensors), dtype=float)
-        except ParameterError:
-            raise
-        if tau.shape != (nv,) or not np.all(np.isfinite(tau)):
-            return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
+            if tau.shape != (nv,) or not np.all(np.isfinite(tau)):
+                return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
+            controls = record() if record is not None else None
+            set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
         # --- tangential mode at the start of the step ---------------------------------
         ev = plant.evaluate(q, v, tau, mode, slip_dir)
         if ev.p <= 0.0:
@@ -165,8 +174,13 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             if mode == FREE or mode == SLIP:
                 vs = ev.v_slip
                 speed = math.hypot(vs[0], vs[1])
-                reversed_ = mode == SLIP and float(vs @ slip_dir) <= 0.0
-                if mu > 0.0 and (speed <= plant.stick_velocity or reversed_ or mu == math.inf):
+                # touchdown rolls at once when it is (nearly) not sliding; a slip ends only when
+                # the slip velocity reverses (never by a speed threshold: that would be stiction)
+                if mode == FREE:
+                    to_stick = speed <= plant.stick_velocity or mu == math.inf
+                else:
+                    to_stick = float(vs @ slip_dir) <= 0.0
+                if mu > 0.0 and to_stick:
                     v = plant.project_to_rolling(q, v)
                     mode = STICK
                 elif mode == FREE:
@@ -206,20 +220,35 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         rec["kinetic"][k] = pin.computeKineticEnergy(model, data_e, q, v)
         rec["potential"][k] = pin.computePotentialEnergy(model, data_e, q)
         rec["elastic"][k] = plant.elastic_energy()
-        if setpoints is not None:
-            rec["f_n_des"][k], rec["f_t_des"][k] = setpoints(t)
-        if record is not None:
-            for key, val in record().items():
+        rec["f_n_des"][k], rec["f_t_des"][k] = set_fn, set_ft
+        if controls is not None:
+            for key, val in controls.items():
                 arr = internals.get(key)
                 if arr is None:
                     shape = (N,) + np.shape(val)
                     arr = internals[key] = np.full(shape, np.nan)
                 arr[k] = val
-        sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
+        if control_instant:  # the sensor sample the controller reads at its next instant
+            sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
         if k == n_steps:
             break
         # --- one step with the mode frozen ----------------------------------------------
+        vs_start = float(ev.v_slip @ slip_dir) if mode == SLIP else 0.0
         q_new, v_new = step(q, v, tau, a1=ev.qdd.copy(), h=dt)
+        if mode == SLIP and integrator != "euler":
+            vs_end = float(plant.state.v_slip @ slip_dir)  # last stage: the end of the step
+            if vs_start > 0.0 and vs_end <= 0.0:
+                # the slip stops inside the step: integrate to the (linearly interpolated) instant,
+                # switch to rolling there, and finish the step in the new mode
+                h1 = dt * vs_start / (vs_start - vs_end)
+                q1, v1 = step(q, v, tau, a1=None, h=h1)
+                v1 = plant.project_to_rolling(q1, v1)
+                mode = STICK
+                ev1 = plant.evaluate(q1, v1, tau, mode, slip_dir)
+                lam_norm = math.hypot(ev1.lam[0], ev1.lam[1])
+                if math.isfinite(mu) and lam_norm > mu * ev1.normal * (1.0 + 1e-9) + 1e-12:
+                    mode, slip_dir = SLIP, -ev1.lam / lam_norm
+                q_new, v_new = step(q1, v1, tau, a1=None, h=dt - h1)
         p_new = plant.r - float(plant.n @ (plant.state.o4 - plant.s0)) if integrator != "euler" else None
         if p_new is not None and (p_new > 0.0) != in_contact:
             # contact made or broken inside the step: the force law is only C1 at p = 0, so redo
@@ -244,7 +273,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                         f"likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
     if progress is not None:
         progress(1.0)
-    out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller)
+    out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every)
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
     return out
@@ -263,7 +292,8 @@ def _angle_message(t: float, cos_theta: float) -> str:
             "Keep the tip axis within 75 deg of the surface normal (e.g. hold the arm with a controller).")
 
 
-def _build(rec, internals, n, success, message, arm, tip, surface, dt, integrator, meta, controller) -> Rollout:
+def _build(rec, internals, n, success, message, arm, tip, surface, dt, integrator, meta, controller,
+           every=1) -> Rollout:
     from dataclasses import asdict
 
     kw = {k: val[:n] for k, val in rec.items()}
@@ -271,7 +301,7 @@ def _build(rec, internals, n, success, message, arm, tip, surface, dt, integrato
         "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
         "tip": asdict(tip), "surface": {"point": surface.point, "normal": surface.normal,
                                         "bend_axis": surface.bend_axis},
-        "dt": dt, "integrator": integrator,
+        "dt": dt, "integrator": integrator, "control_period": dt * every,
         "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
     }
     info.update(meta or {})
