@@ -36,6 +36,7 @@ from ._validate import check_range
 from .exceptions import ParameterError
 from .mifrenn import MiFRENN
 from .model import Arm
+from .contact import signed_angle
 from .plant import Plant
 from .simulate import Sensors
 
@@ -138,6 +139,9 @@ class ForceController:
         self.t2_hat = np.cross(self.n_hat, self.t1_hat)
         self.b_hat = b / np.linalg.norm(b)
         self.axis_local = np.array([1.0, 0.0, 0.0])
+        nh = self.n_hat
+        n_skew = np.array([[0.0, -nh[2], nh[1]], [nh[2], 0.0, -nh[0]], [-nh[1], nh[0], 0.0]])
+        self._t1_nskew = self.t1_hat @ n_skew  # t1^T [n]x, so the rolling row needs no np.cross
         self.reset(arm, None, None)
 
     def reset(self, arm: Arm, q0, v0) -> None:
@@ -156,14 +160,11 @@ class ForceController:
 
     def nominal_rolling_row(self, J: np.ndarray) -> np.ndarray:
         r"""Rolling row of the rigid nominal tip: :math:`\hat t_1^\top(J_{O_4} + \hat r[\hat n]_\times J_\omega)`."""
-        return self.t1_hat @ J[:3] + self.nominal.radius * (self.t1_hat @ np.cross(self.n_hat, J[3:], axis=0))
+        return self.t1_hat @ J[:3] + self.nominal.radius * (self._t1_nskew @ J[3:])
 
     def nominal_angle(self, u: np.ndarray) -> float:
         """Contact angle of the tip axis against the assumed normal, signed about the bend axis."""
-        m = -self.n_hat
-        cr = np.cross(m, u)
-        ang = math.atan2(float(np.linalg.norm(cr)), float(m @ u))
-        return -ang if float(cr @ self.b_hat) < 0.0 else ang
+        return signed_angle(u, self.n_hat, self.b_hat)
 
     def directions(self, t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors,
                    J: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -319,10 +320,18 @@ class MiFRENNController(ForceController):
         st = self.settings
         if not st.learn or dt <= 0.0 or max(abs(e_n), abs(e_t)) < st.dead_zone:
             return
-        j_psi = J[:3].T @ np.cross(self.b_hat, self._d_hat)
-        B = np.column_stack([j_n, a])
-        s = np.linalg.lstsq(B, j_psi * F, rcond=None)[0]
-        pseudo = e_n * s[0] + e_t * s[1]
+        b, d = self.b_hat, self._d_hat
+        turn = np.array([b[1] * d[2] - b[2] * d[1], b[2] * d[0] - b[0] * d[2], b[0] * d[1] - b[1] * d[0]])
+        j_psi = J[:3].T @ turn  # d(j_n)/d(psi): J^T (b x d)
+        # s = [j_n a]^+ j_psi F by the 2x2 normal equations
+        nn, na, aa = float(j_n @ j_n), float(j_n @ a), float(a @ a)
+        det = nn * aa - na * na
+        if det <= 1e-12 * max(nn * aa, 1e-300):
+            return
+        rn, ra = float(j_n @ j_psi) * F, float(a @ j_psi) * F
+        s0 = (aa * rn - na * ra) / det
+        s1 = (nn * ra - na * rn) / det
+        pseudo = e_n * s0 + e_t * s1
         self.network.update(self._x, pseudo, st.rate * dt)
 
     def record(self) -> dict[str, float | np.ndarray]:

@@ -85,6 +85,8 @@ class MiFRENN:
         self.labels = [list(lab) for lab in labels] if labels is not None else [
             [f"A{i}{j}" for j in range(k)] for i, k in enumerate(self.sizes)]
         self.beta = np.zeros((self.n_outputs, self.n_rules))
+        self._cache_key: tuple | None = None  # the last input and its firing strengths
+        self._cache_phi = np.zeros(0)
 
     @property
     def n_inputs(self) -> int:
@@ -105,13 +107,18 @@ class MiFRENN:
 
     def firing(self, x: Sequence[float]) -> np.ndarray:
         r"""Rule firing strengths :math:`\bar\phi(x)` (normalised if the network is)."""
-        mus = self.memberships(x)
+        key = tuple(float(v) for v in np.asarray(x, dtype=float).reshape(-1))
+        if key == self._cache_key:
+            return self._cache_phi
+        mus = self.memberships(key)
         phi = mus[0]
         for mu in mus[1:]:
-            phi = np.outer(phi, mu).reshape(-1)
+            phi = np.multiply.outer(phi, mu).reshape(-1)
         if self.normalize:
             total = float(phi.sum())
             phi = phi / total if total > 1e-300 else np.full(self.n_rules, 1.0 / self.n_rules)
+        phi.setflags(write=False)
+        self._cache_key, self._cache_phi = key, phi
         return phi
 
     def __call__(self, x: Sequence[float]) -> np.ndarray:
