@@ -26,6 +26,9 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
         raise SofttipError(f"cannot write {path}: {e.strerror}") from None
     os.close(fd)
     tmp_path = Path(tmp)
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
     try:
         write(tmp_path)
         os.replace(tmp_path, path)

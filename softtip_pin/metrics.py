@@ -1,0 +1,61 @@
+"""Numbers a paper needs from a rollout: settling times, overshoot, final errors, friction cone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .rollout import Rollout
+
+__all__ = ["settling_time", "summarize", "BAND"]
+
+BAND = 0.02
+"""Settling band: both force errors within 2 % of the desired normal force f_d."""
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
+    """First time after which |err| stays within ``band`` to the end; ``inf`` if it never settles."""
+    outside = np.flatnonzero(~(np.abs(err) <= band))  # nan counts as outside
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == len(t) - 1:
+        return math.inf
+    return float(t[outside[-1] + 1])
+
+
+def summarize(r: Rollout, band: float = BAND) -> dict:
+    """Settling times, overshoot and final errors of a force-control rollout.
+
+    The band is ``band`` × the final desired normal force, for both forces; overshoot is the
+    largest excess over the set-point after the ramp, in % of f_d.
+    """
+    f_d = float(np.nanmax(r.f_n_des)) if np.any(np.isfinite(r.f_n_des)) else float("nan")
+    out: dict = {"duration": r.duration, "success": bool(r.success), "message": r.message, "f_d": f_d}
+    if not math.isfinite(f_d) or len(r) < 2:
+        out.update(converged=False, settling_n=math.inf, settling_t=math.inf, settling=math.inf)
+        return out
+    e_n = r.f_n_des - r.f_n
+    e_t = r.f_t_des - r.f_t
+    b = band * f_d
+    ts_n = settling_time(r.t, e_n, b)
+    ts_t = settling_time(r.t, e_t, b)
+    ramp = float(r.meta.get("scenario", {}).get("setpoints", {}).get("ramp", 0.0)) if isinstance(r.meta, dict) else 0.0
+    after = r.t >= ramp
+    over_n = float(np.nanmax(r.f_n[after] - r.f_n_des[after])) / f_d * 100 if after.any() else float("nan")
+    ft_des = r.f_t_des[after]
+    sign = np.sign(np.nanmean(ft_des)) if after.any() and np.nanmean(ft_des) != 0 else 1.0
+    over_t = float(np.nanmax(sign * (r.f_t[after] - ft_des))) / f_d * 100 if after.any() else float("nan")
+    tail = r.t >= r.t[-1] - min(0.5, 0.1 * r.duration)
+    contact = r.contact & ~r.slip
+    out.update(
+        settling_n=ts_n, settling_t=ts_t, settling=max(ts_n, ts_t),
+        overshoot_n_pct=max(over_n, 0.0), overshoot_t_pct=max(over_t, 0.0),
+        final_e_n=float(np.nanmean(np.abs(e_n[tail]))), final_e_t=float(np.nanmean(np.abs(e_t[tail]))),
+        max_e_n_tail=float(np.nanmax(np.abs(e_n[tail]))), max_e_t_tail=float(np.nanmax(np.abs(e_t[tail]))),
+        contact_fraction=float(np.mean(r.contact)), slip_fraction=float(np.mean(r.slip)),
+        cone_held=bool(np.all(r.cone_margin[contact] >= -1e-9)) if contact.any() else False,
+        real_time_factor=float(r.meta.get("real_time_factor", float("nan"))),
+    )
+    out["converged"] = bool(r.success and math.isfinite(out["settling"]))
+    return out
