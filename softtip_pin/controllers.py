@@ -250,7 +250,7 @@ class MiFRENNSettings:
     """
 
     knowledge: float = 1.0  # [-] w, the weight of "the force turns with link 3"
-    rate: float = 0.5  # [rad/N²] learning rate eta (clipped to the decrease bound)
+    rate: float = 100.0  # [rad/(N²·s)] learning rate eta per second (times the control period; clipped to the bound)
     angle_sets: int = 7  # linguistic sets on theta_hat over [-angle_range, angle_range]
     angle_range: float = 1.0  # [rad]
     error_sets: int = 5  # linguistic sets on e_tilde over [-1, 1]

@@ -44,7 +44,7 @@ class MiFRENN:
 
     Args:
         centers: For each input, the centres of its linguistic sets (at least 2, increasing).
-        widths: Spread σ of each input's sets (default: 0.6 × the mean spacing).
+        widths: Spread σ of each input's sets (default: the mean spacing of its centres).
         n_outputs: Number of outputs (rows of β).
         normalize: Use normalised firing strengths (they sum to one).
         beta_bounds: The box ``(beta_min, beta_max)`` that β is projected on.
@@ -62,7 +62,7 @@ class MiFRENN:
             if c.ndim != 1 or c.size < 2 or not np.all(np.isfinite(c)) or np.any(np.diff(c) <= 0):
                 raise ParameterError(f"centers[{i}]", c.tolist(), "two or more finite, increasing centres")
         if widths is None:
-            widths = [0.6 * float(np.mean(np.diff(c))) for c in self.centers]
+            widths = [float(np.mean(np.diff(c))) for c in self.centers]
         self.widths = np.array(widths, dtype=float)
         if self.widths.shape != (len(self.centers),) or not np.all(self.widths > 0) or not np.all(
                 np.isfinite(self.widths)):
