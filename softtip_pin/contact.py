@@ -169,14 +169,15 @@ class Surface:
         t2.setflags(write=False)
 
     @classmethod
-    def planar(cls, height: float = 0.0, tilt: float = 0.0) -> Surface:
-        """The plane of the x–z arm: ``height`` [m] at x = 0, rising along +x by ``tilt`` [rad].
+    def planar(cls, height: float = 0.0, tilt: float = 0.0, pivot_x: float = 0.0) -> Surface:
+        """The plane of the x–z arm through (``pivot_x``, 0, ``height``), rising along +x by ``tilt`` [rad].
 
-        The normal is :math:`(-\\sin\\alpha, 0, \\cos\\alpha)`; |tilt| < 1.2 rad.
+        The normal is :math:`(-\\sin\\alpha, 0, \\cos\\alpha)`; |tilt| ≤ 1.2 rad. Heights [m].
         """
         h = check_range("height", height, -10.0, 10.0, unit="m")
         a = check_range("tilt", tilt, -1.2, 1.2, unit="rad")
-        return cls(point=(0.0, 0.0, h), normal=(-math.sin(a), 0.0, math.cos(a)))
+        x = check_range("pivot_x", pivot_x, -10.0, 10.0, unit="m")
+        return cls(point=(x, 0.0, h), normal=(-math.sin(a), 0.0, math.cos(a)))
 
     @property
     def n(self) -> np.ndarray:
@@ -194,11 +195,10 @@ class Surface:
         n = self.n
         return float(math.atan2(-n[0], n[2]))
 
-    @property
-    def height(self) -> float:
-        """Height of the plane above the origin along +z at x = y = 0 [m]."""
+    def height_at(self, x: float) -> float:
+        """Height of the plane along +z at (x, 0) [m]."""
         n, s0 = self.n, self.s0
-        return float(n @ s0 / n[2]) if abs(n[2]) > 1e-12 else float("nan")
+        return float(s0[2] - n[0] * (x - s0[0]) / n[2]) if abs(n[2]) > 1e-12 else float("nan")
 
 
 @dataclass(frozen=True)

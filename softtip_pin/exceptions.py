@@ -39,6 +39,9 @@ class URDFError(SofttipError, ValueError):
         self.fault = fault
         super().__init__(f"{self.path}: {fault}")
 
+    def __reduce__(self):  # picklable across worker processes
+        return (URDFError, (self.path, self.fault))
+
 
 class FrameNotFoundError(URDFError):
     """A frame name that does not exist in the model; lists those that do."""
@@ -53,6 +56,9 @@ class FrameNotFoundError(URDFError):
             f"frame '{frame}' not found; frames: {shown}{more}. "
             "Pass one of them as the tip frame (--tip-frame NAME).",
         )
+
+    def __reduce__(self):
+        return (FrameNotFoundError, (self.path, self.frame, self.available))
 
 
 class ParameterError(SofttipError, ValueError):
@@ -70,6 +76,9 @@ class ParameterError(SofttipError, ValueError):
         self.value = value
         self.allowed = allowed
         super().__init__(f"{name} = {value!r} is out of range: expected {allowed}")
+
+    def __reduce__(self):
+        return (ParameterError, (self.name, self.value, self.allowed))
 
 
 class StateError(SofttipError, ValueError):
@@ -90,13 +99,20 @@ class SimulationError(SofttipError, RuntimeError):
         self.rollout = rollout
         super().__init__(message)
 
+    def __reduce__(self):
+        return (SimulationError, (str(self), self.time, self.rollout))
+
 
 class BackendNotFoundError(SofttipError, ImportError):
     """An optional dependency is missing; the message gives the pip command."""
 
     def __init__(self, feature: str, package: str, extra: str) -> None:
         self.package = package
+        self._args = (feature, package, extra)
         super().__init__(
             f"{feature} needs the optional package '{package}': "
             f"pip install 'softtip-pin[{extra}]'  (or: pip install {package})"
         )
+
+    def __reduce__(self):
+        return (BackendNotFoundError, self._args)

@@ -58,4 +58,15 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         real_time_factor=float(r.meta.get("real_time_factor", float("nan"))),
     )
     out["converged"] = bool(r.success and math.isfinite(out["settling"]))
+    # set-point steps: time to re-enter the band after each step (inf if it never does before the next)
+    steps = r.meta.get("scenario", {}).get("setpoints", {}).get("steps", ()) if isinstance(r.meta, dict) else ()
+    if steps:
+        bounds = [float(st[0]) for st in steps] + [float(r.t[-1]) + 1e-9]
+        worst = np.maximum(np.abs(e_n), np.abs(e_t))
+        after_steps = []
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            m = (r.t >= a) & (r.t < b)
+            ts = settling_time(r.t[m], worst[m], b_) if (b_ := band * f_d) and m.any() else math.inf
+            after_steps.append(ts - a if math.isfinite(ts) else math.inf)
+        out["settling_after_steps"] = after_steps
     return out

@@ -47,14 +47,15 @@ class Scenario:
     extras: dict = field(default_factory=dict)
 
     def surface(self) -> Surface:
-        """The true plane."""
-        return Surface.planar(self.surface_height, self.surface_tilt)
+        """The true plane: ``surface_height`` at x0, tilted about the nominal contact point (x0, 0)."""
+        return Surface.planar(self.surface_height, self.surface_tilt, pivot_x=self.x0)
 
     def initial_state(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
-        """(q0, v0): the tip touching at the configured point and angle, at rest."""
+        """(q0, v0) at rest: link 3 at theta_p0 from the vertical, the tip centre O4 at x0 and at
+        distance z0 from the true plane along its normal (z0 = r: touching)."""
         lengths = self.extras.get("lengths", (0.4, 0.3, 0.2))
-        # tip centre above the (possibly moved) plane by z0 along +z at x0
-        z = self.z0 + self.surface_height + math.tan(self.surface_tilt) * self.x0
+        a = self.surface_tilt
+        z = self.surface_height + self.z0 / math.cos(a)
         return planar_ik(self.x0, z, -math.pi / 2 - self.theta_p0, lengths), np.zeros(arm.nv)
 
     def with_(self, **changes) -> Scenario:

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import BackendNotFoundError, ParameterError
+from .exceptions import BackendNotFoundError, ParameterError, SofttipError
 from .metrics import summarize
 from .scenario import Scenario
 
@@ -53,8 +53,12 @@ def run_job(job: Job) -> dict:
     """Run one job and return its summary (a JSON-serialisable dict)."""
     from .scenario import run_scenario
 
-    r = run_scenario(job.scenario, job.controller, arm=_arm(), integrator=job.integrator)
-    s = summarize(r)
+    try:
+        r = run_scenario(job.scenario, job.controller, arm=_arm(), integrator=job.integrator)
+    except SofttipError as e:  # a cell that cannot run is a result too, not the end of the sweep
+        s = {"converged": False, "success": False, "message": str(e), "settling": math.inf}
+    else:
+        s = summarize(r)
     s.update(label=job.label, controller=job.controller, **dict(job.params))
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()}
 

@@ -1,0 +1,105 @@
+"""Headless Chromium draws the exported animation and the live server page (marker: browser)."""
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import softtip_pin as st
+from softtip_pin.scenario import PAPER, run_scenario
+
+pytestmark = pytest.mark.browser
+
+
+def _chromium():
+    exe = shutil.which("chromium")
+    if exe is None and shutil.which("apt-get") and os.geteuid() == 0:
+        subprocess.run(["apt-get", "update", "-qq"], capture_output=True, timeout=300)
+        subprocess.run(["apt-get", "install", "-y", "-qq", "chromium"], capture_output=True, timeout=600,
+                       env={**os.environ, "DEBIAN_FRONTEND": "noninteractive"})
+        exe = shutil.which("chromium")
+    if exe is None:
+        pytest.skip("needs Debian's chromium: apt-get install chromium (.ci/run installs it)")
+    return exe
+
+
+def _shot(url: str, out: Path, budget: int) -> np.ndarray:
+    from PIL import Image
+
+    with tempfile.TemporaryDirectory() as profile:
+        subprocess.run([_chromium(), "--headless", "--no-sandbox", "--use-angle=swiftshader",
+                        "--enable-unsafe-swiftshader", "--hide-scrollbars", "--window-size=800,600",
+                        f"--virtual-time-budget={budget}", "--disable-background-networking",
+                        "--disable-component-update", "--no-first-run", "--disable-sync",
+                        f"--user-data-dir={profile}", f"--screenshot={out}", url],
+                       capture_output=True, timeout=120)
+    assert out.is_file(), "chromium wrote no screenshot"
+    return np.asarray(Image.open(out).convert("RGB"), dtype=int)
+
+
+@pytest.fixture(scope="module")
+def pages(tmp_path_factory):
+    import meshcat
+
+    import softtip_viz as sv
+
+    d = tmp_path_factory.mktemp("browser")
+    r = run_scenario(PAPER.with_(duration=2.0), "mifrenn", integrator="heun")
+    sv.export_html(r, d / "rollout.html")
+    vis = meshcat.Visualizer()
+    try:
+        (d / "empty.html").write_text(vis.static_html())
+    finally:
+        vis.window.server_proc.kill()
+    return d, r
+
+
+def test_exported_scene_draws_the_arm(pages):
+    d, _ = pages
+    empty = _shot((d / "empty.html").as_uri(), d / "empty.png", 3000)
+    scene = _shot((d / "rollout.html").as_uri(), d / "scene.png", 3000)
+    changed = np.abs(scene - empty).sum(axis=2) > 60
+    assert changed.mean() > 0.01, f"only {changed.mean():.4f} of the pixels differ from an empty scene"
+    # the arm's blue links are there
+    blue = (scene[..., 2] > 150) & (scene[..., 0] < 90) & (scene[..., 1] < 140)
+    assert blue.sum() > 500
+
+
+def test_animation_moves(pages):
+    d, _ = pages
+    early = _shot((d / "rollout.html").as_uri(), d / "t_early.png", 300)
+    late = _shot((d / "rollout.html").as_uri(), d / "t_late.png", 2500)
+    assert (np.abs(early - late).sum(axis=2) > 30).sum() > 50, "two virtual times gave the same frame"
+
+
+def test_live_server_page_draws(pages, tmp_path):
+    from softtip_viz.scene import Viewer
+
+    d, r = pages
+    with Viewer(r) as v:
+        v.show(-1)
+        url = v.url
+        assert url.startswith("http://127.0.0.1:")
+        img = _shot(url, tmp_path / "live.png", 4000)
+        proc = v.vis.window.server_proc
+    empty = _shot((d / "empty.html").as_uri(), tmp_path / "empty.png", 3000)
+    assert (np.abs(img - empty).sum(axis=2) > 60).mean() > 0.01
+    assert proc.poll() is not None, "the meshcat server outlived the viewer"
+
+
+def test_view_command_serves_and_exits_cleanly(pages):
+    d, r = pages
+    r.save(d / "rollout.npz")
+    res = subprocess.run([sys.executable, "-m", "softtip_pin", "view", str(d), "--seconds", "2"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "http://127.0.0.1:" in res.stdout
+    time.sleep(0.5)
+    ps = subprocess.run(["ps", "-eo", "pid,ppid,args"], capture_output=True, text=True).stdout
+    assert "meshcat-server" not in ps and "meshcat.servers" not in ps, ps
