@@ -126,7 +126,7 @@ class Viewer:
             vis["trail"].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=0xFF7F0E)))
         # camera in front of the x-z plane (three.js is Y-up: [x, z, -y])
         vis["/Cameras/default"].set_transform(_tf(p=(xc * 0.6, 0.0, -0.15)))
-        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.25, 1.5])
+        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.2, 1.1])
 
     def _frame_objects(self, target, k: int) -> None:
         """Arrows and markers of sample k on ``target`` (the visualizer or an animation frame)."""
