@@ -101,6 +101,7 @@ class NominalContact:
 
     radius: float = 0.015  # [m] nominal tip radius
     normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # [-] assumed surface normal
+    axis: tuple[float, float, float] = (1.0, 0.0, 0.0)  # [-] tip axis in the tip frame (link 3's role)
     bend_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # [-] signs the contact angle
 
     def __post_init__(self) -> None:
@@ -138,7 +139,7 @@ class ForceController:
         self.t1_hat = t1 / np.linalg.norm(t1)
         self.t2_hat = np.cross(self.n_hat, self.t1_hat)
         self.b_hat = b / np.linalg.norm(b)
-        self.axis_local = np.array([1.0, 0.0, 0.0])
+        self.axis_local = np.asarray(nominal.axis, float) / np.linalg.norm(nominal.axis)
         nh = self.n_hat
         n_skew = np.array([[0.0, -nh[2], nh[1]], [nh[2], 0.0, -nh[0]], [-nh[1], nh[0], 0.0]])
         self._t1_nskew = self.t1_hat @ n_skew  # t1^T [n]x, so the rolling row needs no np.cross

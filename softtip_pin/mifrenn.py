@@ -85,7 +85,12 @@ class MiFRENN:
         self.labels = [list(lab) for lab in labels] if labels is not None else [
             [f"A{i}{j}" for j in range(k)] for i, k in enumerate(self.sizes)]
         self.beta = np.zeros((self.n_outputs, self.n_rules))
-        self._cache_key: tuple | None = None  # the last input and its firing strengths
+        self._cache_key: np.ndarray | None = None  # the last input and its firing strengths
+        self._c_all = np.concatenate(self.centers)
+        self._inv_s_all = np.repeat(1.0 / self.widths, self.sizes)
+        bounds = np.concatenate([[0], np.cumsum(self.sizes)])
+        self._slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        self._ends = [(a, b - 1) for a, b in self._slices]
         self._cache_phi = np.zeros(0)
 
     @property
@@ -97,28 +102,40 @@ class MiFRENN:
     def memberships(self, x: Sequence[float]) -> list[np.ndarray]:
         """Degrees of membership of each input in each of its sets."""
         x = self._x(x)
-        out = []
-        for xi, c, s in zip(x, self.centers, self.widths):
-            mu = np.exp(-0.5 * ((xi - c) / s) ** 2)
-            mu[0] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, 2.0 * (xi - c[0]) / s))))
-            mu[-1] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, -2.0 * (xi - c[-1]) / s))))
-            out.append(mu)
-        return out
+        return [self._mu(float(xi), c, float(s)) for xi, c, s in zip(x, self.centers, self.widths)]
+
+    @staticmethod
+    def _mu(xi: float, c: np.ndarray, s: float) -> np.ndarray:
+        d = (xi - c) / s
+        mu = np.exp(-0.5 * d * d)
+        mu[0] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, 2.0 * d[0]))))
+        mu[-1] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, -2.0 * d[-1]))))
+        return mu
 
     def firing(self, x: Sequence[float]) -> np.ndarray:
-        r"""Rule firing strengths :math:`\bar\phi(x)` (normalised if the network is)."""
-        key = tuple(float(v) for v in np.asarray(x, dtype=float).reshape(-1))
-        if key == self._cache_key:
+        r"""Rule firing strengths :math:`\bar\phi(x)` (normalised if the network is).
+
+        The result of the last input is cached (a controller evaluates and updates at the same
+        input); the returned array is read-only.
+        """
+        xs = self._x(x)
+        if self._cache_key is not None and np.array_equal(xs, self._cache_key):
             return self._cache_phi
-        mus = self.memberships(key)
-        phi = mus[0]
-        for mu in mus[1:]:
-            phi = np.multiply.outer(phi, mu).reshape(-1)
+        # all sets of all inputs in one vectorised pass, then the sigmoid ends and the product
+        d = (np.repeat(xs, self.sizes) - self._c_all) * self._inv_s_all
+        mu_all = np.exp(-0.5 * d * d)
+        for i0, i1 in self._ends:
+            mu_all[i0] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, 2.0 * float(d[i0])))))
+            mu_all[i1] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, -2.0 * float(d[i1])))))
+        phi = None
+        for a, b in self._slices:
+            mu = mu_all[a:b]
+            phi = mu if phi is None else np.multiply.outer(phi, mu).reshape(-1)
         if self.normalize:
             total = float(phi.sum())
             phi = phi / total if total > 1e-300 else np.full(self.n_rules, 1.0 / self.n_rules)
         phi.setflags(write=False)
-        self._cache_key, self._cache_phi = key, phi
+        self._cache_key, self._cache_phi = xs.copy(), phi
         return phi
 
     def __call__(self, x: Sequence[float]) -> np.ndarray:
@@ -183,6 +200,13 @@ class MiFRENN:
             raise ParameterError("rate", rate, "a learning rate >= 0")
         phi = self.firing(x)
         eta = min(float(rate), self.rate_safety * 2.0 / max(float(phi @ phi), 1e-300))
+        if self.n_outputs == 1 and np.ndim(error) == 0:
+            e = float(error)
+            if math.isfinite(e):
+                row = self.beta[0]
+                row += (eta * e) * phi
+                np.clip(row, self.beta_bounds[0], self.beta_bounds[1], out=row)
+            return eta
         e = np.broadcast_to(np.asarray(error, float), (self.n_outputs,))
         if np.all(np.isfinite(e)):
             self.beta += eta * np.outer(e, phi)

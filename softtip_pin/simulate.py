@@ -162,7 +162,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         control_instant = k % every == 0
         if control_instant:
             tau = np.asarray(controller(t, q, v, sensors), dtype=float)
-            if tau.shape != (nv,) or not np.all(np.isfinite(tau)):
+            if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
                 return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
             controls = record() if record is not None else None
             set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
@@ -191,7 +191,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                 if lam_norm > mu * ev.normal * (1.0 + 1e-9) + 1e-12:
                     mode, slip_dir = SLIP, -ev.lam / lam_norm
                     ev = plant.evaluate(q, v, tau, mode, slip_dir)
-        if not np.all(np.isfinite(ev.qdd)):
+        if not math.isfinite(float(ev.qdd @ ev.qdd)):
             jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
             why = (_divergence_message(t, q, v, dt, tip) if jumped else
                    _angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
@@ -258,7 +258,8 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             for _ in range(SUBSTEPS):
                 qs, vs = step(qs, vs, tau, a1=None, h=hs)
             q_new, v_new = qs, vs
-        if not (np.all(np.isfinite(q_new)) and np.all(np.isfinite(v_new))) or np.max(np.abs(v_new)) > V_MAX:
+        # one dot product each: NaN and inf propagate, and NaN fails the comparison
+        if not (math.isfinite(float(q_new @ q_new)) and float(v_new @ v_new) <= V_MAX * V_MAX):
             last = plant.state
             if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN and not in_contact:
                 return fail(k + 1, _angle_message(t + dt, last.cos_theta))
