@@ -32,7 +32,7 @@ def mjcf(p=DEFAULT_ARM, r=0.015):
                 f"{inner}</body>")
 
     tip = f'<site name="tip" pos="{p.l3} 0 0"/><geom name="tipgeom" type="sphere" pos="{p.l3} 0 0" size="{r}" ' \
-          'friction="1 0.005 0.0001" solref="0.01 1"/>'
+          'friction="1 0.005 0.0001" solref="0.03 1" solimp="0.5 0.9 0.005"/>'
     chain = body(0, body(1, body(2, tip)))
     return (f'<mujoco><option timestep="0.001" gravity="0 0 -9.81" integrator="RK4"/><worldbody>'
             f'<geom name="floor" type="plane" size="2 2 0.1"/>{chain}</worldbody>'
@@ -60,7 +60,10 @@ def run_mujoco(duration, arm):
         mujoco.mj_step(model, data)
         if data.ncon:
             mujoco.mj_contactForce(model, data, 0, force)
-            sensors.f_n, sensors.f_t, sensors.in_contact = float(force[0]), float(force[1]), True
+            world = data.contact[0].frame.reshape(3, 3).T @ force[:3]  # contact frame -> world
+            if world[2] < 0:  # the force on the tip points up, out of the floor
+                world = -world
+            sensors.f_n, sensors.f_t, sensors.in_contact = float(np.linalg.norm(world)), float(world[0]), True
         else:
             sensors.f_n = sensors.f_t = 0.0
             sensors.in_contact = False
