@@ -78,6 +78,11 @@ def read_results(path: str | Path) -> list[dict]:
 
 def _append(path: Path, row: dict) -> None:
     line = json.dumps(row) + "\n"
+    if path.is_file() and path.stat().st_size:
+        with open(path, "rb") as fh:  # a torn last line from an interruption: start on a fresh line
+            fh.seek(-1, os.SEEK_END)
+            if fh.read(1) != b"\n":
+                line = "\n" + line
     with open(path, "a", encoding="utf-8") as fh:  # one write per line, then fsync: a crash loses at most it
         fh.write(line)
         fh.flush()
