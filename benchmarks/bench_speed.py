@@ -87,7 +87,7 @@ def main():
     for _ in range(args.repeat):
         for integ in ("rk4", "heun", "euler"):
             t0 = time.perf_counter()
-            r = run_scenario(PAPER, "mifrenn", arm=arm, duration=args.duration, integrator=integ)
+            run_scenario(PAPER, "mifrenn", arm=arm, duration=args.duration, integrator=integ)
             w = time.perf_counter() - t0
             best[integ] = min(best.get(integ, np.inf), w)
         if have_mj:

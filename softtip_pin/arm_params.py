@@ -28,7 +28,7 @@ __all__ = ["ArmParams", "DEFAULT_ARM", "arm_urdf_string", "write_arm_urdf"]
 
 @dataclass(frozen=True)
 class ArmParams:
-    """Geometry and inertia of the planar 3-link arm.
+    r"""Geometry and inertia of the planar 3-link arm.
 
     Inertias follow from a uniform solid cylinder of radius ``link_radius``:
     :math:`I_{yy} = m(3\rho^2 + l^2)/12` about the centre of mass.

@@ -31,7 +31,7 @@ def _table(rows: list[tuple[str, ...]], header: tuple[str, ...] | None = None) -
     widths = [max(len(r[i]) for r in allrows) for i in range(len(allrows[0]))]
     lines = []
     for k, r in enumerate(allrows):
-        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip())
+        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)).rstrip())
         if header and k == 0:
             lines.append("  ".join("-" * w for w in widths))
     return "\n".join(lines)

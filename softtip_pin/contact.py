@@ -170,7 +170,7 @@ class Surface:
 
     @classmethod
     def planar(cls, height: float = 0.0, tilt: float = 0.0, pivot_x: float = 0.0) -> Surface:
-        """The plane of the x–z arm through (``pivot_x``, 0, ``height``), rising along +x by ``tilt`` [rad].
+        r"""The plane of the x–z arm through (``pivot_x``, 0, ``height``), rising along +x by ``tilt`` [rad].
 
         The normal is :math:`(-\\sin\\alpha, 0, \\cos\\alpha)`; |tilt| ≤ 1.2 rad. Heights [m].
         """

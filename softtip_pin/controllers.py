@@ -28,15 +28,15 @@ The integrators run only in contact (anti-windup) and set-points ramp in smoothl
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from ._validate import check_range
+from .contact import signed_angle
 from .exceptions import ParameterError
 from .mifrenn import MiFRENN
 from .model import Arm
-from .contact import signed_angle
 from .plant import Plant
 from .simulate import Sensors
 
@@ -119,6 +119,7 @@ class ForceController:
         gains: :class:`ForceGains`.
         setpoints: :class:`Setpoints`.
         nominal: :class:`NominalContact` (the assumed contact).
+
     """
 
     name = "force"

@@ -64,7 +64,7 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         bounds = [float(st[0]) for st in steps] + [float(r.t[-1]) + 1e-9]
         worst = np.maximum(np.abs(e_n), np.abs(e_t))
         after_steps = []
-        for a, b in zip(bounds[:-1], bounds[1:]):
+        for a, b in zip(bounds[:-1], bounds[1:], strict=False):
             m = (r.t >= a) & (r.t < b)
             ts = settling_time(r.t[m], worst[m], b_) if (b_ := band * f_d) and m.any() else math.inf
             after_steps.append(ts - a if math.isfinite(ts) else math.inf)

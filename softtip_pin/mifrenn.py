@@ -50,6 +50,7 @@ class MiFRENN:
         beta_bounds: The box ``(beta_min, beta_max)`` that β is projected on.
         rate_safety: Fraction (0, 1) of the decrease bound 2/‖φ̄‖² that an update may use.
         labels: Optional names of each input's sets, for rule tables.
+
     """
 
     def __init__(self, centers: Sequence[Sequence[float]], widths: Sequence[float] | None = None,
@@ -89,7 +90,7 @@ class MiFRENN:
         self._c_all = np.concatenate(self.centers)
         self._inv_s_all = np.repeat(1.0 / self.widths, self.sizes)
         bounds = np.concatenate([[0], np.cumsum(self.sizes)])
-        self._slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:])]
+        self._slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
         self._ends = [(a, b - 1) for a, b in self._slices]
         self._cache_phi = np.zeros(0)
 
@@ -102,7 +103,7 @@ class MiFRENN:
     def memberships(self, x: Sequence[float]) -> list[np.ndarray]:
         """Degrees of membership of each input in each of its sets."""
         x = self._x(x)
-        return [self._mu(float(xi), c, float(s)) for xi, c, s in zip(x, self.centers, self.widths)]
+        return [self._mu(float(xi), c, float(s)) for xi, c, s in zip(x, self.centers, self.widths, strict=False)]
 
     @staticmethod
     def _mu(xi: float, c: np.ndarray, s: float) -> np.ndarray:
@@ -195,6 +196,7 @@ class MiFRENN:
 
         Returns:
             The rate used.
+
         """
         if not rate >= 0.0:
             raise ParameterError("rate", rate, "a learning rate >= 0")

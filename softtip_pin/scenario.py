@@ -52,7 +52,8 @@ class Scenario:
 
     def initial_state(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
         """(q0, v0) at rest: link 3 at theta_p0 from the vertical, the tip centre O4 at x0 and at
-        distance z0 from the true plane along its normal (z0 = r: touching)."""
+        distance z0 from the true plane along its normal (z0 = r: touching).
+        """
         lengths = self.extras.get("lengths", (0.4, 0.3, 0.2))
         a = self.surface_tilt
         z = self.surface_height + self.z0 / math.cos(a)

@@ -100,48 +100,43 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
         backend: ``"processes"`` or ``"dask"``.
         progress: Called as ``progress(done, total, summary)`` after each job.
         scheduler: Address of a Dask scheduler (default: a local cluster).
+
     """
     results = Path(results)
     results.parent.mkdir(parents=True, exist_ok=True)
     done = {row.get("label") for row in read_results(results)}
     todo = [j for j in jobs if j.label not in done]
     total, finished = len(jobs), len(jobs) - len(todo)
+
+    def collect(rows) -> None:  # every backend: append each summary as it arrives, then report
+        nonlocal finished
+        for row in rows:
+            _append(results, row)
+            finished += 1
+            if progress:
+                progress(finished, total, row)
+
     if backend == "processes":
         n = processes or os.cpu_count() or 1
         if n <= 1 or len(todo) <= 1:
-            for job in todo:
-                row = run_job(job)
-                _append(results, row)
-                finished += 1
-                if progress:
-                    progress(finished, total, row)
+            collect(run_job(job) for job in todo)
         else:
             with ProcessPoolExecutor(max_workers=n) as pool:
                 futures = [pool.submit(run_job, job) for job in todo]
                 try:
-                    for fut in as_completed(futures):
-                        row = fut.result()
-                        _append(results, row)
-                        finished += 1
-                        if progress:
-                            progress(finished, total, row)
+                    collect(fut.result() for fut in as_completed(futures))
                 except BaseException:
                     for f in futures:
                         f.cancel()
                     raise
     elif backend == "dask":
         try:
-            from dask.distributed import Client, as_completed as dask_completed
+            from dask.distributed import Client
+            from dask.distributed import as_completed as dask_completed
         except ImportError:
             raise BackendNotFoundError("the dask backend", "dask[distributed]", "dask") from None
         with Client(scheduler) if scheduler else Client(processes=True, n_workers=processes or os.cpu_count()) as client:
-            futures = client.map(run_job, todo, pure=False)
-            for fut in dask_completed(futures):
-                row = fut.result()
-                _append(results, row)
-                finished += 1
-                if progress:
-                    progress(finished, total, row)
+            collect(fut.result() for fut in dask_completed(client.map(run_job, todo, pure=False)))
     else:
         raise ParameterError("backend", backend, "'processes' or 'dask'")
     order = {j.label: i for i, j in enumerate(jobs)}

@@ -31,7 +31,7 @@ def test_rolling_holds_both_tangents(ur5):
     r = st.simulate(arm, tip, surface, ctrl, Q0, duration=1.0, plant=plant, control_period=1e-3, integrator="heun")
     rolling = r.contact & ~r.slip
     assert rolling.sum() > 500
-    for q, v in zip(r.q[rolling], r.v[rolling]):
+    for q, v in zip(r.q[rolling], r.v[rolling], strict=False):
         plant.evaluate(q, v, np.zeros(6), 1)
         assert np.abs(plant.state.v_slip).max() < 1e-6
 

@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import softtip_pin as st
 from softtip_pin.scenario import PAPER, run_scenario
 
 pytestmark = pytest.mark.browser
@@ -46,7 +45,6 @@ def _shot(url: str, out: Path, budget: int) -> np.ndarray:
 @pytest.fixture(scope="module")
 def pages(tmp_path_factory):
     import meshcat
-
     import softtip_viz as sv
 
     d = tmp_path_factory.mktemp("browser")

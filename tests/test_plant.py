@@ -102,7 +102,7 @@ def test_rolling_keeps_o5_still_and_lambda_workless(arm):
     r = simulate(arm, plant.tip, plant.surface, Wobble(arm, tau_c, kv=0.2), q0, duration=3.0, plant=plant)
     assert r.success and r.contact.all() and not r.slip.any()
     slip_speed = []
-    for q, v in zip(r.q, r.v):
+    for q, v in zip(r.q, r.v, strict=False):
         plant.evaluate(q, v, np.zeros(3), 1)
         slip_speed.append(abs(plant.state.v_slip[0]))
     assert max(slip_speed) < 1e-8  # [m/s]

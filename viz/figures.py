@@ -127,7 +127,7 @@ def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str |
     """Normal and tangent force of several rollouts on shared axes."""
     plt = _plt()
     fig, ax = plt.subplots(3, 1, figsize=(7.5, 7), sharex=True)
-    for r, lab in zip(rollouts, labels):
+    for r, lab in zip(rollouts, labels, strict=False):
         ax[0].plot(r.t, r.f_n, label=lab)
         ax[1].plot(r.t, r.f_t, label=lab)
         ax[2].semilogy(r.t, np.abs(r.f_n_des - r.f_n) + np.abs(r.f_t_des - r.f_t) + 1e-12, label=lab)

@@ -24,7 +24,7 @@ from softtip_pin.exceptions import SofttipError
 __all__ = ["Viewer", "export_html", "FPS"]
 
 FPS = 30  # animation frame rate [1/s]
-FORCE_SCALE = 0.08  # [m/N] arrow length per newton
+FORCE_SCALE = 0.1  # [m/N] arrow length per newton
 ROOT = "softtip"
 
 
@@ -55,6 +55,7 @@ class Viewer:
 
     Args:
         rollout: The rollout to draw (its URDF and tip frame are in ``rollout.meta``).
+
     """
 
     def __init__(self, rollout: Rollout) -> None:
@@ -114,19 +115,22 @@ class Viewer:
         vis["surface"].set_object(g.Box([1.0, 0.5, 0.006]), g.MeshLambertMaterial(color=0x8899AA, opacity=0.85,
                                                                                    transparent=True))
         vis["surface"].set_transform(_tf(R, centre))
+        # unit arrows along +y that END at their node's origin (the point the force acts on), so a
+        # force on the tip is drawn coming from the surface side instead of hiding inside link 3
         for name, color in (("normal", 0xD62728), ("tangent", 0x2CA02C)):
-            vis[f"arrows/{name}/shaft"].set_object(g.Cylinder(0.8, 0.004), g.MeshLambertMaterial(color=color))
-            vis[f"arrows/{name}/shaft"].set_transform(_tf(p=(0, 0.4, 0)))
-            vis[f"arrows/{name}/head"].set_object(g.Cylinder(0.2, 0.0, 0.012), g.MeshLambertMaterial(color=color))
-            vis[f"arrows/{name}/head"].set_transform(_tf(p=(0, 0.9, 0)))
+            vis[f"arrows/{name}/shaft"].set_object(g.Cylinder(0.8, 0.006), g.MeshLambertMaterial(color=color))
+            vis[f"arrows/{name}/shaft"].set_transform(_tf(p=(0, -0.6, 0)))
+            vis[f"arrows/{name}/head"].set_object(g.Cylinder(0.2, radiusTop=0.0, radiusBottom=0.016),
+                                                  g.MeshLambertMaterial(color=color))
+            vis[f"arrows/{name}/head"].set_transform(_tf(p=(0, -0.1, 0)))
         vis["markers/O5"].set_object(g.Sphere(0.005), g.MeshLambertMaterial(color=0xFF0000))
         vis["markers/Op"].set_object(g.Sphere(0.005), g.MeshLambertMaterial(color=0x00AA00))
         pts = np.asarray(r.o4[:: max(1, len(r) // 2000)], float).T
         if pts.shape[1] >= 2:
             vis["trail"].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=0xFF7F0E)))
         # camera in front of the x-z plane (three.js is Y-up: [x, z, -y])
-        vis["/Cameras/default"].set_transform(_tf(p=(xc * 0.6, 0.0, -0.15)))
-        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.0, 0.2, 1.1])
+        vis["/Cameras/default"].set_transform(_tf(p=(0.45 * xc, 0.0, 0.05)))
+        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.05, 0.35, 1.0])
 
     def _frame_objects(self, target, k: int) -> None:
         """Arrows and markers of sample k on ``target`` (the visualizer or an animation frame)."""
