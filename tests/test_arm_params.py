@@ -58,22 +58,24 @@ def test_import_does_not_load_viz():
 
 @pytest.mark.slow
 def test_shipped_urdf_from_wheel(tmp_path):
-    """Build a wheel, install it (not editable) in a fresh venv, find the URDF from outside the checkout."""
+    """Build a wheel, install it (not editable) into a folder, find the URDF from outside the checkout."""
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     wheels = tmp_path / "wheels"
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
                     "-w", str(wheels), repo], check=True, capture_output=True)
-    venv = tmp_path / "venv"
-    subprocess.run([sys.executable, "-m", "venv", "--system-site-packages", str(venv)], check=True)
-    py = venv / "bin" / "python"
     whl = next(wheels.glob("softtip_pin-*.whl"))
-    subprocess.run([str(py), "-m", "pip", "install", "--no-deps", "-q", str(whl)], check=True, capture_output=True)
+    site = tmp_path / "site"
+    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(whl)],
+                   check=True, capture_output=True)
     code = textwrap.dedent("""
         import softtip_pin, softtip_viz
         arm = softtip_pin.load_arm()
-        assert 'site-packages' in arm.urdf_path, arm.urdf_path
+        print(softtip_pin.__file__)
         print(arm.urdf_path)
     """)
-    res = subprocess.run([str(py), "-c", code], cwd=tmp_path, capture_output=True, text=True)
+    # the installed copy comes first on the path; the dependencies come from this environment
+    env = {**os.environ, "PYTHONPATH": str(site)}
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env)
     assert res.returncode == 0, res.stderr
-    assert str(venv) in res.stdout
+    module, urdf = res.stdout.split()
+    assert module.startswith(str(site)) and urdf.startswith(str(site)), res.stdout

@@ -101,3 +101,23 @@ def test_view_command_serves_and_exits_cleanly(pages):
     time.sleep(0.5)
     ps = subprocess.run(["ps", "-eo", "pid,ppid,args"], capture_output=True, text=True).stdout
     assert "meshcat-server" not in ps and "meshcat.servers" not in ps, ps
+
+
+def test_view_stops_its_server_on_sigterm(pages):
+    import signal
+
+    d, r = pages
+    r.save(d / "rollout.npz")
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "view", str(d)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        assert "http://127.0.0.1:" in line
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    time.sleep(0.5)
+    ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
+    assert "meshcat-server" not in ps and "meshcat.servers" not in ps

@@ -10,7 +10,6 @@ the server subprocess is stopped by :class:`Viewer` itself.
 from __future__ import annotations
 
 import html
-import math
 import sys
 import time
 from pathlib import Path
@@ -204,6 +203,14 @@ def export_html(rollout: Rollout, path: str | Path, fps: int = FPS) -> Path:
 
 def serve(rollout: Rollout, seconds: float | None = None, fps: int = FPS, out=sys.stdout) -> None:
     """Replay ``rollout`` on a live local server (127.0.0.1) until Ctrl-C or ``seconds`` pass."""
+    import signal
+    import threading
+
+    def _stop(signum, frame):  # SIGTERM ends the replay like Ctrl-C, so the server is stopped too
+        raise KeyboardInterrupt
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _stop)
     with Viewer(rollout) as v:
         print(f"Meshcat viewer at {v.url}  (open it in a browser; Ctrl-C to stop)", file=out, flush=True)
         n = v.animate(fps=fps, repetitions=1000)
@@ -216,4 +223,3 @@ def serve(rollout: Rollout, seconds: float | None = None, fps: int = FPS, out=sy
             print("stopping the viewer", file=out, flush=True)
         finally:
             v.close()
-    _ = math
