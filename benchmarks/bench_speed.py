@@ -96,7 +96,7 @@ def main():
     print(f"paper scenario, {args.duration:g} s simulated, dt = 1 ms, MiFRENN controller at 1 kHz "
           f"(best of {args.repeat}, interleaved)")
     print(f"{'simulator':28s} {'wall [s]':>9s} {'x real time':>12s} {'vs MuJoCo':>10s}")
-    for key, label in (("rk4", "softtip-pin rk4 (default)"), ("heun", "softtip-pin heun"),
+    for key, label in (("rk4", "softtip-pin rk4"), ("heun", "softtip-pin heun (default)"),
                        ("euler", "softtip-pin semi-implicit Euler"), ("mujoco", "MuJoCo RK4 + same controller")):
         if key in best:
             ratio = best[key] / best["mujoco"] if "mujoco" in best else float("nan")

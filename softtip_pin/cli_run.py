@@ -288,7 +288,8 @@ def _add_scenario_flags(p) -> None:
     p.add_argument("--controller", default="mifrenn", choices=CONTROLLERS, help="default: mifrenn (the paper's)")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time [s] (default 5)")
     p.add_argument("--dt", type=float, metavar="S", help="integration step [s] (default 0.001; divides 1 ms)")
-    p.add_argument("--integrator", default="rk4", choices=tuple(INTEGRATORS), help="default: rk4")
+    p.add_argument("--integrator", default="heun", choices=tuple(INTEGRATORS),
+                   help="default: heun (rk4 for conservation-sensitive work; docs/integrator.md)")
     p.add_argument("--seed", type=int, metavar="N", help="perturb the start (x0 ±1 cm, theta_p0 ±0.05 rad), seeded")
     g = p.add_argument_group("the true plant (the controllers are not told)")
     g.add_argument("--young-modulus", type=float, metavar="PA", help="E of the tip [Pa] (default 1e5)")

@@ -84,7 +84,7 @@ SCENARIOS = {"paper": PAPER}
 
 def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
                  duration: float | None = None, dt: float | None = None, progress=None,
-                 raise_on_error: bool = False, integrator: str = "rk4", **controller_kw) -> Rollout:
+                 raise_on_error: bool = False, integrator: str = "heun", **controller_kw) -> Rollout:
     """Simulate ``scenario`` under the named controller and return the rollout."""
     arm = arm or load_arm()
     plant = Plant(arm, scenario.tip, scenario.surface())

@@ -13,8 +13,9 @@ and ``record() -> dict`` (signals logged every sample into ``Rollout.internals``
 
 **The integrator** is explicit and fixed-step; the tangential contact mode (free, stick,
 slip) is decided at the start of each step and frozen over it, the normal force follows
-the state within the step. ``rk4`` is the default: docs/integrator.md has the measured
-error-versus-step curves that chose it and the default step.
+the state within the step. ``heun`` (RK2) is the default: the cheapest integrator that meets the
+1 % force criterion at 1 ms with a wide (50×) margin; ``rk4`` for conservation-sensitive work.
+docs/integrator.md has the measured error-versus-step curves that chose them and the step.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ INTEGRATORS = {"euler": 1, "heun": 2, "rk4": 4}
 
 DEFAULT_DT = 1e-3
 """Default step [s]: keeps the paper scenario's force trajectory within 1 % of a 10× finer
-reference with ``rk4`` (docs/integrator.md)."""
+reference with every integrator (heun: 1.8e-4 of f_d; docs/integrator.md)."""
 
 V_MAX = 1e3  # [rad/s] a joint faster than this means the integration diverged
 SUBSTEPS = 10  # steps in which contact is made or broken are redone in this many pieces
@@ -67,7 +68,7 @@ def _setup(controller, arm, q0, v0):
 
 
 def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0, v0=None,
-             duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "rk4",
+             duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "heun",
              raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
              meta: dict | None = None, plant: Plant | None = None,
              control_period: float | None = None) -> Rollout:
@@ -78,7 +79,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         controller: The callback ``tau = controller(t, q, v, sensors)``.
         q0, v0: Initial state (v0 defaults to zero).
         duration: [s] > 0. dt: [s] step, in (0, 0.05].
-        integrator: ``"rk4"`` (default), ``"heun"`` or ``"euler"``.
+        integrator: ``"heun"`` (default), ``"rk4"`` or ``"euler"``.
         raise_on_error: Raise :class:`SimulationError` (carrying the partial rollout) when the
             state turns non-finite or diverges; otherwise return the partial rollout with
             ``success=False``.

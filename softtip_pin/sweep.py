@@ -33,7 +33,7 @@ class Job:
     label: str
     scenario: Scenario
     controller: str = "mifrenn"
-    integrator: str = "rk4"
+    integrator: str = "heun"
     params: tuple[tuple[str, float], ...] = ()  # what varies, for the table: (("knowledge", 0.5), ...)
 
 
@@ -145,7 +145,7 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
 
 
 def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[float],
-                       integrator: str = "rk4") -> list[Job]:
+                       integrator: str = "heun") -> list[Job]:
     """The grid knowledge w × damping Kv for the ``mifrenn`` controller."""
     jobs = []
     for w in knowledge:

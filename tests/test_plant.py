@@ -99,7 +99,9 @@ def test_rolling_keeps_o5_still_and_lambda_workless(arm):
     J = arm.tip_jacobian(q0)
     tau_c = J[:3].T @ (1.0 * arm.tip_rotation(q0)[:, 0])
     plant = Plant(arm, SoftTip(friction=math.inf), Surface())
-    r = simulate(arm, plant.tip, plant.surface, Wobble(arm, tau_c, kv=0.2), q0, duration=3.0, plant=plant)
+    # rk4: the tight constraint check; the default heun keeps it to 5e-8 m/s (docs/model.md)
+    r = simulate(arm, plant.tip, plant.surface, Wobble(arm, tau_c, kv=0.2), q0, duration=3.0, plant=plant,
+                 integrator="rk4")
     assert r.success and r.contact.all() and not r.slip.any()
     slip_speed = []
     for q, v in zip(r.q, r.v, strict=False):
@@ -117,10 +119,20 @@ def _hanging(arm, lift=0.004):
     return q0, h
 
 
+def test_energy_drift_frictionless_default_integrator(arm):
+    # the same bouncing rollout with the default integrator (heun): its drift, stated in docs/model.md
+    q0, h = _hanging(arm, lift=0.004)
+    r = simulate(arm, SoftTip(law="energy", friction=0.0), Surface.planar(height=h), zero_torque, q0, duration=5.0)
+    E = r.energy
+    drift = np.ptp(E) / np.abs(E).max()
+    print(f"\nfrictionless bouncing, 5 s at dt=1 ms, heun: relative energy drift {drift:.2e}")
+    assert drift < 1e-3
+
+
 def test_energy_conserved_frictionless_bounces(arm):
     q0, h = _hanging(arm, lift=0.004)
     tip = SoftTip(law="energy", friction=0.0)
-    r = simulate(arm, tip, Surface.planar(height=h - 0.0), zero_torque, q0, duration=5.0)
+    r = simulate(arm, tip, Surface.planar(height=h - 0.0), zero_torque, q0, duration=5.0, integrator="rk4")
     c = r.contact.astype(int)
     assert np.sum(np.diff(c) == 1) >= 5 and np.sum(np.diff(c) == -1) >= 5
     E = r.energy
@@ -133,7 +145,7 @@ def test_energy_conserved_rolling_from_rest(arm):
     # start at rest in contact: rolling from the first instant, no touchdown impact
     q0 = planar_ik(0.5, R - 0.004, -math.pi / 2 + 0.3)
     tip = SoftTip(law="energy", friction=math.inf)
-    r = simulate(arm, tip, Surface(), zero_torque, q0, duration=0.25, raise_on_error=False)
+    r = simulate(arm, tip, Surface(), zero_torque, q0, duration=0.25, raise_on_error=False, integrator="rk4")
     assert r.contact.all() and not r.slip.any()
     E = r.energy
     drift = np.ptp(E) / np.abs(E).max()
@@ -152,10 +164,11 @@ def test_touchdown_rolling_liftoff_conserves_energy(arm):
     assert abs(a @ v_td) < 1e-12 and (J[2] @ v_td) < 0
     # backwards free flight: simulate the time-reversed system (v -> -v) until the tip is 3 mm up
     tip = SoftTip(law="energy", friction=math.inf)
-    back = simulate(arm, tip, Surface.planar(height=-1.0), zero_torque, q_td, -v_td, duration=0.02)
+    back = simulate(arm, tip, Surface.planar(height=-1.0), zero_torque, q_td, -v_td, duration=0.02, integrator="rk4")
     k = np.argmax(back.o4[:, 2] > R + 0.003) if (back.o4[:, 2] > R + 0.003).any() else -1
     q_start, v_start = back.q[k], -back.v[k]
-    r = simulate(arm, tip, Surface(), zero_torque, q_start, v_start, duration=0.6, raise_on_error=False)
+    r = simulate(arm, tip, Surface(), zero_torque, q_start, v_start, duration=0.6, raise_on_error=False,
+                 integrator="rk4")
     c = r.contact.astype(int)
     first_td = np.argmax(c)
     assert first_td > 0 and (np.diff(c) == -1).any(), "expected touchdown then lift-off"
@@ -173,8 +186,9 @@ def test_touchdown_rolling_liftoff_conserves_energy(arm):
 def test_drop_onto_surface_no_nan_no_energy_injection(arm, law, mu, xi):
     # the arm falls under gravity and lands on its tip: bounce or settle, never gain energy
     q0, h = _hanging(arm, lift=0.004)
+    # rk4, the conservation-grade integrator: energy checks need its accuracy (heun drifts ~1e-4 / 5 s)
     r = simulate(arm, SoftTip(law=law, friction=mu, damping=xi), Surface.planar(height=h), zero_torque,
-                 q0, duration=3.0)
+                 q0, duration=3.0, integrator="rk4")
     assert r.success and np.isfinite(r.q).all() and r.contact.any()
     assert np.abs(r.f_t).max() < 1e3
     if law == "energy":
@@ -221,7 +235,7 @@ def test_integrator_convergence_order(arm, integrator, order):
     q0 = planar_ik(0.5, R - 0.004, -math.pi / 2 + 0.3)
     tip = SoftTip(law="energy", friction=math.inf, young_modulus=5e4)
     T = 0.2
-    ref = simulate(arm, tip, Surface(), zero_torque, q0, duration=T, dt=T / 3200)
+    ref = simulate(arm, tip, Surface(), zero_torque, q0, duration=T, dt=T / 3200, integrator="rk4")
     errs = []
     dts = [T / 100, T / 200, T / 400] if order < 4 else [T / 50, T / 100, T / 200]
     for dt in dts:
