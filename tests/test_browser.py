@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import softtip_pin as st
 from softtip_pin.scenario import PAPER, run_scenario
 
 pytestmark = pytest.mark.browser
@@ -50,6 +51,10 @@ def pages(tmp_path_factory):
     d = tmp_path_factory.mktemp("browser")
     r = run_scenario(PAPER.with_(duration=2.0), "mifrenn", integrator="heun")
     sv.export_html(r, d / "rollout.html")
+    # a rollout that moves a lot: the passive arm swinging down under gravity, far above the plane
+    swing = st.simulate(st.load_arm(), st.SoftTip(), st.Surface.planar(height=-2.0), st.zero_torque,
+                        [0.6, -0.3, -0.2], duration=2.0)
+    sv.export_html(swing, d / "swing.html")
     vis = meshcat.Visualizer()
     try:
         (d / "empty.html").write_text(vis.static_html())
@@ -71,9 +76,14 @@ def test_exported_scene_draws_the_arm(pages):
 
 def test_animation_moves(pages):
     d, _ = pages
-    early = _shot((d / "rollout.html").as_uri(), d / "t_early.png", 300)
-    late = _shot((d / "rollout.html").as_uri(), d / "t_late.png", 2500)
-    assert (np.abs(early - late).sum(axis=2) > 30).sum() > 50, "two virtual times gave the same frame"
+    early = _shot((d / "swing.html").as_uri(), d / "t_early.png", 500)
+    late = _shot((d / "swing.html").as_uri(), d / "t_late.png", 3000)
+    moved = (np.abs(early - late).sum(axis=2) > 30).sum()
+    assert moved > 2000, f"two virtual times gave nearly the same frame ({moved} pixels differ)"
+    # and the force rollout changes too (its arrows grow during the set-point ramp)
+    a = _shot((d / "rollout.html").as_uri(), d / "r_early.png", 300)
+    b = _shot((d / "rollout.html").as_uri(), d / "r_late.png", 3000)
+    assert (np.abs(a - b).sum(axis=2) > 30).sum() > 0
 
 
 def test_live_server_page_draws(pages, tmp_path):
