@@ -88,12 +88,19 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, with where to look for help."""
+
+    def error(self, message: str):  # noqa: D102
+        self.exit(2, f"softtip: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``softtip`` command."""
     from . import __version__
     from .arm_params import ArmParams
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="softtip",
         description="Simulate and control a robot whose end-effector is a soft hemispherical fingertip "
         "pressing on a rigid surface (Pinocchio dynamics, MiFRENN force control, Meshcat replay).",

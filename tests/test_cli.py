@@ -1,6 +1,7 @@
 """The softtip command end to end: files written, summary, errors for a person, exit codes."""
 
 import json
+import re
 import subprocess
 import sys
 
@@ -34,7 +35,9 @@ def test_run_writes_every_file(run_dir):
     assert s["controller"] == "mifrenn" and s["duration"] == pytest.approx(0.6)
     assert not list(run_dir.glob(".*.tmp"))
     html = (run_dir / "rollout.html").read_text()
-    assert "softtip-caption" in html and "<script" in html and "http://" not in html.split("softtip-caption")[0][-200:]
+    assert "softtip-caption" in html and "<script" in html
+    # offline: no script, style or image is fetched from anywhere
+    assert not re.search(r'(src|href)="https?://', html)
 
 
 def test_run_prints_summary_table(tmp_path, capsys):
@@ -67,6 +70,7 @@ def test_bad_arguments_one_line_nonzero(argv, needle, tmp_path):
     assert res.returncode != 0
     assert "Traceback" not in res.stderr
     assert needle in res.stderr, res.stderr
+    assert res.stderr.strip().count("\n") == 0, "the error is one line"
 
 
 def test_unwritable_out_dir(tmp_path):
