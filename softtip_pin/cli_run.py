@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .exceptions import ParameterError, SimulationError, SofttipError
+from .exceptions import ParameterError, SimulationError, SimulationInterrupted, SofttipError
 
 RUN_EPILOG = """\
 what it writes to --out DIR:
@@ -139,7 +139,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     try:
         r = run_scenario(sc, args.controller, arm=arm, progress=_progress_printer("simulating"),
                          raise_on_error=True, integrator=args.integrator)
-    except SimulationError as e:
+    except SimulationError as e:  # a diverged or interrupted rollout: save what there is
         failed = e
         r = e.rollout
     s = summarize(r)
@@ -165,9 +165,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for p in paths:
         print(f"  {p}")
     if failed is not None:
-        print(f"softtip: error: the rollout stopped early: {failed}", file=sys.stderr)
-        print("  (the partial rollout and its figures were written)", file=sys.stderr)
-        return 1
+        print(f"softtip: error: the rollout stopped early: {failed} (the partial rollout and its figures "
+              "were written)", file=sys.stderr)
+        return 130 if isinstance(failed, SimulationInterrupted) else 1
     if args.view:
         sv.serve(r)
     return 0

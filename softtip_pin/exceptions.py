@@ -17,6 +17,7 @@ __all__ = [
     "ParameterError",
     "StateError",
     "SimulationError",
+    "SimulationInterrupted",
     "BackendNotFoundError",
 ]
 
@@ -101,6 +102,13 @@ class SimulationError(SofttipError, RuntimeError):
 
     def __reduce__(self):
         return (SimulationError, (str(self), self.time, self.rollout))
+
+
+class SimulationInterrupted(SimulationError):
+    """Ctrl-C during a rollout; ``rollout`` holds what was simulated up to then."""
+
+    def __reduce__(self):
+        return (SimulationInterrupted, (str(self), self.time, self.rollout))
 
 
 class BackendNotFoundError(SofttipError, ImportError):

@@ -29,7 +29,7 @@ import numpy as np
 
 from ._validate import as_vector, check_range
 from .contact import COS_THETA_MIN, SoftTip, Surface, signed_angle
-from .exceptions import ParameterError, SimulationError
+from .exceptions import ParameterError, SimulationError, SimulationInterrupted
 from .model import Arm
 from .plant import FREE, SLIP, STICK, Plant
 from .rollout import Rollout
@@ -158,121 +158,128 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     t = 0.0
     wall = time.perf_counter()
     next_report = 0
-    for k in range(N):
-        t = k * dt
-        control_instant = k % every == 0
-        if control_instant:
-            tau = np.asarray(controller(t, q, v, sensors), dtype=float)
-            if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
-                return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
-            controls = record() if record is not None else None
-            set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
-        # --- tangential mode at the start of the step ---------------------------------
-        ev = plant.evaluate(q, v, tau, mode, slip_dir)
-        if ev.p <= 0.0:
-            mode = FREE
-        else:
-            if mode == FREE or mode == SLIP:
-                vs = ev.v_slip
-                speed = math.hypot(vs[0], vs[1])
-                # touchdown rolls at once when it is (nearly) not sliding; a slip ends only when
-                # the slip velocity reverses (never by a speed threshold: that would be stiction)
-                if mode == FREE:
-                    to_stick = speed <= plant.stick_velocity or mu == math.inf
-                else:
-                    to_stick = float(vs @ slip_dir) <= 0.0
-                if mu > 0.0 and to_stick:
-                    v = plant.project_to_rolling(q, v)
-                    mode = STICK
-                elif mode == FREE:
-                    mode, slip_dir = SLIP, vs / speed if speed > 0.0 else np.array([1.0, 0.0])
-                ev = plant.evaluate(q, v, tau, mode, slip_dir)
-            if mode == STICK and math.isfinite(mu):
-                lam_norm = math.hypot(ev.lam[0], ev.lam[1])
-                if lam_norm > mu * ev.normal * (1.0 + 1e-9) + 1e-12:
-                    mode, slip_dir = SLIP, -ev.lam / lam_norm
+    k = 0
+    try:
+        for k in range(N):
+            t = k * dt
+            control_instant = k % every == 0
+            if control_instant:
+                tau = np.asarray(controller(t, q, v, sensors), dtype=float)
+                if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
+                    return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
+                controls = record() if record is not None else None
+                set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+            # --- tangential mode at the start of the step ---------------------------------
+            ev = plant.evaluate(q, v, tau, mode, slip_dir)
+            if ev.p <= 0.0:
+                mode = FREE
+            else:
+                if mode == FREE or mode == SLIP:
+                    vs = ev.v_slip
+                    speed = math.hypot(vs[0], vs[1])
+                    # touchdown rolls at once when it is (nearly) not sliding; a slip ends only when
+                    # the slip velocity reverses (never by a speed threshold: that would be stiction)
+                    if mode == FREE:
+                        to_stick = speed <= plant.stick_velocity or mu == math.inf
+                    else:
+                        to_stick = float(vs @ slip_dir) <= 0.0
+                    if mu > 0.0 and to_stick:
+                        v = plant.project_to_rolling(q, v)
+                        mode = STICK
+                    elif mode == FREE:
+                        mode, slip_dir = SLIP, vs / speed if speed > 0.0 else np.array([1.0, 0.0])
                     ev = plant.evaluate(q, v, tau, mode, slip_dir)
-        if not math.isfinite(float(ev.qdd @ ev.qdd)):
-            jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
-            why = (_divergence_message(t, q, v, dt, tip) if jumped else
-                   _angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
-                   f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
-            return fail(k, why)
-        # --- record the sample ---------------------------------------------------------
-        rec["t"][k] = t
-        rec["q"][k] = q
-        rec["v"][k] = v
-        rec["tau"][k] = tau
-        rec["p"][k] = ev.p
-        rec["f_n"][k] = ev.f_n
-        rec["f_t"][k] = ev.lam[0]
-        rec["f_t2"][k] = ev.lam[1]
-        rec["normal"][k] = ev.normal
-        in_contact = ev.p > 0.0
-        rec["contact"][k] = in_contact
-        rec["slip"][k] = in_contact and mode == SLIP
-        rec["cone_margin"][k] = (mu * ev.normal - math.hypot(ev.lam[0], ev.lam[1])) if in_contact else np.nan
-        o4, u = ev.o4, ev.u
-        rec["o4"][k] = o4
-        dist = plant.r - ev.p
-        rec["o5"][k] = o4 - dist * plant.n
-        rec["op"][k] = o4 + (dist / ev.cos_theta) * u if abs(ev.cos_theta) > 1e-12 else np.nan
-        rec["theta_p"][k] = signed_angle(u, plant.n, plant.bend)
-        rec["kinetic"][k] = pin.computeKineticEnergy(model, data_e, q, v)
-        rec["potential"][k] = pin.computePotentialEnergy(model, data_e, q)
-        rec["elastic"][k] = plant.elastic_energy()
-        rec["f_n_des"][k], rec["f_t_des"][k] = set_fn, set_ft
-        if controls is not None:
-            for key, val in controls.items():
-                arr = internals.get(key)
-                if arr is None:
-                    shape = (N,) + np.shape(val)
-                    arr = internals[key] = np.full(shape, np.nan)
-                arr[k] = val
-        if control_instant:  # the sensor sample the controller reads at its next instant
-            sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
-        if k == n_steps:
-            break
-        # --- one step with the mode frozen ----------------------------------------------
-        vs_start = float(ev.v_slip @ slip_dir) if mode == SLIP else 0.0
-        q_new, v_new = step(q, v, tau, a1=ev.qdd.copy(), h=dt)
-        if mode == SLIP and integrator != "euler":
-            vs_end = float(plant.state.v_slip @ slip_dir)  # last stage: the end of the step
-            if vs_start > 0.0 and vs_end <= 0.0:
-                # the slip stops inside the step: integrate to the (linearly interpolated) instant,
-                # switch to rolling there, and finish the step in the new mode
-                h1 = dt * vs_start / (vs_start - vs_end)
-                q1, v1 = step(q, v, tau, a1=None, h=h1)
-                v1 = plant.project_to_rolling(q1, v1)
-                mode = STICK
-                ev1 = plant.evaluate(q1, v1, tau, mode, slip_dir)
-                lam_norm = math.hypot(ev1.lam[0], ev1.lam[1])
-                if math.isfinite(mu) and lam_norm > mu * ev1.normal * (1.0 + 1e-9) + 1e-12:
-                    mode, slip_dir = SLIP, -ev1.lam / lam_norm
-                q_new, v_new = step(q1, v1, tau, a1=None, h=dt - h1)
-        p_new = plant.r - float(plant.n @ (plant.state.o4 - plant.s0)) if integrator != "euler" else None
-        if p_new is not None and (p_new > 0.0) != in_contact:
-            # contact made or broken inside the step: the force law is only C1 at p = 0, so redo
-            # this step in SUBSTEPS pieces (the mode stays frozen) to keep the crossing accurate
-            qs, vs = q, v
-            hs = dt / SUBSTEPS
-            for _ in range(SUBSTEPS):
-                qs, vs = step(qs, vs, tau, a1=None, h=hs)
-            q_new, v_new = qs, vs
-        # one dot product each: NaN and inf propagate, and NaN fails the comparison
-        if not (math.isfinite(float(q_new @ q_new)) and float(v_new @ v_new) <= V_MAX * V_MAX):
-            last = plant.state
-            if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN and not in_contact:
-                return fail(k + 1, _angle_message(t + dt, last.cos_theta))
-            return fail(k + 1, _divergence_message(t + dt, q, v, dt, tip))
-        q, v = q_new, v_new
-        if progress is not None and k >= next_report:
-            progress(k / n_steps)
-            next_report += max(1, n_steps // 100)
-        pen = plant.r - float(plant.n @ (rec["o4"][k] - plant.s0))
-        if pen > plant.r:
-            return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {pen * 1e3:.2f} mm > r); "
-                        f"likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
+                if mode == STICK and math.isfinite(mu):
+                    lam_norm = math.hypot(ev.lam[0], ev.lam[1])
+                    if lam_norm > mu * ev.normal * (1.0 + 1e-9) + 1e-12:
+                        mode, slip_dir = SLIP, -ev.lam / lam_norm
+                        ev = plant.evaluate(q, v, tau, mode, slip_dir)
+            if not math.isfinite(float(ev.qdd @ ev.qdd)):
+                jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
+                why = (_divergence_message(t, q, v, dt, tip) if jumped else
+                       _angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
+                       f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
+                return fail(k, why)
+            # --- record the sample ---------------------------------------------------------
+            rec["t"][k] = t
+            rec["q"][k] = q
+            rec["v"][k] = v
+            rec["tau"][k] = tau
+            rec["p"][k] = ev.p
+            rec["f_n"][k] = ev.f_n
+            rec["f_t"][k] = ev.lam[0]
+            rec["f_t2"][k] = ev.lam[1]
+            rec["normal"][k] = ev.normal
+            in_contact = ev.p > 0.0
+            rec["contact"][k] = in_contact
+            rec["slip"][k] = in_contact and mode == SLIP
+            rec["cone_margin"][k] = (mu * ev.normal - math.hypot(ev.lam[0], ev.lam[1])) if in_contact else np.nan
+            o4, u = ev.o4, ev.u
+            rec["o4"][k] = o4
+            dist = plant.r - ev.p
+            rec["o5"][k] = o4 - dist * plant.n
+            rec["op"][k] = o4 + (dist / ev.cos_theta) * u if abs(ev.cos_theta) > 1e-12 else np.nan
+            rec["theta_p"][k] = signed_angle(u, plant.n, plant.bend)
+            rec["kinetic"][k] = pin.computeKineticEnergy(model, data_e, q, v)
+            rec["potential"][k] = pin.computePotentialEnergy(model, data_e, q)
+            rec["elastic"][k] = plant.elastic_energy()
+            rec["f_n_des"][k], rec["f_t_des"][k] = set_fn, set_ft
+            if controls is not None:
+                for key, val in controls.items():
+                    arr = internals.get(key)
+                    if arr is None:
+                        shape = (N,) + np.shape(val)
+                        arr = internals[key] = np.full(shape, np.nan)
+                    arr[k] = val
+            if control_instant:  # the sensor sample the controller reads at its next instant
+                sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
+            if k == n_steps:
+                break
+            # --- one step with the mode frozen ----------------------------------------------
+            vs_start = float(ev.v_slip @ slip_dir) if mode == SLIP else 0.0
+            q_new, v_new = step(q, v, tau, a1=ev.qdd.copy(), h=dt)
+            if mode == SLIP and integrator != "euler":
+                vs_end = float(plant.state.v_slip @ slip_dir)  # last stage: the end of the step
+                if vs_start > 0.0 and vs_end <= 0.0:
+                    # the slip stops inside the step: integrate to the (linearly interpolated) instant,
+                    # switch to rolling there, and finish the step in the new mode
+                    h1 = dt * vs_start / (vs_start - vs_end)
+                    q1, v1 = step(q, v, tau, a1=None, h=h1)
+                    v1 = plant.project_to_rolling(q1, v1)
+                    mode = STICK
+                    ev1 = plant.evaluate(q1, v1, tau, mode, slip_dir)
+                    lam_norm = math.hypot(ev1.lam[0], ev1.lam[1])
+                    if math.isfinite(mu) and lam_norm > mu * ev1.normal * (1.0 + 1e-9) + 1e-12:
+                        mode, slip_dir = SLIP, -ev1.lam / lam_norm
+                    q_new, v_new = step(q1, v1, tau, a1=None, h=dt - h1)
+            p_new = plant.r - float(plant.n @ (plant.state.o4 - plant.s0)) if integrator != "euler" else None
+            if p_new is not None and (p_new > 0.0) != in_contact:
+                # contact made or broken inside the step: the force law is only C1 at p = 0, so redo
+                # this step in SUBSTEPS pieces (the mode stays frozen) to keep the crossing accurate
+                qs, vs = q, v
+                hs = dt / SUBSTEPS
+                for _ in range(SUBSTEPS):
+                    qs, vs = step(qs, vs, tau, a1=None, h=hs)
+                q_new, v_new = qs, vs
+            # one dot product each: NaN and inf propagate, and NaN fails the comparison
+            if not (math.isfinite(float(q_new @ q_new)) and float(v_new @ v_new) <= V_MAX * V_MAX):
+                last = plant.state
+                if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN and not in_contact:
+                    return fail(k + 1, _angle_message(t + dt, last.cos_theta))
+                return fail(k + 1, _divergence_message(t + dt, q, v, dt, tip))
+            q, v = q_new, v_new
+            if progress is not None and k >= next_report:
+                progress(k / n_steps)
+                next_report += max(1, n_steps // 100)
+            pen = plant.r - float(plant.n @ (rec["o4"][k] - plant.s0))
+            if pen > plant.r:
+                return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {pen * 1e3:.2f} mm > r); "
+                            f"likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
+    except KeyboardInterrupt:
+        # Ctrl-C: keep what was simulated; the caller decides whether to save it
+        part = _build(rec, internals, k, False, f"interrupted at t = {k * dt:.3f} s", arm, tip, surface, dt,
+                      integrator, meta, controller, every)
+        raise SimulationInterrupted(f"interrupted by the user at t = {k * dt:.3f} s", k * dt, part) from None
     if progress is not None:
         progress(1.0)
     out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every)

@@ -122,3 +122,19 @@ def test_sweep_small_grid_and_resume(tmp_path, capsys):
     assert len(lines) == 2
     assert main(argv) == 0  # resumes: nothing re-run
     assert (tmp_path / "results.jsonl").read_text().splitlines() == lines
+
+
+def test_ctrl_c_keeps_the_partial_rollout(tmp_path):
+    import signal
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", "60", "--no-html", "--out",
+                             str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err and "Traceback" not in err
+    r = st.Rollout.load(tmp_path / "rollout.npz")
+    assert not r.success and 0 < r.t[-1] < 60 and np.isfinite(r.q).all()
+    assert json.loads((tmp_path / "summary.json").read_text())["success"] is False
