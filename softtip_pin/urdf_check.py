@@ -14,7 +14,10 @@ what the dynamics need, one plain sentence per fault:
 * no floating or planar joint (fixed-base chains only), at least one actuated joint,
   non-zero joint axes;
 * every number finite; every ``<inertial>`` with a positive mass and a symmetric
-  positive-definite inertia.
+  positive-definite inertia;
+* mesh files only as ``package://`` or paths relative to the URDF: no absolute path, no
+  ``..``, no network scheme (the viewer would otherwise open /dev/zero or files elsewhere);
+* at most :data:`MAX_JOINTS` joints.
 
 The result, :class:`URDFSummary`, is what ``softtip check-urdf`` prints.
 """
@@ -34,6 +37,9 @@ __all__ = ["MAX_URDF_BYTES", "URDFSummary", "JointInfo", "LinkInfo", "validate_u
 
 MAX_URDF_BYTES = 20 * 1024 * 1024
 """Largest URDF file accepted [bytes]; larger files are refused before parsing."""
+
+MAX_JOINTS = 1000
+"""Most joints accepted: a robot description, not a stress test."""
 
 _ACTUATED = {"revolute", "continuous", "prismatic"}
 _KNOWN_TYPES = _ACTUATED | {"fixed", "floating", "planar"}
@@ -234,6 +240,10 @@ def validate_urdf(text: str, where: str = "<string>") -> URDFSummary:
                 raise URDFError(where, f"{jtype} joint '{name}' needs a <limit> element.")
         joints.append(JointInfo(name, jtype, parent, child))
 
+    if len(joints) > MAX_JOINTS:
+        raise URDFError(where, f"has {len(joints)} joints, more than the {MAX_JOINTS} accepted.")
+    for me in root.iter("mesh"):
+        _check_mesh(where, me)
     roots = [ln for ln in links if ln not in parent_of]
     if len(roots) != 1:
         if not roots:
@@ -263,6 +273,35 @@ def validate_urdf(text: str, where: str = "<string>") -> URDFSummary:
         links=tuple(LinkInfo(n, m) for n, m in links.items()),
         joints=tuple(joints),
     )
+
+
+def _check_mesh(where: str, me) -> None:
+    """Mesh files: ``package://`` or a path relative to the URDF, never absolute, never out through ``..``.
+
+    A hostile file could otherwise point the viewer at /dev/zero or at files outside the robot's folder.
+    """
+    name = (me.get("filename") or "").strip()
+    if not name:
+        raise URDFError(where, f"<mesh> line {me.sourceline} has no filename.")
+    path = name
+    if name.startswith("package://"):
+        path = name[len("package://"):]
+    elif "://" in name:
+        scheme = name.split("://", 1)[0]
+        if scheme != "file":
+            raise URDFError(where, f"<mesh> line {me.sourceline}: '{name}' uses the '{scheme}://' scheme; only "
+                            "package:// and relative paths are accepted (nothing is fetched from a network).")
+        path = name[len("file://"):]
+        if path.startswith("/"):
+            raise URDFError(where, f"<mesh> line {me.sourceline}: absolute mesh path '{name}' refused; make it "
+                            "relative to the URDF or use package://.")
+    if path.startswith("/") or path.startswith("\\"):
+        raise URDFError(where, f"<mesh> line {me.sourceline}: absolute mesh path '{name}' refused; make it "
+                        "relative to the URDF or use package://.")
+    if ".." in re.split(r"[/\\]", path):
+        raise URDFError(where, f"<mesh> line {me.sourceline}: mesh path '{name}' climbs out with '..'; refused.")
+    if me.get("scale") is not None:
+        _floats(where, me, "scale", 3, "1 1 1")
 
 
 def _check_inertial(where: str, link: str, le) -> float:

@@ -53,6 +53,11 @@ BAD = {
     "zero_axis": (_sub(r'<axis xyz="0.0 -1.0 0.0"/>', '<axis xyz="0 0 0"/>'), "zero axis"),
     "duplicate_link": (_sub(r"</robot>", '<link name="link1"/></robot>'), "defined twice"),
     "empty": ("", "not well-formed"),
+    "mesh_absolute": (_sub(r'<sphere radius="0.015"/>', '<mesh filename="/dev/zero"/>'), "absolute mesh path"),
+    "mesh_file_scheme": (_sub(r'<sphere radius="0.015"/>', '<mesh filename="file:///etc/passwd"/>'), "absolute"),
+    "mesh_escape": (_sub(r'<sphere radius="0.015"/>', '<mesh filename="package://x/../../../etc/shadow"/>'), "'..'"),
+    "mesh_http": (_sub(r'<sphere radius="0.015"/>', '<mesh filename="https://evil.example/m.stl"/>'), "scheme"),
+    "mesh_bad_scale": (_sub(r'<sphere radius="0.015"/>', '<mesh filename="m.stl" scale="1 nan 1"/>'), "non-finite"),
     "binary": ("\x00\x01\x02garbage", "not well-formed"),
 }
 
@@ -81,6 +86,13 @@ def test_check_urdf_cli_fails_without_traceback(case, tmp_path, capsys):
 def test_missing_file():
     with pytest.raises(st.URDFError, match="file not found"):
         st.load_arm("/nonexistent/robot.urdf")
+
+
+def test_too_many_joints(tmp_path):
+    extra = "".join(f'<link name="x{i}"/><joint name="jx{i}" type="fixed"><parent link="tip"/><child link="x{i}"/>'
+                    "</joint>" for i in range(1001))
+    with pytest.raises(st.URDFError, match="more than the 1000"):
+        st.load_arm(_write(tmp_path, GOOD.replace("</robot>", extra + "</robot>")))
 
 
 def test_directory_is_not_a_file(tmp_path):
