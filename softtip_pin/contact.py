@@ -230,13 +230,20 @@ def signed_angle(u: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
     return -ang if cx * b[0] + cy * b[1] + cz * b[2] < 0.0 else ang
 
 
+def contact_points(o4: np.ndarray, u: np.ndarray, n: np.ndarray, d: float,
+                   cos_theta: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""``(O5, Op)``: :math:`O_5 = O_4 - d\,n` and :math:`O_p = O_4 + (d/\cos\theta_p)\,u` (nan if parallel)."""
+    o5 = o4 - d * n
+    op = o4 + (d / cos_theta) * u if abs(cos_theta) > 1e-12 else np.full(3, np.nan)
+    return o5, op
+
+
 def contact_geometry(o4: np.ndarray, u: np.ndarray, tip: SoftTip, surface: Surface) -> ContactGeometry:
     """Penetration, angle, O5 and Op for a tip centre ``o4`` and tip axis ``u`` (world)."""
     n = surface.n
     d = float(n @ (o4 - surface.s0))
     c = float(-(u @ n))
-    o5 = o4 - d * n
-    op = o4 + (d / c) * u if abs(c) > 1e-12 else np.full(3, np.nan)
+    o5, op = contact_points(o4, u, n, d, c)
     theta = signed_angle(u, n, np.asarray(surface.bend_axis, float))
     return ContactGeometry(tip.radius - d, theta, c, d, o4.copy(), o5, op, u.copy())
 

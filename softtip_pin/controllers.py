@@ -201,10 +201,6 @@ class ForceController:
         self._log = {"e_n": e_n, "e_t": e_t, "F_cmd": F, "Lam_cmd": Lam, "I_n": self.I_n, "I_t": self.I_t}
         return tau
 
-    def setpoints_at(self, t: float) -> tuple[float, float]:
-        """The set-points (f_n_des, f_t_des) at t [N]."""
-        return self.setpoints(t)
-
     def record(self) -> dict[str, float]:
         """Signals logged every sample into ``Rollout.internals``."""
         return dict(self._log)

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import check_range
-from .contact import COS_THETA_MIN, SoftTip, Surface, contact_wrench, signed_angle
+from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench
 from .model import Arm
 
 __all__ = ["Plant", "PlantState", "FREE", "STICK", "SLIP", "MODE_NAMES"]
@@ -125,23 +125,24 @@ class Plant:
                 if self.vector_space else pin.randomConfiguration(self.model)
             J = pin.computeFrameJacobian(self.model, d, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
             dist = self.r * rng.uniform(0.2, 1.0)
-            A = self.T @ J[:3] + dist * (self.TNx @ J[3:])
+            A = self.rolling_rows(J, dist, self.T, self.TNx)
             peak = np.maximum(peak, np.abs(A).max(axis=1))
         rows = np.flatnonzero(peak > 1e-12 * max(1.0, peak.max()))
         return rows if rows.size else np.array([0])
 
+    def rolling_rows(self, J: np.ndarray, dist: float, T: np.ndarray | None = None,
+                     TNx: np.ndarray | None = None) -> np.ndarray:
+        r"""Rows :math:`A = T (J_{O_4} + d\,[n]_\times J_\omega)` of the rolling constraint (active tangents)."""
+        T = self._T_act if T is None else T
+        TNx = self._TNx_act if TNx is None else TNx
+        return T @ J[:3] + dist * (TNx @ J[3:])
+
     def contact_geometry(self, q: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
         """``(p, theta_p, O5, Op)`` for a configuration (world frame)."""
-        pin = self._pin
-        pin.framesForwardKinematics(self.model, self.data, q)
+        self._pin.framesForwardKinematics(self.model, self.data, q)
         oMf = self.data.oMf[self.fid]
-        o4 = np.array(oMf.translation)
-        u = oMf.rotation @ self.axis_local
-        dist = float(self.n @ (o4 - self.s0))
-        c = float(-(u @ self.n))
-        o5 = o4 - dist * self.n
-        op = o4 + (dist / c) * u if abs(c) > 1e-12 else np.full(3, np.nan)
-        return self.r - dist, signed_angle(u, self.n, self.bend), o5, op
+        g = contact_geometry(np.array(oMf.translation), oMf.rotation @ self.axis_local, self.tip, self.surface)
+        return g.p, g.theta_p, g.o5, g.op
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, mode: int,
                  slip_dir: np.ndarray | None = None) -> PlantState:
@@ -189,7 +190,7 @@ class Plant:
             rhs += Jw.T @ self._Tq
         # rolling rows: A = T (Jl + dist [n]x Jw)   (r = O5 - O4 = -dist n)
         rows = self.rows
-        A = self._T_act @ Jl + dist * (self._TNx_act @ Jw)
+        A = self.rolling_rows(J, dist)
         vs = A @ v
         s.v_slip[rows] = vs
         if mode == SLIP or (mode == STICK and self.mu == 0.0):
@@ -247,7 +248,7 @@ class Plant:
         oMf = d.oMf[self.fid]
         u = oMf.rotation @ self.axis_local
         dist = float(self.n @ oMf.translation) - self._c0
-        A = self._T_act @ J[:3] + dist * (self._TNx_act @ J[3:])
+        A = self.rolling_rows(J, dist)
         if self.law == "seed":
             return J[:3].T @ (-u), A
         p, c = self.r - dist, -float(u @ self.n)
@@ -262,7 +263,7 @@ class Plant:
         o4 = pin.updateFramePlacement(self.model, d, self.fid).translation
         dist = float(self.n @ o4) - self._c0
         J = pin.getFrameJacobian(self.model, d, self.fid, self._LWA)
-        A = self._T_act @ J[:3] + dist * (self._TNx_act @ J[3:])
+        A = self.rolling_rows(J, dist)
         pin.cholesky.decompose(self.model, d)
         MinvAT = np.column_stack([pin.cholesky.solve(self.model, d, row) for row in A])
         return v - MinvAT @ np.linalg.solve(A @ MinvAT, A @ v)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import as_vector, check_range
-from .contact import COS_THETA_MIN, SoftTip, Surface, signed_angle
+from .contact import COS_THETA_MIN, SoftTip, Surface, contact_points, signed_angle
 from .exceptions import ParameterError, SimulationError, SimulationInterrupted
 from .model import Arm
 from .plant import FREE, SLIP, STICK, Plant
@@ -217,8 +217,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             o4, u = ev.o4, ev.u
             rec["o4"][k] = o4
             dist = plant.r - ev.p
-            rec["o5"][k] = o4 - dist * plant.n
-            rec["op"][k] = o4 + (dist / ev.cos_theta) * u if abs(ev.cos_theta) > 1e-12 else np.nan
+            rec["o5"][k], rec["op"][k] = contact_points(o4, u, plant.n, dist, ev.cos_theta)
             rec["theta_p"][k] = signed_angle(u, plant.n, plant.bend)
             rec["kinetic"][k] = pin.computeKineticEnergy(model, data_e, q, v)
             rec["potential"][k] = pin.computePotentialEnergy(model, data_e, q)
