@@ -16,10 +16,10 @@ from .exceptions import SofttipError
 
 EPILOG = """\
 examples:
-  softtip run                           the paper scenario with the MiFRENN controller -> results/paper
-  softtip run --controller oracle --out results/oracle
-  softtip compare results/paper results/oracle
-  softtip view results/paper            replay in the browser (Ctrl-C to stop)
+  softtip run                           the paper scenario, MiFRENN controller -> results/paper_mifrenn
+  softtip run --controller oracle       the known-Jacobian best case -> results/paper_oracle
+  softtip compare results/paper_mifrenn results/paper_oracle
+  softtip view results/paper_mifrenn    replay in the browser (Ctrl-C to stop)
   softtip info                          the shipped arm's model summary
   softtip check-urdf my_robot.urdf --tip-frame tool0
   softtip urdf --l1 0.5 --tip-radius 0.02 --out my_arm.urdf
@@ -49,11 +49,12 @@ def _cmd_info(args: argparse.Namespace) -> int:
     print(f"tip frame  {arm.tip_frame}  at q=0: {np.array2string(arm.tip_position(q0), precision=4)} m")
     print(f"mass       {arm.total_mass:.4g} kg in all\n")
     rows = []
+    urdf_type = {j.name: j.type for j in arm.summary.joints}
     for i, name in enumerate(arm.joint_names, start=1):
         j = arm.model.joints[i]
         lo, hi = arm.model.lowerPositionLimit[j.idx_q], arm.model.upperPositionLimit[j.idx_q]
         child_mass = arm.model.inertias[i].mass
-        rows.append((name, j.shortname(), f"[{lo:+.3g}, {hi:+.3g}]", f"{child_mass:.4g}"))
+        rows.append((name, urdf_type.get(name, j.shortname()), f"[{lo:+.3g}, {hi:+.3g}]", f"{child_mass:.4g}"))
     print(_table(rows, ("joint", "type", "limits", "body mass [kg]")))
     g = arm.gravity(q0)
     print(f"\ngravity torque at q=0 [N·m]: {np.array2string(g, precision=4)}")
