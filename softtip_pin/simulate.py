@@ -62,11 +62,6 @@ def zero_torque(t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.
     return np.zeros_like(v)
 
 
-def _setup(controller, arm, q0, v0):
-    if hasattr(controller, "reset"):
-        controller.reset(arm, q0.copy(), v0.copy())
-
-
 def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0, v0=None,
              duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "heun",
              raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
@@ -117,12 +112,12 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     internals: dict[str, np.ndarray] = {}
     record = getattr(controller, "record", None)
     setpoints = getattr(controller, "setpoints", None)
-    _setup(controller, arm, q, v)
+    if hasattr(controller, "reset"):
+        controller.reset(arm, q.copy(), v.copy())
     sensors = Sensors()
     mode, slip_dir = FREE, np.zeros(2)
     vector_space = plant.vector_space
     mu = tip.friction
-    data_e = model.createData()
 
     def advance(qa, dq, h):
         return qa + h * dq if vector_space else pin.integrate(model, qa, h * dq)
@@ -219,8 +214,8 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             dist = plant.r - ev.p
             rec["o5"][k], rec["op"][k] = contact_points(o4, u, plant.n, dist, ev.cos_theta)
             rec["theta_p"][k] = signed_angle(u, plant.n, plant.bend)
-            rec["kinetic"][k] = pin.computeKineticEnergy(model, data_e, q, v)
-            rec["potential"][k] = pin.computePotentialEnergy(model, data_e, q)
+            rec["kinetic"][k] = plant.data.kinetic_energy  # computeAllTerms of this very evaluation
+            rec["potential"][k] = plant.data.potential_energy
             rec["elastic"][k] = plant.elastic_energy()
             rec["f_n_des"][k], rec["f_t_des"][k] = set_fn, set_ft
             if controls is not None:
@@ -232,6 +227,9 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                     arr[k] = val
             if control_instant:  # the sensor sample the controller reads at its next instant
                 sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
+            if ev.p > plant.r:
+                return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {ev.p * 1e3:.2f} mm "
+                            f"> r); likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
             if k == n_steps:
                 break
             # --- one step with the mode frozen ----------------------------------------------
@@ -270,10 +268,6 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             if progress is not None and k >= next_report:
                 progress(k / n_steps)
                 next_report += max(1, n_steps // 100)
-            pen = plant.r - float(plant.n @ (rec["o4"][k] - plant.s0))
-            if pen > plant.r:
-                return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {pen * 1e3:.2f} mm > r); "
-                            f"likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
     except KeyboardInterrupt:
         # Ctrl-C: keep what was simulated; the caller decides whether to save it
         part = _build(rec, internals, k, False, f"interrupted at t = {k * dt:.3f} s", arm, tip, surface, dt,
