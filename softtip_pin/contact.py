@@ -49,6 +49,7 @@ __all__ = [
     "Surface",
     "ContactGeometry",
     "restitution_force",
+    "skew",
     "penetration_for_force",
     "elastic_energy",
     "contact_geometry",
@@ -218,6 +219,12 @@ class ContactGeometry:
     def in_contact(self) -> bool:
         """True when the tip penetrates the plane."""
         return self.p > 0.0
+
+
+def skew(v) -> np.ndarray:
+    r"""The cross-product matrix :math:`[v]_\times` (so that ``skew(v) @ w == np.cross(v, w)``)."""
+    x, y, z = (float(c) for c in v)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def signed_angle(u: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:

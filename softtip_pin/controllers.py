@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import check_range
-from .contact import signed_angle
+from .contact import Surface, signed_angle, skew
 from .exceptions import ParameterError
 from .mifrenn import MiFRENN
 from .model import Arm
@@ -133,17 +133,13 @@ class ForceController:
         self.arm, self.gains, self.setpoints, self.nominal = arm, gains, setpoints, nominal
         self.data = arm.model.createData()
         self.fid = arm.tip_frame_id
-        n = np.asarray(nominal.normal, float)
-        self.n_hat = n / np.linalg.norm(n)
+        # the assumed plane: the same tangent basis as the true one (t1 = b x n, t2 = n x t1)
+        assumed = Surface(normal=nominal.normal, bend_axis=nominal.bend_axis)
+        self.n_hat, self.t1_hat, self.t2_hat = assumed.n, assumed.t1, assumed.t2
         b = np.asarray(nominal.bend_axis, float)
-        t1 = np.cross(b, self.n_hat)
-        self.t1_hat = t1 / np.linalg.norm(t1)
-        self.t2_hat = np.cross(self.n_hat, self.t1_hat)
         self.b_hat = b / np.linalg.norm(b)
         self.axis_local = np.asarray(nominal.axis, float) / np.linalg.norm(nominal.axis)
-        nh = self.n_hat
-        n_skew = np.array([[0.0, -nh[2], nh[1]], [nh[2], 0.0, -nh[0]], [-nh[1], nh[0], 0.0]])
-        self._t1_nskew = self.t1_hat @ n_skew  # t1^T [n]x, so the rolling row needs no np.cross
+        self._t1_nskew = self.t1_hat @ skew(self.n_hat)  # t1^T [n]x, so the rolling row needs no np.cross
         self.reset(arm, None, None)
 
     def reset(self, arm: Arm, q0, v0) -> None:

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import check_range
-from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench
+from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench, skew
 from .model import Arm
 
 __all__ = ["Plant", "PlantState", "FREE", "STICK", "SLIP", "MODE_NAMES"]
@@ -93,7 +93,7 @@ class Plant:
         self.bend = np.array(surface.bend_axis)
         self.T = np.vstack([surface.t1, surface.t2])
         n = self.n
-        self.Nx = np.array([[0.0, -n[2], n[1]], [n[2], 0.0, -n[0]], [-n[1], n[0], 0.0]])  # [n]x
+        self.Nx = skew(n)
         self.TNx = self.T @ self.Nx
         self.E, self.xi, self.mu, self.r = tip.young_modulus, tip.damping, tip.friction, tip.radius
         self.law = tip.law

@@ -18,6 +18,7 @@ import numpy as np
 
 from softtip_pin import Rollout, load_arm
 from softtip_pin._io import atomic_write_text
+from softtip_pin.contact import skew
 from softtip_pin.exceptions import SofttipError
 
 __all__ = ["Viewer", "export_html", "FPS"]
@@ -38,7 +39,7 @@ def _rot_y_to(d: np.ndarray) -> np.ndarray:
     c = float(y @ d)
     if np.linalg.norm(v) < 1e-12:
         return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    vx = skew(v)
     return np.eye(3) + vx + vx @ vx * (1.0 / (1.0 + c))
 
 
