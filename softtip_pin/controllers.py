@@ -49,18 +49,22 @@ __all__ = ["ForceGains", "Setpoints", "NominalContact", "MiFRENNSettings", "Forc
 class ForceGains:
     """Gains shared by the force controllers."""
 
-    kv: float = 1.0  # [N·m·s/rad] damping injection Kv
-    kp_n: float = 0.5  # [-] normal force proportional gain
-    ki_n: float = 4.0  # [1/s] normal force integral gain (0: proportional + feed-forward only)
-    kp_t: float = 0.5  # [-] tangent force proportional gain
-    ki_t: float = 4.0  # [1/s] tangent force integral gain
+    kv: float | None = 1.0  # [N·m·s/rad] damping injection Kv
+    kp_n: float | None = 0.5  # [-] normal force proportional gain
+    ki_n: float | None = 4.0  # [1/s] normal force integral gain (0: proportional + feed-forward only)
+    kp_t: float | None = 0.5  # [-] tangent force proportional gain
+    ki_t: float | None = 4.0  # [1/s] tangent force integral gain
+    # None: "from the model" (softtip_pin.gains.model_gains fills it in; a controller needs numbers)
 
     def __post_init__(self) -> None:
-        check_range("kv", self.kv, 0.0, 1e3, unit="N·m·s/rad")
+        if self.kv is not None:
+            check_range("kv", self.kv, 0.0, 1e3, unit="N·m·s/rad")
         for name in ("kp_n", "kp_t"):
-            check_range(name, getattr(self, name), 0.0, 100.0)
+            if getattr(self, name) is not None:
+                check_range(name, getattr(self, name), 0.0, 100.0)
         for name in ("ki_n", "ki_t"):
-            check_range(name, getattr(self, name), 0.0, 1e3, unit="1/s")
+            if getattr(self, name) is not None:
+                check_range(name, getattr(self, name), 0.0, 1e3, unit="1/s")
 
 
 @dataclass(frozen=True)
@@ -100,6 +104,7 @@ class NominalContact:
     """What the non-oracle controllers assume: a rigid tip of the nominal radius on the nominal plane."""
 
     radius: float = 0.015  # [m] nominal tip radius
+    young_modulus: float = 1.0e5  # [Pa] the designer's E: only for default gains (softtip_pin.gains)
     normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # [-] assumed surface normal
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)  # [-] tip axis in the tip frame (link 3's role)
     bend_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # [-] signs the contact angle
@@ -130,6 +135,9 @@ class ForceController:
         import pinocchio as pin
 
         self._pin = pin
+        if None in (gains.kv, gains.kp_n, gains.ki_n, gains.kp_t, gains.ki_t):
+            raise ParameterError("gains", gains, "numbers (None means 'from the model': fill it with "
+                                 "softtip_pin.gains.model_gains, or run through run_scenario)")
         self.arm, self.gains, self.setpoints, self.nominal = arm, gains, setpoints, nominal
         self.data = arm.model.createData()
         self.fid = arm.tip_frame_id

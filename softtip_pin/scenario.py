@@ -6,16 +6,15 @@ ones, stated once and kept. They are here, and docs/scenario.md explains each ch
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
 from .contact import SoftTip, Surface
 from .controllers import ForceGains, MiFRENNSettings, NominalContact, Setpoints, make_controller
 from .exceptions import ParameterError
-from .kinematics import planar_ik
-from .model import Arm, load_arm
+from .model import Arm
 from .plant import Plant
 from .rollout import Rollout
 from .simulate import DEFAULT_DT, simulate
@@ -28,17 +27,24 @@ class Scenario:
     """A complete experiment: plant truth, what the controllers assume, set-points, initial state."""
 
     name: str = "paper"
+    # the robot (docs/robots.md): a name of softtip_pin.robots.ROBOTS, or a URDF of your own
+    robot: str = "arm3"
+    urdf: str | None = None  # [path] a URDF file (then robot is ignored)
+    tip_frame: str | None = None  # None: the robot's (a URDF's: "tip")
+    tip_axis: tuple[float, float, float] | None = None  # [-] in the tip frame; None: the robot's
     # the plant's truth
     tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
     surface_height: float = 0.0  # [m]
     surface_tilt: float = 0.0  # [rad] unknown to the controllers
     # initial state: the tip centre at (x0, z0) with link 3 at theta_p0 from the normal, at rest
-    x0: float = 0.55  # [m]
+    x0: float = 0.55  # [m] contact point's distance from the first joint along the robot's forward direction
     z0: float = 0.015  # [m] = r: touching the plane (p = 0)
     theta_p0: float = 0.3  # [rad] so that the force line (link 3) is not the surface normal
+    contact_point: tuple[float, float, float] | None = None  # [m] nominal contact; None: by IK (prepare)
+    q0: tuple[float, ...] | None = None  # [rad] start pose; None: by IK (softtip_pin.prepare)
     # what the controllers know and want
     nominal: NominalContact = NominalContact(radius=0.015)
-    gains: ForceGains = ForceGains()
+    gains: ForceGains = ForceGains(kv=None, ki_n=None, ki_t=None)  # None: from the model (softtip_pin.gains)
     setpoints: Setpoints = Setpoints(f_n=1.0, f_t=0.3, ramp=0.5)
     mifrenn: MiFRENNSettings = MiFRENNSettings()
     duration: float = 5.0  # [s]
@@ -47,17 +53,32 @@ class Scenario:
     extras: dict = field(default_factory=dict)
 
     def surface(self) -> Surface:
-        """The true plane: ``surface_height`` at x0, tilted about the nominal contact point (x0, 0)."""
-        return Surface.planar(self.surface_height, self.surface_tilt, pivot_x=self.x0)
+        """The true plane: ``surface_height`` above the nominal contact point, tilted about it.
+
+        The contact point is ``contact_point`` once :func:`softtip_pin.prepare.prepare` has placed
+        the robot, (x0, 0, 0) before (the shipped arm's, whatever the IK finds).
+        """
+        c = self.contact_point if self.contact_point is not None else (self.x0, 0.0, 0.0)
+        flat = Surface.planar(self.surface_height, self.surface_tilt, pivot_x=c[0])
+        return replace(flat, point=(c[0], c[1], c[2] + self.surface_height))
 
     def initial_state(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
-        """(q0, v0) at rest: link 3 at theta_p0 from the vertical, the tip centre O4 at x0 and at
-        distance z0 from the true plane along its normal (z0 = r: touching).
+        """(q0, v0) at rest, by inverse kinematics of ``arm`` (:mod:`softtip_pin.ik`).
+
+        The tip axis is at theta_p0 from the vertical, the tip centre O4 above the contact point at
+        distance z0 from the true plane along its normal (z0 = r: touching); no link length is assumed.
         """
-        lengths = self.extras.get("lengths", (0.4, 0.3, 0.2))
-        a = self.surface_tilt
-        z = self.surface_height + self.z0 / math.cos(a)
-        return planar_ik(self.x0, z, -math.pi / 2 - self.theta_p0, lengths), np.zeros(arm.nv)
+        if self.q0 is None:
+            from .prepare import prepare
+
+            return prepare(self, arm)[0].initial_state(arm)
+        return np.array(self.q0, float), np.zeros(arm.nv)
+
+    def prepared(self, arm: Arm | None = None) -> tuple[Scenario, Arm, list[str]]:
+        """The scenario fitted to its robot (or ``arm``): see :func:`softtip_pin.prepare.prepare`."""
+        from .prepare import prepare
+
+        return prepare(self, arm)
 
     def with_(self, **changes) -> Scenario:
         """A copy with fields replaced (``tip=``, ``gains=`` … or dotted ``"tip.young_modulus"``)."""
@@ -85,8 +106,13 @@ SCENARIOS = {"paper": PAPER}
 def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
                  duration: float | None = None, dt: float | None = None, progress=None,
                  raise_on_error: bool = False, integrator: str = "heun", **controller_kw) -> Rollout:
-    """Simulate ``scenario`` under the named controller and return the rollout."""
-    arm = arm or load_arm()
+    """Simulate ``scenario`` under the named controller and return the rollout.
+
+    The scenario is first fitted to its robot (or to ``arm``): tip axis, contact point, start
+    pose by IK and the gains it leaves ``None`` (:func:`softtip_pin.prepare.prepare`);
+    ``meta["scenario"]`` records the fitted scenario and ``meta["notes"]`` what was chosen.
+    """
+    scenario, arm, notes = scenario.prepared(arm)
     plant = Plant(arm, scenario.tip, scenario.surface())
     kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
     if controller == "mifrenn":
@@ -99,4 +125,5 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
                     dt if dt is not None else scenario.dt, plant=plant, progress=progress,
                     raise_on_error=raise_on_error, integrator=integrator,
                     control_period=scenario.control_period,
-                    meta={"scenario": scenario.as_dict(), "controller": controller})
+                    meta={"scenario": scenario.as_dict(), "controller": controller, "notes": notes,
+                          "robot": scenario.robot if scenario.urdf is None else Path(scenario.urdf).stem})

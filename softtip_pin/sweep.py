@@ -37,16 +37,17 @@ class Job:
     params: tuple[tuple[str, float], ...] = ()  # what varies, for the table: (("knowledge", 0.5), ...)
 
 
-_ARM = None
+_ARMS: dict = {}
 
 
-def _arm():
-    global _ARM
-    if _ARM is None:
-        from .model import load_arm
+def _arm(scenario: Scenario):
+    """The scenario's robot, loaded once per worker process."""
+    key = (scenario.robot, scenario.urdf, scenario.tip_frame)
+    if key not in _ARMS:
+        from .robots import load_robot
 
-        _ARM = load_arm()
-    return _ARM
+        _ARMS[key] = load_robot(scenario.robot, urdf=scenario.urdf, tip_frame=scenario.tip_frame)[0]
+    return _ARMS[key]
 
 
 def run_job(job: Job) -> dict:
@@ -54,7 +55,7 @@ def run_job(job: Job) -> dict:
     from .scenario import run_scenario
 
     try:
-        r = run_scenario(job.scenario, job.controller, arm=_arm(), integrator=job.integrator)
+        r = run_scenario(job.scenario, job.controller, arm=_arm(job.scenario), integrator=job.integrator)
     except SofttipError as e:  # a cell that cannot run is a result too, not the end of the sweep
         s = {"converged": False, "success": False, "message": str(e), "settling": math.inf}
     else:

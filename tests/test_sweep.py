@@ -38,9 +38,10 @@ def test_parallel_equals_serial(tmp_path):
 
 
 def test_failing_cell_is_a_result(tmp_path):
-    bad = Job("unreachable", PAPER.with_(x0=2.0, duration=0.1), "mifrenn", "heun")
+    # (an x0 out of reach is no longer a failure: the plane goes under the tip, docs/robots.md)
+    bad = Job("missing robot", PAPER.with_(urdf=str(tmp_path / "missing.urdf"), duration=0.1), "mifrenn", "heun")
     rows = run_jobs([bad], tmp_path / "r.jsonl", processes=1)
-    assert rows[0]["converged"] is False and "reach" in rows[0]["message"]
+    assert rows[0]["converged"] is False and "missing.urdf" in rows[0]["message"]
     json.dumps(rows)
 
 
