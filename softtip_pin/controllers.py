@@ -7,14 +7,16 @@ All share (MODEL.md §3)
     \tau = g(q) - K_v\dot q - \hat j_n(q)\,F - \hat a(q)\,\Lambda,\qquad
     F = f_d + k_p e_n + k_i\!\int e_n,\quad \Lambda = \lambda_d + k_{pt} e_t + k_{it}\!\int e_t
 
-with :math:`e_n = f_d - f_n`, :math:`e_t = \lambda_d - \lambda` (measured forces), gravity
-compensation from Pinocchio's rigid model and damping injection :math:`K_v`. Sign: in a
-static contact the surface's generalized force :math:`j_n f_n + a\lambda` balances the
-robot's torque, so a robot that wants :math:`f_n = F` applies :math:`-j_n F`
-(docs/controllers.md). The controllers differ in :math:`\hat j_n` and :math:`\hat a`:
+with :math:`e_n = f_d - \hat f_n`, :math:`e_t = \lambda_d - \hat f_t`: the normal and tangential
+parts of the whole contact force as the controller measures them, the wrist sensor's force
+split along its *assumed* plane (:meth:`ForceController.measure`), gravity compensation from
+Pinocchio's rigid model and damping injection :math:`K_v`. Sign: in a static contact the
+surface's generalized force :math:`j_n N + a T` balances the robot's torque, so a robot that
+wants N = F applies :math:`-j_n F` (docs/controllers.md). The controllers differ in
+:math:`\hat j_n` and :math:`\hat a`:
 
 ``damping``  no force loop at all (:math:`\hat j_n = \hat a = 0`).
-``oracle``   the plant's true :math:`j_n` and rolling row (reads the true geometry and law).
+``oracle``   the plant's true :math:`j_n` and rolling row (reads the true geometry, law and plane).
 ``nominal``  the rigid-tip nominal: p = 0, :math:`O_p = O_5`, the force along the assumed
              surface normal :math:`\hat n`, the rolling row with the nominal radius.
 ``mifrenn``  :math:`\hat j_n = J_{O_4}^\top \hat d(\hat\psi)`, the force direction turned from
@@ -54,9 +56,11 @@ class ForceGains:
     ki_n: float = 4.0  # [1/s] normal force integral gain (0: proportional + feed-forward only)
     kp_t: float = 0.5  # [-] tangent force proportional gain
     ki_t: float = 4.0  # [1/s] tangent force integral gain
+    contact_threshold: float = 0.02  # [N] the measured force above which the controller deems the tip in contact
 
     def __post_init__(self) -> None:
         check_range("kv", self.kv, 0.0, 1e3, unit="N·m·s/rad")
+        check_range("contact_threshold", self.contact_threshold, 0.0, 1e3, unit="N")
         for name in ("kp_n", "kp_t"):
             check_range(name, getattr(self, name), 0.0, 100.0)
         for name in ("ki_n", "ki_t"):
@@ -154,7 +158,21 @@ class ForceController:
         pin = self._pin
         J = pin.computeFrameJacobian(self.arm.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
         R = self.data.oMf[self.fid].rotation
-        return J, R @ self.axis_local
+        return J, R @ self.axis_local, R
+
+    def measure(self, sensors: Sensors, R: np.ndarray) -> tuple[float, float, bool]:
+        r"""Split the wrist sensor's force with the *assumed* plane: ``(f_n_hat, f_t_hat, in_contact)``.
+
+        :math:`F = R\,f_{	ext{wrist}}` in world axes (R from the encoders' kinematics), then
+        :math:`\hat f_n = \hat n\cdot F`, :math:`\hat f_t = \hat t_1\cdot F`; in contact when
+        :math:`\|F\|` exceeds ``gains.contact_threshold``. On a plane other than the assumed one
+        this split is wrong, which is part of what the controller does not know.
+        """
+        F = R @ sensors.force
+        n, t1 = self.n_hat, self.t1_hat
+        f_n = n[0] * F[0] + n[1] * F[1] + n[2] * F[2]
+        f_t = t1[0] * F[0] + t1[1] * F[1] + t1[2] * F[2]
+        return f_n, f_t, math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2]) > self.gains.contact_threshold
 
     def nominal_rolling_row(self, J: np.ndarray) -> np.ndarray:
         r"""Rolling row of the rigid nominal tip: :math:`\hat t_1^\top(J_{O_4} + \hat r[\hat n]_\times J_\omega)`."""
@@ -178,23 +196,26 @@ class ForceController:
         tau = g - self.gains.kv * v
         dt = 0.0 if self._t_last is None else t - self._t_last
         self._t_last = t
+        J, u, R = self._rigid(q)
+        f_n, f_t, in_contact = self.measure(sensors, R)
+        self.f_n_meas, self.f_t_meas, self.in_contact = f_n, f_t, in_contact
         f_d, l_d = self.setpoints(t)
-        e_n, e_t = f_d - sensors.f_n, l_d - sensors.f_t
+        e_n, e_t = f_d - f_n, l_d - f_t
         if not self.force_loop:
-            self._log = {"e_n": e_n, "e_t": e_t}
+            self._log = {"e_n": e_n, "e_t": e_t, "f_n_meas": f_n, "f_t_meas": f_t}
             return np.array(tau)
-        if sensors.in_contact:
+        if in_contact:
             self.I_n += e_n * dt
             self.I_t += e_t * dt
         G = self.gains
         F = f_d + G.kp_n * e_n + G.ki_n * self.I_n
         Lam = l_d + G.kp_t * e_t + G.ki_t * self.I_t
-        J, u = self._rigid(q)
         j_n, a = self.directions(t, q, v, sensors, J, u)
-        if sensors.in_contact:
+        if in_contact:
             self.learn(t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt)
         tau = tau - j_n * F - a * Lam
-        self._log = {"e_n": e_n, "e_t": e_t, "F_cmd": F, "Lam_cmd": Lam, "I_n": self.I_n, "I_t": self.I_t}
+        self._log = {"e_n": e_n, "e_t": e_t, "f_n_meas": f_n, "f_t_meas": f_t, "F_cmd": F, "Lam_cmd": Lam,
+                     "I_n": self.I_n, "I_t": self.I_t}
         return tau
 
     def record(self) -> dict[str, float]:
@@ -217,6 +238,8 @@ class OracleController(ForceController):
     def __init__(self, arm: Arm, plant: Plant, **kw) -> None:
         self.plant = plant
         super().__init__(arm, **kw)
+        # the oracle knows the true plane: it splits the wrist reading along it
+        self.n_hat, self.t1_hat, self.t2_hat = plant.n, plant.surface.t1, plant.surface.t2
 
     def directions(self, t, q, v, sensors, J, u):
         j_n, A = self.plant.contact_directions(q)
@@ -303,7 +326,7 @@ class MiFRENNController(ForceController):
 
     def directions(self, t, q, v, sensors, J, u):
         f_d, _ = self.setpoints(t)
-        x = self._inputs(u, f_d - sensors.f_n, f_d)
+        x = self._inputs(u, f_d - self.f_n_meas, f_d)
         psi = float(self.network(x)[0])
         self._psi = psi
         d_hat = math.cos(psi) * self.n_hat + math.sin(psi) * self.t1_hat

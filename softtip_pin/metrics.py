@@ -54,7 +54,8 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         final_e_n=float(np.nanmean(np.abs(e_n[tail]))), final_e_t=float(np.nanmean(np.abs(e_t[tail]))),
         max_e_n_tail=float(np.nanmax(np.abs(e_n[tail]))), max_e_t_tail=float(np.nanmax(np.abs(e_t[tail]))),
         contact_fraction=float(np.mean(r.contact)), slip_fraction=float(np.mean(r.slip)),
-        cone_held=bool(np.all(r.cone_margin[contact] >= -1e-9)) if contact.any() else False,
+        cone_held=bool(np.all(r.cone_ratio[r.contact] <= 1.0 + 1e-9)) if r.contact.any() else False,
+        max_cone_ratio_rolling=float(np.nanmax(r.cone_ratio[contact])) if contact.any() else float("nan"),
         real_time_factor=float(r.meta.get("real_time_factor", float("nan"))),
     )
     out["converged"] = bool(r.success and math.isfinite(out["settling"]))

@@ -24,8 +24,12 @@ of the tip's material point at O5 along the surface tangents,
     \quad r = O_5 - O_4 = -d\,n,\ \dot r = -(n\cdot v_{O_4})\,n
 
 and :math:`\kappa` (``drift_gain``) the velocity-level drift stabilisation.
-**Slip**: :math:`\lambda = -\mu N\,\hat s` with :math:`\hat s` the slip direction and
-*N* the normal component of the contact force. **Free**: no contact force.
+**Coulomb on the whole contact force** (MODEL.md §2): the surface carries the law's force
+too, so with :math:`N = n\cdot F` its normal part and :math:`T_F = [t_1\ t_2]^\top F` its
+tangential part, the total tangential force is :math:`T = \lambda + T_F`. Rolling holds while
+:math:`\|T\| \le \mu N`. **Slip**: :math:`T = -\mu N\,\hat s` with :math:`\hat s` the slip
+direction, so :math:`\lambda = -\mu N\hat s - T_F` (on a frictionless plane the law's tangential
+part is not transmitted at all). **Free**: no contact force.
 Rows of *A* that vanish identically (the out-of-plane tangent of a planar arm) are dropped.
 """
 
@@ -55,11 +59,21 @@ class PlantState:
     o4: np.ndarray  # [m]
     u: np.ndarray  # [-] tip axis
     v_slip: np.ndarray  # [m/s] tangential velocity of the material point at O5 (t1, t2)
+    tangent: np.ndarray  # [N] total tangential force T = lam + T_F on the tip (t1, t2): what Coulomb bounds
+    force: np.ndarray  # [N] the law's force F at O4 (world)
+    torque: np.ndarray  # [N·m] the law's torque at O4 (world; zero for the seed law)
     p: float = 0.0  # [m]
     cos_theta: float = 1.0
-    f_n: float = 0.0  # [N] restitution force magnitude (the measured normal force)
-    normal: float = 0.0  # [N] normal component N (friction cone)
+    f_c: float = 0.0  # [N] the law's force magnitude (eq. 2 for the seed law)
+    normal: float = 0.0  # [N] normal part N = n . F of the whole contact force (friction cone)
     mode: int = FREE
+
+    @property
+    def cone_ratio(self) -> float:
+        """|T| / N: the friction coefficient this contact needs (nan out of contact)."""
+        if self.p <= 0.0 or not self.normal > 0.0:
+            return float("nan")
+        return math.hypot(self.tangent[0], self.tangent[1]) / self.normal
 
 
 class Plant:
@@ -101,7 +115,8 @@ class Plant:
         # scratch (reused: no per-call allocation of these)
         self._F = np.zeros(3)
         self._Tq = np.zeros(3)
-        self.state = PlantState(np.zeros(self.nv), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(2))
+        self.state = PlantState(np.zeros(self.nv), np.zeros(2), np.zeros(3), np.zeros(3), np.zeros(2), np.zeros(2),
+                                self._F, self._Tq)
         self.vector_space = self.model.nq == self.model.nv
         self._nf = tuple(float(x) for x in self.n)
         self._c0 = float(self.n @ self.s0)  # n . s0: dist = n . o4 - c0
@@ -169,22 +184,26 @@ class Plant:
         rhs = tau - d.nle
         s.lam.fill(0.0)
         s.v_slip.fill(0.0)
+        s.tangent.fill(0.0)
         if p <= 0.0:
-            s.f_n = s.normal = 0.0
+            s.f_c = s.normal = 0.0
+            self._F.fill(0.0)
+            self._Tq.fill(0.0)
             s.mode = FREE
             s.qdd[:] = pin.cholesky.solve(m, d, rhs)
             return s
         if c <= COS_THETA_MIN:
             # outside the hemisphere model: report it through a NaN the simulator catches
             s.qdd.fill(np.nan)
-            s.f_n = s.normal = float("nan")
+            s.f_c = s.normal = float("nan")
             return s
         J = pin.getFrameJacobian(m, d, self.fid, self._LWA)
         Jl, Jw = J[:3], J[3:]
         vel = pin.getFrameVelocity(m, d, self.fid, self._LWA)
         v4, w = vel.linear, vel.angular
         pdot = -(nx * v4[0] + ny * v4[1] + nz * v4[2])
-        s.f_n, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, self.n, self._F, self._Tq)
+        s.f_c, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, self.n, self._F, self._Tq)
+        T_F = self.T @ self._F  # the law's own tangential part (t1, t2)
         rhs += Jl.T @ self._F
         if self.law != "seed":
             rhs += Jw.T @ self._Tq
@@ -194,18 +213,21 @@ class Plant:
         vs = A @ v
         s.v_slip[rows] = vs
         if mode == SLIP or (mode == STICK and self.mu == 0.0):
+            # Coulomb on the whole force: T = lam + T_F = -mu N s_hat
             speed = math.hypot(*s.v_slip)
             if speed > 1e-9:
-                s.lam[:] = s.v_slip
-                s.lam *= -self.mu * s.normal / speed
+                s.tangent[:] = s.v_slip
+                s.tangent *= -self.mu * s.normal / speed
             elif slip_dir is not None:
-                s.lam[:] = slip_dir
-                s.lam *= -self.mu * s.normal
+                s.tangent[:] = slip_dir
+                s.tangent *= -self.mu * s.normal
+            s.lam[:] = s.tangent - T_F
             rhs += A.T @ s.lam[rows]
             s.qdd[:] = pin.cholesky.solve(m, d, rhs)
             s.mode = SLIP
             return s
         if mode == FREE:
+            s.tangent[:] = T_F
             s.qdd[:] = pin.cholesky.solve(m, d, rhs)
             s.mode = FREE
             return s
@@ -232,16 +254,22 @@ class Plant:
             l1 = (s00 * g1 - s01 * g0) / det
             s.lam[0], s.lam[1] = l0, l1
             s.qdd[:] = a_free + l0 * m0 + l1 * m1
+        s.tangent[:] = s.lam + T_F
         s.mode = STICK
         return s
 
     def contact_directions(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        r"""The true generalized directions at q: ``(j_n, A)``.
+        r"""The true generalized directions at q: ``(g_n, A)``, per newton of N and of T.
 
-        ``j_n`` (nv,) is the joint torque that a unit restitution force exerts (the law's
-        wrench per newton: :math:`J_{O_4}^\top(-u)` for ``seed``, :math:`J_{O_4}^\top n +
-        \tfrac{2p}{3\cos\theta_p}J_\omega^\top(n\times u)` for ``energy``); ``A`` (rows, nv)
-        the rolling rows. Only the ``oracle`` controller may call this.
+        With the law's force :math:`f\,\hat F` (:math:`\hat F = -u` for ``seed``, :math:`n` for
+        ``energy``, whose torque per newton is :math:`\tfrac{2p}{3\cos\theta_p}(n\times u)`),
+        its generalized direction :math:`j = J_{O_4}^\top\hat F + J_\omega^\top\hat\tau`, its normal
+        part :math:`N = f\,(n\cdot\hat F)` and its tangential part :math:`f\,s`, :math:`s = T\hat F`,
+        the contact's generalized force is :math:`f j + A^\top\lambda` with :math:`\lambda = T - f s`:
+
+        .. math:: Q = \frac{N}{n\cdot\hat F}\,(j - A^\top s) + A^\top T = g_n N + A^\top T.
+
+        ``A`` (rows, nv) are the rolling rows. Only the ``oracle`` controller may call this.
         """
         pin, d = self._pin, self.data
         J = pin.computeFrameJacobian(self.model, d, q, self.fid, self._LWA)
@@ -249,10 +277,15 @@ class Plant:
         u = oMf.rotation @ self.axis_local
         dist = float(self.n @ oMf.translation) - self._c0
         A = self.rolling_rows(J, dist)
+        c = -float(u @ self.n)
         if self.law == "seed":
-            return J[:3].T @ (-u), A
-        p, c = self.r - dist, -float(u @ self.n)
-        return J[:3].T @ self.n + (2 * max(p, 0.0) / (3 * c)) * (J[3:].T @ np.cross(self.n, u)), A
+            F_hat, j, per_n = -u, J[:3].T @ (-u), 1.0 / c
+        else:
+            p = max(self.r - dist, 0.0)
+            F_hat, per_n = self.n, 1.0
+            j = J[:3].T @ self.n + (2 * p / (3 * c)) * (J[3:].T @ np.cross(self.n, u))
+        s = self._T_act @ F_hat
+        return per_n * (j - A.T @ s), A
 
     def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         r"""Remove the slip velocity with the M-orthogonal projection

@@ -11,11 +11,14 @@ import numpy as np
 from ._io import atomic_write
 from .exceptions import SofttipError
 
-__all__ = ["Rollout", "ARRAY_FIELDS"]
+__all__ = ["Rollout", "ARRAY_FIELDS", "FORMAT"]
+
+FORMAT = 2
+"""Version of the ``.npz`` layout (2: forces split along the true surface, wrist sensor, cone ratio)."""
 
 ARRAY_FIELDS = (
-    "t", "q", "v", "tau", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "contact", "slip",
-    "cone_margin", "o4", "o5", "op", "f_n_des", "f_t_des", "kinetic", "potential", "elastic",
+    "t", "q", "v", "tau", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "lam", "wrench", "contact", "slip",
+    "cone_ratio", "o4", "o5", "op", "f_n_des", "f_t_des", "kinetic", "potential", "elastic",
 )
 
 
@@ -32,13 +35,15 @@ class Rollout:
     tau: np.ndarray  # [N·m] (N, nv) applied torque (zero-order hold until the next sample)
     p: np.ndarray  # [m] penetration r - d
     theta_p: np.ndarray  # [rad] contact angle
-    f_n: np.ndarray  # [N] restitution (normal) force magnitude
-    f_t: np.ndarray  # [N] tangent force along t1 (rolling multiplier lambda, or Coulomb friction)
-    f_t2: np.ndarray  # [N] tangent force along t2 (zero for the planar arm)
-    normal: np.ndarray  # [N] normal component N of the contact force (friction cone)
+    f_n: np.ndarray  # [N] normal part N of the whole contact force along the true surface normal
+    f_t: np.ndarray  # [N] tangential part T of the whole contact force along the true t1
+    f_t2: np.ndarray  # [N] tangential part along the true t2 (zero for the planar arm)
+    f_c: np.ndarray  # [N] the contact law's force magnitude (eq. 2 for the seed law)
+    lam: np.ndarray  # [N] (N, 2) rolling multiplier (or friction) along t1, t2: T minus the law's tangential part
+    wrench: np.ndarray  # [N, N·m] (N, 6) the wrist sensor's reading (tip frame) as the controller got it
     contact: np.ndarray  # [bool] p > 0
     slip: np.ndarray  # [bool] the tip slides (Coulomb) instead of rolling
-    cone_margin: np.ndarray  # [N] mu N - |lambda| (>= 0 while the friction cone holds; nan out of contact)
+    cone_ratio: np.ndarray  # [-] |T| / (mu N): <= 1 while Coulomb's law holds (nan out of contact)
     o4: np.ndarray  # [m] (N, 3) tip centre
     o5: np.ndarray  # [m] (N, 3) point of maximum penetration depth
     op: np.ndarray  # [m] (N, 3) where the tip axis meets the plane
@@ -76,7 +81,7 @@ class Rollout:
         path = Path(path)
         arrays = {f: np.asarray(getattr(self, f)) for f in ARRAY_FIELDS}
         arrays.update({f"internal__{k}": np.asarray(v) for k, v in self.internals.items()})
-        header = {"success": self.success, "message": self.message, "meta": self.meta, "format": 1}
+        header = {"success": self.success, "message": self.message, "meta": self.meta, "format": FORMAT}
         arrays["header_json"] = np.array(json.dumps(header, default=_jsonable))
 
         def write(tmp: Path) -> None:
@@ -94,6 +99,9 @@ class Rollout:
         try:
             with np.load(path, allow_pickle=False) as z:
                 header = json.loads(str(z["header_json"]))
+                if header.get("format") != FORMAT:
+                    raise SofttipError(f"{path}: a rollout of format {header.get('format')}, this softtip-pin reads "
+                                       f"format {FORMAT}; re-run the simulation to write it anew")
                 kw = {f: z[f] for f in ARRAY_FIELDS}
                 internals = {k[len("internal__"):]: z[k] for k in z.files if k.startswith("internal__")}
         except (OSError, ValueError, KeyError) as e:

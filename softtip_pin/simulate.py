@@ -4,10 +4,12 @@ r"""Fixed-step simulation of the soft-tip plant under a controller.
 
     tau = controller(t, q, v, sensors)
 
-with ``t`` [s], ``q`` (nq,), ``v`` (nv,) and ``sensors`` a :class:`Sensors` holding the
-measured normal force ``f_n`` [N] and tangent forces ``f_t``, ``f_t2`` [N] of the
-previous sample (a force sensor's sample-and-hold: one step of delay) and the contact
-flag. It returns the joint torque (nv,) [N·m], held constant over the step.
+with ``t`` [s], ``q`` (nq,) and ``v`` (nv,) the encoders (read-only copies) and ``sensors``
+a :class:`~softtip_pin.sensors.Sensors`: the wrist force/torque sensor's latest reading
+(``sensors.wrench``, 6 values in the tip frame, sampled before ``t``: one step of delay).
+Nothing else of the plant reaches the controller: it splits the reading into normal and
+tangent forces with its own assumed surface. It returns the joint torque (nv,) [N·m], held
+constant until its next instant.
 A controller may also define ``reset(arm, q0, v0)``, ``setpoints(t) -> (f_n_des, f_t_des)``
 and ``record() -> dict`` (signals logged every sample into ``Rollout.internals``).
 
@@ -33,6 +35,7 @@ from .exceptions import ParameterError, SimulationError, SimulationInterrupted
 from .model import Arm
 from .plant import FREE, SLIP, STICK, Plant
 from .rollout import Rollout
+from .sensors import Sensors, SensorState, WristSensor, true_wrench
 
 __all__ = ["Sensors", "simulate", "INTEGRATORS", "DEFAULT_DT", "zero_torque"]
 
@@ -47,16 +50,6 @@ V_MAX = 1e3  # [rad/s] a joint faster than this means the integration diverged
 SUBSTEPS = 10  # steps in which contact is made or broken are redone in this many pieces
 
 
-@dataclass
-class Sensors:
-    """What the controller measures at a sample (reused object: copy what you keep)."""
-
-    f_n: float = 0.0  # [N] normal force magnitude
-    f_t: float = 0.0  # [N] tangent force along the surface's t1
-    f_t2: float = 0.0  # [N] tangent force along t2
-    in_contact: bool = False
-
-
 def zero_torque(t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
     """The passive controller: no torque at all."""
     return np.zeros_like(v)
@@ -66,7 +59,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
              duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "heun",
              raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
              meta: dict | None = None, plant: Plant | None = None,
-             control_period: float | None = None) -> Rollout:
+             control_period: float | None = None, sensor: WristSensor | None = None) -> Rollout:
     """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
 
     Args:
@@ -81,6 +74,8 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         progress: Called with the fraction done, about 100 times in a rollout.
         meta: Extra JSON-serialisable entries for ``Rollout.meta``.
         plant: A prebuilt :class:`Plant` (its tip and surface are used).
+        control_period: [s] the controller's period, a whole multiple of dt (default: dt).
+        sensor: The wrist :class:`~softtip_pin.sensors.WristSensor` (default: ideal, at 1 kHz or 1/dt if slower).
 
     """
     duration = check_range("duration", duration, 0.0, 1e5, low_open=True, unit="s")
@@ -104,17 +99,22 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     n_steps = int(round(duration / dt))
     N = n_steps + 1
     nq, nv = arm.nq, arm.nv
-    rec = {k: np.full(N, np.nan) for k in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "cone_margin",
+    rec = {k: np.full(N, np.nan) for k in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio",
                                            "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
-    rec.update(q=np.zeros((N, nq)), v=np.zeros((N, nv)), tau=np.zeros((N, nv)),
-               o4=np.zeros((N, 3)), o5=np.zeros((N, 3)), op=np.zeros((N, 3)),
+    rec.update(q=np.zeros((N, nq)), v=np.zeros((N, nv)), tau=np.zeros((N, nv)), lam=np.zeros((N, 2)),
+               wrench=np.zeros((N, 6)), o4=np.zeros((N, 3)), o5=np.zeros((N, 3)), op=np.zeros((N, 3)),
                contact=np.zeros(N, bool), slip=np.zeros(N, bool))
     internals: dict[str, np.ndarray] = {}
     record = getattr(controller, "record", None)
     setpoints = getattr(controller, "setpoints", None)
     if hasattr(controller, "reset"):
         controller.reset(arm, q.copy(), v.copy())
+    if sensor is None:
+        sensor = WristSensor(rate=min(1000.0, 1.0 / dt))
+    sensor_state = SensorState(sensor, dt)
     sensors = Sensors()
+    w_true = np.zeros(6)
+    q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
     mode, slip_dir = FREE, np.zeros(2)
     vector_space = plant.vector_space
     mu = tip.friction
@@ -126,7 +126,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         return plant.evaluate(qs, vs, tau, mode, slip_dir).qdd.copy()
 
     def fail(k, why):
-        part = _build(rec, internals, k, False, why, arm, tip, surface, dt, integrator, meta, controller, every)
+        part = _build(rec, internals, k, False, why, arm, tip, surface, dt, integrator, meta, controller, every, sensor)
         if raise_on_error:
             raise SimulationError(why, float(rec["t"][k - 1]) if k else 0.0, part)
         return part
@@ -159,7 +159,12 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             t = k * dt
             control_instant = k % every == 0
             if control_instant:
-                tau = np.asarray(controller(t, q, v, sensors), dtype=float)
+                q_ro.setflags(write=True)
+                v_ro.setflags(write=True)
+                q_ro[:], v_ro[:] = q, v
+                q_ro.setflags(write=False)
+                v_ro.setflags(write=False)
+                tau = np.array(controller(t, q_ro, v_ro, sensors), dtype=float)
                 if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
                     return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
                 controls = record() if record is not None else None
@@ -185,9 +190,9 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                         mode, slip_dir = SLIP, vs / speed if speed > 0.0 else np.array([1.0, 0.0])
                     ev = plant.evaluate(q, v, tau, mode, slip_dir)
                 if mode == STICK and math.isfinite(mu):
-                    lam_norm = math.hypot(ev.lam[0], ev.lam[1])
-                    if lam_norm > mu * ev.normal * (1.0 + 1e-9) + 1e-12:
-                        mode, slip_dir = SLIP, -ev.lam / lam_norm
+                    new_dir = _cone_broken(ev, mu)
+                    if new_dir is not None:
+                        mode, slip_dir = SLIP, new_dir
                         ev = plant.evaluate(q, v, tau, mode, slip_dir)
             if not math.isfinite(float(ev.qdd @ ev.qdd)):
                 jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
@@ -201,18 +206,29 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             rec["v"][k] = v
             rec["tau"][k] = tau
             rec["p"][k] = ev.p
-            rec["f_n"][k] = ev.f_n
-            rec["f_t"][k] = ev.lam[0]
-            rec["f_t2"][k] = ev.lam[1]
-            rec["normal"][k] = ev.normal
             in_contact = ev.p > 0.0
+            # the true split of the whole contact force along the true surface (evaluation only)
+            rec["f_n"][k] = ev.normal
+            rec["f_t"][k] = ev.tangent[0]
+            rec["f_t2"][k] = ev.tangent[1]
+            rec["f_c"][k] = ev.f_c
+            rec["lam"][k] = ev.lam
             rec["contact"][k] = in_contact
             rec["slip"][k] = in_contact and mode == SLIP
-            rec["cone_margin"][k] = (mu * ev.normal - math.hypot(ev.lam[0], ev.lam[1])) if in_contact else np.nan
+            rec["cone_ratio"][k] = _cone_ratio(ev, mu) if in_contact else np.nan
             o4, u = ev.o4, ev.u
             rec["o4"][k] = o4
             dist = plant.r - ev.p
-            rec["o5"][k], rec["op"][k] = contact_points(o4, u, plant.n, dist, ev.cos_theta)
+            o5, rec["op"][k] = contact_points(o4, u, plant.n, dist, ev.cos_theta)
+            rec["o5"][k] = o5
+            if sensor_state.due(t):  # the wrist sensor samples the true wrench; the controller reads it next
+                if in_contact:
+                    true_wrench(plant.data.oMf[plant.fid].rotation, ev.force, ev.torque, plant.T, ev.lam,
+                                o5 - o4, w_true)
+                else:
+                    w_true.fill(0.0)
+                sensors._set(sensor_state.sample(t, w_true), t)
+            rec["wrench"][k] = sensors.wrench
             rec["theta_p"][k] = signed_angle(u, plant.n, plant.bend)
             rec["kinetic"][k] = plant.data.kinetic_energy  # computeAllTerms of this very evaluation
             rec["potential"][k] = plant.data.potential_energy
@@ -225,8 +241,6 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                         shape = (N,) + np.shape(val)
                         arr = internals[key] = np.full(shape, np.nan)
                     arr[k] = val
-            if control_instant:  # the sensor sample the controller reads at its next instant
-                sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
             if ev.p > plant.r:
                 return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {ev.p * 1e3:.2f} mm "
                             f"> r); likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
@@ -245,9 +259,9 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                     v1 = plant.project_to_rolling(q1, v1)
                     mode = STICK
                     ev1 = plant.evaluate(q1, v1, tau, mode, slip_dir)
-                    lam_norm = math.hypot(ev1.lam[0], ev1.lam[1])
-                    if math.isfinite(mu) and lam_norm > mu * ev1.normal * (1.0 + 1e-9) + 1e-12:
-                        mode, slip_dir = SLIP, -ev1.lam / lam_norm
+                    new_dir = _cone_broken(ev1, mu) if math.isfinite(mu) else None
+                    if new_dir is not None:
+                        mode, slip_dir = SLIP, new_dir
                     q_new, v_new = step(q1, v1, tau, a1=None, h=dt - h1)
             p_new = plant.r - float(plant.n @ (plant.state.o4 - plant.s0)) if integrator != "euler" else None
             if p_new is not None and (p_new > 0.0) != in_contact:
@@ -271,14 +285,31 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     except KeyboardInterrupt:
         # Ctrl-C: keep what was simulated; the caller decides whether to save it
         part = _build(rec, internals, k, False, f"interrupted at t = {k * dt:.3f} s", arm, tip, surface, dt,
-                      integrator, meta, controller, every)
+                      integrator, meta, controller, every, sensor)
         raise SimulationInterrupted(f"interrupted by the user at t = {k * dt:.3f} s", k * dt, part) from None
     if progress is not None:
         progress(1.0)
-    out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every)
+    out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every, sensor)
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
     return out
+
+
+def _cone_broken(ev, mu: float) -> np.ndarray | None:
+    """The slip direction when the whole tangential force leaves Coulomb's cone |T| <= mu N, else None."""
+    T = ev.tangent
+    T_norm = math.hypot(T[0], T[1])
+    if T_norm > mu * ev.normal * (1.0 + 1e-9) + 1e-12:
+        return -T / T_norm  # the tip slips against the force the surface would have to supply
+    return None
+
+
+def _cone_ratio(ev, mu: float) -> float:
+    """|T| / (mu N): at most 1 while Coulomb's law holds (0/0 counts as 0: nothing to transmit)."""
+    T_norm = math.hypot(ev.tangent[0], ev.tangent[1])
+    if T_norm <= 1e-12 or mu == math.inf:
+        return 0.0
+    return T_norm / (mu * ev.normal) if mu * ev.normal > 0.0 else math.inf
 
 
 def _divergence_message(t: float, q, v, dt: float, tip: SoftTip) -> str:
@@ -295,7 +326,7 @@ def _angle_message(t: float, cos_theta: float) -> str:
 
 
 def _build(rec, internals, n, success, message, arm, tip, surface, dt, integrator, meta, controller,
-           every=1) -> Rollout:
+           every, sensor) -> Rollout:
     from dataclasses import asdict
 
     kw = {k: val[:n] for k, val in rec.items()}
@@ -303,7 +334,7 @@ def _build(rec, internals, n, success, message, arm, tip, surface, dt, integrato
         "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
         "tip": asdict(tip), "surface": {"point": surface.point, "normal": surface.normal,
                                         "bend_axis": surface.bend_axis},
-        "dt": dt, "integrator": integrator, "control_period": dt * every,
+        "dt": dt, "integrator": integrator, "control_period": dt * every, "sensor": asdict(sensor),
         "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
     }
     info.update(meta or {})

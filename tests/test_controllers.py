@@ -45,6 +45,8 @@ def test_learning_is_deterministic(arm):
     np.testing.assert_array_equal(a.f_n, b.f_n)
 
 
+@pytest.mark.xfail(strict=True, reason="issue 10: with N regulated along the true plane the rigid prior (w = 0) "
+                   "is already right on the known plane; the learning test moves to the genuinely unknown cases")
 def test_learning_removes_the_wrong_direction_steady_state_error(arm):
     # proportional + feed-forward only: a wrong direction leaves a steady-state error that
     # integral action cannot hide; the MiFRENN must learn the direction (psi -> theta_p)

@@ -27,8 +27,11 @@ class PushController:
         return self.arm.gravity(q) - self.kv * v + self.tau_c
 
 
-def _closed_form_statics(q, lam, tau_c, E):
-    """tau_c + J_O4^T (-u) f_c(q) + a(q) lam, all from closed-form planar kinematics."""
+def _closed_form_contact(q, E):
+    """(f_c, N, s, Jn, a) of the seed law on the plane z = 0, from closed-form planar kinematics.
+
+    N = f_c cos(theta_p) is the normal part, f_c * s (s = -u_x) the law's own tangential part along +x.
+    """
     th = np.cumsum(q)
     Dz = L @ np.sin(th)
     dDx = np.array([-(L[k:] @ np.sin(th[k:])) for k in range(3)])
@@ -39,39 +42,52 @@ def _closed_form_statics(q, lam, tau_c, E):
     fc = E * math.pi * p * p / math.cos(theta) if p > 0 else 0.0
     Jn = -(dDx * u[0] + dDz * u[1])  # generalized force of a unit force along -u at O4
     a = dDx + Dz * np.ones(3)  # rolling row: Dx' + (r - p) q123'
-    return tau_c + Jn * fc + a * lam
+    return fc, fc * math.cos(theta), -u[0], Jn, a
+
+
+def _closed_form_statics(q, T, tau_c, E):
+    """tau_c + J_O4^T (-u) f_c(q) + a(q) lam with lam = T - f_c s: the whole tangential force is T."""
+    fc, _, s, Jn, a = _closed_form_contact(q, E)
+    return tau_c + Jn * fc + a * (T - fc * s)
 
 
 def test_static_equilibrium_matches_root_find(arm):
-    # frictionless plane: the push is balanced by the restitution force alone, an isolated equilibrium
-    E = 2e5
-    q0 = planar_ik(0.55, R, -math.pi / 2 - 0.2)
-    J = arm.tip_jacobian(q0)
-    tau_c = J[:3].T @ (1.5 * arm.tip_rotation(q0)[:, 0])  # 1.5 N along link 3 at O4
-    # Kv = 0.3: the sliding mode is slow (time constant ~1.2 s) and more damping only slows it further
-    r = simulate(arm, SoftTip(young_modulus=E, friction=0.0), Surface(), PushController(arm, tau_c, kv=0.3), q0,
-                 duration=8.0)
+    # frictionless plane: the surface transmits only the normal part N of the seed force (its tangential
+    # part f_c sin(theta_p) is cancelled, MODEL.md §2); N acts where link 3's line meets the plane (Op),
+    # so it also turns the tip. A push that balances the closed-form contact at a target pose: the
+    # rollout must come to rest at the root of the closed-form balance found from another guess.
+    # Off-centre N tips the tip over and nothing resists sliding, so weak joint springs hold the pose.
+    E, k = 2e5, 5.0
+    target = planar_ik(0.55, R - 0.0015, -math.pi / 2 - 0.2)
+    fc, _, s_t, Jn, a = _closed_form_contact(target, E)
+    tau_c = -(Jn * fc - a * fc * s_t)  # minus the frictionless contact's generalized force at the target
+
+    class Held(PushController):
+        def __call__(self, t, q, v, sensors):
+            return super().__call__(t, q, v, sensors) + k * (target - q)
+
+    def balance(q):
+        return _closed_form_statics(q, 0.0, tau_c, E) + k * (target - q)
+
+    q0 = planar_ik(0.55, R, -math.pi / 2 - 0.1)
+    r = simulate(arm, SoftTip(young_modulus=E, friction=0.0), Surface(), Held(arm, tau_c, kv=2.0), q0,
+                 duration=8.0, integrator="rk4")
     assert r.success and r.contact[-200:].all()
-    assert np.abs(r.v[-1]).max() < 1e-6, "did not settle"
-    # The seed force acts along link 3, through joint 3's axis: it puts no torque on joint 3, so the
-    # link-3 angle q123 is neutral (set by the path). Fix it at the rollout's value and solve the two
-    # remaining balance equations for (q1, q2).
-    q123 = r.q[-1].sum()
+    assert np.abs(r.v[-1]).max() < 1e-7, "did not settle"
+    assert np.all(r.f_t[r.contact] == 0.0), "a frictionless plane transmits no tangential force"
     guess = planar_ik(0.55, R - 0.002, -math.pi / 2 - 0.2)  # not at p = 0, where f_c' = 0 is singular
-
-    def full(x):
-        return np.array([x[0], x[1], q123 - x[0] - x[1]])
-
-    sol = full(fsolve(lambda x: _closed_form_statics(full(x), 0.0, tau_c, E)[:2], x0=guess[:2], xtol=1e-14))
-    assert np.abs(_closed_form_statics(sol, 0.0, tau_c, E)).max() < 1e-10
-    # still creeping at |v| < 1e-6 rad/s with a 1.2 s time constant: within ~1e-6 rad of rest
-    np.testing.assert_allclose(r.q[-1], sol, atol=2e-6)
-    assert r.f_n[-1] == pytest.approx(1.5, rel=1e-4)
+    sol = fsolve(balance, x0=guess, xtol=1e-14)
+    assert np.abs(balance(sol)).max() < 1e-10
+    np.testing.assert_allclose(r.q[-1], sol, atol=1e-7)
+    fc_sol, N, _, _, _ = _closed_form_contact(sol, E)
+    assert r.f_n[-1] == pytest.approx(N, rel=1e-6) and r.f_c[-1] == pytest.approx(fc_sol, rel=1e-6)
+    assert fc_sol > N * 1.01  # f_c = N / cos(theta_p)
 
 
 def test_rolling_statics_forces_balance_the_push(arm):
-    # on a rough plane the rolling direction is neutral (a family of equilibria, a slow creep), but
-    # the normal and tangent forces settle to what the push asks for
+    # on a rough plane the rolling direction is neutral (a family of equilibria, a slow creep), but the
+    # law's force and the rolling multiplier settle to what the push asks for (f_c = 1.5 N, lam = 0.3 N),
+    # and the logged split of the whole force along the surface follows from the closed form
     E = 2e5
     q0 = planar_ik(0.55, R, -math.pi / 2 - 0.2)
     J = arm.tip_jacobian(q0)
@@ -79,8 +95,11 @@ def test_rolling_statics_forces_balance_the_push(arm):
     r = simulate(arm, SoftTip(young_modulus=E, friction=math.inf), Surface(), PushController(arm, tau_c, kv=3.0),
                  q0, duration=4.0)
     assert np.abs(r.v[-1]).max() < 1e-4
-    assert r.f_n[-1] == pytest.approx(1.5, rel=2e-3)
-    assert r.f_t[-1] == pytest.approx(0.3, rel=1e-2)
+    assert r.f_c[-1] == pytest.approx(1.5, rel=2e-3)
+    assert r.lam[-1, 0] == pytest.approx(0.3, rel=1e-2)
+    fc, N, s, _, _ = _closed_form_contact(r.q[-1], E)
+    assert r.f_n[-1] == pytest.approx(N, rel=1e-9)
+    assert r.f_t[-1] == pytest.approx(r.lam[-1, 0] + fc * s, rel=1e-9)
     # the closed-form statics hold at the final state up to the damping of the creep
     assert np.abs(_closed_form_statics(r.q[-1], r.f_t[-1], tau_c, E)).max() < 3.0 * np.abs(r.v[-1]).max() + 1e-9
 
@@ -207,8 +226,8 @@ def test_slip_under_large_tangential_push_obeys_coulomb(arm):
     r = simulate(arm, SoftTip(friction=mu), Surface(), PushController(arm, tau_c, kv=0.5), q0, duration=0.5)
     s = r.slip & r.contact
     assert s.any()
-    np.testing.assert_allclose(np.abs(r.f_t[s]), mu * r.normal[s], rtol=1e-9)
-    assert np.all(r.cone_margin[r.contact & ~r.slip] >= -1e-9)
+    np.testing.assert_allclose(np.abs(r.f_t[s]), mu * r.f_n[s], rtol=1e-9)
+    assert np.all(r.cone_ratio[r.contact & ~r.slip] <= 1 + 1e-9)
 
 
 def test_touchdown_while_sliding_slips_then_rolls(arm):
