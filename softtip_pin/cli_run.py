@@ -29,7 +29,13 @@ examples:
   softtip run                                   paper scenario, MiFRENN controller -> results/paper_mifrenn
   softtip run --controller oracle               the known-Jacobian best case
   softtip run --young-modulus 5e4 --surface-tilt 0.3 --out results/robust   a plant the controller is not told about
+  softtip run --robot ur5                       on example-robot-data's UR5 -> results/paper_ur5_mifrenn
+  softtip run --urdf my_arm.urdf --tip-frame tool --tip-axis z   your own robot (docs/robots.md)
   softtip run --view                            and replay it in the browser until Ctrl-C
+
+the start pose comes from inverse kinematics (the tip touching the plane at --theta0), the plane goes
+under the tip, and the gains not given come from the model (Kv from the wrist inertia, ki from the
+contact stiffness); the run prints what it chose.
 """
 
 
@@ -65,13 +71,36 @@ def _prepare_out(path: str) -> Path:
     return out
 
 
+def _robot_changes(args) -> dict:
+    """Scenario fields from --robot, --urdf, --tip-frame, --tip-axis (checked, nothing loaded)."""
+    from .robots import parse_tip_axis, robot_spec
+
+    ch = {}
+    robot, urdf = getattr(args, "robot", None), getattr(args, "urdf", None)
+    if robot is not None and urdf is not None:
+        raise ParameterError("--robot and --urdf", f"{robot}, {urdf}", "one of them (a robot by name, or a URDF file)")
+    if robot is not None:
+        robot_spec(robot)
+        ch["robot"] = robot
+    if urdf is not None:
+        if not Path(urdf).is_file():
+            raise SofttipError(f"{urdf}: no such URDF file; give the path of a .urdf (or --robot NAME, see "
+                               "'softtip robots')")
+        ch["urdf"] = str(Path(urdf).resolve())
+    if getattr(args, "tip_frame", None) is not None:
+        ch["tip_frame"] = args.tip_frame
+    if getattr(args, "tip_axis", None) is not None:
+        ch["tip_axis"] = parse_tip_axis(args.tip_axis)
+    return ch
+
+
 def _scenario_from_args(args):
     from .scenario import SCENARIOS
 
     if args.scenario not in SCENARIOS:
         raise ParameterError("--scenario", args.scenario, f"one of {sorted(SCENARIOS)}")
     sc = SCENARIOS[args.scenario]
-    ch = {}
+    ch = _robot_changes(args)
     if args.duration is not None:
         ch["duration"] = args.duration
     if args.dt is not None:
@@ -100,19 +129,36 @@ def _scenario_from_args(args):
 
 
 def _summary_rows(s: dict) -> list[tuple[str, str]]:
+    touched = s.get("touched", True)
+
     def f(x, unit="", fmt="{:.3g}"):
+        if not touched and unit != "x real time" and x is None:
+            return "n/a"
         if x is None or (isinstance(x, float) and not math.isfinite(x)):
             return "never" if unit == "s" else "-"
         return fmt.format(x) + (f" {unit}" if unit else "")
 
-    return [
+    def pct(x):
+        return "n/a" if x is None else f(100 * x, "%")
+
+    rows = [
+        ("robot", str(s.get("robot_line", s.get("robot", "")))),
         ("controller", str(s.get("controller"))),
+    ]
+    if s.get("changed"):
+        rows.append(("changed parameters", ", ".join(s["changed"])))
+    if not touched:
+        return rows + [
+            ("converged (both errors < 2 % of f_d)", "n/a: never touched the surface"),
+            ("settling / overshoot / final errors", "n/a (no contact)"),
+            ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')}"),
+        ]
+    return rows + [
         ("converged (both errors < 2 % of f_d)", "yes" if s.get("converged") else "NO"),
         ("settling time normal / tangent", f"{f(s.get('settling_n'), 's')} / {f(s.get('settling_t'), 's')}"),
         ("overshoot normal / tangent", f"{f(s.get('overshoot_n_pct'), '%')} / {f(s.get('overshoot_t_pct'), '%')}"),
         ("final |e_n| / |e_t| (mean, last 0.5 s)", f"{f(s.get('final_e_n'), 'N')} / {f(s.get('final_e_t'), 'N')}"),
-        ("in contact / slipping", f"{f(100 * s.get('contact_fraction', 0), '%')} / "
-                                  f"{f(100 * s.get('slip_fraction', 0), '%')} of the time"),
+        ("in contact / slipping", f"{pct(s.get('contact_fraction'))} / {pct(s.get('slip_fraction'))} of the time"),
         ("friction cone held while rolling", "yes" if s.get("cone_held") else "no"),
         ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')} "
                                   f"({f(s.get('real_time_factor'), 'x real time')})"),
@@ -125,16 +171,43 @@ def _print_table(rows, header=None) -> None:
     print(_table(rows, header))
 
 
+def _robot_line(sc, arm) -> str:
+    from .prepare import robot_label
+
+    axis = " ".join(f"{c:g}" for c in (sc.tip_axis or (1.0, 0.0, 0.0)))
+    return f"{robot_label(sc)} ({arm.nv} joints), tip frame '{arm.tip_frame}', tip axis ({axis})"
+
+
+def _not_converged_hint(r, s) -> str | None:
+    """A hint when the errors were still shrinking at the end: the duration was too short."""
+    if s.get("converged") or not s.get("touched", True) or not r.success or len(r) < 20:
+        return None
+    err = np.maximum(np.abs(r.f_n_des - r.f_n), np.abs(r.f_t_des - r.f_t))
+    n = len(err)
+    late, mid = np.nanmean(err[int(0.9 * n):]), np.nanmean(err[int(0.4 * n):int(0.5 * n)])
+    if late < 0.7 * mid:
+        return (f"not converged in {r.duration:g} s, but the force errors were still falling ({mid:.2g} N at "
+                f"mid-run, {late:.2g} N at the end): try --duration {max(2 * r.duration, 5):g}")
+    return None
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .metrics import summarize
-    from .model import load_arm
-    from .scenario import run_scenario
+    from .prepare import changed_parameters, robot_label
+    from .scenario import SCENARIOS, run_scenario
 
-    out = _prepare_out(args.out or f"results/{args.scenario}_{args.controller}")
-    sc = _scenario_from_args(args)
-    arm = load_arm()
-    print(f"softtip run: {sc.name} scenario, {args.controller} controller, {sc.duration:g} s at dt = {sc.dt:g} s "
-          f"({args.integrator}), control at {1 / sc.control_period:g} Hz", flush=True)
+    sc = _scenario_from_args(args)  # bad flags end here, before any folder is made
+    changed = changed_parameters(SCENARIOS[args.scenario], sc)
+    sc, arm, notes = sc.prepared()  # robot, IK start pose, gains: these can fail too
+    robot = robot_label(sc)
+    default_out = f"results/{args.scenario}_{args.controller}" if robot == "arm3" else \
+        f"results/{args.scenario}_{robot}_{args.controller}"
+    out = _prepare_out(args.out or default_out)
+    print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
+          f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
+          flush=True)
+    for note in notes:
+        print(f"  {note}", flush=True)
     failed = None
     try:
         r = run_scenario(sc, args.controller, arm=arm, progress=_progress_printer("simulating"),
@@ -142,9 +215,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     except SimulationError as e:  # a diverged or interrupted rollout: save what there is
         failed = e
         r = e.rollout
+    r.meta["changed"] = changed
+    r.meta["notes"] = notes
     s = summarize(r)
     s.update(controller=args.controller, scenario=sc.name, wall_time=r.meta.get("wall_time"),
-             parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator)
+             parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator, robot=robot,
+             tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes)
     if failed is not None:
         s["real_time_factor"] = None
     paths = [r.save(out / "rollout.npz")]
@@ -168,6 +244,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"softtip: error: the rollout stopped early: {failed} (the partial rollout and its figures "
               "were written)", file=sys.stderr)
         return 130 if isinstance(failed, SimulationInterrupted) else 1
+    if not s.get("touched", True):
+        gap = float(np.nanmin(-r.p)) * 1e3 if len(r) else float("nan")
+        print(f"softtip: error: the tip never touched the surface (closest {gap:.3g} mm above it; the "
+              f"{args.controller} controller {'applies no force' if args.controller == 'damping' else 'pushed it away'}"
+              "): the metrics are n/a; try another --controller, a --surface-height nearer the tip, or a smaller "
+              "--theta0", file=sys.stderr)
+        return 1
+    hint = _not_converged_hint(r, s)
+    if hint:
+        print(f"hint: {hint}")
     if args.view:
         sv.serve(r)
     return 0
@@ -233,19 +319,22 @@ def _cmd_compare(args) -> int:
 
 
 def _cmd_sweep(args) -> int:
+    from .prepare import robot_label
     from .scenario import SCENARIOS
     from .sweep import grid_values, run_jobs, stability_map_jobs
 
+    if args.scenario not in SCENARIOS:
+        raise ParameterError("--scenario", args.scenario, f"one of {sorted(SCENARIOS)}")
+    base = SCENARIOS[args.scenario].with_(**_robot_changes(args))
+    knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
     out = _prepare_out(args.out)
-    base = SCENARIOS[args.scenario]
     if args.duration is not None:
         base = base.with_(duration=args.duration)
     if args.ki is not None:
         base = base.with_(**{"gains.ki_n": args.ki, "gains.ki_t": args.ki})
     if args.kp is not None:
         base = base.with_(**{"gains.kp_n": args.kp, "gains.kp_t": args.kp})
-    jobs = stability_map_jobs(base, grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv"),
-                              integrator=args.integrator)
+    jobs = stability_map_jobs(base, knowledge, kvs, integrator=args.integrator)
     t0 = time.monotonic()
 
     def progress(done, total, row):
@@ -273,11 +362,27 @@ def _cmd_sweep(args) -> int:
     import softtip_viz as sv
 
     png = sv.plot_stability_map(rows, out / "stability_map.png",
-                                title=f"MiFRENN stability domain ({base.name}, {base.duration:g} s, "
-                                      f"kp={base.gains.kp_n:g}, ki={base.gains.ki_n:g})")
+                                title=f"MiFRENN stability domain ({base.name} on {robot_label(base)}, "
+                                      f"{base.duration:g} s, kp={_gain(base.gains.kp_n)}, ki={_gain(base.gains.ki_n)})")
     n_ok = sum(bool(r["converged"]) for r in rows)
     print(f"\n{n_ok} of {len(rows)} cells converged\nwrote:\n  {csv_path}\n  {png}\n  {out / 'results.jsonl'}")
     return 0
+
+
+def _gain(x) -> str:
+    return "model" if x is None else f"{x:g}"
+
+
+def add_robot_flags(p) -> None:
+    """--robot, --urdf, --tip-frame, --tip-axis (run, sweep; docs/robots.md)."""
+    g = p.add_argument_group("the robot (docs/robots.md; 'softtip robots' lists the names)")
+    g.add_argument("--robot", metavar="NAME", help="a robot by name: arm3 (the shipped planar arm, default), ur5, "
+                   "panda, ... from example-robot-data")
+    g.add_argument("--urdf", metavar="FILE", help="a fixed-base URDF of your own instead (use with --tip-frame)")
+    g.add_argument("--tip-frame", metavar="NAME", help="frame at the tip centre O4 (default: the robot's; 'tip' "
+                   "for --urdf)")
+    g.add_argument("--tip-axis", metavar="AXIS", help="axis of that frame pointing from the robot into the tip: "
+                   "x, y, z, -x, -y, -z or 'ax ay az' (default: the robot's; x for --urdf)")
 
 
 def _add_scenario_flags(p) -> None:
@@ -300,26 +405,50 @@ def _add_scenario_flags(p) -> None:
     g.add_argument("--surface-tilt", type=float, metavar="RAD", help="plane tilt [rad] (default 0)")
     g.add_argument("--theta0", type=float, metavar="RAD", help="initial contact angle theta_p [rad] (default 0.3)")
     g = p.add_argument_group("the controller")
-    g.add_argument("--kv", type=float, metavar="K", help="damping injection Kv [N·m·s/rad] (default 1)")
+    g.add_argument("--kv", type=float, metavar="K", help="damping injection Kv [N·m·s/rad] (default: from the "
+                   "model, 0.35 I_min/T: 0.99 on the shipped arm)")
     g.add_argument("--kp", type=float, metavar="K", help="proportional force gain, both loops (default 0.5)")
-    g.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s], both loops; 0: P+FF only")
+    g.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s], both loops; 0: P+FF only "
+                   "(default: from the contact stiffness, at most 4)")
     g.add_argument("--knowledge", type=float, metavar="W", help="MiFRENN knowledge w (1: along link 3, 0: rigid)")
     g.add_argument("--no-learning", action="store_true", help="freeze the MiFRENN (knowledge only)")
     g.add_argument("--f-n", type=float, metavar="N", help="desired normal force [N] (default 1)")
     g.add_argument("--f-t", type=float, metavar="N", help="desired tangent force [N] (default 0.3)")
 
 
+def _cmd_robots(args) -> int:
+    from .robots import ROBOTS, robot_table
+
+    rows = robot_table()
+    ok = [(n, ROBOTS[n].title, d, f, a) for n, f, a, d, st in rows if st == "ok"]
+    _print_table(ok, ("robot", "what", "joints", "tip frame", "tip axis"))
+    bad = [(n, st) for n, _f, _a, _d, st in rows if st != "ok"]
+    if bad:
+        print("\nknown but not loadable here:")
+        for n, st in bad:
+            print(f"  {n}: {st}")
+    print("\nrun one: softtip run --robot NAME; your own: softtip run --urdf FILE --tip-frame NAME --tip-axis AXIS")
+    return 0
+
+
 def add_commands(sub) -> None:
-    """Register run, plot, view, compare and sweep on the ``softtip`` parser."""
+    """Register run, plot, view, compare, sweep and robots on the ``softtip`` parser."""
     p = sub.add_parser("run", help="simulate a scenario and write rollout, summary, figures, animation",
                        description="Simulate the paper scenario (or another) under a force controller, then "
                        "write the rollout, a summary, figures and a Meshcat animation. Never blocks unless --view.",
                        epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_scenario_flags(p)
-    p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>)")
+    add_robot_flags(p)
+    p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>, "
+                   "results/<scenario>_<robot>_<controller> for another robot)")
     p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")
     p.add_argument("--no-html", action="store_true", help="skip the Meshcat animation (faster)")
     p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("robots", help="list the robots softtip run --robot knows, with tip frame and axis",
+                       description="List the robots known by name (the shipped arm and example-robot-data's arms) "
+                       "that load here, each with its default tip frame and tip axis.")
+    p.set_defaults(func=_cmd_robots)
 
     p = sub.add_parser("plot", help="redraw the figures of a run", description="Redraw the figures of a run.")
     p.add_argument("path", help="a folder written by softtip run, or a rollout.npz")
@@ -342,16 +471,28 @@ def add_commands(sub) -> None:
 
     p = sub.add_parser("sweep", help="the stability map: MiFRENN knowledge × damping Kv, on all cores",
                        description="Run the MiFRENN controller over a grid of knowledge w and damping Kv and write "
-                       "stability_map.png / .csv. Finished cells are kept in results.jsonl: re-run to resume.")
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--knowledge", default="-1:1.5:6", metavar="GRID", help="'a:b:n' or 'x,y,z' (default -1:1.5:6)")
-    p.add_argument("--kv", default="log:0.01:10:7", metavar="GRID", help="'log:a:b:n', 'a:b:n' or 'x,y,z'")
-    p.add_argument("--duration", type=float, metavar="S", help="each rollout [s] (default 5)")
-    p.add_argument("--kp", type=float, metavar="K", help="proportional force gain (default 0.5)")
-    p.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s] (default 4)")
+                       "stability_map.png / .csv. Finished cells are kept in results.jsonl: re-run to resume.",
+                       epilog="grids: 'a:b:n' is n values from a to b, 'log:a:b:n' n values spaced evenly in log, "
+                       "'x,y,z' a list.\nexample: softtip sweep --knowledge 0,1 --kv log:0.1:10:5 --duration 3 "
+                       "--out results/map_small", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="paper", help="named scenario of every cell (default: paper)")
+    p.add_argument("--knowledge", default="-1:1.5:6", metavar="GRID",
+                   help="MiFRENN knowledge w (1: force along link 3, 0: rigid tip, < 0: a wrong belief); "
+                   "'a:b:n' or 'x,y,z' (default: -1:1.5:6)")
+    p.add_argument("--kv", default="log:0.01:10:7", metavar="GRID",
+                   help="damping injection Kv [N·m·s/rad]: 'log:a:b:n', 'a:b:n' or 'x,y,z' (default: log:0.01:10:7)")
+    p.add_argument("--duration", type=float, metavar="S", help="each rollout [s] (default: the scenario's, 5)")
+    p.add_argument("--kp", type=float, metavar="K", help="proportional force gain, both loops (default 0.5)")
+    p.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s], both loops (default: from the "
+                   "contact stiffness, at most 4)")
     p.add_argument("--integrator", default="heun", choices=("euler", "heun", "rk4"),
-                   help="default heun (within 2e-4 of f_d of rk4 at 1 ms: docs/integrator.md)")
-    p.add_argument("--processes", type=int, metavar="N", help="worker processes (default: all cores)")
-    p.add_argument("--backend", default="processes", choices=("processes", "dask"))
-    p.add_argument("--out", default="results/stability_map", metavar="DIR")
+                   help="default: heun (within 2e-4 of f_d of rk4 at 1 ms: docs/integrator.md)")
+    p.add_argument("--processes", type=int, metavar="N", help="worker processes (default: all cores, "
+                   f"{os.cpu_count()} here)")
+    p.add_argument("--backend", default="processes", choices=("processes", "dask"),
+                   help="processes: a local pool (default); dask: a dask.distributed cluster "
+                   "(pip install 'softtip-pin[dask]')")
+    p.add_argument("--out", default="results/stability_map", metavar="DIR",
+                   help="folder of results.jsonl, stability_map.csv and .png (default: results/stability_map)")
+    add_robot_flags(p)
     p.set_defaults(func=_cmd_sweep)

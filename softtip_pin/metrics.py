@@ -28,12 +28,21 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
     """Settling times, overshoot and final errors of a force-control rollout.
 
     The band is ``band`` × the final desired normal force, for both forces; overshoot is the
-    largest excess over the set-point after the ramp, in % of f_d.
+    largest excess over the set-point after the ramp, in % of f_d. A rollout that never touched the
+    surface has ``touched = False`` and ``None`` (not applicable) for every force metric.
     """
     f_d = float(np.nanmax(r.f_n_des)) if np.any(np.isfinite(r.f_n_des)) else float("nan")
-    out: dict = {"duration": r.duration, "success": bool(r.success), "message": r.message, "f_d": f_d}
+    touched = bool(np.any(r.contact))
+    out: dict = {"duration": r.duration, "success": bool(r.success), "message": r.message, "f_d": f_d,
+                 "touched": touched}
     if not math.isfinite(f_d) or len(r) < 2:
         out.update(converged=False, settling_n=math.inf, settling_t=math.inf, settling=math.inf)
+        return out
+    if not touched:
+        # nothing to measure: the force metrics are not applicable (None), not "never" or 0 %
+        out.update(converged=False, settling_n=None, settling_t=None, settling=None, overshoot_n_pct=None,
+                   overshoot_t_pct=None, final_e_n=None, final_e_t=None, contact_fraction=0.0, slip_fraction=None,
+                   cone_held=None, real_time_factor=float(r.meta.get("real_time_factor", float("nan"))))
         return out
     e_n = r.f_n_des - r.f_n
     e_t = r.f_t_des - r.f_t

@@ -125,3 +125,41 @@ def prepare(scenario, arm: Arm | None = None):
                                              if getattr(g, f) is None}))
         notes.append("gains from the model: " + rep.describe())
     return sc, arm, notes
+
+
+_ROBOT_FIELDS = ("robot", "urdf", "tip_frame", "tip_axis", "contact_point", "q0")
+
+
+def _flat(d: dict, head: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{head}{k}"
+        if isinstance(v, dict):
+            out.update(_flat(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def changed_parameters(base, scenario) -> list[str]:
+    """``key=value`` for every parameter of ``scenario`` that differs from ``base`` (robot fields aside).
+
+    Args:
+        base: The named scenario it started from.
+        scenario: The scenario as run (before :func:`prepare` fills in what it chooses).
+
+    """
+    a, b = _flat(base.as_dict()), _flat(scenario.as_dict())
+    out = []
+    for key, val in b.items():
+        if key.split(".")[0] in _ROBOT_FIELDS or key in ("tip.axis", "nominal.axis") or a.get(key) == val:
+            continue
+        out.append(f"{key}={val:.4g}" if isinstance(val, float) else f"{key}={val}")
+    return out
+
+
+def robot_label(scenario) -> str:
+    """The robot's name for titles and folders: the ``robot`` field, or the URDF file's stem."""
+    from pathlib import Path
+
+    return scenario.robot if scenario.urdf is None else Path(scenario.urdf).stem

@@ -56,7 +56,7 @@ ROBOTS: dict[str, RobotSpec] = {s.name: s for s in (
     RobotSpec("ur10", "ur_description", "ur10_robot.urdf", "tool0", (0.0, 0.0, 1.0), _UR_HOME,
               "Universal Robots UR10"),
     RobotSpec("panda", "panda_description", "panda.urdf", "panda_hand_tcp", (0.0, 0.0, 1.0), _PANDA_READY,
-              "Franka Emika Panda (fingers kept still)"),
+              "Franka Emika Panda (its two finger joints included)"),
     RobotSpec("xarm7", "xarm_description", "xarm7.urdf", "link_eef", (0.0, 0.0, 1.0), title="UFactory xArm 7"),
     RobotSpec("z1", "z1_description", "z1.urdf", "link06", (1.0, 0.0, 0.0), title="Unitree Z1"),
     RobotSpec("so100", "so_arm_description", "so100.urdf", "gripper", (0.0, 0.0, 1.0), title="SO-100 arm"),

@@ -70,6 +70,14 @@ class Rollout:
     def __len__(self) -> int:
         return len(self.t)
 
+    def __repr__(self) -> str:
+        m = self.meta if isinstance(self.meta, dict) else {}
+        robot = m.get("robot") or (Path(m["urdf"]).stem if m.get("urdf") else "?")
+        touched = f"{100 * float(np.mean(self.contact)):.0f} % in contact" if len(self) else "empty"
+        return (f"Rollout({robot}, {m.get('controller', '?')}, {len(self)} samples over {self.duration:.3g} s, "
+                f"nq={self.q.shape[1] if self.q.ndim == 2 else '?'}, {touched}, "
+                f"{'success' if self.success else 'failed: ' + self.message[:60]})")
+
     def truncated(self, n: int) -> Rollout:
         """The first ``n`` samples."""
         kw = {f: getattr(self, f)[:n] for f in ARRAY_FIELDS}

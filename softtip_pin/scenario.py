@@ -7,7 +7,6 @@ ones, stated once and kept. They are here, and docs/scenario.md explains each ch
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
@@ -112,6 +111,9 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
     pose by IK and the gains it leaves ``None`` (:func:`softtip_pin.prepare.prepare`);
     ``meta["scenario"]`` records the fitted scenario and ``meta["notes"]`` what was chosen.
     """
+    from .prepare import changed_parameters, robot_label
+
+    changed = changed_parameters(SCENARIOS[scenario.name], scenario) if scenario.name in SCENARIOS else []
     scenario, arm, notes = scenario.prepared(arm)
     plant = Plant(arm, scenario.tip, scenario.surface())
     kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
@@ -126,4 +128,4 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
                     raise_on_error=raise_on_error, integrator=integrator,
                     control_period=scenario.control_period,
                     meta={"scenario": scenario.as_dict(), "controller": controller, "notes": notes,
-                          "robot": scenario.robot if scenario.urdf is None else Path(scenario.urdf).stem})
+                          "robot": robot_label(scenario), "changed": changed})
