@@ -24,7 +24,6 @@ from softtip_pin.exceptions import SofttipError
 __all__ = ["Viewer", "export_html", "FPS"]
 
 FPS = 30  # animation frame rate [1/s]
-FORCE_SCALE = 0.1  # [m/N] arrow length per newton
 ROOT = "softtip"
 
 
@@ -41,6 +40,25 @@ def _rot_y_to(d: np.ndarray) -> np.ndarray:
         return np.eye(3) if c > 0 else np.diag([1.0, -1.0, -1.0])
     vx = skew(v)
     return np.eye(3) + vx + vx @ vx * (1.0 / (1.0 + c))
+
+
+def _hemisphere(radius: float, n_lat: int = 8, n_lon: int = 24):
+    """A hemisphere of ``radius`` [m] with its dome towards +y (the arrows' axis), as a triangle mesh."""
+    import meshcat.geometry as g
+
+    lat = np.linspace(0.0, np.pi / 2, n_lat + 1)  # 0 at the rim, pi/2 at the pole
+    lon = np.linspace(0.0, 2 * np.pi, n_lon, endpoint=False)
+    verts = [[radius * np.cos(a) * np.cos(b), radius * np.sin(a), radius * np.cos(a) * np.sin(b)]
+             for a in lat[:-1] for b in lon] + [[0.0, radius, 0.0]]
+    faces = []
+    for i in range(n_lat - 1):
+        for j in range(n_lon):
+            a, b = i * n_lon + j, i * n_lon + (j + 1) % n_lon
+            faces += [[a, a + n_lon, b], [b, a + n_lon, b + n_lon]]
+    top = len(verts) - 1
+    ring = (n_lat - 1) * n_lon
+    faces += [[ring + j, top, ring + (j + 1) % n_lon] for j in range(n_lon)]
+    return g.TriangularMeshGeometry(np.array(verts, np.float32), np.array(faces, np.uint32))
 
 
 def _tf(R=np.eye(3), p=(0.0, 0.0, 0.0)) -> np.ndarray:
@@ -62,7 +80,7 @@ class Viewer:
         try:
             import meshcat
             import pinocchio as pin
-            from pinocchio.visualize import MeshcatVisualizer
+            from pinocchio.visualize import MeshcatVisualizer  # noqa: F401 - checked here, used in .meshes
         except ImportError as e:  # pragma: no cover
             raise SofttipError(f"the viewer needs meshcat and pinocchio: pip install meshcat pin ({e})") from None
         self.rollout = rollout
@@ -78,7 +96,11 @@ class Viewer:
         self.url = self.vis.url()
         geom = pin.buildGeomFromUrdf(self.arm.model, self.arm.urdf_path, pin.GeometryType.VISUAL,
                                      package_dirs=list(self.arm.package_dirs))
-        self.pviz = MeshcatVisualizer(self.arm.model, geom, geom)
+        from .meshes import CompactMeshcatVisualizer
+
+        # the visual model only (it used to be loaded a second time as the collision model), with
+        # compact decimated meshes: viz/meshes.py says what made UR5's page 18.9 MB
+        self.pviz = CompactMeshcatVisualizer(self.arm.model, geom)
         self.pviz.initViewer(viewer=self.vis)
         self.pviz.loadViewerModel(rootNodeName=ROOT)
         self._static_objects()
@@ -101,51 +123,103 @@ class Viewer:
         self.close()
 
     # --- scene ------------------------------------------------------------------------------
+    def _plane(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(s0, n, t1, t2) of the rollout's true plane."""
+        surf = self.rollout.meta.get("surface", {})
+        n = np.array(surf.get("normal", (0, 0, 1)), float)
+        n /= np.linalg.norm(n)
+        s0 = np.array(surf.get("point", (0, 0, 0)), float)
+        t1 = np.cross(np.array(surf.get("bend_axis", (0, 1, 0)), float), n)
+        t1 /= np.linalg.norm(t1)
+        return s0, n, t1, np.cross(n, t1)
+
+    def _contact_centre(self) -> np.ndarray:
+        """The mean contact point O5 over the samples in contact (all samples if none) [m]."""
+        r = self.rollout
+        if not len(r):
+            return self._plane()[0]
+        sel = r.contact if np.any(r.contact) else np.ones(len(r), bool)
+        return np.nanmean(r.o5[sel], axis=0)
+
     def _static_objects(self) -> None:
         import meshcat.geometry as g
 
         r = self.rollout
-        surf = r.meta.get("surface", {})
-        n = np.array(surf.get("normal", (0, 0, 1)), float)
-        s0 = np.array(surf.get("point", (0, 0, 0)), float)
         vis = self.vis
-        xc = float(np.nanmean(r.o4[:, 0])) if len(r) else 0.5
-        R = _rot_y_to(n) @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])  # box z -> n
-        centre = s0 + np.array([xc, 0, 0]) - (np.array([xc, 0, 0]) @ n) * n - 0.003 * n
-        vis["surface"].set_object(g.Box([1.0, 0.5, 0.006]), g.MeshLambertMaterial(color=0x8899AA, opacity=0.85,
-                                                                                   transparent=True))
-        vis["surface"].set_transform(_tf(R, centre))
-        # unit arrows along +y that END at their node's origin (the point the force acts on), so a
-        # force on the tip is drawn coming from the surface side instead of hiding inside link 3
-        for name, color in (("normal", 0xD62728), ("tangent", 0x2CA02C)):
-            vis[f"arrows/{name}/shaft"].set_object(g.Cylinder(0.8, 0.006), g.MeshLambertMaterial(color=color))
-            vis[f"arrows/{name}/shaft"].set_transform(_tf(p=(0, -0.6, 0)))
-            vis[f"arrows/{name}/head"].set_object(g.Cylinder(0.2, radiusTop=0.0, radiusBottom=0.016),
+        s0, n, t1, t2 = self._plane()
+        centre = self._contact_centre()
+        centre = centre - float(n @ (centre - s0)) * n  # on the plane (the old code added x twice)
+        # arrows sized to the robot: the set-point force is a third of the base-to-contact distance
+        f_d = float(np.nanmax(r.f_n_des)) if len(r) and np.any(np.isfinite(r.f_n_des)) else 1.0
+        self.force_scale = float(np.clip(0.33 * np.linalg.norm(centre) / max(f_d, 1e-6), 0.05, 0.5))  # [m/N]
+        span = float(np.ptp(r.o5[:, :2], axis=0).max()) if len(r) > 1 else 0.0
+        side = max(0.3, 2.0 * span + 0.2)  # [m]
+        R = np.column_stack([t1, t2, n])  # box x, y, z -> t1, t2, n
+        vis["surface"].set_object(g.Box([side, side, 0.004]),
+                                  g.MeshLambertMaterial(color=0x9FA8B3, opacity=0.45, transparent=True))
+        vis["surface"].set_transform(_tf(R, centre - 0.002 * n))
+        # unit arrows along +y that START at their node's origin: placed at the contact, pointing
+        # along the force the surface exerts on the tip, i.e. into the free side above the plane
+        for name, color in (("normal", 0xD62728), ("tangent", 0x2CA02C), ("tangent2", 0xFF7F0E)):
+            vis[f"arrows/{name}/shaft"].set_object(g.Cylinder(0.8, 0.004), g.MeshLambertMaterial(color=color))
+            vis[f"arrows/{name}/shaft"].set_transform(_tf(p=(0, 0.4, 0)))
+            vis[f"arrows/{name}/head"].set_object(g.Cylinder(0.2, radiusTop=0.0, radiusBottom=0.012),
                                                   g.MeshLambertMaterial(color=color))
-            vis[f"arrows/{name}/head"].set_transform(_tf(p=(0, -0.1, 0)))
-        vis["markers/O5"].set_object(g.Sphere(0.005), g.MeshLambertMaterial(color=0xFF0000))
-        vis["markers/Op"].set_object(g.Sphere(0.005), g.MeshLambertMaterial(color=0x00AA00))
+            vis[f"arrows/{name}/head"].set_transform(_tf(p=(0, 0.9, 0)))
+        vis["markers/O5"].set_object(g.Sphere(0.004), g.MeshLambertMaterial(color=0xD62728))
+        vis["markers/Op"].set_object(g.Sphere(0.004), g.MeshLambertMaterial(color=0x2CA02C))
+        # the soft hemisphere at the tip frame of any URDF, dome towards the tip axis
+        radius = float(r.meta.get("tip", {}).get("radius", 0.015))
+        vis["tip"].set_object(_hemisphere(radius), g.MeshPhongMaterial(color=0xF2C14E, opacity=0.85, transparent=True))
         pts = np.asarray(r.o4[:: max(1, len(r) // 2000)], float).T
-        if pts.shape[1] >= 2:
-            vis["trail"].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=0xFF7F0E)))
-        # camera in front of the x-z plane (three.js is Y-up: [x, z, -y])
-        vis["/Cameras/default"].set_transform(_tf(p=(0.45 * xc, 0.0, 0.05)))
-        vis["/Cameras/default/rotated/<object>"].set_property("position", [0.05, 0.35, 1.0])
+        if pts.shape[1] >= 2:  # magenta: no world axis (red, green, blue) and no force arrow has it
+            vis["trail"].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=0xC2185B, linewidth=2)))
+        self._set_camera(centre, n)
+
+    def _set_camera(self, centre: np.ndarray, n: np.ndarray) -> None:
+        """Orbit target at the contact; the camera in front of it (−y), above the plane.
+
+        Far enough to show the robot's base; three.js is Y-up, so a world offset (x, y, z) is written
+        [x, z, −y] (ECOSYSTEM: meshcat 0.3.2's camera path).
+        """
+        r = self.rollout
+        base = np.zeros(3)
+        reach = float(np.linalg.norm(centre - base))
+        if len(r):
+            reach = max(reach, float(np.nanmax(np.linalg.norm(r.o4 - centre, axis=1))))
+        dist = 0.9 * max(reach, 0.25) + 0.2  # [m]
+        # from the front (-y: the planar arm's x-z plane faces it) and from outside the robot (along
+        # the base-to-contact direction, so that the wrist does not hide the contact), above the plane
+        fwd = centre - base
+        fwd = fwd - float(fwd @ n) * n
+        fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 1e-6 else np.array([1.0, 0.0, 0.0])
+        direction = np.array([0.0, -0.85, 0.0]) + 0.55 * fwd + 0.4 * n
+        offset = dist * direction / np.linalg.norm(direction)
+        target = centre + 0.15 * (base - centre)  # the contact, drawn a little towards the base
+        self.vis["/Cameras/default"].set_transform(_tf(p=target))
+        self.vis["/Cameras/default/rotated/<object>"].set_property(
+            "position", [float(offset[0]), float(offset[2]), float(-offset[1])])
+
+    def _tip_axis(self, q) -> np.ndarray:
+        axis = np.array(self.rollout.meta.get("tip", {}).get("axis", (1.0, 0.0, 0.0)), float)
+        return self.arm.tip_rotation(q) @ (axis / np.linalg.norm(axis))
 
     def _frame_objects(self, target, k: int) -> None:
-        """Arrows and markers of sample k on ``target`` (the visualizer or an animation frame)."""
+        """Arrows, markers and tip of sample k on ``target`` (the visualizer or an animation frame)."""
         r = self.rollout
         o4, o5, op = r.o4[k], r.o5[k], r.op[k]
-        surf = r.meta.get("surface", {})
-        n = np.array(surf.get("normal", (0, 0, 1)), float)
-        t1 = np.cross(np.array(surf.get("bend_axis", (0, 1, 0)), float), n)
-        u = o4 - op if np.all(np.isfinite(op)) else n
-        d_n = u / max(np.linalg.norm(u), 1e-12)  # restitution force along link 3, into the tip
-        base = op if np.all(np.isfinite(op)) and r.contact[k] else o5
-        fn, ft = (float(r.f_n[k]), float(r.f_t[k])) if r.contact[k] else (0.0, 0.0)
-        for name, d, f, at in (("normal", d_n, fn, base), ("tangent", t1 * np.sign(ft or 1.0), abs(ft), o5)):
+        _, n, t1, t2 = self._plane()
+        on = bool(r.contact[k])
+        f_n = float(r.f_n[k]) if on else 0.0
+        f_t = float(r.f_t[k]) if on else 0.0
+        f_t2 = float(r.f_t2[k]) if on and r.f_t2 is not None else 0.0
+        lift = 0.002 * n  # tangent arrows just above the (semi-transparent) surface
+        scale_n = self.force_scale
+        for name, d, f, at in (("normal", n * np.sign(f_n or 1.0), abs(f_n), o5),
+                               ("tangent", t1 * np.sign(f_t or 1.0), abs(f_t), o5 + lift),
+                               ("tangent2", t2 * np.sign(f_t2 or 1.0), abs(f_t2), o5 + lift)):
             target[f"arrows/{name}"].set_transform(_tf(_rot_y_to(d), at))
-            scale = [1.0, max(f * FORCE_SCALE, 1e-4), 1.0]
+            scale = [1.0, max(f * scale_n, 1e-4), 1.0]
             node = target[f"arrows/{name}"]
             if target is self.vis:
                 node.set_property("scale", scale)
@@ -153,6 +227,7 @@ class Viewer:
                 node.set_property("scale", "vector3", scale)
         target["markers/O5"].set_transform(_tf(p=o5))
         target["markers/Op"].set_transform(_tf(p=op if np.all(np.isfinite(op)) else o5))
+        target["tip"].set_transform(_tf(_rot_y_to(self._tip_axis(r.q[k])), o4))
 
     def show(self, k: int = -1) -> None:
         """Draw sample k (default: the last) without animation."""
@@ -182,16 +257,30 @@ class Viewer:
         return len(idx)
 
     def static_html(self) -> str:
-        """The scene as one self-contained HTML page, with a caption naming what is shown."""
+        """The scene as one self-contained HTML page, with a caption and the simulation time shown."""
         page = self.vis.static_html()
         r = self.rollout
-        c = html.escape(str(r.meta.get("controller", "")))
+        m = r.meta
+        c = html.escape(str(m.get("controller", "")))
+        robot = html.escape(str(m.get("robot") or Path(str(m.get("urdf", "robot"))).stem))
+        frame = html.escape(str(m.get("tip_frame", "tip")))
+        sc = m.get("scenario", {}) if isinstance(m.get("scenario"), dict) else {}
+        changed = ", ".join(html.escape(str(x)) for x in m.get("changed", []) or [])
         cap = (f'<div id="softtip-caption" style="position:fixed;left:8px;bottom:8px;z-index:10;'
                f'font:13px sans-serif;background:rgba(255,255,255,.85);padding:4px 8px;border-radius:4px">'
-               f"softtip-pin · {c} controller · {r.duration:.2f} s simulated · red: normal force (along link 3), "
-               f"green: tangent force, dots: O5 (red) and Op (green), orange: tip trail · "
-               f"simulation time = Animations ▸ time [s] (play, pause, scrub, timeScale)</div>")
-        return page.replace("<body>", "<body>" + cap, 1) if "<body>" in page else page + cap
+               f"softtip-pin · <b>{robot}</b> (tip frame {frame}) · {html.escape(str(sc.get('name', '')))} scenario · "
+               f"{c} controller · {r.duration:.2f} s simulated{' · ' + changed if changed else ''}<br>"
+               f"arrows from the contact O5: red normal force, green tangent t1, orange tangent t2 "
+               f"({self.force_scale * 100:.3g} cm/N) · dots: O5 (red), Op (green) · yellow: the soft tip · "
+               f"magenta: tip trail · Animations ▸ play, pause, scrub</div>"
+               f'<div id="softtip-clock" style="position:fixed;left:8px;top:8px;z-index:10;'
+               f'font:bold 16px monospace;background:rgba(255,255,255,.85);padding:4px 8px;border-radius:4px">'
+               f"{robot} · t = 0.00 s</div>"
+               "<script>(function(){var el=null;function tick(){el=el||document.getElementById('softtip-clock');"
+               "try{var a=viewer.animator,t=a.actions.length?a.actions[0].time:a.time;"
+               f"el.textContent='{robot} · t = '+t.toFixed(2)+' s';}}catch(e){{}}"
+               "requestAnimationFrame(tick);}requestAnimationFrame(tick);})();</script>")
+        return page.replace("</body>", cap + "</body>", 1) if "</body>" in page else page + cap
 
 
 def export_html(rollout: Rollout, path: str | Path, fps: int = FPS) -> Path:
