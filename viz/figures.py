@@ -33,10 +33,39 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _title(r: Rollout) -> str:
-    c = r.meta.get("controller", "?")
-    sc = r.meta.get("scenario", {}).get("name", "") if isinstance(r.meta.get("scenario"), dict) else ""
-    return f"{sc + ' scenario, ' if sc else ''}{c} controller"
+def _title(r: Rollout, what: str = "") -> str:
+    """Robot, tip frame, scenario, controller and every changed parameter (a second line)."""
+    m = r.meta if isinstance(r.meta, dict) else {}
+    c = m.get("controller", "?")
+    sc = m.get("scenario", {}).get("name", "") if isinstance(m.get("scenario"), dict) else ""
+    robot = m.get("robot") or (Path(m["urdf"]).stem if m.get("urdf") else "robot")
+    head = f"{what + ': ' if what else ''}{robot} (tip frame {m.get('tip_frame', 'tip')}), " \
+           f"{sc + ' scenario, ' if sc else ''}{c} controller"
+    changed = m.get("changed") or []
+    return head + ("\nchanged: " + ", ".join(map(str, changed)) if changed else "")
+
+
+def _joint_offsets(r: Rollout) -> np.ndarray:
+    """Q - q0 per joint [rad] (nv columns; continuous joints' (cos, sin) pairs through Pinocchio)."""
+    if r.q.shape[1] == r.v.shape[1]:
+        return r.q - r.q[0]
+    import pinocchio as pin
+
+    from softtip_pin import load_arm
+
+    arm = load_arm(r.meta.get("urdf"), tip_frame=r.meta.get("tip_frame", "tip"))
+    return np.array([pin.difference(arm.model, r.q[0], q) for q in r.q])
+
+
+def _true_normal_angle(r: Rollout) -> float:
+    """Angle of the true surface normal from the assumed one, about the bend axis [rad]."""
+    m = r.meta if isinstance(r.meta, dict) else {}
+    nom = m.get("scenario", {}).get("nominal", {}) if isinstance(m.get("scenario"), dict) else {}
+    n_hat = np.array(nom.get("normal", (0, 0, 1)), float)
+    b = np.array(nom.get("bend_axis", (0, 1, 0)), float)
+    n = np.array(m.get("surface", {}).get("normal", (0, 0, 1)), float)
+    n_hat, n = n_hat / np.linalg.norm(n_hat), n / np.linalg.norm(n)
+    return float(np.arctan2(np.cross(n_hat, n) @ b, n_hat @ n))
 
 
 def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
@@ -46,21 +75,26 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     paths = []
     t = r.t
     # forces
-    fig, ax = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    three_d = bool(np.nanmax(np.abs(r.f_t2)) > 0) if len(r) else False  # a planar arm has no t2 force
+    fig, ax = plt.subplots(3 if three_d else 2, 1, figsize=(7, 6.5 if three_d else 5), sharex=True)
     ax[0].plot(t, r.f_n, label="$f_n$ measured")
     ax[0].plot(t, r.f_n_des, "k--", lw=1, label="$f_d$")
     ax[0].set_ylabel("normal force [N]")
-    ax[1].plot(t, r.f_t, color="C1", label=r"$\lambda$ measured")
-    ax[1].plot(t, r.f_t_des, "k--", lw=1, label=r"$\lambda_d$")
+    ax[1].plot(t, r.f_t, color="C1", label="$f_t$ measured")
+    ax[1].plot(t, r.f_t_des, "k--", lw=1, label="set-point")
     if np.any(r.slip):
         ax[1].fill_between(t, 0, 1, where=r.slip, transform=ax[1].get_xaxis_transform(), color="r", alpha=0.12,
                            label="slipping")
-    ax[1].set_ylabel("tangent force [N]")
-    ax[1].set_xlabel("time [s]")
+    ax[1].set_ylabel("tangent force $t_1$ [N]")
+    if three_d:
+        ax[2].plot(t, r.f_t2, color="C4", label="$f_{t2}$ (not regulated)")
+        ax[2].axhline(0.0, color="k", ls="--", lw=1)
+        ax[2].set_ylabel("tangent force $t_2$ [N]")
+    ax[-1].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
         a.legend(loc="best", fontsize=8)
-    fig.suptitle(_title(r))
+    fig.suptitle(_title(r), fontsize=10)
     fig.tight_layout()
     paths.append(_save(fig, out / "forces.png"))
     # errors (log)
@@ -74,53 +108,78 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     ax.set_ylabel("force error [N]")
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
-    ax.set_title(_title(r))
+    ax.set_title(_title(r), fontsize=10)
     fig.tight_layout()
     paths.append(_save(fig, out / "errors.png"))
     # contact
     fig, ax = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
     ax[0].plot(t, r.p * 1e3)
     ax[0].set_ylabel("penetration p [mm]")
-    ax[1].plot(t, np.degrees(r.theta_p), color="C2")
-    ax[1].set_ylabel(r"contact angle $\theta_p$ [deg]")
+    ax[1].plot(t, r.theta_p * 1e3, color="C2")
+    ax[1].set_ylabel(r"contact angle $\theta_p$ [mrad]")
     ax[1].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
-    fig.suptitle(_title(r))
+    fig.suptitle(_title(r), fontsize=10)
     fig.tight_layout()
     paths.append(_save(fig, out / "contact.png"))
-    # joints
-    fig, ax = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
-    names = r.meta.get("joint_names", [f"q{i + 1}" for i in range(r.q.shape[1])])
-    for i in range(r.q.shape[1]):
-        ax[0].plot(t, r.q[:, i], label=names[i] if i < len(names) else f"q{i + 1}")
+    # joints: relative to the start pose q0, in mrad
+    fig, ax = plt.subplots(2, 1, figsize=(7, 4.8), sharex=True)
+    names = r.meta.get("joint_names", [f"q{i + 1}" for i in range(r.v.shape[1])])
+    dq = _joint_offsets(r) * 1e3
+    for i in range(dq.shape[1]):
+        ax[0].plot(t, dq[:, i], label=names[i] if i < len(names) else f"q{i + 1}")
         ax[1].plot(t, r.tau[:, i])
-    ax[0].set_ylabel("joint angle [rad]")
+    ax[0].set_ylabel("$q - q_0$ [mrad]")
     ax[1].set_ylabel("torque [N·m]")
     ax[1].set_xlabel("time [s]")
-    ax[0].legend(fontsize=8, ncol=3)
+    ax[0].legend(fontsize=7, ncol=3)
     for a in ax:
         a.grid(alpha=0.3)
-    fig.suptitle(_title(r))
+    fig.suptitle(_title(r, "joints relative to the start pose"), fontsize=10)
     fig.tight_layout()
     paths.append(_save(fig, out / "joints.png"))
-    # MiFRENN
+    # MiFRENN: the estimated direction against the true one, and the consequents as a heat map
     if "beta" in r.internals:
-        fig, ax = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
-        beta = r.internals["beta"]
-        ax[0].plot(t, beta, lw=0.8)
-        ax[0].set_ylabel(r"consequents $\beta_k$ [rad]")
-        ax[1].plot(t, r.internals.get("psi_hat", np.full(len(t), np.nan)), label=r"$\hat\psi$ (estimate)")
-        ax[1].plot(t, r.theta_p, "k--", lw=0.8, label=r"$\theta_p$ (force along link 3)")
-        ax[1].set_ylabel("direction angle [rad]")
-        ax[1].set_xlabel("time [s]")
-        ax[1].legend(fontsize=8)
-        for a in ax:
-            a.grid(alpha=0.3)
-        fig.suptitle("MiFRENN weights over time")
-        fig.tight_layout()
-        paths.append(_save(fig, out / "mifrenn.png"))
+        paths.append(_plot_mifrenn(r, out / "mifrenn.png"))
     return paths
+
+
+def _plot_mifrenn(r: Rollout, path: Path) -> Path:
+    plt = _plt()
+    t = r.t
+    fig, ax = plt.subplots(2, 1, figsize=(7.5, 6.2), sharex=True, gridspec_kw={"height_ratios": [1, 1.4]})
+    psi = r.internals.get("psi_hat", np.full(len(t), np.nan))
+    true = _true_normal_angle(r)
+    ax[0].plot(t, psi * 1e3, label=r"$\hat\psi$: the MiFRENN's normal-force direction")
+    ax[0].axhline(true * 1e3, color="k", ls="--", lw=1, label="true surface normal (from the assumed one)")
+    ax[0].plot(t, r.theta_p * 1e3, color="C2", lw=0.8, label=r"$\theta_p$: link 3's line (the knowledge prior)")
+    ax[0].set_ylabel("angle from the assumed normal [mrad]")
+    ax[0].legend(fontsize=7, loc="best")
+    ax[0].grid(alpha=0.3)
+    gap = float(np.nanmean(psi[-max(1, len(t) // 10):]) - true) if len(t) else float("nan")
+    ax[0].set_title(f"gap at the end {gap * 1e3:.0f} mrad: learning stops once both errors are inside the dead "
+                    "zone;\nthe integral terms then carry the remaining direction error", fontsize=8)
+    beta = np.asarray(r.internals["beta"], float)
+    labels = [f"b{k}" for k in range(beta.shape[1])]
+    try:
+        from softtip_pin.controllers import MiFRENNSettings
+
+        mf = r.meta.get("scenario", {}).get("mifrenn", {})
+        net = MiFRENNSettings(**mf).build()
+        labels = [f"θ̂ {c[0]:+.2f}, ẽ {c[1]:+.1f}" for c in net.rule_centers]
+    except (TypeError, ValueError, AttributeError):
+        pass
+    im = ax[1].imshow(beta.T * 1e3, aspect="auto", origin="lower", cmap="RdBu_r",
+                      extent=(float(t[0]), float(t[-1]), -0.5, beta.shape[1] - 0.5), interpolation="nearest")
+    step = max(1, beta.shape[1] // 18)
+    ax[1].set_yticks(range(0, beta.shape[1], step), labels[::step], fontsize=6)
+    ax[1].set_ylabel("rule (centre of its θ̂ [rad] and ẽ sets)", fontsize=8)
+    ax[1].set_xlabel("time [s]")
+    fig.colorbar(im, ax=ax[1], label=r"consequent $\beta_k$ [mrad]")
+    fig.suptitle(_title(r, "MiFRENN"), fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
 
 
 def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str | Path) -> Path:
@@ -135,7 +194,7 @@ def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str |
     ax[0].plot(r0.t, r0.f_n_des, "k--", lw=0.8, label="set-point")
     ax[1].plot(r0.t, r0.f_t_des, "k--", lw=0.8)
     ax[0].set_ylabel("$f_n$ [N]")
-    ax[1].set_ylabel(r"$\lambda$ [N]")
+    ax[1].set_ylabel(r"tangent force $f_t$ [N]")
     ax[2].set_ylabel("$|e_n|+|e_t|$ [N]")
     ax[2].set_ylim(1e-7, None)
     ax[2].set_xlabel("time [s]")
