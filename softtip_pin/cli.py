@@ -21,6 +21,7 @@ examples:
   softtip compare results/paper_mifrenn results/paper_oracle
   softtip view results/paper_mifrenn    replay in the browser (Ctrl-C to stop)
   softtip info                          the shipped arm's model summary
+  softtip robots                        the robots known by name (softtip run --robot ur5)
   softtip check-urdf my_robot.urdf --tip-frame tool0
   softtip urdf --l1 0.5 --tip-radius 0.02 --out my_arm.urdf
 """
@@ -40,13 +41,17 @@ def _table(rows: list[tuple[str, ...]], header: tuple[str, ...] | None = None) -
 def _cmd_info(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .model import load_arm
+    from .robots import load_robot
 
-    arm = load_arm(args.urdf, tip_frame=args.tip_frame)
+    if args.urdf is not None and args.robot is not None:
+        raise SofttipError("give a URDF file or --robot NAME, not both")
+    arm, spec = load_robot(args.robot, urdf=args.urdf, tip_frame=args.tip_frame)
     q0 = arm.neutral()
     print(f"model      {arm.summary.robot_name or '(unnamed)'}  ({arm.urdf_path})")
     print(f"dof        nq={arm.nq}  nv={arm.nv}")
     print(f"tip frame  {arm.tip_frame}  at q=0: {np.array2string(arm.tip_position(q0), precision=4)} m")
+    if args.urdf is None:
+        print(f"tip axis   {' '.join(f'{c:g}' for c in spec.tip_axis)} (in the tip frame; softtip run --tip-axis)")
     print(f"mass       {arm.total_mass:.4g} kg in all\n")
     rows = []
     urdf_type = {j.name: j.type for j in arm.summary.joints}
@@ -54,7 +59,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
         j = arm.model.joints[i]
         lo, hi = arm.model.lowerPositionLimit[j.idx_q], arm.model.upperPositionLimit[j.idx_q]
         child_mass = arm.model.inertias[i].mass
-        rows.append((name, urdf_type.get(name, j.shortname()), f"[{lo:+.3g}, {hi:+.3g}]", f"{child_mass:.4g}"))
+        # a continuous joint is stored as (cos, sin): Pinocchio's "limits" are the bounds of those, ±1
+        limits = "continuous (no limits)" if j.nq == 2 and j.nv == 1 else f"[{lo:+.3g}, {hi:+.3g}]"
+        rows.append((name, urdf_type.get(name, j.shortname()), limits, f"{child_mass:.4g}"))
     print(_table(rows, ("joint", "type", "limits", "body mass [kg]")))
     g = arm.gravity(q0)
     print(f"\ngravity torque at q=0 [N·m]: {np.array2string(g, precision=4)}")
@@ -114,7 +121,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="print the model summary of the shipped arm or a URDF",
                        description="Print a URDF's model summary: joints, limits, masses, tip frame.")
     p.add_argument("urdf", nargs="?", default=None, help="a URDF file (default: the shipped 3-DoF arm)")
-    p.add_argument("--tip-frame", default="tip", metavar="NAME", help="frame at the tip centre (default: tip)")
+    p.add_argument("--robot", metavar="NAME", help="a robot by name instead (softtip robots lists them)")
+    p.add_argument("--tip-frame", default=None, metavar="NAME", help="frame at the tip centre (default: the "
+                   "robot's; tip for a URDF file)")
     p.set_defaults(func=_cmd_info)
 
     p = sub.add_parser("check-urdf", help="validate a URDF and summarise it",

@@ -109,7 +109,7 @@ def _scenario_from_args(args):
                       ("law", "tip.law"), ("kv", "gains.kv"), ("ki", None), ("kp", None),
                       ("knowledge", "mifrenn.knowledge"), ("f_n", "setpoints.f_n"), ("f_t", "setpoints.f_t"),
                       ("surface_height", "surface_height"), ("surface_tilt", "surface_tilt"),
-                      ("theta0", "theta_p0")):
+                      ("theta0", "theta_p0"), ("z0", "z0")):
         val = getattr(args, flag, None)
         if val is None:
             continue
@@ -182,6 +182,10 @@ def _not_converged_hint(r, s) -> str | None:
     """A hint when the errors were still shrinking at the end: the duration was too short."""
     if s.get("converged") or not s.get("touched", True) or not r.success or len(r) < 20:
         return None
+    ramp = float(r.meta.get("scenario", {}).get("setpoints", {}).get("ramp", 0.0))
+    if r.duration < ramp + 1.0:
+        return (f"not converged in {r.duration:g} s, which is short: the set-points ramp in over {ramp:g} s and the "
+                f"force loops need a few seconds more; try --duration 5")
     err = np.maximum(np.abs(r.f_n_des - r.f_n), np.abs(r.f_t_des - r.f_t))
     n = len(err)
     late, mid = np.nanmean(err[int(0.9 * n):]), np.nanmean(err[int(0.4 * n):int(0.5 * n)])
@@ -404,6 +408,8 @@ def _add_scenario_flags(p) -> None:
     g.add_argument("--surface-height", type=float, metavar="M", help="plane height [m] (default 0)")
     g.add_argument("--surface-tilt", type=float, metavar="RAD", help="plane tilt [rad] (default 0)")
     g.add_argument("--theta0", type=float, metavar="RAD", help="initial contact angle theta_p [rad] (default 0.3)")
+    g.add_argument("--z0", type=float, metavar="M", help="start distance of the tip centre from the plane [m] "
+                   "(default 0.015 = r: touching; larger: start above it)")
     g = p.add_argument_group("the controller")
     g.add_argument("--kv", type=float, metavar="K", help="damping injection Kv [N·m·s/rad] (default: from the "
                    "model, 0.35 I_min/T: 0.99 on the shipped arm)")
