@@ -131,3 +131,52 @@ def test_view_stops_its_server_on_sigterm(pages):
     time.sleep(0.5)
     ps = subprocess.run(["ps", "-eo", "args"], capture_output=True, text=True).stdout
     assert "meshcat-server" not in ps and "meshcat.servers" not in ps
+
+
+def _page(r, path, drop=()):
+    """Export ``r`` like softtip run does, optionally without some scene nodes (to isolate them)."""
+    from softtip_viz.scene import Viewer
+
+    with Viewer(r) as v:
+        v.animate()
+        for name in drop:
+            v.vis[name].delete()
+        path.write_text(v.static_html())
+    return path
+
+
+@pytest.fixture(scope="module")
+def ur5_touchdown(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ur5")
+    # touchdown: the tip starts 5 mm above the plane and the controller brings it down
+    r = run_scenario(PAPER.with_(robot="ur5", z0=0.02, duration=3.0), "mifrenn")
+    assert not r.contact[0] and r.contact.any()
+    full = _page(r, d / "full.html")
+    return d, r, full
+
+
+def test_ur5_touchdown_replay_shows_arm_surface_arrows_and_moves(pages, ur5_touchdown):
+    d0, _ = pages
+    d, r, full = ur5_touchdown
+    assert full.stat().st_size <= 5e6, f"{full.stat().st_size / 1e6:.1f} MB"
+    empty = _shot((d0 / "empty.html").as_uri(), d / "empty.png", 3000)
+    late = _shot(full.as_uri(), d / "late.png", 2500)
+    early = _shot(full.as_uri(), d / "early.png", 200)
+    # the arm: most of the frame differs from an empty scene
+    assert (np.abs(late - empty).sum(axis=2) > 60).mean() > 0.02
+    # the arrows and the surface: what disappears when each is removed from the scene
+    no_arrows = _shot(_page(r, d / "no_arrows.html", drop=("arrows",)).as_uri(), d / "no_arrows.png", 2500)
+    no_surface = _shot(_page(r, d / "no_surface.html", drop=("surface",)).as_uri(), d / "no_surface.png", 2500)
+    arrows = np.abs(late - no_arrows).sum(axis=2) > 60
+    surface = np.abs(late - no_surface).sum(axis=2) > 20
+    assert arrows.sum() > 150, f"only {arrows.sum()} arrow pixels"
+    assert surface.mean() > 0.02, f"the surface covers {surface.mean():.3f} of the frame"
+    # the arrows start at the contact, on the surface under the tip: their lowest pixels lie in the surface's box
+    ys, xs = np.nonzero(arrows)
+    sy, sx = np.nonzero(surface)
+    foot = (int(ys.max()), int(xs[ys.argmax()]))
+    assert sy.min() <= foot[0] <= sy.max() and sx.min() <= foot[1] <= sx.max(), (foot, sy.min(), sy.max())
+    # and it moves: the tip comes down and the force arrows grow
+    assert (np.abs(early - late).sum(axis=2) > 30).sum() > 500
+    early_arrows = np.abs(early - _shot((d / "no_arrows.html").as_uri(), d / "no_arrows_early.png", 200)).sum(axis=2)
+    assert (early_arrows > 60).sum() < arrows.sum()

@@ -177,26 +177,31 @@ class Viewer:
         self._set_camera(centre, n)
 
     def _set_camera(self, centre: np.ndarray, n: np.ndarray) -> None:
-        """Orbit target at the contact; the camera in front of it (−y), above the plane.
+        """Frame the contact: the camera in front of it (−y), outside the robot and above the plane.
 
-        Far enough to show the robot's base; three.js is Y-up, so a world offset (x, y, z) is written
-        [x, z, −y] (ECOSYSTEM: meshcat 0.3.2's camera path).
+        meshcat 0.3.2's orbit controls always look at the three.js origin, whatever
+        ``/Cameras/default`` is moved to; so the scene (``/meshcat``, the grid and the axes) is shifted
+        by −target instead, which puts the contact at the centre of the view. The camera's offset is
+        set on ``/Cameras/default/rotated/<object>`` (three.js is Y-up: a world offset (x, y, z) is
+        written [x, z, −y]; ECOSYSTEM.md).
         """
         r = self.rollout
         base = np.zeros(3)
         reach = float(np.linalg.norm(centre - base))
         if len(r):
             reach = max(reach, float(np.nanmax(np.linalg.norm(r.o4 - centre, axis=1))))
-        dist = 0.9 * max(reach, 0.25) + 0.2  # [m]
+        dist = 0.8 * max(reach, 0.25) + 0.15  # [m]
         # from the front (-y: the planar arm's x-z plane faces it) and from outside the robot (along
         # the base-to-contact direction, so that the wrist does not hide the contact), above the plane
         fwd = centre - base
         fwd = fwd - float(fwd @ n) * n
         fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 1e-6 else np.array([1.0, 0.0, 0.0])
-        direction = np.array([0.0, -0.85, 0.0]) + 0.55 * fwd + 0.4 * n
+        direction = np.array([0.0, -0.85, 0.0]) + 0.5 * fwd + 0.45 * n
         offset = dist * direction / np.linalg.norm(direction)
-        target = centre + 0.15 * (base - centre)  # the contact, drawn a little towards the base
-        self.vis["/Cameras/default"].set_transform(_tf(p=target))
+        target = centre + 0.2 * (base - centre)  # the contact, drawn a little towards the base
+        shift = _tf(p=-target)
+        for path in ("/meshcat", "/Grid", "/Axes"):
+            self.vis[path].set_transform(shift)
         self.vis["/Cameras/default/rotated/<object>"].set_property(
             "position", [float(offset[0]), float(offset[2]), float(-offset[1])])
 
