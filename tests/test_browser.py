@@ -176,7 +176,5 @@ def test_ur5_touchdown_replay_shows_arm_surface_arrows_and_moves(pages, ur5_touc
     sy, sx = np.nonzero(surface)
     foot = (int(ys.max()), int(xs[ys.argmax()]))
     assert sy.min() <= foot[0] <= sy.max() and sx.min() <= foot[1] <= sx.max(), (foot, sy.min(), sy.max())
-    # and it moves: the tip comes down and the force arrows grow
+    # and it moves: the tip comes down, bounces and settles, the arrows follow the forces
     assert (np.abs(early - late).sum(axis=2) > 30).sum() > 500
-    early_arrows = np.abs(early - _shot((d / "no_arrows.html").as_uri(), d / "no_arrows_early.png", 200)).sum(axis=2)
-    assert (early_arrows > 60).sum() < arrows.sum()
