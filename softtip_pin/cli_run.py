@@ -92,6 +92,10 @@ def _scenario_from_args(args):
             ch[key] = val
     if getattr(args, "no_learning", False):
         ch["mifrenn.learn"] = False
+    for flag, key in (("sensor_noise", "sensor.noise"), ("sensor_bias", "sensor.bias"),
+                      ("sensor_cutoff", "sensor.cutoff")):
+        if getattr(args, flag, None) is not None:
+            ch[key] = getattr(args, flag)
     sc = sc.with_(**ch)
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
@@ -113,7 +117,8 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
         ("final |e_n| / |e_t| (mean, last 0.5 s)", f"{f(s.get('final_e_n'), 'N')} / {f(s.get('final_e_t'), 'N')}"),
         ("in contact / slipping", f"{f(100 * s.get('contact_fraction', 0), '%')} / "
                                   f"{f(100 * s.get('slip_fraction', 0), '%')} of the time"),
-        ("friction cone held while rolling", "yes" if s.get("cone_held") else "no"),
+        ("Coulomb cone |T| <= mu N (whole force)", ("held" if s.get("cone_held") else "VIOLATED") +
+         f", max |T|/(mu N) rolling {f(s.get('max_cone_ratio_rolling'))}"),
         ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')} "
                                   f"({f(s.get('real_time_factor'), 'x real time')})"),
     ]
@@ -284,7 +289,11 @@ def _add_scenario_flags(p) -> None:
     from .controllers import CONTROLLERS
     from .simulate import INTEGRATORS
 
-    p.add_argument("--scenario", default="paper", help="named scenario (default: paper; see docs/scenario.md)")
+    from .scenario import SCENARIOS
+
+    p.add_argument("--scenario", default="paper", choices=tuple(SCENARIOS), metavar="NAME",
+                   help=f"named scenario, one of {', '.join(SCENARIOS)} (default: paper; listed below and in "
+                        "docs/scenario.md)")
     p.add_argument("--controller", default="mifrenn", choices=CONTROLLERS, help="default: mifrenn (the paper's)")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time [s] (default 5)")
     p.add_argument("--dt", type=float, metavar="S", help="integration step [s] (default 0.001; divides 1 ms)")
@@ -299,6 +308,11 @@ def _add_scenario_flags(p) -> None:
     g.add_argument("--surface-height", type=float, metavar="M", help="plane height [m] (default 0)")
     g.add_argument("--surface-tilt", type=float, metavar="RAD", help="plane tilt [rad] (default 0)")
     g.add_argument("--theta0", type=float, metavar="RAD", help="initial contact angle theta_p [rad] (default 0.3)")
+    g = p.add_argument_group("the wrist force/torque sensor (what the controllers read)")
+    g.add_argument("--sensor-noise", type=float, metavar="N", help="force noise std per axis [N] (default 0)")
+    g.add_argument("--sensor-bias", type=float, metavar="N", help="constant force offset [N], seeded direction "
+                   "(default 0)")
+    g.add_argument("--sensor-cutoff", type=float, metavar="HZ", help="first-order low-pass cutoff [Hz] (default: none)")
     g = p.add_argument_group("the controller")
     g.add_argument("--kv", type=float, metavar="K", help="damping injection Kv [N·m·s/rad] (default 1)")
     g.add_argument("--kp", type=float, metavar="K", help="proportional force gain, both loops (default 0.5)")
@@ -309,12 +323,23 @@ def _add_scenario_flags(p) -> None:
     g.add_argument("--f-t", type=float, metavar="N", help="desired tangent force [N] (default 0.3)")
 
 
+def _scenario_listing() -> str:
+    import textwrap
+
+    from .scenario import SCENARIOS
+
+    lines = ["scenarios (--scenario NAME):"]
+    for name, sc in SCENARIOS.items():
+        lines += textwrap.wrap(sc.description, 100, initial_indent=f"  {name:<10s}  ", subsequent_indent=" " * 14)
+    return "\n".join(lines) + "\n\n"
+
+
 def add_commands(sub) -> None:
     """Register run, plot, view, compare and sweep on the ``softtip`` parser."""
     p = sub.add_parser("run", help="simulate a scenario and write rollout, summary, figures, animation",
                        description="Simulate the paper scenario (or another) under a force controller, then "
                        "write the rollout, a summary, figures and a Meshcat animation. Never blocks unless --view.",
-                       epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=_scenario_listing() + RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_scenario_flags(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>)")
     p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")

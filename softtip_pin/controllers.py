@@ -57,10 +57,18 @@ class ForceGains:
     kp_t: float = 0.5  # [-] tangent force proportional gain
     ki_t: float = 4.0  # [1/s] tangent force integral gain
     contact_threshold: float = 0.02  # [N] the measured force above which the controller deems the tip in contact
+    approach_gain: float = 20.0  # [N·s/m] approach: push per m/s of normal-speed error (Setpoints.approach_speed)
+    slide_gain: float = 20.0  # [N·s/m] exploration: tangent force per m/s of tangential-speed error
+    slide_integral: float = 200.0  # [N/m] exploration: integral of the speed error (the slip takes mu N)
+    hold_gain: float = 0.2  # [N·m/rad] exploration: holds the tip's nominal contact angle while it slides
 
     def __post_init__(self) -> None:
         check_range("kv", self.kv, 0.0, 1e3, unit="N·m·s/rad")
         check_range("contact_threshold", self.contact_threshold, 0.0, 1e3, unit="N")
+        check_range("approach_gain", self.approach_gain, 0.0, 1e4, unit="N·s/m")
+        check_range("slide_gain", self.slide_gain, 0.0, 1e5, unit="N·s/m")
+        check_range("slide_integral", self.slide_integral, 0.0, 1e6, unit="N/m")
+        check_range("hold_gain", self.hold_gain, 0.0, 1e3, unit="N·m/rad")
         for name in ("kp_n", "kp_t"):
             check_range(name, getattr(self, name), 0.0, 100.0)
         for name in ("ki_n", "ki_t"):
@@ -69,20 +77,32 @@ class ForceGains:
 
 @dataclass(frozen=True)
 class Setpoints:
-    """Desired normal and tangent forces, ramped in with a smoothstep over ``ramp`` seconds.
+    """What the controller is asked to do: forces, ramped in with a smoothstep over ``ramp`` seconds.
 
     ``steps`` adds set-point changes: ``((t0, f_n, f_t), ...)`` from time t0 on [s, N, N].
+    ``approach_speed`` > 0: the tip starts off the surface and moves towards it along the assumed
+    normal at that speed until it measures contact; the force set-points (ramp and steps) then
+    count time from that touchdown. ``slide_speed`` ≠ 0: from ``slide_start`` on, tactile
+    exploration: the tangent loop regulates the tip's tangential speed along the assumed t1 (it
+    rolls, then slides once the cone gives) while the normal force stays regulated.
     """
 
     f_n: float = 1.0  # [N] desired normal force f_d
     f_t: float = 0.3  # [N] desired tangent force lambda_d (along the surface's t1)
     ramp: float = 0.5  # [s]
     steps: tuple[tuple[float, float, float], ...] = ()
+    approach_speed: float = 0.0  # [m/s] speed towards the surface before touchdown (0: start in contact)
+    slide_speed: float = 0.0  # [m/s] tangential speed commanded from slide_start on (0: force regulation only)
+    slide_start: float = math.inf  # [s] when exploration starts (time since touchdown with an approach)
 
     def __post_init__(self) -> None:
         check_range("f_n", self.f_n, 0.0, 1e3, low_open=True, unit="N")
         check_range("f_t", self.f_t, -1e3, 1e3, unit="N")
         check_range("ramp", self.ramp, 0.0, 1e3, unit="s")
+        check_range("approach_speed", self.approach_speed, 0.0, 10.0, unit="m/s")
+        check_range("slide_speed", self.slide_speed, -10.0, 10.0, unit="m/s")
+        if not (self.slide_start >= 0.0):
+            raise ParameterError("slide_start", self.slide_start, "a time >= 0 [s] (inf: never)")
         for st in self.steps:
             if len(st) != 3 or st[1] <= 0:
                 raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])")
@@ -92,6 +112,8 @@ class Setpoints:
         for t0, fn_k, ft_k in self.steps:
             if t >= t0:
                 fn, ft = fn_k, ft_k
+        if self.slide_speed != 0.0 and t >= self.slide_start:
+            ft = math.nan  # exploring: the tangent loop regulates a speed, not a force
         if self.ramp > 0.0 and t < self.ramp:
             s = t / self.ramp
             w = s * s * (3.0 - 2.0 * s)
@@ -152,6 +174,9 @@ class ForceController:
         self.I_t = 0.0
         self._t_last: float | None = None
         self._log: dict[str, float] = {}
+        self.targets = (math.nan, math.nan)  # the force set-points of the last call (logged by simulate)
+        self._t_touch = None if self.setpoints.approach_speed > 0.0 else 0.0
+        self._theta_hold = None
 
     # --- rigid-body quantities the controllers may use -------------------------------------
     def _rigid(self, q: np.ndarray):
@@ -199,19 +224,49 @@ class ForceController:
         J, u, R = self._rigid(q)
         f_n, f_t, in_contact = self.measure(sensors, R)
         self.f_n_meas, self.f_t_meas, self.in_contact = f_n, f_t, in_contact
-        f_d, l_d = self.setpoints(t)
-        e_n, e_t = f_d - f_n, l_d - f_t
+        G, sp = self.gains, self.setpoints
+        if self._t_touch is None:
+            if not in_contact:
+                # approach: move towards the assumed plane at the commanded speed (a velocity loop)
+                v_n = float(self.n_hat @ (J[:3] @ v))  # < 0 when moving towards the plane
+                push = G.approach_gain * (sp.approach_speed + v_n)
+                self.targets = (math.nan, math.nan)
+                self._log = {"e_n": math.nan, "e_t": math.nan, "f_n_meas": f_n, "f_t_meas": f_t, "F_cmd": push}
+                return tau - (J[:3].T @ self.n_hat) * push
+            self._t_touch = t  # touchdown: the force set-points count from here
+        ts = t - self._t_touch
+        f_d, l_d = sp(ts)
+        self.targets = (f_d, l_d)
+        exploring = math.isnan(l_d)
+        e_n = f_d - f_n
+        e_t = 0.0 if exploring else l_d - f_t
         if not self.force_loop:
             self._log = {"e_n": e_n, "e_t": e_t, "f_n_meas": f_n, "f_t_meas": f_t}
             return np.array(tau)
         if in_contact:
             self.I_n += e_n * dt
             self.I_t += e_t * dt
-        G = self.gains
         F = f_d + G.kp_n * e_n + G.ki_n * self.I_n
-        Lam = l_d + G.kp_t * e_t + G.ki_t * self.I_t
+        if exploring:
+            # tangential speed of O4 along the assumed t1 (that of the contact point O5 below it)
+            v_t = float(self.t1_hat @ (J[:3] @ v))
+            e_v = sp.slide_speed - v_t
+            theta = self.nominal_angle(u)
+            if self._theta_hold is None:
+                # bumpless switch: the speed loop's integral starts where the tangent force command was
+                self._theta_hold = theta
+                lam_before = self._log.get("Lam_cmd", 0.0)
+                self.I_t = (-lam_before - G.slide_gain * e_v) / G.slide_integral if G.slide_integral > 0 else 0.0
+            elif in_contact:
+                self.I_t += e_v * dt  # the integral of the speed error: a position lag [m]
+            # to move along +t1 the tip must push the surface that way: the surface's force on it is -t1
+            Lam = -(G.slide_gain * e_v + G.slide_integral * self.I_t)
+            # hold the tip's angle: resists rolling, so the tip rolls a little, then slides
+            tau = tau + (J[3:].T @ self.b_hat) * (G.hold_gain * (self._theta_hold - theta))
+        else:
+            Lam = l_d + G.kp_t * e_t + G.ki_t * self.I_t
         j_n, a = self.directions(t, q, v, sensors, J, u)
-        if in_contact:
+        if in_contact and not exploring:
             self.learn(t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt)
         tau = tau - j_n * F - a * Lam
         self._log = {"e_n": e_n, "e_t": e_t, "f_n_meas": f_n, "f_t_meas": f_t, "F_cmd": F, "Lam_cmd": Lam,

@@ -36,7 +36,8 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         out.update(converged=False, settling_n=math.inf, settling_t=math.inf, settling=math.inf)
         return out
     e_n = r.f_n_des - r.f_n
-    e_t = r.f_t_des - r.f_t
+    # no tangent target while exploring (the tangent loop regulates a speed): no tangent error there
+    e_t = np.where(np.isnan(r.f_t_des) & np.isfinite(r.f_n_des), 0.0, r.f_t_des - r.f_t)
     b = band * f_d
     ts_n = settling_time(r.t, e_n, b)
     ts_t = settling_time(r.t, e_t, b)
@@ -59,6 +60,11 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         real_time_factor=float(r.meta.get("real_time_factor", float("nan"))),
     )
     out["converged"] = bool(r.success and math.isfinite(out["settling"]))
+    exploring = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des)
+    if exploring.any() and len(r) > 2:
+        # tactile exploration: the contact point's speed along the surface over the tail
+        v_o5 = np.gradient(r.o5, r.t, axis=0)
+        out["slide_speed"] = float(np.mean(np.linalg.norm(v_o5[tail], axis=1)))
     # set-point steps: time to re-enter the band after each step (inf if it never does before the next)
     steps = r.meta.get("scenario", {}).get("setpoints", {}).get("steps", ()) if isinstance(r.meta, dict) else ()
     if steps:

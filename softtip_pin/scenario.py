@@ -18,6 +18,7 @@ from .kinematics import planar_ik
 from .model import Arm, load_arm
 from .plant import Plant
 from .rollout import Rollout
+from .sensors import WristSensor
 from .simulate import DEFAULT_DT, simulate
 
 __all__ = ["Scenario", "PAPER", "SCENARIOS", "run_scenario"]
@@ -28,6 +29,7 @@ class Scenario:
     """A complete experiment: plant truth, what the controllers assume, set-points, initial state."""
 
     name: str = "paper"
+    description: str = "the paper scenario: regulate 1 N normal and 0.3 N tangent force from touching at rest"
     # the plant's truth
     tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
     surface_height: float = 0.0  # [m]
@@ -44,6 +46,7 @@ class Scenario:
     duration: float = 5.0  # [s]
     dt: float = DEFAULT_DT  # [s] integration step (divides control_period)
     control_period: float = 1e-3  # [s] the force controller runs at 1 kHz
+    sensor: WristSensor = WristSensor()  # the wrist force/torque sensor (ideal, 1 kHz)
     extras: dict = field(default_factory=dict)
 
     def surface(self) -> Surface:
@@ -79,7 +82,37 @@ class Scenario:
 PAPER = Scenario()
 """The paper scenario: f_d = 1 N, lambda_d = 0.3 N (mu = 1), r = 15 mm, E = 100 kPa, theta_p0 = 0.3 rad."""
 
-SCENARIOS = {"paper": PAPER}
+TOUCHDOWN = PAPER.with_(
+    name="touchdown", z0=0.035, duration=3.0,
+    description="the tip starts 2 cm above the plane, moves down at 5 cm/s, touches and regulates",
+    **{"setpoints.approach_speed": 0.05})
+"""Touchdown: O4 2 cm higher than touching; the approach ends at the first measured contact."""
+
+STEPS = PAPER.with_(
+    name="steps", duration=5.0,
+    description="set-point steps: (1 N, 0.3 N), then (1.5 N, 0.45 N) at 2 s, then (0.8 N, -0.2 N) at 3.5 s",
+    **{"setpoints.steps": ((2.0, 1.5, 0.45), (3.5, 0.8, -0.2))})
+
+TILT = PAPER.with_(name="tilt", surface_tilt=0.3,
+                   description="the plane is tilted by 0.3 rad about the nominal contact point; the controllers "
+                               "assume it flat")
+
+ENERGY = PAPER.with_(name="energy", description="the Inoue-Hirai energy law: a normal force plus a torque",
+                     **{"tip.law": "energy"})
+
+EXPLORE = PAPER.with_(
+    name="explore", duration=4.0,
+    description="tactile exploration: from 1.5 s the contact travels along the plane at 2 cm/s (it rolls, then "
+                "slides) while the normal force stays regulated",
+    **{"setpoints.slide_speed": 0.02, "setpoints.slide_start": 1.5})
+
+NOISY = PAPER.with_(
+    name="noisy", sensor=WristSensor(noise=0.01, bias=0.01, cutoff=100.0, seed=1),
+    description="the wrist sensor with 10 mN noise, a 10 mN bias and a 100 Hz low-pass",
+    **{"gains.contact_threshold": 0.1})
+
+SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLORE, NOISY)}
+"""The scenario library: ``softtip run --scenario NAME`` (docs/scenario.md gives every value's reason)."""
 
 
 def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
@@ -98,5 +131,5 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
                     duration if duration is not None else scenario.duration,
                     dt if dt is not None else scenario.dt, plant=plant, progress=progress,
                     raise_on_error=raise_on_error, integrator=integrator,
-                    control_period=scenario.control_period,
+                    control_period=scenario.control_period, sensor=scenario.sensor,
                     meta={"scenario": scenario.as_dict(), "controller": controller})

@@ -10,8 +10,9 @@ a :class:`~softtip_pin.sensors.Sensors`: the wrist force/torque sensor's latest 
 Nothing else of the plant reaches the controller: it splits the reading into normal and
 tangent forces with its own assumed surface. It returns the joint torque (nv,) [N·m], held
 constant until its next instant.
-A controller may also define ``reset(arm, q0, v0)``, ``setpoints(t) -> (f_n_des, f_t_des)``
-and ``record() -> dict`` (signals logged every sample into ``Rollout.internals``).
+A controller may also define ``reset(arm, q0, v0)``, ``targets`` (the ``(f_n_des, f_t_des)``
+set-points of its last call, or a method ``setpoints(t)`` returning them) and ``record() -> dict``
+(signals logged every sample into ``Rollout.internals``).
 
 **The integrator** is explicit and fixed-step; the tangential contact mode (free, stick,
 slip) is decided at the start of each step and frozen over it, the normal force follows
@@ -25,7 +26,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -168,7 +168,10 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                 if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
                     return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
                 controls = record() if record is not None else None
-                set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+                if hasattr(controller, "targets"):
+                    set_fn, set_ft = controller.targets
+                else:
+                    set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
             # --- tangential mode at the start of the step ---------------------------------
             ev = plant.evaluate(q, v, tau, mode, slip_dir)
             if ev.p <= 0.0:
