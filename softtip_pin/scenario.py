@@ -117,7 +117,8 @@ SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLO
 
 def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
                  duration: float | None = None, dt: float | None = None, progress=None,
-                 raise_on_error: bool = False, integrator: str = "heun", **controller_kw) -> Rollout:
+                 raise_on_error: bool = False, integrator: str = "heun", substep_tol: float | None = None,
+                 **controller_kw) -> Rollout:
     """Simulate ``scenario`` under the named controller and return the rollout."""
     arm = arm or load_arm()
     plant = Plant(arm, scenario.tip, scenario.surface())
@@ -132,4 +133,5 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
                     dt if dt is not None else scenario.dt, plant=plant, progress=progress,
                     raise_on_error=raise_on_error, integrator=integrator,
                     control_period=scenario.control_period, sensor=scenario.sensor,
+                    **({} if substep_tol is None else {"substep_tol": substep_tol}),
                     meta={"scenario": scenario.as_dict(), "controller": controller})

@@ -48,6 +48,8 @@ reference with every integrator (heun: 1.8e-4 of f_d; docs/integrator.md)."""
 
 V_MAX = 1e3  # [rad/s] a joint faster than this means the integration diverged
 SUBSTEPS = 10  # steps in which contact is made or broken are redone in this many pieces
+SUBSTEP_TOL = 3e-4  # [rad/s] a contact step whose error estimate 0.5 dt |a_end - a_start| exceeds it is split
+MAX_PIECES = 64  # at most this many pieces of one step
 
 
 def zero_torque(t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
@@ -59,7 +61,8 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
              duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "heun",
              raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
              meta: dict | None = None, plant: Plant | None = None,
-             control_period: float | None = None, sensor: WristSensor | None = None) -> Rollout:
+             control_period: float | None = None, sensor: WristSensor | None = None,
+             substep_tol: float = SUBSTEP_TOL) -> Rollout:
     """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
 
     Args:
@@ -76,9 +79,13 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         plant: A prebuilt :class:`Plant` (its tip and surface are used).
         control_period: [s] the controller's period, a whole multiple of dt (default: dt).
         sensor: The wrist :class:`~softtip_pin.sensors.WristSensor` (default: ideal, at 1 kHz or 1/dt if slower).
+        substep_tol: [rad/s] a step in contact whose error estimate exceeds it is redone in pieces
+            (``math.inf``: never; docs/integrator.md).
 
     """
     duration = check_range("duration", duration, 0.0, 1e5, low_open=True, unit="s")
+    if not substep_tol > 0.0:
+        raise ParameterError("substep_tol", substep_tol, "a tolerance > 0 [rad/s] (math.inf: no pieces)")
     dt = check_range("dt", dt, 0.0, 0.05, low_open=True, unit="s")
     if integrator not in INTEGRATORS:
         raise ParameterError("integrator", integrator, f"one of {tuple(INTEGRATORS)}")
@@ -151,6 +158,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         return advance(q, v_new, h), v_new
 
     t = 0.0
+    n_pieces = 0  # extra pieces the impacts asked for (logged in meta)
     wall = time.perf_counter()
     next_report = 0
     k = 0
@@ -251,8 +259,10 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                 break
             # --- one step with the mode frozen ----------------------------------------------
             vs_start = float(ev.v_slip @ slip_dir) if mode == SLIP else 0.0
-            q_new, v_new = step(q, v, tau, a1=ev.qdd.copy(), h=dt)
-            if mode == SLIP and integrator != "euler":
+            ev_qdd = ev.qdd.copy()
+            q_new, v_new = step(q, v, tau, a1=ev_qdd, h=dt)
+            split = False  # the slip stopped inside the step, which was split there
+            if mode == SLIP and integrator != "euler" and mu > 0.0:  # frictionless: the tip never sticks
                 vs_end = float(plant.state.v_slip @ slip_dir)  # last stage: the end of the step
                 if vs_start > 0.0 and vs_end <= 0.0:
                     # the slip stops inside the step: integrate to the (linearly interpolated) instant,
@@ -261,20 +271,33 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                     q1, v1 = step(q, v, tau, a1=None, h=h1)
                     v1 = plant.project_to_rolling(q1, v1)
                     mode = STICK
+                    split = True
                     ev1 = plant.evaluate(q1, v1, tau, mode, slip_dir)
                     new_dir = _cone_broken(ev1, mu) if math.isfinite(mu) else None
                     if new_dir is not None:
                         mode, slip_dir = SLIP, new_dir
                     q_new, v_new = step(q1, v1, tau, a1=None, h=dt - h1)
             p_new = plant.r - float(plant.n @ (plant.state.o4 - plant.s0)) if integrator != "euler" else None
-            if p_new is not None and (p_new > 0.0) != in_contact:
-                # contact made or broken inside the step: the force law is only C1 at p = 0, so redo
-                # this step in SUBSTEPS pieces (the mode stays frozen) to keep the crossing accurate
+            pieces = 1
+            if p_new is not None and not split:
+                if (p_new > 0.0) != in_contact:
+                    # contact made or broken inside the step: the force law is only C1 at p = 0, so redo
+                    # this step in SUBSTEPS pieces (the mode stays frozen) to keep the crossing accurate
+                    pieces = SUBSTEPS
+                if in_contact or p_new > 0.0:
+                    # a stiff moment of contact (an impact): the step's own error estimate, the velocity
+                    # change between its first and last stage, asks for pieces of the step (docs/integrator.md)
+                    da = plant.state.qdd - ev_qdd
+                    est = 0.5 * dt * math.sqrt(float(da @ da))
+                    if est > substep_tol:
+                        pieces = max(pieces, min(MAX_PIECES, math.ceil(math.sqrt(est / substep_tol))))
+            if pieces > 1:
                 qs, vs = q, v
-                hs = dt / SUBSTEPS
-                for _ in range(SUBSTEPS):
+                hs = dt / pieces
+                for _ in range(pieces):
                     qs, vs = step(qs, vs, tau, a1=None, h=hs)
                 q_new, v_new = qs, vs
+                n_pieces += pieces - 1
             # one dot product each: NaN and inf propagate, and NaN fails the comparison
             if not (math.isfinite(float(q_new @ q_new)) and float(v_new @ v_new) <= V_MAX * V_MAX):
                 last = plant.state
@@ -294,6 +317,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         progress(1.0)
     out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every, sensor)
     out.meta["wall_time"] = time.perf_counter() - wall
+    out.meta["extra_pieces"] = n_pieces
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
     return out
 

@@ -250,7 +250,8 @@ def test_touchdown_while_sliding_slips_then_rolls(arm):
 
 @pytest.mark.parametrize("integrator,order", [("euler", 1), ("heun", 2), ("rk4", 4)])
 def test_integrator_convergence_order(arm, integrator, order):
-    # smooth case: rolling contact throughout (energy law, no mode switch), error at T against a fine rk4
+    # smooth case: rolling contact throughout (energy law, no mode switch), error at T against a fine rk4;
+    # the base scheme's order, without the error-estimate pieces the default adds in stiff contact
     q0 = planar_ik(0.5, R - 0.004, -math.pi / 2 + 0.3)
     tip = SoftTip(law="energy", friction=math.inf, young_modulus=5e4)
     T = 0.2
@@ -258,7 +259,8 @@ def test_integrator_convergence_order(arm, integrator, order):
     errs = []
     dts = [T / 100, T / 200, T / 400] if order < 4 else [T / 50, T / 100, T / 200]
     for dt in dts:
-        r = simulate(arm, tip, Surface(), zero_torque, q0, duration=T, dt=dt, integrator=integrator)
+        r = simulate(arm, tip, Surface(), zero_torque, q0, duration=T, dt=dt, integrator=integrator,
+                     substep_tol=math.inf)  # the base scheme: no impact pieces
         errs.append(np.abs(r.q[-1] - ref.q[-1]).max())
     rates = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     print(f"\n{integrator}: errors {errs}, observed orders {rates}")
