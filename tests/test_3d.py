@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from fd_kinematics import material_point_velocity
 
 import softtip_pin as st
 from softtip_pin.controllers import ForceGains, NominalContact, Setpoints, make_controller
@@ -31,9 +32,9 @@ def test_rolling_holds_both_tangents(ur5):
     r = st.simulate(arm, tip, surface, ctrl, Q0, duration=1.0, plant=plant, control_period=1e-3, integrator="heun")
     rolling = r.contact & ~r.slip
     assert rolling.sum() > 500
-    for q, v in zip(r.q[rolling], r.v[rolling], strict=False):
-        plant.evaluate(q, v, np.zeros(6), 1)
-        assert np.abs(plant.state.v_slip).max() < 1e-6
+    for q, v, o5 in zip(r.q[rolling], r.v[rolling], r.o5[rolling], strict=True):
+        v_mat = material_point_velocity(arm, q, v, o5)  # finite differences of its position
+        assert np.abs(v_mat[:2]).max() < 1e-6  # both tangents (t1 = x, t2 = y) hold
 
 
 @pytest.mark.slow

@@ -7,8 +7,8 @@ the seed law) or from finite differences of positions, never from the plant's ow
 import math
 
 import numpy as np
-import pinocchio as pin
 import pytest
+from fd_kinematics import material_point_velocity
 
 import softtip_pin as st
 from softtip_pin.kinematics import planar_ik
@@ -32,20 +32,9 @@ def _closed_form_p(q):
     return R - float(L @ np.sin(np.cumsum(q)))
 
 
-def _material_point_velocity(arm, r, k, h_steps=1):
-    """Velocity of the tip's material point that sits at O5 at sample k, by central differences of its position."""
-    model, data = arm.model, arm.model.createData()
-
-    def placement(q):
-        pin.framesForwardKinematics(model, data, q)
-        M = data.oMf[arm.tip_frame_id]
-        return M.rotation.copy(), M.translation.copy()
-
-    R0, p0 = placement(r.q[k])
-    body = R0.T @ (r.o5[k] - p0)  # the material point in the tip frame
-    Ra, pa = placement(r.q[k + h_steps])
-    Rb, pb = placement(r.q[k - h_steps])
-    return ((pa + Ra @ body) - (pb + Rb @ body)) / (r.t[k + h_steps] - r.t[k - h_steps])
+def _material_point_velocity(arm, r, k):
+    """Velocity of the tip's material point that sits at O5 at sample k (finite differences of positions)."""
+    return material_point_velocity(arm, r.q[k], r.v[k], r.o5[k])
 
 
 def _push_along_link3(arm, theta, f=1.0):

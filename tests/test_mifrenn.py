@@ -95,9 +95,12 @@ def test_one_update_inside_bound_lowers_error_and_the_bound_is_exact():
         at.rate_safety = 0.9999999999
         at.update(x, e0, 10 * bound)  # clipped to just under the bound
         assert abs(target - at(x)[0]) == pytest.approx(abs(e0), rel=1e-6)
-        # above the bound (unclipped arithmetic) the error would grow
-        phi = net.firing(x)
-        assert abs(e0 * (1 - 1.5 * bound * phi @ phi)) > abs(e0)
+        # above the bound the error grows: lift the safety factor past 1 so update() uses 1.5x the bound
+        over = net.copy()
+        over.rate_safety = 1.5
+        used = over.update(x, e0, 1.5 * bound)
+        assert used == pytest.approx(1.5 * bound)
+        assert abs(target - over(x)[0]) > abs(e0)
 
 
 def test_update_clips_rate_to_safety_times_bound():

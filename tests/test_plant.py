@@ -5,6 +5,7 @@ import math
 
 import numpy as np
 import pytest
+from fd_kinematics import material_point_velocity
 from scipy.optimize import fsolve
 
 import softtip_pin as st
@@ -122,13 +123,13 @@ def test_rolling_keeps_o5_still_and_lambda_workless(arm):
     r = simulate(arm, plant.tip, plant.surface, Wobble(arm, tau_c, kv=0.2), q0, duration=3.0, plant=plant,
                  integrator="rk4")
     assert r.success and r.contact.all() and not r.slip.any()
-    slip_speed = []
-    for q, v in zip(r.q, r.v, strict=False):
-        plant.evaluate(q, v, np.zeros(3), 1)
-        slip_speed.append(abs(plant.state.v_slip[0]))
-    assert max(slip_speed) < 1e-8  # [m/s]
-    power = r.f_t * np.array(slip_speed)
-    assert np.trapezoid(np.abs(power), r.t) < 1e-8  # [J] the multiplier does no work
+    # the material point at O5, by finite differences of its position (not the plant's constraint row)
+    v_mat = np.array([material_point_velocity(arm, q, v, o5) for q, v, o5 in zip(r.q, r.v, r.o5, strict=True)])
+    slip_speed = np.abs(v_mat[:, 0])
+    print(f"\nrolling: max material-point tangential speed {slip_speed.max():.2e} m/s")
+    assert slip_speed.max() < 1e-8  # [m/s]
+    power = r.f_t * slip_speed
+    assert np.trapezoid(np.abs(power), r.t) < 1e-8  # [J] the tangential force does no work
     assert np.ptp(r.o4[:, 0]) > 0.002  # [m] it really rolled
 
 
@@ -145,7 +146,7 @@ def test_energy_drift_frictionless_default_integrator(arm):
     E = r.energy
     drift = np.ptp(E) / np.abs(E).max()
     print(f"\nfrictionless bouncing, 5 s at dt=1 ms, heun: relative energy drift {drift:.2e}")
-    assert drift < 1e-3
+    assert drift < 3e-5  # measured 3.0e-6
 
 
 def test_energy_conserved_frictionless_bounces(arm):
@@ -157,7 +158,7 @@ def test_energy_conserved_frictionless_bounces(arm):
     E = r.energy
     drift = np.ptp(E) / np.abs(E).max()
     print(f"\nfrictionless bouncing, 5 s at dt=1 ms: relative energy drift {drift:.2e}")
-    assert drift < 1e-3
+    assert drift < 2e-8  # measured 2.2e-9
 
 
 def test_energy_conserved_rolling_from_rest(arm):
@@ -168,15 +169,14 @@ def test_energy_conserved_rolling_from_rest(arm):
     assert r.contact.all() and not r.slip.any()
     E = r.energy
     drift = np.ptp(E) / np.abs(E).max()
-    assert drift < 1e-6
+    assert drift < 6e-10  # measured 6.3e-11
 
 
 def test_touchdown_rolling_liftoff_conserves_energy(arm):
     """A touchdown with no slip velocity, built by running the free flight backwards in time."""
     q_td = planar_ik(0.55, R, -math.pi / 2 + 0.1)
     J = arm.tip_jacobian(q_td)
-    a = J[0] + R * (-J[4]) * -1  # rolling row at p = 0: Dx' + r q123'
-    a = J[0] + R * np.ones(3)
+    a = J[0] + R * np.ones(3)  # rolling row at p = 0: Dx' + r q123' (closed form)
     # a velocity that rolls (a . v = 0) and moves the tip down into the plane
     basis = np.linalg.svd(a[None, :])[2][1:]
     v_td = basis.T @ np.linalg.lstsq(J[[2]] @ basis.T, [-0.15], rcond=None)[0]
@@ -197,7 +197,7 @@ def test_touchdown_rolling_liftoff_conserves_energy(arm):
     E = r.energy[window]
     drift = np.ptp(E) / np.abs(E).max()
     print(f"\ntouchdown -> rolling -> lift-off: relative energy drift {drift:.2e}")
-    assert drift < 1e-5
+    assert drift < 4e-8  # measured 4.6e-9
 
 
 @pytest.mark.parametrize("law,mu,xi", [("seed", 0.6, 0.0), ("energy", 0.6, 0.0), ("seed", 1.0, 5.0),
@@ -209,10 +209,22 @@ def test_drop_onto_surface_no_nan_no_energy_injection(arm, law, mu, xi):
     r = simulate(arm, SoftTip(law=law, friction=mu, damping=xi), Surface.planar(height=h), zero_torque,
                  q0, duration=3.0, integrator="rk4")
     assert r.success and np.isfinite(r.q).all() and r.contact.any()
-    assert np.abs(r.f_t).max() < 1e3
+    # Coulomb on the whole force: inside the cone while rolling, on it while slipping
+    T = np.hypot(r.f_t, r.f_t2)
+    rolling, slipping = r.contact & ~r.slip, r.contact & r.slip
+    assert np.all(T[rolling] <= mu * r.f_n[rolling] * (1 + 1e-9) + 1e-12)
+    if math.isfinite(mu):
+        np.testing.assert_allclose(T[slipping], mu * r.f_n[slipping], rtol=1e-9)
+    # and friction opposes the slip of the material point (finite differences of its position)
+    for k in np.flatnonzero(slipping)[::7]:
+        v_mat = material_point_velocity(arm, r.q[k], r.v[k], r.o5[k])
+        # at a slip reversal the direction is not defined; with N = 0 (the viscous term clamps the force
+        # at zero while the tip leaves fast) there is no friction at all
+        if abs(v_mat[0]) > 1e-6 and r.f_n[k] > 0.0:
+            assert r.f_t[k] * v_mat[0] < 0.0
     if law == "energy":
         E = r.energy
-        assert np.max(E - E[0]) < 1e-4 * abs(E[0]) + 1e-6  # dissipation only (slip, impacts, damping)
+        assert np.max(E - E[0]) < 1e-9  # [J] dissipation only (slip, impacts); measured rise <= 1e-10 J
         # between consecutive samples energy may only drop by friction or stay (up to integration error)
         assert np.max(np.diff(E)) < 1e-5
 

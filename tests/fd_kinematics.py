@@ -1,0 +1,25 @@
+"""Velocities by finite differences of positions, independent of the plant's constraint rows."""
+
+import numpy as np
+import pinocchio as pin
+
+
+def material_point_velocity(arm, q, v, point_world, eps=1e-6):
+    """Velocity of the tip-link material point at ``point_world`` (at q), by central differences along v.
+
+    The point is fixed in the tip frame; its world position is evaluated at q -/+ eps v (Pinocchio's
+    integrate, so it works on any joint type) and differenced: an O(eps^2) approximation that shares
+    nothing with Plant.rolling_rows.
+    """
+    model, data, fid = arm.model, arm.model.createData(), arm.tip_frame_id
+
+    def placement(qq):
+        pin.framesForwardKinematics(model, data, qq)
+        M = data.oMf[fid]
+        return M.rotation.copy(), M.translation.copy()
+
+    R0, p0 = placement(q)
+    body = R0.T @ (np.asarray(point_world) - p0)
+    Ra, pa = placement(pin.integrate(model, q, eps * np.asarray(v)))
+    Rb, pb = placement(pin.integrate(model, q, -eps * np.asarray(v)))
+    return ((pa + Ra @ body) - (pb + Rb @ body)) / (2 * eps)
