@@ -145,3 +145,11 @@ def test_sweep_help_explains_every_flag():
         assert needle in out, needle
 
 
+
+
+def test_view_shows_a_robots_start_pose():
+    res = _run(["view", "--robot", "arm3", "--seconds", "1"])
+    assert res.returncode == 0, res.stderr
+    assert "http://127.0.0.1:" in res.stdout
+    res = _run(["view"])
+    assert res.returncode == 2 and "--robot NAME" in res.stderr and "Traceback" not in res.stderr
