@@ -8,10 +8,14 @@ import numpy as np
 
 from .rollout import Rollout
 
-__all__ = ["settling_time", "summarize", "BAND"]
+__all__ = ["settling_time", "summarize", "BAND", "TOUCH"]
 
 BAND = 0.02
 """Settling band: both force errors within 2 % of the desired normal force f_d."""
+
+TOUCH = 1e-9
+"""[m] The penetration that counts as having touched: a start placed exactly at p = 0 by the IK rounds
+to ±1e-17 m, which is contact in name only (a force of 1e-29 N)."""
 
 
 def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
@@ -29,10 +33,11 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
 
     The band is ``band`` × the final desired normal force, for both forces; overshoot is the
     largest excess over the set-point after the ramp, in % of f_d. A rollout that never touched the
-    surface has ``touched = False`` and ``None`` (not applicable) for every force metric.
+    surface (never deeper than :data:`TOUCH`) has ``touched = False`` and ``None`` (not applicable) for
+    every force metric.
     """
     f_d = float(np.nanmax(r.f_n_des)) if np.any(np.isfinite(r.f_n_des)) else float("nan")
-    touched = bool(np.any(r.contact))
+    touched = bool(np.any(r.contact & (r.p > TOUCH)))
     out: dict = {"duration": r.duration, "success": bool(r.success), "message": r.message, "f_d": f_d,
                  "touched": touched}
     if not math.isfinite(f_d) or len(r) < 2:
