@@ -254,11 +254,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
               "were written)", file=sys.stderr)
         return 130 if isinstance(failed, SimulationInterrupted) else 1
     if not s.get("touched", True):
-        gap = float(np.nanmin(-r.p)) * 1e3 if len(r) else float("nan")
-        print(f"softtip: error: the tip never touched the surface (closest {gap:.3g} mm above it; the "
-              f"{args.controller} controller {'applies no force' if args.controller == 'damping' else 'pushed it away'}"
-              "): the metrics are n/a; try another --controller, a --surface-height nearer the tip, or a smaller "
-              "--theta0", file=sys.stderr)
+        gap = max(float(np.nanmin(-r.p)) * 1e3, 0.0) if len(r) else float("nan")  # [mm]
+        where = "it rested on it without pressing" if gap < 1e-6 else f"it came no closer than {gap:.3g} mm"
+        why = "the damping controller applies no force" if args.controller == "damping" else "the force loop kept it off"
+        print(f"softtip: error: the tip never touched the surface ({where}; {why}): the metrics are n/a; try another "
+              "--controller, a smaller --z0, or a --surface-height nearer the tip", file=sys.stderr)
         return 1
     hint = _not_converged_hint(r, s)
     if hint:
@@ -451,8 +451,8 @@ def _cmd_robots(args) -> int:
     from .robots import ROBOTS, robot_table
 
     rows = robot_table()
-    ok = [(n, ROBOTS[n].title, d, f, a) for n, f, a, d, st in rows if st == "ok"]
-    _print_table(ok, ("robot", "what", "joints", "tip frame", "tip axis"))
+    ok = [(n, ROBOTS[n].title, d, f, a, ROBOTS[n].note) for n, f, a, d, st in rows if st == "ok"]
+    _print_table(ok, ("robot", "what", "joints", "tip frame", "tip axis", "note"))
     bad = [(n, st) for n, _f, _a, _d, st in rows if st != "ok"]
     if bad:
         print("\nknown but not loadable here:")

@@ -161,7 +161,7 @@ class ForceController:
         import pinocchio as pin
 
         self._pin = pin
-        if None in (gains.kv, gains.kp_n, gains.ki_n, gains.kp_t, gains.ki_t):
+        if any(x is None for x in (gains.kv, gains.kp_n, gains.ki_n, gains.kp_t, gains.ki_t)):
             raise ParameterError("gains", gains, "numbers (None means 'from the model': fill it with "
                                  "softtip_pin.gains.model_gains, or run through run_scenario)")
         self.arm, self.gains, self.setpoints, self.nominal = arm, gains, setpoints, nominal
