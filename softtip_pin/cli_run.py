@@ -256,7 +256,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if not s.get("touched", True):
         gap = max(float(np.nanmin(-r.p)) * 1e3, 0.0) if len(r) else float("nan")  # [mm]
         where = "it rested on it without pressing" if gap < 1e-6 else f"it came no closer than {gap:.3g} mm"
-        why = "the damping controller applies no force" if args.controller == "damping" else "the force loop kept it off"
+        why = ("the damping controller applies no force" if args.controller == "damping"
+               else "the force loop kept it off")
         print(f"softtip: error: the tip never touched the surface ({where}; {why}): the metrics are n/a; try another "
               "--controller, a smaller --z0, or a --surface-height nearer the tip", file=sys.stderr)
         return 1
