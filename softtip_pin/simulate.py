@@ -174,7 +174,8 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                 v_ro.setflags(write=False)
                 tau = np.array(controller(t, q_ro, v_ro, sensors), dtype=float)
                 if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
-                    return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques")
+                    return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; "
+                                   f"expected {nv} finite torques")
                 controls = record() if record is not None else None
                 if hasattr(controller, "targets"):
                     set_fn, set_ft = controller.targets
