@@ -2,7 +2,7 @@
 
 import numpy as np
 import pytest
-from fd_kinematics import material_point_velocity
+from plant_helpers import material_point_velocity
 
 import softtip_pin as st
 from softtip_pin.controllers import ForceGains, NominalContact, Setpoints, make_controller

@@ -8,7 +8,8 @@ import math
 
 import numpy as np
 import pytest
-from fd_kinematics import material_point_velocity
+from plant_helpers import PushController as Push
+from plant_helpers import material_point_velocity
 
 import softtip_pin as st
 from softtip_pin.kinematics import planar_ik
@@ -16,16 +17,6 @@ from softtip_pin.kinematics import planar_ik
 L = np.array([0.4, 0.3, 0.2])
 R = 0.015
 E = 1e5
-
-
-class Push:
-    """Gravity compensation, damping and a constant joint torque."""
-
-    def __init__(self, arm, tau_c, kv=0.5):
-        self.arm, self.tau_c, self.kv = arm, np.asarray(tau_c, float), kv
-
-    def __call__(self, t, q, v, sensors):
-        return self.arm.gravity(q) - self.kv * v + self.tau_c
 
 
 def _closed_form_p(q):
@@ -79,9 +70,7 @@ def test_seed_law_rolls_inside_the_cone(arm, theta):
     # |T| / N = tan(theta_p) plus the small rolling multiplier
     ratio = np.abs(r.f_t) / r.f_n
     assert abs(ratio[0] - math.tan(theta)) < 0.05 * math.tan(theta)
-    # rolling: the material point at O5 stands still (finite differences of its position)
-    for k in range(5, len(r) - 5, 5):
-        assert np.abs(_material_point_velocity(arm, r, k)).max() < 1e-5
+    # (the tip hardly moves here; test_plant's rolling test checks the still material point on a real roll)
 
 
 def test_frictionless_plane_transmits_no_tangential_force(arm):

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from fd_kinematics import material_point_velocity
+from plant_helpers import PushController, material_point_velocity
 from scipy.optimize import fsolve
 
 import softtip_pin as st
@@ -16,16 +16,6 @@ from softtip_pin.simulate import simulate, zero_torque
 
 L = np.array([0.4, 0.3, 0.2])
 R = 0.015
-
-
-class PushController:
-    """tau = g(q) - Kv v + tau_c: gravity compensation, damping and a constant push."""
-
-    def __init__(self, arm, tau_c, kv=0.5):
-        self.arm, self.tau_c, self.kv = arm, np.asarray(tau_c, float), kv
-
-    def __call__(self, t, q, v, sensors):
-        return self.arm.gravity(q) - self.kv * v + self.tau_c
 
 
 def _closed_form_contact(q, E):

@@ -1,4 +1,4 @@
-"""Velocities by finite differences of positions, independent of the plant's constraint rows."""
+"""Shared by the plant tests: a push controller, and velocities by finite differences of positions."""
 
 import numpy as np
 import pinocchio as pin
@@ -23,3 +23,13 @@ def material_point_velocity(arm, q, v, point_world, eps=1e-6):
     Ra, pa = placement(pin.integrate(model, q, eps * np.asarray(v)))
     Rb, pb = placement(pin.integrate(model, q, -eps * np.asarray(v)))
     return ((pa + Ra @ body) - (pb + Rb @ body)) / (2 * eps)
+
+
+class PushController:
+    """tau = g(q) - Kv v + tau_c: gravity compensation, damping and a constant push."""
+
+    def __init__(self, arm, tau_c, kv=0.5):
+        self.arm, self.tau_c, self.kv = arm, np.asarray(tau_c, float), kv
+
+    def __call__(self, t, q, v, sensors):
+        return self.arm.gravity(q) - self.kv * v + self.tau_c
