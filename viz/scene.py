@@ -61,9 +61,10 @@ def _hemisphere(radius: float, n_lat: int = 8, n_lon: int = 24):
     return g.TriangularMeshGeometry(np.array(verts, np.float32), np.array(faces, np.uint32))
 
 
-def _tf(R=np.eye(3), p=(0.0, 0.0, 0.0)) -> np.ndarray:
+def _tf(R=None, p=(0.0, 0.0, 0.0)) -> np.ndarray:
     T = np.eye(4)
-    T[:3, :3] = R
+    if R is not None:
+        T[:3, :3] = R
     T[:3, 3] = p
     return T
 
