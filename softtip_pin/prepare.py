@@ -49,6 +49,18 @@ def _turned(axis, R) -> tuple[float, float, float]:
     return tuple(float(c) for c in out)
 
 
+def _is_robot(spec, path) -> bool:
+    """True when ``path`` is the URDF of the known robot ``spec``."""
+    from pathlib import Path
+
+    from .robots import robot_urdf
+
+    try:
+        return Path(robot_urdf(spec)).resolve() == Path(path).resolve()
+    except (OSError, SofttipError):
+        return False
+
+
 def prepare(scenario, arm: Arm | None = None):
     """The scenario fitted to its robot (or to ``arm``), and the arm.
 
@@ -68,13 +80,18 @@ def prepare(scenario, arm: Arm | None = None):
     from .robots import ROBOTS, load_robot
 
     spec = None
+    sc = scenario
     if arm is None:
         arm, spec = load_robot(scenario.robot, urdf=scenario.urdf, tip_frame=scenario.tip_frame)
-    elif scenario.urdf is None and scenario.robot in ROBOTS:
-        spec = ROBOTS[scenario.robot]
-        if spec.tip_frame != arm.tip_frame:
-            spec = None  # an arm of the caller's that is not the named robot
-    sc = scenario
+        if scenario.urdf is not None:
+            spec = None  # a URDF of the user's: no home pose, tip axis x unless given
+    elif scenario.urdf is None:
+        # an arm of the caller's: which known robot is it? (by its file, so the right axis and home apply)
+        spec = next((s for s in ROBOTS.values() if _is_robot(s, arm.urdf_path)), None)
+        if spec is not None:
+            sc = replace(sc, robot=spec.name)
+        else:
+            sc = replace(sc, urdf=arm.urdf_path)
     if sc.tip_frame is None:
         sc = replace(sc, tip_frame=arm.tip_frame)
     if sc.tip_axis is None:
