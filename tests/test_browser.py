@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.scenario import PAPER, run_scenario
+from softtip_pin.scenario import PAPER, SCENARIOS, run_scenario
 
 pytestmark = pytest.mark.browser
 
@@ -148,8 +148,8 @@ def _page(r, path, drop=()):
 @pytest.fixture(scope="module")
 def ur5_touchdown(tmp_path_factory):
     d = tmp_path_factory.mktemp("ur5")
-    # touchdown: the tip starts 5 mm above the plane and the controller brings it down
-    r = run_scenario(PAPER.with_(robot="ur5", z0=0.02, duration=3.0), "mifrenn")
+    # the library's touchdown on UR5: the tip starts 2 cm above the plane and the controller brings it down
+    r = run_scenario(SCENARIOS["touchdown"].with_(robot="ur5"), "mifrenn")
     assert not r.contact[0] and r.contact.any()
     full = _page(r, d / "full.html")
     return d, r, full

@@ -175,7 +175,9 @@ class Viewer:
         pts = np.asarray(r.o4[:: max(1, len(r) // 2000)], float).T
         if pts.shape[1] >= 2:  # magenta: no world axis (red, green, blue) and no force arrow has it
             vis["trail"].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=0xC2185B, linewidth=2)))
-        self._set_camera(centre, n)
+        # the camera frames the contact, or the tip's path when there was none (a plane far below)
+        look_at = centre if np.any(r.contact) or not len(r) else np.nanmean(r.o4, axis=0)
+        self._set_camera(look_at, n)
 
     def _set_camera(self, centre: np.ndarray, n: np.ndarray) -> None:
         """Frame the contact: the camera in front of it (−y), outside the robot and above the plane.
