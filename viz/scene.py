@@ -284,8 +284,11 @@ class Viewer:
                f'<div id="softtip-clock" style="position:fixed;left:8px;top:8px;z-index:10;'
                f'font:bold 16px monospace;background:rgba(255,255,255,.85);padding:4px 8px;border-radius:4px">'
                f"{robot} · t = 0.00 s</div>"
-               "<script>(function(){var el=null;function tick(){el=el||document.getElementById('softtip-clock');"
-               "try{var a=viewer.animator,t=a.actions.length?a.actions[0].time:a.time;"
+               # the clip's time is the simulation time (frame k at k/fps); at the end meshcat stops and
+               # resets every clip to 0 while the last pose stays, so the clock then keeps its last time
+               "<script>(function(){var el=null,last=0;function tick(){el=el||document.getElementById('softtip-clock');"
+               "try{var a=viewer.animator,act=a.actions[0],t=act?act.time:a.time;"
+               "if(!a.playing&&t===0&&last>0){t=last;}last=t;"
                f"el.textContent='{robot} · t = '+t.toFixed(2)+' s';}}catch(e){{}}"
                "requestAnimationFrame(tick);}requestAnimationFrame(tick);})();</script>")
         return page.replace("</body>", cap + "</body>", 1) if "</body>" in page else page + cap
