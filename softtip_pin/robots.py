@@ -144,7 +144,11 @@ def load_robot(name: str | None = None, *, urdf=None, tip_frame: str | None = No
 
 
 def robot_table() -> list[tuple[str, str, str, str, str]]:
-    """(name, tip frame, tip axis, dof, status) for every robot in :data:`ROBOTS`; status is ``ok`` or why not."""
+    """(name, tip frame, tip axis, dof, status) for every robot in :data:`ROBOTS`.
+
+    The status is ``ok`` when the robot loads and the IK puts its tip on a plane at θp0 = 0.3 rad,
+    else why not.
+    """
     rows = []
     for spec in ROBOTS.values():
         axis = " ".join(f"{c:g}" for c in spec.tip_axis)
@@ -152,6 +156,13 @@ def robot_table() -> list[tuple[str, str, str, str, str]]:
             arm, _ = load_robot(spec.name)
         except SofttipError as e:
             rows.append((spec.name, spec.tip_frame, axis, "-", f"does not load: {e}"))
+            continue
+        from .ik import place_tip
+
+        try:  # and its tip reaches a plane at the paper's start angle
+            place_tip(arm, spec.tip_axis, theta_p=0.3, distance=0.015, reach_x=0.55, q_seed=spec.home)
+        except SofttipError as e:
+            rows.append((spec.name, spec.tip_frame, axis, str(arm.nv), f"loads, but {e}"))
             continue
         rows.append((spec.name, spec.tip_frame, axis, str(arm.nv), "ok"))
     return rows
