@@ -27,12 +27,12 @@ from .exceptions import (
     StateError,
     URDFError,
 )
-from .ik import IKError, place_tip, solve_contact_pose  # noqa: E402 - after the model
+from .ik import IKError, place_tip, solve_contact_pose
 from .kinematics import planar_ik
 from .model import Arm, load_arm
 from .plant import Plant
 from .resources import example_robot_data_share, example_robot_urdf, shipped_urdf_path
-from .robots import ROBOTS, load_robot, parse_tip_axis  # noqa: E402
+from .robots import ROBOTS, load_robot, parse_tip_axis
 from .rollout import Rollout
 from .simulate import DEFAULT_DT, INTEGRATORS, Sensors, simulate, zero_torque
 from .urdf_check import URDFSummary, validate_urdf
