@@ -51,7 +51,7 @@ __all__ = ["ForceGains", "Setpoints", "NominalContact", "MiFRENNSettings", "Forc
 class ForceGains:
     """Gains shared by the force controllers."""
 
-    kv: float | None = 1.0  # [N·m·s/rad] damping injection Kv
+    kv: float | tuple[float, ...] | None = 1.0  # [N·m·s/rad] damping injection Kv (one, or one per joint)
     kp_n: float | None = 0.5  # [-] normal force proportional gain
     ki_n: float | None = 4.0  # [1/s] normal force integral gain (0: proportional + feed-forward only)
     kp_t: float | None = 0.5  # [-] tangent force proportional gain
@@ -64,7 +64,10 @@ class ForceGains:
     # None: "from the model" (softtip_pin.gains.model_gains fills it in; a controller needs numbers)
 
     def __post_init__(self) -> None:
-        if self.kv is not None:
+        if isinstance(self.kv, (tuple, list, np.ndarray)):
+            object.__setattr__(self, "kv", tuple(check_range("kv", float(k), 0.0, 1e3, unit="N·m·s/rad")
+                                                 for k in self.kv))
+        elif self.kv is not None:
             check_range("kv", self.kv, 0.0, 1e3, unit="N·m·s/rad")
         check_range("contact_threshold", self.contact_threshold, 0.0, 1e3, unit="N")
         check_range("approach_gain", self.approach_gain, 0.0, 1e4, unit="N·s/m")
@@ -165,6 +168,9 @@ class ForceController:
             raise ParameterError("gains", gains, "numbers (None means 'from the model': fill it with "
                                  "softtip_pin.gains.model_gains, or run through run_scenario)")
         self.arm, self.gains, self.setpoints, self.nominal = arm, gains, setpoints, nominal
+        self._kv = np.asarray(gains.kv, float)  # a number, or one per joint
+        if self._kv.ndim and self._kv.shape != (arm.nv,):
+            raise ParameterError("gains.kv", gains.kv, f"one number or {arm.nv} (one per joint)")
         self.data = arm.model.createData()
         self.fid = arm.tip_frame_id
         # the assumed plane: the same tangent basis as the true one (t1 = b x n, t2 = n x t1)
@@ -226,7 +232,7 @@ class ForceController:
     # --- the control law ----------------------------------------------------------------
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
         g = self._pin.computeGeneralizedGravity(self.arm.model, self.data, q)
-        tau = g - self.gains.kv * v
+        tau = g - self._kv * v
         dt = 0.0 if self._t_last is None else t - self._t_last
         self._t_last = t
         J, u, R = self._rigid(q)

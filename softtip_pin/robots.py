@@ -48,7 +48,6 @@ class RobotSpec:
     note: str = ""
 
 
-_SLOW = "default gains do not settle in 5 s (docs/robots.md)"
 _UR_HOME = (0.3, -1.7, 1.9, -1.77, -math.pi / 2, 0.0)  # tool0's z axis points down
 _PANDA_READY = (0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4, 0.02, 0.02)
 
@@ -57,12 +56,12 @@ ROBOTS: dict[str, RobotSpec] = {s.name: s for s in (
     RobotSpec("ur3", "ur_description", "ur3_robot.urdf", "tool0", (0.0, 0.0, 1.0), _UR_HOME, "Universal Robots UR3"),
     RobotSpec("ur5", "ur_description", "ur5_robot.urdf", "tool0", (0.0, 0.0, 1.0), _UR_HOME, "Universal Robots UR5"),
     RobotSpec("ur10", "ur_description", "ur10_robot.urdf", "tool0", (0.0, 0.0, 1.0), _UR_HOME,
-              "Universal Robots UR10", _SLOW),
+              "Universal Robots UR10"),
     RobotSpec("panda", "panda_description", "panda.urdf", "panda_hand_tcp", (0.0, 0.0, 1.0), _PANDA_READY,
               "Franka Emika Panda (its two finger joints included)"),
-    RobotSpec("xarm7", "xarm_description", "xarm7.urdf", "link_eef", (0.0, 0.0, 1.0), title="UFactory xArm 7",
-              note=_SLOW),
-    RobotSpec("z1", "z1_description", "z1.urdf", "link06", (1.0, 0.0, 0.0), title="Unitree Z1", note=_SLOW),
+    RobotSpec("xarm7", "xarm_description", "xarm7.urdf", "link_eef", (0.0, 0.0, 1.0), title="UFactory xArm 7"),
+    RobotSpec("z1", "z1_description", "z1.urdf", "link06", (1.0, 0.0, 0.0), title="Unitree Z1",
+              note="its x0 = 0.55 m is out of reach at theta_p0: the plane goes under the tip"),
     RobotSpec("so100", "so_arm_description", "so100.urdf", "gripper", (0.0, 0.0, 1.0), title="SO-100 arm"),
     RobotSpec("so101", "so_arm_description", "so101.urdf", "gripper_link", (0.0, 0.0, 1.0), title="SO-101 arm"),
 )}

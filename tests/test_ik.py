@@ -124,14 +124,17 @@ def test_parse_tip_axis_rejects(text):
         parse_tip_axis(text)
 
 
-@pytest.mark.parametrize("robot", ["arm3", "ur5", "panda"])
+@pytest.mark.parametrize("robot", ["arm3", "ur5", "panda", "ur10", "xarm7"])
 def test_model_gains_respect_the_sampled_data_bound(robot):
     sc, arm, _ = PAPER.with_(robot=robot).prepared()
     rep = model_gains(arm, np.array(sc.q0), young_modulus=1e5, f_d=1.0, theta_p=0.3, control_period=1e-3)
     M = arm.mass_matrix(np.array(sc.q0))
-    # the damping's one-period map v+ = (I - T Kv M^-1) v neither flips nor grows any joint mode
-    eig = np.linalg.eigvals(np.eye(arm.nv) - 1e-3 * rep.gains.kv * np.linalg.inv(M))
+    K = np.diag(np.broadcast_to(np.asarray(rep.gains.kv, float), (arm.nv,)))
+    # the damping's one-period map v+ = (I - T M^-1 K) v neither flips nor grows any joint mode
+    eig = np.linalg.eigvals(np.eye(arm.nv) - 1e-3 * np.linalg.solve(M, K))
     assert np.all(eig.real > 0) and np.max(np.abs(eig)) < 1.0
+    # and no joint is left with a damping time constant M_ii / K_i above 0.35 s
+    assert np.all(np.diag(M) / np.diag(K) <= 0.35 + 1e-9)
     assert 0 < rep.gains.ki_n <= 4.0
     # the integral loop is slower than the contact mode's rate
     assert rep.gains.ki_n / (1 + rep.gains.kp_n) < rep.contact_pole

@@ -81,6 +81,15 @@ def test_default_gains_converge(robot, controller, tmp_path):
     assert s["max_e_n_tail"] < 0.02 * s["f_d"] and s["max_e_t_tail"] < 0.02 * s["f_d"]
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["ur10", "xarm7", "z1", "ur3"])
+def test_light_wrists_converge_with_per_joint_damping(robot):
+    # one Kv from the wrist's tiny inertia left their shoulders undamped; the per-joint floor fixes it
+    s = summarize(run_scenario(PAPER.with_(robot=robot), "mifrenn"))
+    assert s["converged"], s
+    assert s["max_e_n_tail"] < 0.02 * s["f_d"] and s["max_e_t_tail"] < 0.02 * s["f_d"]
+
+
 def test_never_touching_says_so(my_arm, tmp_path):
     # gravity compensation and damping only, starting 5 mm above the plane: the tip never gets there
     res = _run(["run", "--controller", "damping", "--urdf", str(my_arm), "--tip-frame", "TOOL", "--duration", "0.3",
