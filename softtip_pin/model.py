@@ -29,7 +29,44 @@ from .exceptions import FrameNotFoundError, URDFError
 from .resources import example_robot_data_share, shipped_urdf_path
 from .urdf_check import URDFSummary, read_urdf_text, validate_urdf
 
-__all__ = ["Arm", "load_arm"]
+__all__ = ["Arm", "load_arm", "data_memory_estimate", "MAX_DATA_BYTES"]
+
+MAX_DATA_BYTES = 2 * 1024**3
+"""Largest ``pinocchio.Data`` we build [bytes] (also at most half of the memory available)."""
+
+
+def data_memory_estimate(nv: int) -> int:
+    """Peak memory [bytes] of ``model.createData()`` for a chain of ``nv`` degrees of freedom.
+
+    Measured with Pinocchio 4.1 (peak resident set of a serial chain): 2 MB at 25 joints,
+    39 MB at 100, 0.5 GB at 200, 1.7 GB at 300; it grows as nv³. 70·nv³ bytes bounds every
+    measurement from above (ECOSYSTEM.md: 4 GB at 400, 24 GB at 998).
+    """
+    return int(70 * nv**3 + 8 * 1024**2)
+
+
+def _available_memory() -> int:
+    """MemAvailable from /proc/meminfo [bytes], or a large number where there is none."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return 1 << 62
+
+
+def check_data_memory(where: str, nv: int) -> None:
+    """Refuse a model whose ``Data`` would not fit, before building it (in microseconds, not an OOM kill)."""
+    need = data_memory_estimate(nv)
+    budget = min(MAX_DATA_BYTES, _available_memory() // 2)
+    if need > budget:
+        raise URDFError(
+            where, f"has {nv} degrees of freedom: Pinocchio's data for it needs about {need / 1e9:.1f} GB, over the "
+            f"{budget / 1e9:.1f} GB this machine can give (min of {MAX_DATA_BYTES / 1e9:.1f} GB and half the free "
+            "memory); use a robot with fewer joints."
+        )
 
 
 @contextlib.contextmanager
@@ -67,6 +104,7 @@ class Arm:
 
         self._pin = pin
         self.model = model
+        check_data_memory(str(urdf_path), int(model.nv))
         self.data = model.createData()
         self.urdf_path = str(urdf_path)
         self.summary = summary
@@ -220,6 +258,15 @@ def load_arm(urdf: str | Path | None = None, *, tip_frame: str = "tip",
     summary = validate_urdf(text, str(path))
     if tip_frame not in summary.frame_names:
         raise FrameNotFoundError(str(path), tip_frame, summary.frame_names)
+    check_data_memory(str(path), len(summary.actuated_joints))
+    on_chain = [j for j in summary.chain_to(tip_frame) if j.mimic is not None]
+    if on_chain:
+        j = on_chain[0]
+        raise URDFError(
+            str(path), f"joint '{j.name}' between the root and the tip frame '{tip_frame}' is a <mimic> joint "
+            f"(it copies '{j.mimic}'), which is not supported: Pinocchio would make it an independent joint, so "
+            "the tip would not move as the robot's does; remove the <mimic> element or make the joint fixed."
+        )
     with _quiet_stderr() as captured:
         try:
             model = pin.buildModelFromXML(text)
@@ -230,9 +277,52 @@ def load_arm(urdf: str | Path | None = None, *, tip_frame: str = "tip",
     if err is not None:
         detail = " ".join(captured[0].split()) if captured and captured[0].strip() else str(err)
         raise URDFError(str(path), f"Pinocchio could not build a model ({detail[:300]}).") from err
+    _compare_inertias(str(path), summary, model)
     dirs = [str(Path(d)) for d in package_dirs]
     try:
         dirs.append(str(example_robot_data_share()))
     except Exception:  # noqa: BLE001 - example-robot-data is only needed for its meshes
         pass
     return Arm(model, str(path.resolve()), tip_frame, summary, tuple(dirs))
+
+
+def _compare_inertias(where: str, summary: URDFSummary, model) -> None:
+    """Refuse a model whose loaded masses or inertias differ from those the validator read.
+
+    The validator parses numbers with urdfdom's grammar; this is the second line: should the
+    two ever read a number differently, the robot is refused instead of simulated with the
+    wrong mass. Each moving joint carries the links fixed to its child; Pinocchio merges them.
+    For a joint that carries one link, the centre of mass and the inertia are compared too.
+    """
+    links = {lk.name: lk for lk in summary.links}
+    fixed_children: dict[str, list[str]] = {}
+    for j in summary.joints:
+        if j.type == "fixed":
+            fixed_children.setdefault(j.parent, []).append(j.child)
+
+    def cluster(link: str) -> list[str]:
+        out, stack = [], [link]
+        while stack:
+            ln = stack.pop()
+            out.append(ln)
+            stack.extend(fixed_children.get(ln, ()))
+        return out
+
+    for j in summary.actuated_joints:
+        if not model.existJointName(j.name):
+            raise URDFError(where, f"Pinocchio's model has no joint '{j.name}', which the file defines.")
+        inert = model.inertias[model.getJointId(j.name)]
+        members = cluster(j.child)
+        mass = sum(links[ln].mass for ln in members)
+        loaded = float(inert.mass)
+        ok = np.isfinite(loaded) and abs(loaded - mass) <= 1e-9 * max(1.0, abs(mass))
+        if ok and len(members) == 1 and mass > 0.0:
+            lk = links[j.child]
+            ok = (np.allclose(np.array(inert.lever), lk.com, rtol=1e-9, atol=1e-12)
+                  and np.allclose(np.array(inert.inertia), np.reshape(lk.inertia, (3, 3)), rtol=1e-7, atol=1e-12))
+        if not ok:
+            raise URDFError(
+                where, f"Pinocchio loaded joint '{j.name}' with mass {loaded:g} kg where the file reads "
+                f"{mass:g} kg (or a different inertia): a number it reads differently; write every number "
+                "in plain decimal notation."
+            )
