@@ -55,12 +55,14 @@ class Viewer:
 
     Args:
         rollout: The rollout to draw (its URDF and tip frame are in ``rollout.meta``).
+        live: Start a live server (on 127.0.0.1, stopped by :meth:`close`, dying with this
+            process); ``False`` records the scene in this process only, for :meth:`static_html`.
 
     """
 
-    def __init__(self, rollout: Rollout) -> None:
+    def __init__(self, rollout: Rollout, live: bool = True) -> None:
         try:
-            import meshcat
+            import meshcat  # noqa: F401
             import pinocchio as pin
             from pinocchio.visualize import MeshcatVisualizer
         except ImportError as e:  # pragma: no cover
@@ -73,11 +75,20 @@ class Viewer:
         import contextlib
         import io
 
+        from softtip_pin.mesh_paths import viewer_urdf_text
+
+        from .server import live_visualizer, offline_visualizer
+
+        # every mesh and texture checked inside the robot's folders before anything is started or read
+        urdf_text = viewer_urdf_text(self.arm.urdf_path, self.arm.package_dirs)
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            self.vis = meshcat.Visualizer()
+            self.vis = live_visualizer() if live else offline_visualizer()
         self.url = self.vis.url()
-        geom = pin.buildGeomFromUrdf(self.arm.model, self.arm.urdf_path, pin.GeometryType.VISUAL,
-                                     package_dirs=list(self.arm.package_dirs))
+        try:
+            geom = pin.buildGeomFromUrdfString(self.arm.model, urdf_text, pin.GeometryType.VISUAL, package_dirs=[])
+        except BaseException:
+            self.close()
+            raise
         self.pviz = MeshcatVisualizer(self.arm.model, geom, geom)
         self.pviz.initViewer(viewer=self.vis)
         self.pviz.loadViewerModel(rootNodeName=ROOT)
@@ -86,13 +97,9 @@ class Viewer:
     # --- lifetime -------------------------------------------------------------------------
     def close(self) -> None:
         """Stop the meshcat server subprocess (no orphan process)."""
-        proc = getattr(getattr(self.vis, "window", None), "server_proc", None)
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except Exception:  # noqa: BLE001
-                proc.kill()
+        window = getattr(getattr(self, "vis", None), "window", None)
+        if window is not None:
+            window.close()
 
     def __enter__(self) -> Viewer:
         return self
@@ -196,7 +203,7 @@ class Viewer:
 
 def export_html(rollout: Rollout, path: str | Path, fps: int = FPS) -> Path:
     """Write the rollout's animation as a self-contained, offline HTML file (atomically)."""
-    with Viewer(rollout) as v:
+    with Viewer(rollout, live=False) as v:  # recorded in this process: no server, no port
         v.animate(fps=fps)
         page = v.static_html()
     return atomic_write_text(Path(path), page)
@@ -212,7 +219,7 @@ def serve(rollout: Rollout, seconds: float | None = None, fps: int = FPS, out=sy
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _stop)
-    with Viewer(rollout) as v:
+    with Viewer(rollout, live=True) as v:
         print(f"Meshcat viewer at {v.url}  (open it in a browser; Ctrl-C to stop)", file=out, flush=True)
         n = v.animate(fps=fps, repetitions=1000)
         print(f"replaying {n} frames at {fps} fps, {rollout.duration:.2f} s of simulation", file=out, flush=True)
