@@ -1,15 +1,22 @@
 """The ``softtip`` command: one entry point, one sub-command per job.
 
 Errors the user can fix print one line, ``softtip: error: …``, and exit with 2;
-an interrupted run exits with 130. No traceback reaches the terminal unless
-``SOFTTIP_DEBUG=1`` is set.
+an interrupted run exits with 130 (Ctrl-C) or 143 (SIGTERM). No traceback reaches the
+terminal unless ``SOFTTIP_DEBUG=1`` is set.
+
+Everything printed that came from a file (link, joint and robot names, paths, messages) goes
+through :func:`shown`: control characters escaped, at most :data:`MAX_NAME` characters, so a
+name cannot forge lines or flood the terminal. A terminal that cannot encode a character
+(``LANG=C`` with ASCII, Latin-1) gets a backslash escape instead of a UnicodeEncodeError.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import unicodedata
 from pathlib import Path
 
 from .exceptions import SofttipError
@@ -26,8 +33,28 @@ examples:
 """
 
 
+MAX_NAME = 80
+"""Longest name printed in a table cell [characters]; longer ones end with "…"."""
+MAX_MESSAGE = 2000
+"""Longest error message printed [characters]."""
+
+
+def shown(text: object, limit: int = MAX_NAME) -> str:
+    """``text`` safe for one terminal line: control and format characters escaped, at most ``limit`` characters.
+
+    A link named ``"a&#10;OK  robot …"`` would otherwise print a forged line; one of 1 MB, 1 MB.
+    """
+    s = str(text)
+    if len(s) > 4 * limit:
+        s = s[: 4 * limit]
+    if not s.isprintable():
+        s = "".join(c if c.isprintable() and unicodedata.category(c)[0] != "C"
+                    else c.encode("unicode_escape").decode("ascii") for c in s)
+    return s if len(s) <= limit else s[: limit - 1] + "…"
+
+
 def _table(rows: list[tuple[str, ...]], header: tuple[str, ...] | None = None) -> str:
-    allrows = ([header] if header else []) + [tuple(str(c) for c in r) for r in rows]
+    allrows = ([header] if header else []) + [tuple(shown(c) for c in r) for r in rows]
     widths = [max(len(r[i]) for r in allrows) for i in range(len(allrows[0]))]
     lines = []
     for k, r in enumerate(allrows):
@@ -44,9 +71,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
     arm = load_arm(args.urdf, tip_frame=args.tip_frame)
     q0 = arm.neutral()
-    print(f"model      {arm.summary.robot_name or '(unnamed)'}  ({arm.urdf_path})")
+    print(f"model      {shown(arm.summary.robot_name) or '(unnamed)'}  ({shown(arm.urdf_path, 400)})")
     print(f"dof        nq={arm.nq}  nv={arm.nv}")
-    print(f"tip frame  {arm.tip_frame}  at q=0: {np.array2string(arm.tip_position(q0), precision=4)} m")
+    print(f"tip frame  {shown(arm.tip_frame)}  at q=0: {np.array2string(arm.tip_position(q0), precision=4)} m")
     print(f"mass       {arm.total_mass:.4g} kg in all\n")
     rows = []
     urdf_type = {j.name: j.type for j in arm.summary.joints}
@@ -66,13 +93,18 @@ def _cmd_check_urdf(args: argparse.Namespace) -> int:
 
     arm = load_arm(args.path, tip_frame=args.tip_frame)
     s = arm.summary
-    print(f"OK  {args.path}: robot '{s.robot_name}', root link '{s.root_link}'")
+    print(f"OK  {shown(args.path, 400)}: robot '{shown(s.robot_name)}', root link '{shown(s.root_link)}'")
     rows = [(j.name, j.type, j.parent, j.child) for j in s.joints]
     print(_table(rows, ("joint", "type", "parent", "child")))
     print()
     print(_table([(lk.name, f"{lk.mass:.4g}") for lk in s.links], ("link", "mass [kg]")))
-    print(f"\nactuated joints: {len(s.actuated_joints)} (nv={arm.nv}); tip frame: '{arm.tip_frame}'; "
+    print(f"\nactuated joints: {len(s.actuated_joints)} (nv={arm.nv}); tip frame: '{shown(arm.tip_frame)}'; "
           f"total mass: {s.total_mass:.4g} kg")
+    off_chain = s.mimic_joints  # load_arm refused any on the chain to the tip
+    if off_chain:
+        names = ", ".join(f"'{shown(j.name)}' (copies '{shown(j.mimic)}')" for j in off_chain[:10])
+        print(f"note: <mimic> joints {names} are independent joints in Pinocchio's model (none is on the "
+              "chain to the tip frame)")
     return 0
 
 
@@ -148,25 +180,79 @@ def _add_later_commands(sub) -> None:
     add_commands(sub)
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where the program is, so it ends as Ctrl-C does (partial results kept), exit 143."""
+
+
+_TERMINATED: list[int] = []
+
+
+def was_terminated() -> bool:
+    """True once SIGTERM has arrived (a command that kept partial results exits 143, not 130)."""
+    return bool(_TERMINATED)
+
+
+def _on_sigterm(signum, frame):
+    _TERMINATED.append(signum)
+    raise Terminated
+
+
+def _tolerant_streams() -> None:
+    """A terminal that cannot encode a character gets a backslash escape instead of a UnicodeEncodeError."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
+
+
+def _error_line(message: object) -> str:
+    return f"softtip: error: {shown(message, MAX_MESSAGE)}"
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the ``softtip`` command; return its exit status."""
+    import threading
+
+    _tolerant_streams()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args.func(args) or 0)
     except SofttipError as e:
         if os.environ.get("SOFTTIP_DEBUG"):
             raise
-        print(f"softtip: error: {e}", file=sys.stderr)
+        print(_error_line(e), file=sys.stderr)
         return 2
+    except Terminated:
+        print("softtip: terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("softtip: interrupted", file=sys.stderr)
         return 130
     except OSError as e:
         if os.environ.get("SOFTTIP_DEBUG"):
             raise
-        print(f"softtip: error: {e.strerror or e}: {e.filename or ''}".rstrip(": "), file=sys.stderr)
+        print(_error_line(f"{e.strerror or e}: {e.filename or ''}".rstrip(": ")), file=sys.stderr)
         return 2
+    except MemoryError:
+        if os.environ.get("SOFTTIP_DEBUG"):
+            raise
+        print(_error_line("out of memory; choose a shorter --duration, a larger --dt or a smaller model"),
+              file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - the last net: a bug still ends in one line, not a traceback
+        if os.environ.get("SOFTTIP_DEBUG"):
+            raise
+        print(_error_line(f"internal error ({type(e).__name__}: {e}); run with SOFTTIP_DEBUG=1 for the traceback "
+                          "and report it"), file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)

@@ -7,6 +7,7 @@ they draw; the library itself never imports it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import check_range
 from .exceptions import ParameterError, SimulationError, SimulationInterrupted, SofttipError
 
 RUN_EPILOG = """\
@@ -65,6 +67,98 @@ def _prepare_out(path: str) -> Path:
     return out
 
 
+RUN_OUTPUTS = ("rollout.npz", "summary.json", "rollout.html")
+"""What ``softtip run`` writes besides the figures (``softtip_viz.FIGURES``)."""
+
+
+class FolderBusyError(SofttipError):
+    """Another softtip command is writing to the same output folder."""
+
+
+@contextlib.contextmanager
+def _folder_lock(out: Path):
+    """Hold ``out/.softtip.lock`` for the command's lifetime: a second run into the same folder is refused."""
+    import fcntl
+
+    lock = out / ".softtip.lock"
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+    except OSError as e:
+        raise SofttipError(f"cannot create {lock}: {e.strerror}; choose another --out") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            owner = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            raise FolderBusyError(f"{out} is being written by another softtip command (pid {owner}); wait for it "
+                                  "to finish, or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield out
+    finally:
+        os.close(fd)
+
+
+def _clear_previous_run(out: Path) -> None:
+    """Remove a previous run's outputs, so the folder never mixes two runs.
+
+    An old rollout.html or mifrenn.png would otherwise sit beside a --no-html or an oracle
+    run's results. Only done in a folder that holds a previous run (rollout.npz or summary.json).
+    """
+    from softtip_viz.figures import FIGURES
+
+    if not any((out / name).exists() for name in ("rollout.npz", "summary.json")):
+        return
+    for name in (*RUN_OUTPUTS, *FIGURES):
+        with contextlib.suppress(FileNotFoundError):
+            (out / name).unlink()
+
+
+def _float_flag(args, flag: str, low: float, high: float, unit: str = "", **kw) -> None:
+    val = getattr(args, flag, None)
+    if val is not None:
+        check_range(f"--{flag.replace('_', '-')}", val, low, high, unit=unit, **kw)
+
+
+BYTES_PER_SAMPLE = 1024
+"""Memory a rollout sample needs, generously [bytes]: the logged arrays (about 40 floats for the
+3-DoF arm and a controller's internals), the copies made while saving and plotting."""
+MAX_ROLLOUT_MEMORY = 4 * 1024**3
+"""Most memory a rollout may take [bytes] (also at most half of the memory available)."""
+
+
+def check_rollout_fits(duration: float, dt: float, what: str = "the rollout") -> int:
+    """The number of samples of a rollout, refused by an estimate *before* anything is allocated."""
+    from .model import _available_memory
+
+    samples = duration / dt + 1
+    need = samples * BYTES_PER_SAMPLE
+    budget = min(MAX_ROLLOUT_MEMORY, _available_memory() // 2)
+    if not math.isfinite(need) or need > budget:
+        raise ParameterError("--duration / --dt", f"{duration:g} s / {dt:g} s",
+                             f"at most {budget / BYTES_PER_SAMPLE:.3g} samples ({budget / 1e9:.1f} GB) for {what}, "
+                             f"not {samples:.3g} (about {need / 1e9:.3g} GB): shorten --duration or raise --dt")
+    return int(samples)
+
+
+def _check_run_flags(args) -> None:
+    """Refuse impossible flags with one line before anything runs (inf, nan, negative seeds, tiny steps)."""
+    _float_flag(args, "duration", 0.0, 1e5, "s", low_open=True)
+    _float_flag(args, "dt", 1e-7, 0.05, "s")
+    # young_modulus, radius, friction: SoftTip checks them, naming its fields
+    _float_flag(args, "surface_height", -1.0, 1.0, "m")
+    _float_flag(args, "surface_tilt", -1.5, 1.5, "rad")
+    _float_flag(args, "theta0", -1.5, 1.5, "rad")
+    for flag in ("kv", "kp", "ki"):
+        _float_flag(args, flag, 0.0, 1e6)
+    _float_flag(args, "knowledge", -1e3, 1e3)
+    _float_flag(args, "f_n", -1e3, 1e3, "N")
+    _float_flag(args, "f_t", -1e3, 1e3, "N")
+    seed = getattr(args, "seed", None)
+    if seed is not None and not 0 <= seed < 2**63:
+        raise ParameterError("--seed", seed, "an integer in [0, 2**63)")
+
+
 def _scenario_from_args(args):
     from .scenario import SCENARIOS
 
@@ -93,6 +187,10 @@ def _scenario_from_args(args):
     if getattr(args, "no_learning", False):
         ch["mifrenn.learn"] = False
     sc = sc.with_(**ch)
+    every = sc.control_period / sc.dt
+    if abs(every - round(every)) > 1e-9 * every:
+        raise ParameterError("--dt", sc.dt, f"a step that divides the control period {sc.control_period:g} s")
+    check_rollout_fits(sc.duration, sc.dt)
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
         sc = sc.with_(x0=sc.x0 + rng.uniform(-0.01, 0.01), theta_p0=sc.theta_p0 + rng.uniform(-0.05, 0.05))
@@ -130,8 +228,17 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .model import load_arm
     from .scenario import run_scenario
 
-    out = _prepare_out(args.out or f"results/{args.scenario}_{args.controller}")
+    _check_run_flags(args)
     sc = _scenario_from_args(args)
+    out = _prepare_out(args.out or f"results/{args.scenario}_{args.controller}")
+    with _folder_lock(out):
+        _clear_previous_run(out)
+        return _run_into(args, sc, out, load_arm, run_scenario, summarize)
+
+
+def _run_into(args, sc, out: Path, load_arm, run_scenario, summarize) -> int:
+    from .cli import was_terminated
+
     arm = load_arm()
     print(f"softtip run: {sc.name} scenario, {args.controller} controller, {sc.duration:g} s at dt = {sc.dt:g} s "
           f"({args.integrator}), control at {1 / sc.control_period:g} Hz", flush=True)
@@ -167,7 +274,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if failed is not None:
         print(f"softtip: error: the rollout stopped early: {failed} (the partial rollout and its figures "
               "were written)", file=sys.stderr)
-        return 130 if isinstance(failed, SimulationInterrupted) else 1
+        if isinstance(failed, SimulationInterrupted):
+            return 143 if was_terminated() else 130
+        return 1
     if args.view:
         sv.serve(r)
     return 0
@@ -189,10 +298,15 @@ def _cmd_plot(args) -> int:
 
     r, p = _load_rollout(args.path)
     out = _prepare_out(args.out) if args.out else p.parent
-    for path in sv.plot_rollout(r, out):
-        print(f"wrote {path}")
-    if args.html:
-        print(f"wrote {sv.export_html(r, out / 'rollout.html')}")
+    with _folder_lock(out):
+        written = sv.plot_rollout(r, out)
+        for path in written:
+            print(f"wrote {path}")
+        for name in set(sv.FIGURES) - {Path(w).name for w in written}:  # another rollout's figure
+            with contextlib.suppress(FileNotFoundError):
+                (out / name).unlink()
+        if args.html:
+            print(f"wrote {sv.export_html(r, out / 'rollout.html')}")
     return 0
 
 
@@ -236,16 +350,24 @@ def _cmd_sweep(args) -> int:
     from .scenario import SCENARIOS
     from .sweep import grid_values, run_jobs, stability_map_jobs
 
-    out = _prepare_out(args.out)
+    if args.scenario not in SCENARIOS:
+        raise ParameterError("--scenario", args.scenario, f"one of {sorted(SCENARIOS)}")
+    _float_flag(args, "duration", 0.0, 1e5, "s", low_open=True)
+    for flag in ("kp", "ki"):
+        _float_flag(args, flag, 0.0, 1e6)
+    if args.processes is not None and not 1 <= args.processes <= 1024:
+        raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
     base = SCENARIOS[args.scenario]
+    check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
+    knowledge, kv = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
+    out = _prepare_out(args.out)
     if args.duration is not None:
         base = base.with_(duration=args.duration)
     if args.ki is not None:
         base = base.with_(**{"gains.ki_n": args.ki, "gains.ki_t": args.ki})
     if args.kp is not None:
         base = base.with_(**{"gains.kp_n": args.kp, "gains.kp_t": args.kp})
-    jobs = stability_map_jobs(base, grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv"),
-                              integrator=args.integrator)
+    jobs = stability_map_jobs(base, knowledge, kv, integrator=args.integrator)
     t0 = time.monotonic()
 
     def progress(done, total, row):

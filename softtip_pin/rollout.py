@@ -11,7 +11,14 @@ import numpy as np
 from ._io import atomic_write
 from .exceptions import SofttipError
 
-__all__ = ["Rollout", "ARRAY_FIELDS"]
+__all__ = ["Rollout", "ARRAY_FIELDS", "MAX_UNPACKED_BYTES"]
+
+MAX_ROLLOUT_FILE_BYTES = 1024**3
+"""Largest rollout file read [bytes]."""
+MAX_UNPACKED_BYTES = 2 * 1024**3
+"""Most memory a rollout file may unpack to [bytes]; a paper rollout is about 3 MB."""
+MAX_MEMBERS = 4096
+"""Most arrays in a rollout file."""
 
 ARRAY_FIELDS = (
     "t", "q", "v", "tau", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "contact", "slip",
@@ -87,19 +94,83 @@ class Rollout:
 
     @classmethod
     def load(cls, path: str | Path) -> Rollout:
-        """Read a rollout written by :meth:`save`."""
+        """Read a rollout written by :meth:`save`; a damaged or hostile file is refused with one sentence.
+
+        Refused before anything large is allocated: a file that is not regular (a FIFO, /proc),
+        over :data:`MAX_ROLLOUT_FILE_BYTES`, not a zip of ``.npy`` arrays, or whose arrays would
+        unpack to more than :data:`MAX_UNPACKED_BYTES` (each array's header is read first, so a
+        4 MB file that unpacks to 4 GB is refused in milliseconds); then a truncated or bit-flipped
+        member (CRC), an object array, a missing field of :data:`ARRAY_FIELDS`, a field that is
+        not numeric, not 1-D or 2-D, or not one row per sample of ``t``, or a damaged header.
+        """
+        import io
+        import zipfile
+        import zlib
+
+        from ._io import read_regular_file
+
         path = Path(path)
-        if not path.is_file():
-            raise SofttipError(f"{path}: no such rollout file (expected a rollout.npz written by softtip run)")
+
+        def refuse(fault: str) -> SofttipError:
+            return SofttipError(f"{path}: {fault}")
+
+        def damaged(detail: str) -> SofttipError:
+            return refuse(f"not a softtip rollout file, or a damaged one ({detail}); run softtip run again "
+                          "to rewrite it")
+
+        data = read_regular_file(path, MAX_ROLLOUT_FILE_BYTES, refuse, "a rollout.npz written by softtip run",
+                                 " for a rollout")
+        arrays: dict[str, np.ndarray] = {}
         try:
-            with np.load(path, allow_pickle=False) as z:
-                header = json.loads(str(z["header_json"]))
-                kw = {f: z[f] for f in ARRAY_FIELDS}
-                internals = {k[len("internal__"):]: z[k] for k in z.files if k.startswith("internal__")}
-        except (OSError, ValueError, KeyError) as e:
-            raise SofttipError(f"{path}: not a softtip rollout file ({e})") from None
-        return cls(**kw, internals=internals, success=bool(header["success"]),
-                   message=str(header["message"]), meta=header["meta"])
+            with zipfile.ZipFile(io.BytesIO(data)) as zf:
+                infos = zf.infolist()
+                if len(infos) > MAX_MEMBERS:
+                    raise damaged(f"{len(infos)} members")
+                budget = MAX_UNPACKED_BYTES
+                for info in infos:
+                    if not info.filename.endswith(".npy") or info.file_size > budget:
+                        raise damaged(f"member {info.filename[:60]!r} of {info.file_size} bytes")
+                    with zf.open(info) as fh:
+                        version = np.lib.format.read_magic(fh)
+                        read_header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                                       else np.lib.format.read_array_header_2_0)
+                        shape, _, dtype = read_header(fh)
+                        if dtype.hasobject:
+                            raise damaged(f"{info.filename[:60]!r} holds Python objects")
+                        nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                        if nbytes > budget or nbytes > info.file_size:
+                            raise damaged(f"{info.filename[:60]!r} claims {nbytes} bytes")
+                        budget -= nbytes
+                    with zf.open(info) as fh:  # read_array after the checks: the CRC is checked at its end
+                        arrays[info.filename[:-4]] = np.lib.format.read_array(fh, allow_pickle=False)
+        except SofttipError:
+            raise
+        except (zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, EOFError, OSError, ValueError,
+                TypeError, KeyError, IndexError, OverflowError, NotImplementedError, RuntimeError,
+                UnicodeDecodeError, SyntaxError) as e:
+            raise damaged(f"{type(e).__name__}: {str(e)[:120]}") from None
+        try:
+            header = json.loads(str(arrays["header_json"][()]))
+            if not isinstance(header, dict) or not isinstance(header.get("meta"), dict):
+                raise ValueError("header")
+            success, message, meta = header["success"], header["message"], header["meta"]
+            if not isinstance(success, bool) or not isinstance(message, str):
+                raise ValueError("header")
+        except (KeyError, ValueError, TypeError, IndexError, RecursionError):
+            raise damaged("no valid header") from None
+        missing = [f for f in ARRAY_FIELDS if f not in arrays]
+        if missing:
+            raise damaged(f"missing {', '.join(missing[:5])}")
+        t = arrays[ARRAY_FIELDS[0]]
+        if t.ndim != 1 or t.dtype.kind != "f" or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+            raise damaged(f"'{ARRAY_FIELDS[0]}' is not a finite, non-decreasing time grid")
+        internals = {k[len("internal__"):]: v for k, v in arrays.items() if k.startswith("internal__")}
+        for name, arr in [*((f, arrays[f]) for f in ARRAY_FIELDS), *internals.items()]:
+            if arr.dtype.kind not in "biuf" or arr.ndim not in (1, 2) or arr.shape[0] != t.shape[0]:
+                raise damaged(f"'{name[:60]}' has shape {arr.shape} and type {arr.dtype}, not one numeric row "
+                              f"per sample of {t.shape[0]}")
+        kw = {f: arrays[f] for f in ARRAY_FIELDS}
+        return cls(**kw, internals=internals, success=success, message=message, meta=meta)
 
     def equals(self, other: Rollout) -> bool:
         """True when every array, internal signal and header field is identical."""

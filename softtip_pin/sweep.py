@@ -9,6 +9,8 @@ interrupted sweep resumes where it stopped. ``backend="dask"`` sends the jobs to
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
 import json
 import math
 import os
@@ -23,7 +25,21 @@ from .exceptions import BackendNotFoundError, ParameterError, SofttipError
 from .metrics import summarize
 from .scenario import Scenario
 
-__all__ = ["Job", "run_job", "run_jobs", "stability_map_jobs", "read_results"]
+__all__ = ["Job", "run_job", "run_jobs", "stability_map_jobs", "read_results", "job_setup", "cell_id",
+           "SweepBusyError", "StaleResultsError"]
+
+MAX_GRID = 10000
+"""Most values in one axis of a grid."""
+MAX_RESULTS_BYTES = 256 * 1024 * 1024
+"""Largest ``results.jsonl`` read back [bytes]."""
+
+
+class SweepBusyError(SofttipError):
+    """Another sweep holds the results file's lock."""
+
+
+class StaleResultsError(SofttipError, ValueError):
+    """The results file holds cells made with other parameters than this sweep's."""
 
 
 @dataclass(frozen=True)
@@ -63,17 +79,77 @@ def run_job(job: Job) -> dict:
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()}
 
 
+def job_setup(job: Job) -> dict:
+    """Every parameter of a job's rollout, flattened (``"tip.radius"``…): its identity in a results file."""
+    flat: dict = {"controller": job.controller, "integrator": job.integrator}
+
+    def walk(prefix: str, value) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        else:
+            flat[prefix] = value
+
+    walk("", job.scenario.as_dict())
+    return json.loads(json.dumps(flat, sort_keys=True, default=_jsonable_value))
+
+
+def _jsonable_value(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    return str(x)
+
+
+def cell_id(setup: dict) -> str:
+    """A short hash of a job's setup (see :func:`job_setup`)."""
+    text = json.dumps(setup, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _valid_row(row, params: Iterable[str] = ()) -> bool:
+    """A results line that can be trusted: the keys a summary has, with their types, and its own hash."""
+    if not isinstance(row, dict):
+        return False
+    if not (isinstance(row.get("label"), str) and isinstance(row.get("cell"), str)
+            and isinstance(row.get("setup"), dict) and isinstance(row.get("converged"), bool)
+            and isinstance(row.get("success"), bool)):
+        return False
+    for key in ("settling", *params):
+        v = row.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            return False
+    return cell_id(row["setup"]) == row["cell"]
+
+
+def _read_lines(path: Path) -> tuple[list[dict], int]:
+    """The parsed lines of a results file and the number that could not be trusted."""
+    from ._io import read_regular_file
+
+    if not path.exists():
+        return [], 0
+    data = read_regular_file(path, MAX_RESULTS_BYTES, lambda fault: SofttipError(f"{path}: {fault}"),
+                             "a results.jsonl file written by a sweep", " for a sweep's results")
+    rows, damaged = [], 0
+    for raw in data.split(b"\n"):
+        if not raw.strip():
+            continue
+        try:
+            row = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            damaged += 1
+            continue
+        if _valid_row(row):
+            rows.append(row)
+        else:
+            damaged += 1
+    return rows, damaged
+
+
 def read_results(path: str | Path) -> list[dict]:
-    """The summaries in a ``results.jsonl`` (a torn last line from an interruption is skipped)."""
-    path = Path(path)
-    out = []
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            try:
-                out.append(json.loads(line))
-            except json.JSONDecodeError:
-                continue
-    return out
+    """The trusted summaries in a ``results.jsonl``: damaged lines (torn, wrong types, not UTF-8) are skipped."""
+    return _read_lines(Path(path))[0]
 
 
 def _append(path: Path, row: dict) -> None:
@@ -89,12 +165,71 @@ def _append(path: Path, row: dict) -> None:
         os.fsync(fh.fileno())
 
 
+@contextlib.contextmanager
+def _locked(results: Path):
+    """Hold ``<results>.lock`` exclusively; a second sweep on the same file is refused, not interleaved."""
+    import fcntl
+
+    lock_path = results.with_name(results.name + ".lock")
+    try:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+    except OSError as e:
+        raise SofttipError(f"cannot create the lock {lock_path}: {e.strerror}; choose another --out") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            owner = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            raise SweepBusyError(
+                f"{results} is being written by another sweep (pid {owner}); wait for it to finish, "
+                "or give this one another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock; the file stays (removing it would race with a waiting sweep)
+
+
+def _varying_keys(setups: list[dict]) -> set[str]:
+    keys = set().union(*setups) if setups else set()
+    return {k for k in keys if len({json.dumps(s.get(k), sort_keys=True) for s in setups}) > 1}
+
+
+def _refuse_other_parameters(results: Path, rows: list[dict], jobs: Sequence[Job], setups: list[dict]) -> None:
+    """Refuse a results file holding rows made with other parameters than this sweep's."""
+    by_label = dict(zip((j.label for j in jobs), setups, strict=True))
+    varying = _varying_keys(setups)
+    for row in rows:
+        mine = by_label.get(row["label"])
+        if mine is not None:
+            if row["cell"] == cell_id(mine):
+                continue
+            diff = sorted(k for k in set(mine) | set(row["setup"]) if mine.get(k) != row["setup"].get(k))
+        else:  # another cell of the grid: it must share every parameter this grid does not vary
+            ref = setups[0]
+            diff = sorted(k for k in set(ref) | set(row["setup"])
+                          if k not in varying and ref.get(k) != row["setup"].get(k))
+            if not diff:
+                continue
+        shown = "; ".join(f"{k} {row['setup'].get(k)!r} -> {(mine or setups[0]).get(k)!r}" for k in diff[:4])
+        more = f" and {len(diff) - 4} more" if len(diff) > 4 else ""
+        raise StaleResultsError(
+            f"{results} holds results made with other parameters (cell '{row['label']}': {shown}{more}); "
+            "give this sweep another --out, or delete that file to start afresh")
+
+
 def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None = None, backend: str = "processes",
              progress: Callable[[int, int, dict], None] | None = None, scheduler: str | None = None) -> list[dict]:
-    """Run ``jobs`` (skipping labels already in ``results``) and return all summaries.
+    """Run ``jobs`` (skipping those already in ``results``) and return all summaries.
+
+    A job is done when ``results`` holds a trusted line with its label *and* the hash of all its
+    parameters (:func:`job_setup`); a file with lines made with other parameters is refused
+    (:class:`StaleResultsError`), damaged lines are re-run, duplicates resolved (the last wins) and
+    the file rewritten without them. ``<results>.lock`` keeps a second sweep on the same file out
+    (:class:`SweepBusyError`). Worker processes die with this one, even on SIGKILL.
 
     Args:
-        jobs: The jobs.
+        jobs: The jobs (labels unique).
         results: The ``results.jsonl`` file, appended to as jobs finish.
         processes: Worker processes (default: all cores); 1 runs in this process.
         backend: ``"processes"`` or ``"dask"``.
@@ -102,46 +237,106 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
         scheduler: Address of a Dask scheduler (default: a local cluster).
 
     """
+    if backend not in ("processes", "dask"):
+        raise ParameterError("backend", backend, "'processes' or 'dask'")
+    labels = [j.label for j in jobs]
+    if len(set(labels)) != len(labels):
+        raise ParameterError("jobs", sorted({x for x in labels if labels.count(x) > 1})[:5], "unique labels")
     results = Path(results)
-    results.parent.mkdir(parents=True, exist_ok=True)
-    done = {row.get("label") for row in read_results(results)}
-    todo = [j for j in jobs if j.label not in done]
+    try:
+        results.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SofttipError(f"cannot create the folder {results.parent}: {e.strerror}; choose another --out") from None
+    with _locked(results):
+        return _run_locked(jobs, results, processes, backend, progress, scheduler)
+
+
+def _run_locked(jobs, results: Path, processes, backend, progress, scheduler) -> list[dict]:
+    setups = [job_setup(j) for j in jobs]
+    cells = {j.label: cell_id(su) for j, su in zip(jobs, setups, strict=True)}
+    rows, damaged = _read_lines(results)
+    _refuse_other_parameters(results, rows, jobs, setups)
+    latest: dict[tuple[str, str], dict] = {}
+    for row in rows:  # duplicates: the last line of a cell wins
+        latest[(row["label"], row["cell"])] = row
+    if damaged or len(latest) != len(rows):  # rewrite without damaged lines and duplicates, atomically
+        from ._io import atomic_write_text
+
+        atomic_write_text(results, "".join(json.dumps(r) + "\n" for r in latest.values()))
+    todo = [(j, su) for j, su in zip(jobs, setups, strict=True) if (j.label, cells[j.label]) not in latest]
     total, finished = len(jobs), len(jobs) - len(todo)
 
     def collect(rows) -> None:  # every backend: append each summary as it arrives, then report
         nonlocal finished
         for row in rows:
             _append(results, row)
+            latest[(row["label"], row["cell"])] = row
             finished += 1
             if progress:
                 progress(finished, total, row)
 
+    tasks = [(j, su) for j, su in todo]
     if backend == "processes":
         n = processes or os.cpu_count() or 1
         if n <= 1 or len(todo) <= 1:
-            collect(run_job(job) for job in todo)
+            collect(_run_cell(t) for t in tasks)
         else:
-            with ProcessPoolExecutor(max_workers=n) as pool:
-                futures = [pool.submit(run_job, job) for job in todo]
-                try:
-                    collect(fut.result() for fut in as_completed(futures))
-                except BaseException:
-                    for f in futures:
-                        f.cancel()
-                    raise
-    elif backend == "dask":
+            _run_pool(tasks, n, collect)
+    else:
         try:
             from dask.distributed import Client
             from dask.distributed import as_completed as dask_completed
         except ImportError:
             raise BackendNotFoundError("the dask backend", "dask[distributed]", "dask") from None
-        with Client(scheduler) if scheduler else Client(processes=True, n_workers=processes or os.cpu_count()) as client:
-            collect(fut.result() for fut in dask_completed(client.map(run_job, todo, pure=False)))
-    else:
-        raise ParameterError("backend", backend, "'processes' or 'dask'")
-    order = {j.label: i for i, j in enumerate(jobs)}
-    rows = [r for r in read_results(results) if r.get("label") in order]
-    return sorted(rows, key=lambda r: order[r["label"]])
+        client = Client(scheduler) if scheduler else Client(processes=True, n_workers=processes or os.cpu_count())
+        with client:
+            collect(fut.result() for fut in dask_completed(client.map(_run_cell, tasks, pure=False)))
+    return [latest[(j.label, cells[j.label])] for j in jobs]
+
+
+def _run_cell(task: tuple[Job, dict]) -> dict:
+    job, setup = task
+    row = run_job(job)
+    row.update(cell=cell_id(setup), setup=setup)
+    return row
+
+
+def _worker_init(parent_pid: int) -> None:
+    """In each worker: die with the parent (even on SIGKILL), and leave Ctrl-C to the parent."""
+    import signal
+
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _run_pool(tasks, n: int, collect) -> None:
+    """Run ``tasks`` on ``n`` workers; on any interruption the workers are killed, never waited for."""
+    pool = ProcessPoolExecutor(max_workers=n, initializer=_worker_init, initargs=(os.getpid(),))
+    futures = []
+    try:
+        futures = [pool.submit(_run_cell, t) for t in tasks]
+        collect(fut.result() for fut in as_completed(futures))
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        procs = list((getattr(pool, "_processes", None) or {}).values())  # the executor's own worker table
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.kill()
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            with contextlib.suppress(Exception):
+                p.join(timeout=2)
+        raise
+    pool.shutdown(wait=True)
 
 
 def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[float],
@@ -158,13 +353,20 @@ def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[
 
 def grid_values(spec: str, name: str) -> list[float]:
     """Parse ``"a:b:n"`` (n values from a to b) or ``"x,y,z"``; log spacing with ``"log:a:b:n"``."""
+    allowed = f"'a:b:n', 'log:a:b:n' or 'x,y,z' of finite numbers, 1 <= n <= {MAX_GRID}"
     try:
-        if spec.startswith("log:"):
-            a, b, n = spec[4:].split(":")
-            return [float(x) for x in np.geomspace(float(a), float(b), int(n))]
-        if ":" in spec:
-            a, b, n = spec.split(":")
-            return [float(x) for x in np.linspace(float(a), float(b), int(n))]
-        return [float(x) for x in spec.split(",")]
+        if spec.startswith("log:") or ":" in spec:
+            log = spec.startswith("log:")
+            a, b, n = (spec[4:] if log else spec).split(":")
+            a, b, n = float(a), float(b), int(n)
+            if not (1 <= n <= MAX_GRID and math.isfinite(a) and math.isfinite(b)) or (log and (a <= 0 or b <= 0)):
+                raise ValueError(spec)
+            values = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
+        else:
+            values = [float(x) for x in spec.split(",")]
+        values = [float(x) for x in values]
+        if not values or len(values) > MAX_GRID or not all(math.isfinite(x) for x in values):
+            raise ValueError(spec)
+        return values
     except ValueError:
-        raise ParameterError(name, spec, "'a:b:n', 'log:a:b:n' or 'x,y,z'") from None
+        raise ParameterError(name, spec, allowed) from None
