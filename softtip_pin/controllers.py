@@ -19,10 +19,10 @@ wants N = F applies :math:`-j_n F` (docs/controllers.md). The controllers differ
 ``oracle``   the plant's true :math:`j_n` and rolling row (reads the true geometry, law and plane).
 ``nominal``  the rigid-tip nominal: p = 0, :math:`O_p = O_5`, the force along the assumed
              surface normal :math:`\hat n`, the rolling row with the nominal radius.
-``mifrenn``  :math:`\hat j_n = J_{O_4}^\top \hat d(\hat\psi)`, the force direction turned from
-             :math:`\hat n` by an angle :math:`\hat\psi` that a MISO MiFRENN estimates from the
-             nominal contact angle and the normal-force error, initialised from knowledge and
-             self-tuned online (docs/controllers.md).
+``adaptive`` the nominal structure on a *learned* plane and lever: two parameters (plane angle,
+             rolling lever) identified online from the rolling constraint (:mod:`softtip_pin.adaptive`).
+``mifrenn``  the same two quantities from a knowledge-initialised MISO MiFRENN pair, self-tuned
+             by the same residual, rate and bound (:mod:`softtip_pin.adaptive`, docs/mifrenn.md).
 
 The integrators run only in contact (anti-windup) and set-points ramp in smoothly.
 """
@@ -36,15 +36,15 @@ import numpy as np
 
 from ._validate import check_range
 from .contact import Surface, signed_angle, skew
+from .contact_id import MiFRENNSettings
 from .exceptions import ParameterError
-from .mifrenn import MiFRENN
 from .model import Arm
 from .plant import Plant
 from .simulate import Sensors
 
 __all__ = ["ForceGains", "Setpoints", "NominalContact", "MiFRENNSettings", "ForceController",
            "DampingController", "OracleController", "NominalController", "MiFRENNController",
-           "CONTROLLERS", "make_controller"]
+           "AdaptiveController", "CONTROLLERS", "make_controller"]
 
 
 @dataclass(frozen=True)
@@ -310,115 +310,26 @@ class NominalController(ForceController):
         return J[:3].T @ self.n_hat, self.nominal_rolling_row(J)
 
 
-@dataclass(frozen=True)
-class MiFRENNSettings:
-    r"""The MiFRENN of the ``mifrenn`` controller.
-
-    Inputs: the nominal contact angle :math:`\hat\theta` [rad] and the normalised normal-force
-    error :math:`\tilde e = \mathrm{clip}(e_n/f_d, -1, 1)`. Output: the angle :math:`\hat\psi`
-    [rad] that turns the force direction from the assumed normal.
-    Knowledge: :math:`\hat\psi_0(\hat\theta) = w\,\hat\theta` ("the soft tip pushes along link 3"
-    for w = 1, the rigid-tip nominal for w = 0, a wrong belief for w < 0).
-    """
-
-    knowledge: float = 1.0  # [-] w, the weight of "the force turns with link 3"
-    rate: float = 100.0  # [rad/(N²·s)] learning rate eta per second (times the control period; clipped to the bound)
-    angle_sets: int = 7  # linguistic sets on theta_hat over [-angle_range, angle_range]
-    angle_range: float = 1.0  # [rad]
-    error_sets: int = 5  # linguistic sets on e_tilde over [-1, 1]
-    psi_max: float = 1.2  # [rad] beta box: |beta| <= psi_max
-    dead_zone: float = 0.002  # [N] no learning while |e_n| and |e_t| are below it
-    learn: bool = True
-
-    def __post_init__(self) -> None:
-        check_range("knowledge", self.knowledge, -3.0, 3.0)
-        check_range("rate", self.rate, 0.0, 1e3, unit="rad/N²")
-        check_range("angle_range", self.angle_range, 0.05, 1.3, unit="rad")
-        check_range("psi_max", self.psi_max, 0.0, 1.4, low_open=True, unit="rad")
-        check_range("dead_zone", self.dead_zone, 0.0, 10.0, unit="N")
-        for name in ("angle_sets", "error_sets"):
-            if int(getattr(self, name)) < 2:
-                raise ParameterError(name, getattr(self, name), "an integer >= 2")
-
-    def build(self) -> MiFRENN:
-        """The network with knowledge-initialised consequents."""
-        net = MiFRENN([np.linspace(-self.angle_range, self.angle_range, self.angle_sets),
-                       np.linspace(-1.0, 1.0, self.error_sets)], n_outputs=1,
-                      beta_bounds=(-self.psi_max, self.psi_max))
-        w = self.knowledge
-        return net.init_from_function(lambda c: [w * c[0]])
+CONTROLLERS = ("mifrenn", "adaptive", "oracle", "nominal", "damping")
 
 
-class MiFRENNController(ForceController):
-    r"""The paper's scheme: gravity compensation, damping injection, and a self-tuning MiFRENN
-    that estimates the normal-force direction :math:`\hat d = \cos\hat\psi\,\hat n + \sin\hat\psi\,\hat t_1`.
+def __getattr__(name: str):
+    # the learning controllers live in softtip_pin.adaptive (which imports this module)
+    if name in ("MiFRENNController", "AdaptiveController"):
+        from . import adaptive
 
-    Self-tuning (docs/controllers.md): with the estimated directions as a certainty-equivalent
-    plant, the forces respond to a turn :math:`\delta\psi` by
-    :math:`s\,\delta\psi`, :math:`s = [\hat j_n\ \hat a]^{+} J_{O_4}^\top(\hat b\times\hat d)\,F`,
-    so descending :math:`E = \tfrac12(e_n^2+e_t^2)` moves ψ by :math:`\eta\,(e\cdot s)`: the network
-    is updated with that pseudo-error at its current input.
-    """
-
-    name = "mifrenn"
-
-    def __init__(self, arm: Arm, settings: MiFRENNSettings = MiFRENNSettings(), network: MiFRENN | None = None,
-                 **kw) -> None:
-        self.settings = settings
-        self.network0 = network.copy() if network is not None else settings.build()
-        super().__init__(arm, **kw)
-
-    def reset(self, arm, q0, v0) -> None:
-        super().reset(arm, q0, v0)
-        self.network = self.network0.copy()
-        self._x = np.zeros(2)
-        self._psi = 0.0
-
-    def _inputs(self, u: np.ndarray, e_n: float, f_d: float) -> np.ndarray:
-        self._x[0] = self.nominal_angle(u)
-        self._x[1] = max(-1.0, min(1.0, e_n / max(f_d, 1e-9)))
-        return self._x
-
-    def directions(self, t, q, v, sensors, J, u):
-        f_d, _ = self.setpoints(t)
-        x = self._inputs(u, f_d - self.f_n_meas, f_d)
-        psi = float(self.network(x)[0])
-        self._psi = psi
-        d_hat = math.cos(psi) * self.n_hat + math.sin(psi) * self.t1_hat
-        self._d_hat = d_hat
-        return J[:3].T @ d_hat, self.nominal_rolling_row(J)
-
-    def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
-        st = self.settings
-        if not st.learn or dt <= 0.0 or max(abs(e_n), abs(e_t)) < st.dead_zone:
-            return
-        b, d = self.b_hat, self._d_hat
-        turn = np.array([b[1] * d[2] - b[2] * d[1], b[2] * d[0] - b[0] * d[2], b[0] * d[1] - b[1] * d[0]])
-        j_psi = J[:3].T @ turn  # d(j_n)/d(psi): J^T (b x d)
-        # s = [j_n a]^+ j_psi F by the 2x2 normal equations
-        nn, na, aa = float(j_n @ j_n), float(j_n @ a), float(a @ a)
-        det = nn * aa - na * na
-        if det <= 1e-12 * max(nn * aa, 1e-300):
-            return
-        rn, ra = float(j_n @ j_psi) * F, float(a @ j_psi) * F
-        s0 = (aa * rn - na * ra) / det
-        s1 = (nn * ra - na * rn) / det
-        pseudo = e_n * s0 + e_t * s1
-        self.network.update(self._x, pseudo, st.rate * dt)
-
-    def record(self) -> dict[str, float | np.ndarray]:
-        out = super().record()
-        out["psi_hat"] = self._psi
-        out["beta"] = self.network.beta[0].copy()
-        return out
-
-
-CONTROLLERS = ("mifrenn", "oracle", "nominal", "damping")
+        return getattr(adaptive, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def make_controller(name: str, arm: Arm, plant: Plant | None = None, **kw) -> ForceController:
-    """Build a controller by name (``mifrenn``, ``oracle``, ``nominal``, ``damping``)."""
-    if name == "mifrenn":
+    """Build a controller by name (``mifrenn``, ``adaptive``, ``oracle``, ``nominal``, ``damping``)."""
+    if name in ("mifrenn", "adaptive"):
+        from .adaptive import AdaptiveController, MiFRENNController
+
+        if name == "adaptive":
+            kw.pop("network", None)
+            return AdaptiveController(arm, **kw)
         return MiFRENNController(arm, **kw)
     kw.pop("settings", None)
     kw.pop("network", None)

@@ -215,6 +215,40 @@ class MiFRENN:
             np.clip(self.beta, *self.beta_bounds, out=self.beta)
         return eta
 
+    def descent_bound(self, x: Sequence[float], sensitivity: Sequence[float]) -> float:
+        r"""The largest rate for which :meth:`descend` lowers a residual: :math:`2/(\|s\|^2\|\bar\phi\|^2)`.
+
+        For a residual :math:`\varepsilon(y)` of the outputs with sensitivity :math:`s=\partial\varepsilon/\partial y`,
+        the step :math:`\beta_j \leftarrow \beta_j - \eta\,\varepsilon\,s_j\bar\phi^\top` changes the residual
+        (to first order) by :math:`-\eta\,\|s\|^2\|\bar\phi\|^2\varepsilon`: it shrinks iff
+        :math:`0<\eta<2/(\|s\|^2\|\bar\phi\|^2)`. The bound is in the residual's own units, so it
+        binds when the sensitivity is large, which is where a fixed rate overshoots.
+        """
+        phi = self.firing(x)
+        s = np.asarray(sensitivity, float).reshape(self.n_outputs)
+        return 2.0 / max(float(s @ s) * float(phi @ phi), 1e-300)
+
+    def descend(self, x: Sequence[float], residual: float, sensitivity: Sequence[float], rate: float,
+                clip: bool = True) -> float:
+        r"""One gradient step on :math:`\tfrac12\varepsilon^2` through the outputs, then the box projection.
+
+        :math:`\beta_j \leftarrow \Pi(\beta_j - \eta\,\varepsilon\,s_j\,\bar\phi^\top)` with the requested
+        rate clipped to ``rate_safety`` × :meth:`descent_bound` (``clip=False`` only to show why the
+        clip is there). Returns the rate used.
+        """
+        if not rate >= 0.0:
+            raise ParameterError("rate", rate, "a learning rate >= 0")
+        phi = self.firing(x)
+        s = np.asarray(sensitivity, float).reshape(self.n_outputs)
+        eta = float(rate)
+        if clip:
+            eta = min(eta, self.rate_safety * 2.0 / max(float(s @ s) * float(phi @ phi), 1e-300))
+        r = float(residual)
+        if math.isfinite(r) and np.all(np.isfinite(s)):
+            self.beta -= eta * r * np.outer(s, phi)
+            np.clip(self.beta, *self.beta_bounds, out=self.beta)
+        return eta
+
     def _project(self, beta: np.ndarray) -> np.ndarray:
         return np.clip(beta, *self.beta_bounds)
 

@@ -122,7 +122,7 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
     arm = arm or load_arm()
     plant = Plant(arm, scenario.tip, scenario.surface())
     kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
-    if controller == "mifrenn":
+    if controller in ("mifrenn", "adaptive"):  # the same learning gains for both
         kw["settings"] = scenario.mifrenn
     kw.update(controller_kw)
     ctrl = make_controller(controller, arm, plant, **kw)
