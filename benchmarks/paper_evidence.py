@@ -1,8 +1,9 @@
-"""The evidence of issue 4, regenerated: controller table, P+FF study, robustness, set-point steps.
+"""The evidence of issues 4 and 10, regenerated: controllers, the hard cases, set-point steps, the stability domain.
 
-    python benchmarks/paper_evidence.py            # all cores; writes docs/results.md and docs/figures/*
+    python benchmarks/paper_evidence.py            # 2 processes; writes docs/results.md and docs/figures/*
 
-Every number in docs/results.md comes from this script (and `softtip sweep` for the stability map).
+Every number in docs/results.md comes from this script. The stability maps are the same code as
+`softtip stability --measure spectral|basin`.
 """
 
 import argparse
@@ -11,128 +12,279 @@ import time
 from pathlib import Path
 
 import softtip_pin as st
-from softtip_pin.scenario import PAPER, run_scenario
+from softtip_pin.cli_stability import plot_map, run_grid, write_csv
+from softtip_pin.scenario import PAPER, SCENARIOS, run_scenario
 from softtip_pin.sweep import Job, run_jobs
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG = ROOT / "docs" / "figures"
+CONTROLLERS = ("oracle", "nominal", "adaptive", "mifrenn", "damping")
+PFF = {"gains.ki_n": 0.0, "gains.ki_t": 0.0}
+AXIS = (math.cos(0.1), 0.0, math.sin(0.1))
+HARD = [  # (label, base scenario, changes): the plant differs from what the controllers assume
+    ("energy law", PAPER, {"tip.law": "energy"}),
+    ("energy law, tilt +0.3", PAPER, {"tip.law": "energy", "surface_tilt": 0.3}),
+    ("tilt +0.3", PAPER, {"surface_tilt": 0.3}),
+    ("tilt -0.3", PAPER, {"surface_tilt": -0.3}),
+    ("tilt -0.3, r 18 mm", PAPER, {"surface_tilt": -0.3, "tip.radius": 0.018}),
+    ("r +20 %", PAPER, {"tip.radius": 0.018}),
+    ("tip axis +0.1 rad", PAPER, {"tip.axis": AXIS}),
+    ("E -50 %, r +20 %, h +2 mm, tilt +0.3", PAPER,
+     {"tip.young_modulus": 0.5e5, "tip.radius": 0.018, "surface_height": 0.002, "surface_tilt": 0.3}),
+    ("noisy wrist sensor", SCENARIOS["noisy"], {}),
+]
+KNOWLEDGE = (-1.0, 0.0, 1.0, 2.0)
+KV_SPECTRAL = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 15.0, 20.0)
+KV_BASIN = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
+MAP_CASES = [("paper", "the paper scenario (ki = 4)", PAPER),
+             ("energy_tilt_pff", "energy law, unknown tilt +0.3, P+FF", PAPER.with_(
+                 **PFF, **{"tip.law": "energy", "surface_tilt": 0.3}))]
 
 
 def fmt(x, spec="{:.2f}"):
     return "never" if x is None or (isinstance(x, float) and not math.isfinite(x)) else spec.format(x)
 
 
-def table(rows, extra=()):
-    head = ["case", "converged", "settling n [s]", "settling t [s]", "overshoot n [%]", "overshoot t [%]",
-            "final abs(e_n) [N]", "final abs(e_t) [N]"] + [e[0] for e in extra]
+def table(rows, extra=(), first="case"):
+    head = [first, "converged", "settling n [s]", "settling t [s]", "final abs(e_n) [N]",
+            "final abs(e_t) [N]"] + [e[0] for e in extra]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cells = [r["label"], "yes" if r["converged"] else "**no**", fmt(r.get("settling_n")), fmt(r.get("settling_t")),
-                 fmt(r.get("overshoot_n_pct"), "{:.1f}"), fmt(r.get("overshoot_t_pct"), "{:.1f}"),
                  fmt(r.get("final_e_n"), "{:.1e}"), fmt(r.get("final_e_t"), "{:.1e}")]
         cells += [e[1](r) for e in extra]
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
+def hard_jobs(I):
+    jobs = []
+    for lab, base, ch in HARD:
+        for integral, gains in (("ki = 4", {}), ("P+FF", PFF)):
+            for c in CONTROLLERS:
+                jobs.append(Job(f"{c} | {lab} | {integral}", base.with_(**ch, **gains), c, I,
+                                (("case", 0.0),)))
+    return jobs
+
+
+def case_matrix(rows):
+    """Controller × case: 'yes (t_s)' or 'no (e_n / e_t)'."""
+    by = {r["label"]: r for r in rows}
+    out = []
+    for integral in ("ki = 4", "P+FF"):
+        out.append(f"\n**{integral}**\n")
+        head = ["case"] + list(CONTROLLERS)
+        out += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for lab, _, _ in HARD:
+            cells = [lab]
+            for c in CONTROLLERS:
+                r = by[f"{c} | {lab} | {integral}"]
+                cells.append(f"yes, {fmt(r.get('settling'))} s" if r["converged"] else
+                             f"**no**, {fmt(r.get('final_e_n'), '{:.2g}')} / {fmt(r.get('final_e_t'), '{:.2g}')} N")
+            out.append("| " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def adds_over_adaptive(rows):
+    by = {r["label"]: r for r in rows}
+    both = only_m = only_a = neither = 0
+    faster = slower = 0
+    oracle_not_m = []
+    for lab, _, _ in HARD:
+        for integral in ("ki = 4", "P+FF"):
+            m, a, o = (by[f"{c} | {lab} | {integral}"] for c in ("mifrenn", "adaptive", "oracle"))
+            if m["converged"] and a["converged"]:
+                both += 1
+                d = (m.get("settling") or 0) - (a.get("settling") or 0)
+                faster += d < -0.05
+                slower += d > 0.05
+            elif m["converged"]:
+                only_m += 1
+            elif a["converged"]:
+                only_a += 1
+            else:
+                neither += 1
+            if o["converged"] and not m["converged"]:
+                oracle_not_m.append(f"{lab} ({integral})")
+    return both, only_m, only_a, neither, faster, slower, oracle_not_m
+
+
+def spectral_heading(rows):
+    kvs = sorted({r["kv"] for r in rows})
+    moves = []
+    for k in kvs:
+        signs = {(r["rho"] is not None and r["rho"] < 1.0) for r in rows if r["kv"] == k}
+        if len(signs) > 1:
+            moves.append(k)
+    return moves
+
+
+def basin_spread(rows):
+    kvs = sorted({r["kv"] for r in rows})
+    spread = {}
+    for k in kvs:
+        vals = [r["basin"] for r in rows if r["kv"] == k and r.get("basin") is not None]
+        spread[k] = (min(vals), max(vals)) if vals else (math.nan, math.nan)
+    return spread
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--processes", type=int)
+    ap.add_argument("--processes", type=int, default=2)
     ap.add_argument("--integrator", default="heun")
     ap.add_argument("--out", default=str(ROOT / "results" / "evidence"))
+    ap.add_argument("--no-maps", action="store_true", help="skip the stability maps (the slowest part)")
     args = ap.parse_args()
     I = args.integrator
-    pff = {"gains.ki_n": 0.0, "gains.ki_t": 0.0}
-    groups = {}
-    groups["controllers"] = [Job(c, PAPER, c, I) for c in ("mifrenn", "oracle", "nominal", "damping")]
-    groups["pff"] = [
-        Job("oracle, P+FF", PAPER.with_(**pff), "oracle", I),
-        Job("nominal, P+FF", PAPER.with_(**pff), "nominal", I),
-        Job("mifrenn w=0, frozen, P+FF", PAPER.with_(**pff, **{"mifrenn.knowledge": 0.0, "mifrenn.learn": False}),
-            "mifrenn", I),
-        Job("mifrenn w=0, learning, P+FF", PAPER.with_(**pff, **{"mifrenn.knowledge": 0.0}), "mifrenn", I),
-        Job("mifrenn w=-1, learning, P+FF", PAPER.with_(**pff, **{"mifrenn.knowledge": -1.0}), "mifrenn", I),
-        Job("mifrenn w=1, frozen, P+FF", PAPER.with_(**pff, **{"mifrenn.learn": False}), "mifrenn", I),
-        Job("mifrenn w=1, learning, P+FF", PAPER.with_(**pff), "mifrenn", I),
-    ]
-    robust = [("E -50 %", {"tip.young_modulus": 0.5e5}), ("E +50 %", {"tip.young_modulus": 1.5e5}),
-              ("r -20 %", {"tip.radius": 0.012}), ("r +20 %", {"tip.radius": 0.018}),
-              ("height -2 mm", {"surface_height": -0.002}), ("height +2 mm", {"surface_height": 0.002}),
-              ("tilt -0.5 rad", {"surface_tilt": -0.5}), ("tilt +0.5 rad", {"surface_tilt": 0.5}),
-              ("theta_p0 -0.8 rad", {"theta_p0": -0.8}),
-              ("all: E -50 %, r +20 %, h +2 mm, tilt +0.3", {"tip.young_modulus": 0.5e5, "tip.radius": 0.018,
-                                                           "surface_height": 0.002, "surface_tilt": 0.3})]
-    groups["robust"] = [Job(f"mifrenn, {lab}", PAPER.with_(**ch), "mifrenn", I) for lab, ch in robust]
-    groups["robust_pff"] = [Job(f"{c}, P+FF, {lab}", PAPER.with_(**pff, **ch), c, I)
-                            for lab, ch in robust for c in ("mifrenn", "nominal")]
+    groups = {"controllers": [Job(c, PAPER, c, I) for c in CONTROLLERS], "hard": hard_jobs(I)}
     steps = {"setpoints.steps": ((2.0, 1.5, 0.45), (3.5, 0.8, -0.2)), "duration": 5.0}
-    groups["steps"] = []
-    for kp, ki in ((0.5, 4.0), (0.5, 0.0), (1.0, 4.0)):
-        g = {"gains.kp_n": kp, "gains.kp_t": kp, "gains.ki_n": ki, "gains.ki_t": ki}
-        for c, ch, lab in (("oracle", {}, "oracle"), ("nominal", {}, "nominal"), ("mifrenn", {}, "mifrenn w=1"),
-                           ("mifrenn", {"mifrenn.knowledge": 0.0}, "mifrenn w=0")):
-            groups["steps"].append(Job(f"{lab}, kp={kp:g}, ki={ki:g}", PAPER.with_(**steps, **g, **ch), c, I))
+    groups["steps"] = [Job(f"{c}, ki={ki:g}", PAPER.with_(**steps, **{"gains.ki_n": ki, "gains.ki_t": ki}), c, I)
+                       for ki in (4.0, 0.0) for c in ("oracle", "nominal", "adaptive", "mifrenn")]
     out = Path(args.out)
     t0 = time.monotonic()
     results = {}
     for name, jobs in groups.items():
         results[name] = run_jobs(jobs, out / f"{name}.jsonl", processes=args.processes,
-                                 progress=lambda d, n, r: print(f"  {name}: [{d}/{n}] {r['label']}", flush=True))
-    print(f"ran in {time.monotonic() - t0:.0f} s")
-    # figure: the four controllers side by side
+                                 progress=lambda d, n, r, name=name: print(f"  {name}: [{d}/{n}] {r['label']}",
+                                                                           flush=True))
+    print(f"rollouts in {time.monotonic() - t0:.0f} s", flush=True)
+    maps = {}
+    if not args.no_maps:
+        for key, _, sc in MAP_CASES:
+            for measure, kvs in (("spectral", KV_SPECTRAL), ("basin", KV_BASIN)):
+                rows = run_grid(sc, "mifrenn", measure, KNOWLEDGE, kvs, processes=args.processes,
+                                progress=lambda d, n, r, m=measure: print(f"  {key} {m}: [{d}/{n}]", flush=True))
+                write_csv(rows, measure, FIG / "stability" / f"{key}_{measure}.csv")
+                plot_map(rows, measure, FIG / "stability" / f"{key}_{measure}.png",
+                         f"mifrenn {measure}: {key}")
+                maps[(key, measure)] = rows
+        print(f"maps done at {time.monotonic() - t0:.0f} s", flush=True)
     import softtip_viz as sv
 
     arm = st.load_arm()
-    rolls = [run_scenario(PAPER, c, arm=arm, integrator=I) for c in ("mifrenn", "oracle", "nominal", "damping")]
     FIG.mkdir(parents=True, exist_ok=True)
-    sv.plot_compare(rolls, ["mifrenn", "oracle", "nominal", "damping"], FIG / "controllers_compare.png")
-    sv.plot_rollout(rolls[0], FIG)
-    pff_rolls = [run_scenario(j.scenario, j.controller, arm=arm, integrator=I) for j in groups["pff"][1:4]]
-    sv.plot_compare(pff_rolls, [j.label for j in groups["pff"][1:4]], FIG / "pff_learning.png")
-    step_jobs = groups["steps"][4:8]
-    step_rolls = [run_scenario(j.scenario, j.controller, arm=arm, integrator=I) for j in step_jobs]
-    sv.plot_compare(step_rolls, [j.label for j in step_jobs], FIG / "setpoint_steps.png")
-    rtf = lambda r: fmt(r.get("real_time_factor"), "{:.1f}")  # noqa: E731
+    rolls = [run_scenario(PAPER, c, arm=arm, integrator=I) for c in CONTROLLERS]
+    sv.plot_compare(rolls, list(CONTROLLERS), FIG / "controllers_compare.png")
+    hard_fig = PAPER.with_(**PFF, **{"tip.law": "energy", "surface_tilt": 0.3})
+    rolls = [run_scenario(hard_fig, c, arm=arm, integrator=I) for c in CONTROLLERS[:4]]
+    sv.plot_compare(rolls, list(CONTROLLERS[:4]), FIG / "energy_tilt_pff.png")
+    text = render(results, maps, I)
+    (ROOT / "docs" / "results.md").write_text(text)
+    print(f"wrote {ROOT / 'docs' / 'results.md'} ({time.monotonic() - t0:.0f} s)")
+
+
+def render(results, maps, I):
+    hard = results["hard"]
+    both, only_m, only_a, neither, faster, slower, oracle_not_m = adds_over_adaptive(hard)
+    n_cells = 2 * len(HARD)
+    if only_m == 0 and faster == 0:
+        adds = (f"Nothing measurable. Of the {n_cells} case × integral cells, `mifrenn` and `adaptive` both converge "
+                f"in {both}, only `mifrenn` in {only_m}, only `adaptive` in {only_a}, neither in {neither}; where "
+                f"both converge `mifrenn` settles more than 50 ms faster in {faster} and slower in {slower}. What "
+                "regulates the forces is the identification of the plane from the rolling constraint, which the "
+                "two-parameter baseline does as well: on a plane the normal and the lever are constants, so the "
+                "network's dependence on the contact angle and the force has nothing to represent.")
+    else:
+        adds = (f"Of the {n_cells} case × integral cells, both converge in {both}, only `mifrenn` in {only_m}, "
+                f"only `adaptive` in {only_a}, neither in {neither}; where both converge `mifrenn` settles more "
+                f"than 50 ms faster in {faster} and slower in {slower}.")
+    gap = ("`mifrenn` converges wherever `oracle` does." if not oracle_not_m else
+           "`oracle` converges and `mifrenn` does not in: " + ", ".join(oracle_not_m) + ".")
     text = f"""# Results (generated by `python benchmarks/paper_evidence.py`; do not edit by hand)
 
-Paper scenario (docs/scenario.md), integrator `{I}` at 1 ms, controller at 1 kHz. Settling: both
-force errors inside 2 % of f_d = 1 N until the end of the 5 s rollout. Overshoot in % of f_d.
+Integrator `{I}` at 1 ms, controller at 1 kHz, 5 s rollouts. Converged: both force errors (of the
+true N and T, along the true plane) inside 2 % of f_d = 1 N until the end; final errors are the
+mean over the last 0.5 s. Every non-oracle controller reads only the encoders and the wrist
+force/torque sensor (docs/controllers.md).
 
-## The four controllers (same gains: kv = 1, kp = 0.5, ki = 4 /s)
+## The five controllers on the paper scenario (kv = 1, kp = 0.5, ki = 4 /s)
 
-{table(results["controllers"], [("x real time", rtf)])}
+{table(results["controllers"])}
 
-![forces of the four controllers](figures/controllers_compare.png)
+![forces of the five controllers](figures/controllers_compare.png)
 
-## What learning adds, without integral action (P+FF: ki = 0)
+## The hard cases: every controller × case, with and without integral action
 
-With integral action a wrong direction is hidden by the integrators (the nominal rigid-tip
-controller converges too, above). Without them a wrong direction leaves a steady-state error.
+Cell: `yes, settling time` or `no, final |e_n| / |e_t|`. The controllers are told nothing about
+the plant's change (the nominal tip is r̂ = 15 mm on the flat plane z = 0, seed law).
+{case_matrix(hard)}
 
-{table(results["pff"])}
+{gap}
 
-![P+FF: nominal, frozen and learning MiFRENN](figures/pff_learning.png)
+Full numbers:
 
-## Robustness of `mifrenn` (with integral action): the plant differs from what it assumes
+{table(hard)}
 
-{table(results["robust"])}
+![energy law, tilt +0.3, P+FF](figures/energy_tilt_pff.png)
 
-## Robustness without integral action: `mifrenn` (learning) against `nominal`
+## What MiFRENN adds over the two-parameter `adaptive` baseline
 
-{table(results["robust_pff"])}
+{adds}
 
-## Transients: set-point steps (1 N / 0.3 N, then 1.5 / 0.45 at 2 s, then 0.8 / -0.2 at 3.5 s)
-
-"after step 1/2": time for both errors to re-enter the 2 % band after each step.
+## Set-point steps (1 N / 0.3 N, then 1.5 / 0.45 at 2 s, then 0.8 / -0.2 at 3.5 s)
 
 {table(results["steps"], [("after step 1 [s]", lambda r: fmt((r.get("settling_after_steps") or [None])[0])),
-                          ("after step 2 [s]", lambda r: fmt((r.get("settling_after_steps") or [None, None])[1])),
-                          ("slipping [%]", lambda r: fmt(100 * (r.get("slip_fraction") or 0), "{:.0f}"))])}
-
-![set-point steps](figures/setpoint_steps.png)
+                          ("after step 2 [s]", lambda r: fmt((r.get("settling_after_steps") or [None, None])[1]))])}
 """
-    (ROOT / "docs" / "results.md").write_text(text)
-    print(f"wrote {ROOT / 'docs' / 'results.md'}")
+    if maps:
+        text += stability_section(maps)
+    return text
+
+
+def stability_section(maps):
+    text = """
+## The stability domain over knowledge × damping (MODEL.md §3)
+
+Knowledge w is the MiFRENN's prior for the rolling lever, d̂₀ = r̂ − w p̂(f, θ) (w = 0 the rigid
+tip, w = 1 the nominal soft tip, w < 0 and w = 2 wrong beliefs); its prior for the plane is the
+assumed one. **Spectral radius**: ρ of the linearised one-control-period map at the equilibrium
+(finite differences, `softtip_pin.stability`), the equilibrium found with Kv = 1 and the map
+linearised with the cell's Kv (the equilibrium does not depend on Kv). **Basin**: the largest s
+in [0, 1] for which a start at rest s·(0.5 rad, 2 mm) off the equilibrium's contact angle and
+penetration still converges (learning from the knowledge, no ramp; bisection to 1/32).
+`softtip stability --measure spectral|basin` computes the same maps.
+"""
+    for key, title, _ in MAP_CASES:
+        sp, ba = maps[(key, "spectral")], maps[(key, "basin")]
+        moves = spectral_heading(sp)
+        stable_kv = sorted({r["kv"] for r in sp if r["rho"] is not None and r["rho"] < 1.0})
+        spread = basin_spread(ba)
+        varies = [k for k, (lo, hi) in spread.items() if math.isfinite(lo) and hi - lo > 1.5 / 32]
+        h_sp = ("knowledge moves the boundary" if moves else "only damping sets the boundary; knowledge does not move it")
+        h_ba = ("knowledge changes the basin" if varies else "knowledge does not change the basin")
+        rho_rows = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in KV_SPECTRAL) + " |", "|" + "---|" * (1 + len(KV_SPECTRAL))]
+        for w in KNOWLEDGE:
+            cells = []
+            for k in KV_SPECTRAL:
+                r = next(r for r in sp if r["knowledge"] == w and r["kv"] == k)
+                cells.append(fmt(r.get("rho"), "{:.5f}"))
+            rho_rows.append(f"| {w:+g} | " + " | ".join(cells) + " |")
+        b_rows = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in KV_BASIN) + " |", "|" + "---|" * (1 + len(KV_BASIN))]
+        for w in KNOWLEDGE:
+            cells = []
+            for k in KV_BASIN:
+                r = next(r for r in ba if r["knowledge"] == w and r["kv"] == k)
+                cells.append(fmt(r.get("basin"), "{:.3f}"))
+            b_rows.append(f"| {w:+g} | " + " | ".join(cells) + " |")
+        lo_kv = min(stable_kv) if stable_kv else math.nan
+        hi_kv = max(stable_kv) if stable_kv else math.nan
+        text += f"""
+### {title}: spectral radius — {h_sp}
+
+ρ < 1 for Kv in [{fmt(lo_kv, '{:g}')}, {fmt(hi_kv, '{:g}')}] on this grid{'' if not moves else
+    ' for some w; the sign of ρ − 1 changes with w at Kv = ' + ', '.join(f'{k:g}' for k in moves)}.
+
+{chr(10).join(rho_rows)}
+
+![spectral radius]({'figures/stability/' + key + '_spectral.png'})
+
+### {title}: basin of attraction — {h_ba}
+
+{chr(10).join(b_rows)}
+
+![basin]({'figures/stability/' + key + '_basin.png'})
+"""
+    return text
 
 
 if __name__ == "__main__":

@@ -43,11 +43,12 @@ class GeometryLearningController(ForceController):
 
     name = "geometry"
 
-    def __init__(self, arm: Arm, settings: MiFRENNSettings = MiFRENNSettings(), **kw) -> None:
-        self.settings = settings
+    def __init__(self, arm: Arm, settings: MiFRENNSettings | None = None, **kw) -> None:
+        self.settings = settings if settings is not None else MiFRENNSettings()
         super().__init__(arm, **kw)
 
     def reset(self, arm, q0, v0) -> None:
+        """Clear the integrators and set the geometry estimate to the knowledge."""
         super().reset(arm, q0, v0)
         if not hasattr(self, "_n0"):  # the assumed plane, kept: n_hat / t1_hat become the learned one
             self._n0, self._t10 = self.n_hat.copy(), self.t1_hat.copy()
@@ -87,6 +88,7 @@ class GeometryLearningController(ForceController):
         return np.array([signed_angle(u, self._n0, self.b_hat), math.sqrt(float(f @ f))])
 
     def directions(self, t, q, v, sensors, J, u):
+        """The learned plane and lever (module docstring); keeps the velocities the residual needs."""
         x = self._x = self.inputs(u, sensors)
         self._apply(*self.estimate(x))
         # the rigid-model velocities the residual needs (encoders only)
@@ -97,6 +99,7 @@ class GeometryLearningController(ForceController):
         return J[:3].T @ self.n_hat, a
 
     def __call__(self, t, q, v, sensors):
+        """The shared law plus the posture hold about the bend axis."""
         tau = super().__call__(t, q, v, sensors)
         self._m_hold = 0.0
         if self.in_contact and not math.isnan(self.targets[1]):  # not while the base class explores
@@ -110,6 +113,7 @@ class GeometryLearningController(ForceController):
         return tau
 
     def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
+        """One bounded descent step on the rolling residual, on the samples where the tip rolls."""
         eps, s_psi, s_delta = rolling_residual(self.n_hat, self.t1_hat, self.nominal.radius, self._delta,
                                                self._v4, self._w_b)
         self._eps = eps
@@ -125,6 +129,7 @@ class GeometryLearningController(ForceController):
         self._eta = self.step_estimate(self._x, eps, (s_psi, s_delta))
 
     def record(self) -> dict:
+        """The base signals plus the geometry estimate, the residual and the rate used."""
         out = super().record()
         out.update(psi_hat=self._psi, d_hat=self._d_hat, rolling_residual=self._eps, rate_used=self._eta,
                    posture_moment=self._m_hold)
@@ -141,15 +146,18 @@ class AdaptiveController(GeometryLearningController):
     name = "adaptive"
 
     def reset_estimate(self) -> None:
+        """Set the estimate to the knowledge."""
         st = self.settings
         f_d = self.setpoints.f_n
         self._theta = np.array([0.0, -st.knowledge * nominal_lever(f_d, 0.0, st.young_modulus) / self.nominal.radius])
         np.clip(self._theta, -st.psi_max, st.psi_max, out=self._theta)
 
     def estimate(self, x):
+        """The current estimate at input x."""
         return float(self._theta[0]), float(self._theta[1])
 
     def step_estimate(self, x, eps, s) -> float:
+        """One bounded descent step; returns the rate used."""
         st = self.settings
         ss = s[0] * s[0] + s[1] * s[1]
         eta = min(st.rate, st.rate_safety * 2.0 / ss) if st.clip else st.rate
@@ -169,12 +177,13 @@ class MiFRENNController(GeometryLearningController):
 
     name = "mifrenn"
 
-    def __init__(self, arm: Arm, settings: MiFRENNSettings = MiFRENNSettings(), network: MiFRENN | None = None,
+    def __init__(self, arm: Arm, settings: MiFRENNSettings | None = None, network: MiFRENN | None = None,
                  **kw) -> None:
         self._network0 = network.copy() if network is not None else None
         super().__init__(arm, settings, **kw)
 
     def reset_estimate(self) -> None:
+        """Set the estimate to the knowledge."""
         if self._network0 is None:
             self._network0 = self.settings.build(self.nominal.radius, self.setpoints.f_n)
         self.network = self._network0.copy()
@@ -185,13 +194,16 @@ class MiFRENNController(GeometryLearningController):
         return self._network0
 
     def estimate(self, x):
+        """The current estimate at input x."""
         y = self.network(x)
         return float(y[0]), float(y[1])
 
     def step_estimate(self, x, eps, s) -> float:
+        """One bounded descent step; returns the rate used."""
         return self.network.descend(x, eps, s, self.settings.rate, clip=self.settings.clip)
 
     def record(self) -> dict:
+        """The base signals plus the geometry estimate, the residual and the rate used."""
         out = super().record()
         out["beta"] = self.network.beta.reshape(-1).copy()
         return out

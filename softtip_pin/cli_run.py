@@ -380,3 +380,7 @@ def add_commands(sub) -> None:
     p.add_argument("--backend", default="processes", choices=("processes", "dask"))
     p.add_argument("--out", default="results/stability_map", metavar="DIR")
     p.set_defaults(func=_cmd_sweep)
+
+    from .cli_stability import add_command as add_stability
+
+    add_stability(sub)

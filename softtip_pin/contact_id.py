@@ -65,7 +65,7 @@ __all__ = ["MiFRENNSettings", "plane_from_angle", "rolling_residual", "nominal_l
 
 @dataclass(frozen=True)
 class MiFRENNSettings:
-    """How the ``adaptive`` and ``mifrenn`` controllers learn the contact geometry (the same gains for both).
+    r"""How the ``adaptive`` and ``mifrenn`` controllers learn the contact geometry (the same gains for both).
 
     The network: inputs the contact angle of the tip axis against the assumed normal
     :math:`\\hat\\theta` [rad] and the measured force magnitude :math:`\\|F\\|` [N]; outputs
@@ -84,7 +84,7 @@ class MiFRENNSettings:
     min_speed: float = 1e-5  # [m/s] no learning while |s| is below it (nothing moves: no information)
     learn_force: float = 0.5  # [-] learn only while the measured normal force exceeds this fraction of f_d
     friction: float = 0.6  # [-] nominal friction coefficient: learn only while |T_hat| <= friction * N_hat
-    consistency: float = 0.3  # [-] skip a sample whose |eps| / |s| exceeds it (no geometry in the box explains it)
+    consistency: float = 1.0  # [-] skip a sample whose |eps| / |s| exceeds it (no geometry in the box explains it)
     posture_gain: float = 3.0  # [N·m/rad] holds the tip's orientation from touchdown (the free rolling posture)
     learn: bool = True
 
@@ -134,9 +134,12 @@ def rolling_residual(n_hat: np.ndarray, t1_hat: np.ndarray, radius: float, delta
     r"""``(eps, s_psi, s_delta)``: the rolling residual [m/s] and its derivatives (module docstring).
 
     Args:
-        n_hat, t1_hat: The estimated plane. radius: the nominal radius r̂ [m].
-        delta: the lever correction δ̂ [-]. v_o4: O4's velocity (world) [m/s].
-        omega_b: the tip's angular velocity about the bend axis [rad/s].
+        n_hat: The estimated normal.
+        t1_hat: The estimated tangent.
+        radius: The nominal radius r̂ [m].
+        delta: The lever correction δ̂ [-].
+        v_o4: O4's velocity (world) [m/s].
+        omega_b: The tip's angular velocity about the bend axis [rad/s].
 
     """
     d_hat = radius * (1.0 + delta)
