@@ -38,7 +38,7 @@ from .plant import STICK, Plant
 from .scenario import Scenario, run_scenario
 from .sensors import Sensors, true_wrench
 
-__all__ = ["period_map", "spectral_radius", "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
+__all__ = ["period_map", "fd_jacobian", "spectral_radius", "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
 
 POSE_STEP = 0.5  # [rad] the contact-angle perturbation at s = 1
 PENETRATION_STEP = 0.002  # [m] the penetration perturbation at s = 1 (about 2.5 N more at 100 kPa)
@@ -104,6 +104,17 @@ def period_map(scenario: Scenario, controller: str, arm, settle: float = 5.0):
     return _Map(plant, ctrl, float(r.t[-1]) + scenario.control_period, scenario.control_period), x, r
 
 
+def fd_jacobian(phi, x: np.ndarray, h: float = 1e-7) -> np.ndarray:
+    """Central-difference Jacobian of a map ``phi`` at ``x`` (step ``h`` in every coordinate)."""
+    n = len(x)
+    Jm = np.zeros((n, n))
+    for k in range(n):
+        dx = np.zeros(n)
+        dx[k] = h
+        Jm[:, k] = (phi(x + dx) - phi(x - dx)) / (2 * h)
+    return Jm
+
+
 def _neutral_basis(phi: _Map, x: np.ndarray, ki_zero: bool) -> np.ndarray:
     """Columns spanning the neutral directions: the slide along the plane, and the unused integrators."""
     import pinocchio as pin
@@ -147,13 +158,7 @@ def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, s
     if not r.success or not bool(r.contact[-1]) or bool(r.slip[-1]):
         out.update(rho=math.nan, equilibrium=False, why=r.message if not r.success else "not rolling at the end")
         return out
-    n = len(x)
-    Jm = np.zeros((n, n))
-    scale = np.concatenate([np.full(phi.nq + phi.nv, 1.0), np.full(6, 1.0), [1.0, 1.0]])
-    for k in range(n):
-        dx = np.zeros(n)
-        dx[k] = h * scale[k]
-        Jm[:, k] = (phi(x + dx) - phi(x - dx)) / (2 * dx[k])
+    Jm = fd_jacobian(phi, x, h)
     N = _neutral_basis(phi, x, scenario.gains.ki_n == 0.0 and scenario.gains.ki_t == 0.0)
     # the orthogonal complement of N
     U, _, _ = np.linalg.svd(N, full_matrices=True)

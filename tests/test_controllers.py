@@ -1,4 +1,4 @@
-"""The four controllers on the paper scenario: convergence, the damping baseline, determinism, learning."""
+"""The controllers on the paper scenario: convergence, the damping baseline, determinism (learning: test_adaptive)."""
 
 import math
 
@@ -45,18 +45,13 @@ def test_learning_is_deterministic(arm):
     np.testing.assert_array_equal(a.f_n, b.f_n)
 
 
-@pytest.mark.xfail(strict=True, reason="issue 10: with N regulated along the true plane the rigid prior (w = 0) "
-                   "is already right on the known plane; the learning test moves to the genuinely unknown cases")
-def test_learning_removes_the_wrong_direction_steady_state_error(arm):
-    # proportional + feed-forward only: a wrong direction leaves a steady-state error that
-    # integral action cannot hide; the MiFRENN must learn the direction (psi -> theta_p)
-    pff = PAPER.with_(**{"gains.ki_n": 0.0, "gains.ki_t": 0.0, "mifrenn.knowledge": 0.0, "duration": 4.0})
-    frozen = run_scenario(pff.with_(**{"mifrenn.learn": False}), "mifrenn", arm=arm, integrator="heun")
-    learned = run_scenario(pff, "mifrenn", arm=arm, integrator="heun")
-    sf, sl = summarize(frozen), summarize(learned)
-    assert not sf["converged"] and sl["converged"]
-    assert sl["final_e_t"] < 0.05 * sf["final_e_t"]
-    assert learned.internals["psi_hat"][-1] == pytest.approx(learned.theta_p[-1], abs=0.02)
+def test_on_the_known_plane_the_rigid_prior_needs_no_learning(arm):
+    # with N and T regulated along the true plane, the nominal split is right on the known plane:
+    # P+FF nominal converges there, and the learning controllers keep the assumed plane (psi_hat ~ 0)
+    pff = PAPER.with_(**{"gains.ki_n": 0.0, "gains.ki_t": 0.0, "duration": 3.0})
+    assert summarize(run_scenario(pff, "nominal", arm=arm, integrator="heun"))["converged"]
+    r = run_scenario(pff, "adaptive", arm=arm, integrator="heun")
+    assert summarize(r)["converged"] and abs(r.internals["psi_hat"][-1]) < 5e-3
 
 
 def test_gravity_compensation_holds_the_arm_in_free_space(arm):

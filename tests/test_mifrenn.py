@@ -107,6 +107,30 @@ def test_update_clips_rate_to_safety_times_bound():
     assert used == pytest.approx(0.5 * net.rate_bound(x))
 
 
+def test_descent_bound_is_exact_for_a_linear_residual():
+    # eps(y) = s . y - c is linear in the outputs, so one step multiplies it by (1 - eta |s|^2 |phi|^2)
+    rng = np.random.default_rng(5)
+    for _ in range(30):
+        net = MiFRENN([np.linspace(-1, 1, 5), np.linspace(-2, 2, 4)], n_outputs=2, rate_safety=0.999999,
+                      beta_bounds=(-100, 100))
+        net.beta = rng.uniform(-1, 1, net.beta.shape)
+        x, s, c = rng.uniform(-2, 2, 2), rng.uniform(-1, 1, 2), rng.uniform(-1, 1)
+        eps = float(s @ net(x)) - c
+        bound = net.descent_bound(x, s)
+        phi = net.firing(x)
+        assert bound == pytest.approx(2.0 / ((s @ s) * (phi @ phi)))
+        quarter, half = net.copy(), net.copy()
+        quarter.descend(x, eps, s, 0.25 * bound)
+        assert float(s @ quarter(x)) - c == pytest.approx(0.5 * eps, rel=1e-9, abs=1e-12)
+        half.descend(x, eps, s, 0.5 * bound)  # half the bound: the residual's one-step solution
+        assert abs(float(s @ half(x)) - c) < 1e-9 * max(1.0, abs(eps))
+        over = net.copy()
+        over.descend(x, eps, s, 1.5 * bound, clip=False)
+        assert abs(float(s @ over(x)) - c) > abs(eps)
+        clipped = net.copy()
+        assert clipped.descend(x, eps, s, 1.5 * bound) == pytest.approx(0.999999 * bound)
+
+
 @settings(max_examples=60, deadline=None)
 @given(errs=hs.lists(hs.floats(-1e6, 1e6), min_size=1, max_size=30))
 def test_beta_never_leaves_box(errs):

@@ -1,0 +1,139 @@
+"""Learning the contact geometry: the rolling residual, its gradient, the rate bound, and the unknown cases."""
+
+import math
+
+import numpy as np
+import pytest
+
+import softtip_pin as st
+from softtip_pin.adaptive import AdaptiveController, MiFRENNController
+from softtip_pin.contact_id import MiFRENNSettings, plane_from_angle, rolling_residual
+from softtip_pin.controllers import CONTROLLERS, NominalContact, make_controller
+from softtip_pin.metrics import summarize
+from softtip_pin.scenario import PAPER, run_scenario
+
+PFF = {"gains.ki_n": 0.0, "gains.ki_t": 0.0}
+N0, T10 = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+
+
+@pytest.mark.parametrize("tilt", [-0.4, 0.0, 0.3])
+def test_plane_from_angle_is_the_planar_tilt(tilt):
+    sf = st.Surface.planar(tilt=tilt)
+    n, t1 = plane_from_angle(N0, T10, -tilt)
+    np.testing.assert_allclose(n, sf.n, atol=1e-15)
+    np.testing.assert_allclose(t1, sf.t1, atol=1e-15)
+
+
+@pytest.mark.parametrize("tilt,radius", [(0.3, 0.015), (-0.3, 0.018), (0.1, 0.012)])
+def test_rolling_residual_is_the_plants_rolling_row(arm, rng, tilt, radius, ):
+    # independent re-derivation: the plant's own rolling row A (plant.rolling_rows) applied to q_dot
+    # equals the residual at the true plane and lever, for any velocity; it vanishes on A's null space
+    import pinocchio as pin
+
+    surface = st.Surface.planar(height=0.0, tilt=tilt, pivot_x=0.55)
+    plant = st.Plant(arm, st.SoftTip(radius=radius), surface)
+    q = st.planar_ik(0.55, radius * 0.9 / math.cos(tilt), -math.pi / 2 - 0.2, (0.4, 0.3, 0.2))
+    J = pin.computeFrameJacobian(arm.model, arm.model.createData(), q, arm.tip_frame_id, pin.LOCAL_WORLD_ALIGNED)
+    o4 = arm.tip_position(q)
+    d = float(surface.n @ (o4 - surface.s0))
+    A = plant.rolling_rows(J, d)[0]
+    n_hat, t1_hat = plane_from_angle(N0, T10, -tilt)
+    r_hat = 0.015
+    for _ in range(5):
+        v = rng.normal(size=3)
+        eps, _, _ = rolling_residual(n_hat, t1_hat, r_hat, d / r_hat - 1.0, J[:3] @ v, float(J[4] @ v))
+        assert eps == pytest.approx(float(A @ v), rel=1e-12, abs=1e-15)
+    null = np.linalg.svd(A[None, :])[2][1:]
+    for v in null:
+        eps, _, _ = rolling_residual(n_hat, t1_hat, r_hat, d / r_hat - 1.0, J[:3] @ v, float(J[4] @ v))
+        assert abs(eps) < 1e-14
+
+
+def test_residual_derivatives_match_finite_differences(rng):
+    v4, wb, r = rng.normal(size=3), float(rng.normal()), 0.015
+    for psi, delta in ((0.0, 0.0), (0.3, -0.1), (-0.7, 0.2)):
+        n, t1 = plane_from_angle(N0, T10, psi)
+        _, s_psi, s_delta = rolling_residual(n, t1, r, delta, v4, wb)
+        h = 1e-6
+        ep = rolling_residual(*plane_from_angle(N0, T10, psi + h), r, delta, v4, wb)[0]
+        em = rolling_residual(*plane_from_angle(N0, T10, psi - h), r, delta, v4, wb)[0]
+        assert s_psi == pytest.approx((ep - em) / (2 * h), rel=1e-7)
+        ep = rolling_residual(n, t1, r, delta + h, v4, wb)[0]
+        em = rolling_residual(n, t1, r, delta - h, v4, wb)[0]
+        assert s_delta == pytest.approx((ep - em) / (2 * h), rel=1e-7)
+
+
+def test_the_rate_is_clipped_to_the_decrease_bound(arm):
+    # one step with the same data: inside the bound the residual shrinks; unclipped past it, it grows
+    v4, wb = np.array([0.004, 0.0, -0.003]), 0.2
+    for clip, shrinks in ((True, True), (False, False)):
+        ctrl = AdaptiveController(arm, MiFRENNSettings(rate=1e9, clip=clip, knowledge=0.0))
+        x = np.zeros(2)
+        eps0, s_psi, s_delta = rolling_residual(ctrl.n_hat, ctrl.t1_hat, 0.015, 0.0, v4, wb)
+        used = ctrl.step_estimate(x, eps0, (s_psi, s_delta))
+        bound = 2.0 / (s_psi**2 + s_delta**2)
+        assert used == pytest.approx(0.5 * bound if clip else 1e9)
+        psi, delta = ctrl.estimate(x)
+        eps1 = rolling_residual(*plane_from_angle(N0, T10, psi), 0.015, delta, v4, wb)[0]
+        assert (abs(eps1) < abs(eps0)) == shrinks
+
+
+def test_network_descent_uses_the_same_bound(arm):
+    ctrl = MiFRENNController(arm, MiFRENNSettings(rate=1e9))
+    x = np.array([0.2, 0.8])
+    s = (0.003, -0.002)
+    phi = ctrl.network.firing(x)
+    used = ctrl.step_estimate(x, 1e-3, s)
+    assert used == pytest.approx(0.5 * 2.0 / ((s[0] ** 2 + s[1] ** 2) * float(phi @ phi)))
+
+
+def test_knowledge_is_the_inverse_of_eq_2_at_each_rule_centre():
+    w, E, r, f_d = 0.7, 1.0e5, 0.015, 1.0
+    net = MiFRENNSettings(knowledge=w, young_modulus=E).build(r, f_d)
+    for k, c in enumerate(net.rule_centers):
+        p = st.penetration_for_force(c[1], c[0], E)  # the contact module's own inverse of eq. (2)
+        assert net.beta[1, k] == pytest.approx(-w * p / r, rel=1e-12, abs=1e-15)
+        assert net.beta[0, k] == 0.0  # the plane prior: the assumed plane
+
+
+def test_adaptive_is_a_controller_choice(arm):
+    assert "adaptive" in CONTROLLERS
+    c = make_controller("adaptive", arm, nominal=NominalContact())
+    assert isinstance(c, AdaptiveController)
+    tau = c(0.0, np.zeros(3), np.zeros(3), st.Sensors())
+    assert tau.shape == (3,) and np.all(np.isfinite(tau))
+
+
+@pytest.mark.parametrize("controller", ["adaptive", "mifrenn"])
+def test_learning_identifies_an_unknown_tilt_without_integral_action(arm, controller):
+    # P+FF on a plane tilted by 0.3 rad that the controller assumes flat: the nominal split is wrong,
+    # so nominal keeps an error; the learned plane is the true one and the true forces converge
+    sc = PAPER.with_(surface_tilt=0.3, duration=2.5, **PFF)
+    learned = run_scenario(sc, controller, arm=arm)
+    nominal = run_scenario(sc, "nominal", arm=arm)
+    s, sn = summarize(learned), summarize(nominal)
+    assert s["converged"] and not sn["converged"], (s, sn)
+    assert learned.internals["psi_hat"][-1] == pytest.approx(-0.3, abs=0.01)
+    assert s["final_e_n"] < 0.1 * sn["final_e_n"] and s["final_e_t"] < 0.1 * sn["final_e_t"]
+
+
+@pytest.mark.slow
+def test_a_too_large_rate_is_clipped_and_stays_stable_while_unclipped_diverges(arm):
+    sc = PAPER.with_(surface_tilt=0.3, duration=2.0, **PFF, **{"mifrenn.rate": 1e8})
+    clipped = run_scenario(sc, "mifrenn", arm=arm)
+    unclipped = run_scenario(sc.with_(**{"mifrenn.clip": False}), "mifrenn", arm=arm)
+    assert clipped.success and summarize(clipped)["converged"]
+    used = clipped.internals["rate_used"]
+    assert np.nanmax(used) < 1e8  # the bound binds: every update was clipped
+    bad = summarize(unclipped)
+    assert not unclipped.success or not bad["converged"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("changes", [{"tip.law": "energy", "surface_tilt": 0.3},
+                                     {"surface_tilt": -0.3, "tip.radius": 0.018}])
+def test_the_done_when_cases_converge(arm, changes):
+    r = run_scenario(PAPER.with_(**PFF, **changes), "mifrenn", arm=arm)
+    s = summarize(r)
+    assert r.success and s["converged"], s
+    assert s["max_e_n_tail"] < 0.02 and s["max_e_t_tail"] < 0.02
