@@ -102,9 +102,13 @@ class GeometryLearningController(ForceController):
         """The shared law plus the posture hold about the bend axis."""
         tau = super().__call__(t, q, v, sensors)
         self._m_hold = 0.0
-        if self.in_contact and not math.isnan(self.targets[1]):  # not while the base class explores
+        established = self.in_contact and self.f_n_meas >= self.settings.learn_force * self.setpoints.f_n
+        if not established:
+            self._hold = None  # re-armed at every (re)touchdown: a bounce does not leave a stale posture
+        elif not math.isnan(self.targets[1]):  # not while the base class explores
             # the rolling posture is free in the force task (the contact's force part does not depend
-            # on it) and the law's rolling moment drifts it: hold the tip's orientation from touchdown
+            # on it) and the law's rolling moment drifts it: hold the tip's orientation from the moment
+            # the contact is established
             theta = self._x[0]
             if self._hold is None:
                 self._hold = theta
