@@ -153,7 +153,7 @@ def main():
         for key, _, sc in MAP_CASES:
             for measure, kvs in (("spectral", KV_SPECTRAL), ("basin", KV_BASIN)):
                 rows = run_grid(sc, "mifrenn", measure, KNOWLEDGE, kvs, processes=args.processes,
-                                progress=lambda d, n, r, m=measure: print(f"  {key} {m}: [{d}/{n}]", flush=True))
+                                progress=lambda d, n, r, m=measure, k=key: print(f"  {k} {m}: [{d}/{n}]", flush=True))
                 write_csv(rows, measure, FIG / "stability" / f"{key}_{measure}.csv")
                 plot_map(rows, measure, FIG / "stability" / f"{key}_{measure}.png",
                          f"mifrenn {measure}: {key}")
@@ -250,9 +250,11 @@ penetration still converges (learning from the knowledge, no ramp; bisection to 
         stable_kv = sorted({r["kv"] for r in sp if r["rho"] is not None and r["rho"] < 1.0})
         spread = basin_spread(ba)
         varies = [k for k, (lo, hi) in spread.items() if math.isfinite(lo) and hi - lo > 1.5 / 32]
-        h_sp = ("knowledge moves the boundary" if moves else "only damping sets the boundary; knowledge does not move it")
+        h_sp = ("knowledge moves the boundary" if moves else
+                "only damping sets the boundary; knowledge does not move it")
         h_ba = ("knowledge changes the basin" if varies else "knowledge does not change the basin")
-        rho_rows = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in KV_SPECTRAL) + " |", "|" + "---|" * (1 + len(KV_SPECTRAL))]
+        rho_rows = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in KV_SPECTRAL) + " |",
+                    "|" + "---|" * (1 + len(KV_SPECTRAL))]
         for w in KNOWLEDGE:
             cells = []
             for k in KV_SPECTRAL:

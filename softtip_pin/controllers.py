@@ -43,8 +43,9 @@ from .plant import Plant
 from .simulate import Sensors
 
 __all__ = ["ForceGains", "Setpoints", "NominalContact", "MiFRENNSettings", "ForceController",
-           "DampingController", "OracleController", "NominalController", "MiFRENNController",
-           "AdaptiveController", "CONTROLLERS", "make_controller"]
+           "DampingController", "OracleController", "NominalController", "CONTROLLERS", "make_controller"]
+# MiFRENNController and AdaptiveController are importable from here too (module __getattr__);
+# they live in softtip_pin.adaptive
 
 
 @dataclass(frozen=True)

@@ -54,3 +54,16 @@ def test_basin_is_a_fraction_and_shrinks_at_low_damping(arm):
     good = basin_radius(PAPER, "mifrenn", arm, settle=3.0)
     low = basin_radius(PAPER.with_(**{"gains.kv": 0.1}), "mifrenn", arm, settle=3.0)
     assert 0.0 <= low["basin"] < good["basin"] <= 1.0
+
+
+def test_stability_command_writes_the_map(tmp_path):
+    import csv
+
+    from softtip_pin.cli import main
+
+    assert main(["stability", "--measure", "spectral", "--knowledge", "1", "--kv", "1,20", "--settle", "1.5",
+                 "--processes", "1", "--out", str(tmp_path)]) == 0
+    rows = list(csv.DictReader(open(tmp_path / "spectral.csv")))
+    rho = {float(r["kv"]): float(r["rho"]) for r in rows}
+    assert rho[1.0] < 1.0 < rho[20.0]
+    assert (tmp_path / "spectral.png").stat().st_size > 0
