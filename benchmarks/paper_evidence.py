@@ -7,6 +7,7 @@ Every number in docs/results.md comes from this script. The stability maps are t
 """
 
 import argparse
+import json
 import math
 import time
 from pathlib import Path
@@ -50,7 +51,8 @@ def table(rows, extra=(), first="case"):
             "final abs(e_t) [N]"] + [e[0] for e in extra]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
-        cells = [r["label"], "yes" if r["converged"] else "**no**", fmt(r.get("settling_n")), fmt(r.get("settling_t")),
+        cells = [r["label"].replace(" | ", ", "), "yes" if r["converged"] else "**no**",
+                 fmt(r.get("settling_n")), fmt(r.get("settling_t")),
                  fmt(r.get("final_e_n"), "{:.1e}"), fmt(r.get("final_e_t"), "{:.1e}")]
         cells += [e[1](r) for e in extra]
         out.append("| " + " | ".join(cells) + " |")
@@ -152,8 +154,15 @@ def main():
     if not args.no_maps:
         for key, _, sc in MAP_CASES:
             for measure, kvs in (("spectral", KV_SPECTRAL), ("basin", KV_BASIN)):
-                rows = run_grid(sc, "mifrenn", measure, KNOWLEDGE, kvs, processes=args.processes,
-                                progress=lambda d, n, r, m=measure, k=key: print(f"  {k} {m}: [{d}/{n}]", flush=True))
+                cache = out / f"map_{key}_{measure}.json"  # delete it to recompute this map
+                if cache.is_file():
+                    rows = json.loads(cache.read_text())
+                else:
+                    rows = run_grid(sc, "mifrenn", measure, KNOWLEDGE, kvs, processes=args.processes,
+                                    progress=lambda d, n, r, m=measure, k=key: print(f"  {k} {m}: [{d}/{n}]",
+                                                                                     flush=True))
+                    cache.parent.mkdir(parents=True, exist_ok=True)
+                    cache.write_text(json.dumps(rows))
                 write_csv(rows, measure, FIG / "stability" / f"{key}_{measure}.csv")
                 plot_map(rows, measure, FIG / "stability" / f"{key}_{measure}.png",
                          f"mifrenn {measure}: {key}")
@@ -241,7 +250,10 @@ assumed one. **Spectral radius**: ρ of the linearised one-control-period map at
 (finite differences, `softtip_pin.stability`), the equilibrium found with Kv = 1 and the map
 linearised with the cell's Kv (the equilibrium does not depend on Kv). **Basin**: the largest s
 in [0, 1] for which a start at rest s·(0.5 rad, 2 mm) off the equilibrium's contact angle and
-penetration still converges (learning from the knowledge, no ramp; bisection to 1/32).
+penetration still converges (learning from the knowledge, integrators empty, no ramp; bisection to
+1/32; the equilibrium's posture also from a Kv = 1 rollout, the starts with the cell's Kv). A
+cell marked "-" has no equilibrium to measure around (the Kv = 1 rollout did not settle).
+Rerunning the script reuses `results/evidence/map_*.json`; delete them to recompute.
 `softtip stability --measure spectral|basin` computes the same maps.
 """
     for key, title, _ in MAP_CASES:
@@ -259,15 +271,21 @@ penetration still converges (learning from the knowledge, no ramp; bisection to 
             cells = []
             for k in KV_SPECTRAL:
                 r = next(r for r in sp if r["knowledge"] == w and r["kv"] == k)
-                cells.append(fmt(r.get("rho"), "{:.5f}"))
+                cells.append("-" if r.get("rho") is None else f"{r['rho']:.5f}")
             rho_rows.append(f"| {w:+g} | " + " | ".join(cells) + " |")
         b_rows = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in KV_BASIN) + " |", "|" + "---|" * (1 + len(KV_BASIN))]
         for w in KNOWLEDGE:
             cells = []
             for k in KV_BASIN:
                 r = next(r for r in ba if r["knowledge"] == w and r["kv"] == k)
-                cells.append(fmt(r.get("basin"), "{:.3f}"))
+                cells.append("-" if r.get("basin") is None else f"{r['basin']:.3f}")
             b_rows.append(f"| {w:+g} | " + " | ".join(cells) + " |")
+        rho_spread = max((max(v) - min(v)) for v in (
+            [r["rho"] for r in sp if r["kv"] == k and r["rho"] is not None] or [0.0] for k in KV_SPECTRAL))
+        basin_note = "; ".join(f"Kv = {k:g}: {fmt(lo, '{:.3f}')} to {fmt(hi, '{:.3f}')}"
+                               for k, (lo, hi) in spread.items())
+        taus = [-1e-3 / math.log(r["rho"]) for r in sp if r["kv"] == 1.0 and r["rho"] is not None and r["rho"] < 1]
+        tau_note = (f"{min(taus):.2f} to {max(taus):.2f} s at Kv = 1 across w" if taus else "not defined at Kv = 1")
         lo_kv = min(stable_kv) if stable_kv else math.nan
         hi_kv = max(stable_kv) if stable_kv else math.nan
         text += f"""
@@ -275,12 +293,16 @@ penetration still converges (learning from the knowledge, no ramp; bisection to 
 
 ρ < 1 for Kv in [{fmt(lo_kv, '{:g}')}, {fmt(hi_kv, '{:g}')}] on this grid{'' if not moves else
     ' for some w; the sign of ρ − 1 changes with w at Kv = ' + ', '.join(f'{k:g}' for k in moves)}.
+At any one Kv, knowledge changes ρ by at most {rho_spread:.1e}. ρ is per 1 ms period: the slowest
+mode's time constant is −T / ln ρ, {tau_note}.
 
 {chr(10).join(rho_rows)}
 
 ![spectral radius]({'figures/stability/' + key + '_spectral.png'})
 
 ### {title}: basin of attraction — {h_ba}
+
+Basin radius across w, per Kv: {basin_note}.
 
 {chr(10).join(b_rows)}
 

@@ -181,12 +181,18 @@ def _start(scenario: Scenario, s: float, theta_star: float, p_star: float) -> Sc
 
 
 def basin_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, settle: float = 5.0,
-                 duration: float = 3.0, iterations: int = 5) -> dict:
-    """The largest start perturbation s ∈ [0, 1] (× (POSE_STEP, PENETRATION_STEP)) that still converges."""
+                 duration: float = 3.0, iterations: int = 5, settle_kv: float | None = 1.0) -> dict:
+    """The largest start perturbation s ∈ [0, 1] (× (POSE_STEP, PENETRATION_STEP)) that still converges.
+
+    The equilibrium (its contact angle and penetration) comes from a rollout with ``settle_kv``, as
+    for :func:`spectral_radius`; the starts are then run with the scenario's own Kv. s = 0 is a start
+    at rest at the equilibrium's posture, with the integrators empty and the learning at its knowledge.
+    """
     from .model import load_arm
 
     arm = arm or load_arm()
-    ref = run_scenario(scenario.with_(duration=settle), controller, arm=arm)
+    ref_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
+    ref = run_scenario(ref_sc.with_(duration=settle), controller, arm=arm)
     if not (ref.success and summarize(ref).get("converged")):
         return {"basin": math.nan, "equilibrium": False, "why": ref.message if not ref.success else "no convergence"}
     # the equilibrium's contact angle from the vertical (the scenario's theta_p0 convention) and penetration
