@@ -661,3 +661,7 @@ def add_commands(sub) -> None:
                    help="folder of results.jsonl, stability_map.csv and .png (default: results/stability_map)")
     add_robot_flags(p)
     p.set_defaults(func=_cmd_sweep)
+
+    from .cli_stability import add_command as add_stability
+
+    add_stability(sub)
