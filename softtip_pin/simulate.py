@@ -34,9 +34,10 @@ from .model import Arm
 from .plant import FREE, SLIP, STICK, Plant
 from .rollout import Rollout
 
-__all__ = ["Sensors", "simulate", "INTEGRATORS", "DEFAULT_DT", "zero_torque"]
+__all__ = ["Sensors", "simulate", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend"]
 
 INTEGRATORS = {"euler": 1, "heun": 2, "rk4": 4}
+BACKENDS = ("kernel", "python")
 """Available integrators and their order (semi-implicit Euler, Heun's RK2, classical RK4)."""
 
 DEFAULT_DT = 1e-3
@@ -66,7 +67,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
              duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "heun",
              raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
              meta: dict | None = None, plant: Plant | None = None,
-             control_period: float | None = None) -> Rollout:
+             control_period: float | None = None, backend: str | None = None, log_every: int = 1) -> Rollout:
     """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
 
     Args:
@@ -81,6 +82,10 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         progress: Called with the fraction done, about 100 times in a rollout.
         meta: Extra JSON-serialisable entries for ``Rollout.meta``.
         plant: A prebuilt :class:`Plant` (its tip and surface are used).
+        control_period: [s] the controller runs every this many seconds (a whole multiple of dt).
+        backend: ``"kernel"`` (the compiled loop, :mod:`softtip_pin.kernel`; the default when it is
+            installed) or ``"python"`` (this module's loop, the readable reference).
+        log_every: Keep every N-th sample in the rollout (long runs: less memory); 1 keeps all.
 
     """
     duration = check_range("duration", duration, 0.0, 1e5, low_open=True, unit="s")
@@ -98,17 +103,28 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     v = np.zeros(arm.nv) if v0 is None else as_vector("v0", v0, arm.nv)
     plant = plant or Plant(arm, tip, surface)
     tip, surface = plant.tip, plant.surface
+    if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
+        raise ParameterError("log_every", log_every, "an integer >= 1")
+    log_every = int(log_every)
+    if resolve_backend(backend) == "kernel":
+        from .kernel import simulate_kernel
+
+        out = simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress,
+                              meta, every, log_every)
+        out.meta["backend"] = "kernel"
+        return out
     import pinocchio as pin
 
     model = arm.model
     n_steps = int(round(duration / dt))
     N = n_steps + 1
+    rows = -(-N // log_every)  # logged samples: k = 0, log_every, 2 log_every, ...
     nq, nv = arm.nq, arm.nv
-    rec = {k: np.full(N, np.nan) for k in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "cone_margin",
+    rec = {k: np.full(rows, np.nan) for k in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "cone_margin",
                                            "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
-    rec.update(q=np.zeros((N, nq)), v=np.zeros((N, nv)), tau=np.zeros((N, nv)),
-               o4=np.zeros((N, 3)), o5=np.zeros((N, 3)), op=np.zeros((N, 3)),
-               contact=np.zeros(N, bool), slip=np.zeros(N, bool))
+    rec.update(q=np.zeros((rows, nq)), v=np.zeros((rows, nv)), tau=np.zeros((rows, nv)),
+               o4=np.zeros((rows, 3)), o5=np.zeros((rows, 3)), op=np.zeros((rows, 3)),
+               contact=np.zeros(rows, bool), slip=np.zeros(rows, bool))
     internals: dict[str, np.ndarray] = {}
     record = getattr(controller, "record", None)
     setpoints = getattr(controller, "setpoints", None)
@@ -126,9 +142,10 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         return plant.evaluate(qs, vs, tau, mode, slip_dir).qdd.copy()
 
     def fail(k, why):
-        part = _build(rec, internals, k, False, why, arm, tip, surface, dt, integrator, meta, controller, every)
+        n = -(-k // log_every)
+        part = _build(rec, internals, n, False, why, arm, tip, surface, dt, integrator, meta, controller, every)
         if raise_on_error:
-            raise SimulationError(why, float(rec["t"][k - 1]) if k else 0.0, part)
+            raise SimulationError(why, float(rec["t"][n - 1]) if n else 0.0, part)
         return part
 
     def step(q, v, tau, a1, h):
@@ -154,6 +171,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     wall = time.perf_counter()
     next_report = 0
     k = 0
+    prev_contact, prev_theta = False, 0.0  # the previous sample's (logged or not)
     try:
         for k in range(N):
             t = k * dt
@@ -190,41 +208,17 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                         mode, slip_dir = SLIP, -ev.lam / lam_norm
                         ev = plant.evaluate(q, v, tau, mode, slip_dir)
             if not math.isfinite(float(ev.qdd @ ev.qdd)):
-                jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
+                jumped = k > 0 and prev_contact and abs(prev_theta) < 1.2
                 why = (_divergence_message(t, q, v, dt, tip) if jumped else
                        _angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
                        f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
                 return fail(k, why)
             # --- record the sample ---------------------------------------------------------
-            rec["t"][k] = t
-            rec["q"][k] = q
-            rec["v"][k] = v
-            rec["tau"][k] = tau
-            rec["p"][k] = ev.p
-            rec["f_n"][k] = ev.f_n
-            rec["f_t"][k] = ev.lam[0]
-            rec["f_t2"][k] = ev.lam[1]
-            rec["normal"][k] = ev.normal
             in_contact = ev.p > 0.0
-            rec["contact"][k] = in_contact
-            rec["slip"][k] = in_contact and mode == SLIP
-            rec["cone_margin"][k] = (mu * ev.normal - math.hypot(ev.lam[0], ev.lam[1])) if in_contact else np.nan
-            o4, u = ev.o4, ev.u
-            rec["o4"][k] = o4
-            dist = plant.r - ev.p
-            rec["o5"][k], rec["op"][k] = contact_points(o4, u, plant.n, dist, ev.cos_theta)
-            rec["theta_p"][k] = signed_angle(u, plant.n, plant.bend)
-            rec["kinetic"][k] = plant.data.kinetic_energy  # computeAllTerms of this very evaluation
-            rec["potential"][k] = plant.data.potential_energy
-            rec["elastic"][k] = plant.elastic_energy()
-            rec["f_n_des"][k], rec["f_t_des"][k] = set_fn, set_ft
-            if controls is not None:
-                for key, val in controls.items():
-                    arr = internals.get(key)
-                    if arr is None:
-                        shape = (N,) + np.shape(val)
-                        arr = internals[key] = np.full(shape, np.nan)
-                    arr[k] = val
+            prev_contact, prev_theta = in_contact, signed_angle(ev.u, plant.n, plant.bend)
+            if k % log_every == 0:
+                _record(rec, internals, k // log_every, rows, t, q, v, tau, ev, mode, plant, mu, set_fn, set_ft,
+                        controls, prev_theta)
             if control_instant:  # the sensor sample the controller reads at its next instant
                 sensors.f_n, sensors.f_t, sensors.f_t2, sensors.in_contact = ev.f_n, ev.lam[0], ev.lam[1], in_contact
             if ev.p > plant.r:
@@ -270,15 +264,63 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                 next_report += max(1, n_steps // 100)
     except KeyboardInterrupt:
         # Ctrl-C: keep what was simulated; the caller decides whether to save it
-        part = _build(rec, internals, k, False, f"interrupted at t = {k * dt:.3f} s", arm, tip, surface, dt,
+        part = _build(rec, internals, -(-k // log_every), False, f"interrupted at t = {k * dt:.3f} s", arm, tip, surface, dt,
                       integrator, meta, controller, every)
         raise SimulationInterrupted(f"interrupted by the user at t = {k * dt:.3f} s", k * dt, part) from None
     if progress is not None:
         progress(1.0)
-    out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every)
+    out = _build(rec, internals, rows, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every)
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
     return out
+
+
+def resolve_backend(backend: str | None) -> str:
+    """``"kernel"`` or ``"python"``: None picks the kernel when it is installed and usable."""
+    if backend is None:
+        from .kernel import available
+
+        return "kernel" if available() else "python"
+    if backend not in BACKENDS:
+        raise ParameterError("backend", backend, f"one of {BACKENDS}")
+    if backend == "kernel":
+        from .kernel import available, unavailable_reason
+
+        if not available():
+            raise ParameterError("backend", "kernel", f"'python' here: {unavailable_reason()}")
+    return backend
+
+
+def _record(rec, internals, row, rows, t, q, v, tau, ev, mode, plant, mu, set_fn, set_ft, controls, theta) -> None:
+    """Write one logged sample (row ``row`` of arrays of ``rows`` rows)."""
+    rec["t"][row] = t
+    rec["q"][row] = q
+    rec["v"][row] = v
+    rec["tau"][row] = tau
+    rec["p"][row] = ev.p
+    rec["f_n"][row] = ev.f_n
+    rec["f_t"][row] = ev.lam[0]
+    rec["f_t2"][row] = ev.lam[1]
+    rec["normal"][row] = ev.normal
+    in_contact = ev.p > 0.0
+    rec["contact"][row] = in_contact
+    rec["slip"][row] = in_contact and mode == SLIP
+    rec["cone_margin"][row] = (mu * ev.normal - math.hypot(ev.lam[0], ev.lam[1])) if in_contact else np.nan
+    o4, u = ev.o4, ev.u
+    rec["o4"][row] = o4
+    dist = plant.r - ev.p
+    rec["o5"][row], rec["op"][row] = contact_points(o4, u, plant.n, dist, ev.cos_theta)
+    rec["theta_p"][row] = theta
+    rec["kinetic"][row] = plant.data.kinetic_energy  # computeAllTerms of this very evaluation
+    rec["potential"][row] = plant.data.potential_energy
+    rec["elastic"][row] = plant.elastic_energy()
+    rec["f_n_des"][row], rec["f_t_des"][row] = set_fn, set_ft
+    if controls is not None:
+        for key, val in controls.items():
+            arr = internals.get(key)
+            if arr is None:
+                arr = internals[key] = np.full((rows,) + np.shape(val), np.nan)
+            arr[row] = val
 
 
 def _divergence_message(t: float, q, v, dt: float, tip: SoftTip) -> str:

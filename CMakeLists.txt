@@ -1,0 +1,80 @@
+# The compiled closed-loop kernel (softtip_pin._kernel), built by scikit-build-core.
+# Build facts: ../shared ECOSYSTEM notes, summarised in kernel/README.md.
+cmake_minimum_required(VERSION 3.18)
+project(softtip_pin LANGUAGES NONE)
+
+# The viewer package softtip_viz lives in viz/ (pyproject's wheel.packages cannot rename a folder).
+install(DIRECTORY viz/ DESTINATION softtip_viz FILES_MATCHING PATTERN "*.py" PATTERN "py.typed" PATTERN "__pycache__" EXCLUDE)
+
+# SOFTTIP_PURE_PYTHON=1 (environment) or -C cmake.define.SOFTTIP_KERNEL=OFF: the pure-Python package only.
+option(SOFTTIP_KERNEL "Build the compiled kernel" ON)
+if(DEFINED ENV{SOFTTIP_PURE_PYTHON} AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "" AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "0")
+  set(SOFTTIP_KERNEL OFF)
+endif()
+if(NOT SOFTTIP_KERNEL)
+  message(STATUS "softtip: building the pure-Python package only (no compiled kernel)")
+  return()
+endif()
+
+include(CheckLanguage)
+check_language(CXX)
+if(NOT CMAKE_CXX_COMPILER)
+  message(FATAL_ERROR "softtip: no C++17 compiler found (install g++ or clang++, e.g. apt-get install g++), or install the pure-Python package: SOFTTIP_PURE_PYTHON=1 pip install .")
+endif()
+enable_language(CXX)
+set(CMAKE_CXX_STANDARD 17)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+find_package(Python 3.10 COMPONENTS Interpreter Development.Module REQUIRED)
+
+# nanobind and the cmeel prefixes (Pinocchio, Boost from libpinocchio; Eigen from cmeel-eigen) of the
+# interpreter that builds us. Looked up at every configure: build isolation moves them between builds.
+execute_process(COMMAND "${Python_EXECUTABLE}" -m nanobind --cmake_dir
+                OUTPUT_VARIABLE _nb_dir OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
+execute_process(COMMAND "${Python_EXECUTABLE}" -c
+  "import os, sys; print(';'.join(os.path.join(p, 'cmeel.prefix') for p in sys.path if p and os.path.isdir(os.path.join(p, 'cmeel.prefix'))))"
+  OUTPUT_VARIABLE _cmeel OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
+execute_process(COMMAND "${Python_EXECUTABLE}" -c
+  "from importlib.metadata import version; print(version('libpinocchio'))"
+  OUTPUT_VARIABLE SOFTTIP_PINOCCHIO_VERSION OUTPUT_STRIP_TRAILING_WHITESPACE COMMAND_ERROR_IS_FATAL ANY)
+unset(nanobind_DIR CACHE)
+find_package(nanobind CONFIG REQUIRED HINTS "${_nb_dir}" NO_DEFAULT_PATH)
+
+unset(_pin_inc CACHE)
+unset(_eigen_inc CACHE)
+unset(_pin_lib CACHE)
+unset(_boost_ser_lib CACHE)
+set(_incs)
+set(_libdirs)
+foreach(p IN LISTS _cmeel)
+  list(APPEND _incs "${p}/include" "${p}/include/eigen3")
+  list(APPEND _libdirs "${p}/lib")
+endforeach()
+find_path(_pin_inc pinocchio/multibody.hpp HINTS ${_incs} NO_DEFAULT_PATH REQUIRED)
+find_path(_eigen_inc Eigen/Core HINTS ${_incs} NO_DEFAULT_PATH REQUIRED)
+find_library(_pin_lib NAMES pinocchio_default HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
+find_library(_boost_ser_lib NAMES boost_serialization HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
+message(STATUS "softtip: Pinocchio ${SOFTTIP_PINOCCHIO_VERSION} at ${_pin_lib}; Eigen at ${_eigen_inc}")
+
+nanobind_add_module(_kernel NB_STATIC
+  kernel/src/bindings.cpp
+  kernel/src/model_io.cpp)
+target_include_directories(_kernel PRIVATE kernel/include)
+target_include_directories(_kernel SYSTEM PRIVATE "${_pin_inc}" "${_eigen_inc}")
+target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_ser_lib}")
+target_compile_definitions(_kernel PRIVATE
+  PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION
+  BOOST_MPL_LIMIT_LIST_SIZE=30
+  BOOST_MPL_LIMIT_VECTOR_SIZE=30
+  BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS
+  BOOST_FUSION_INVOKE_MAX_ARITY=12
+  SOFTTIP_PINOCCHIO_VERSION="${SOFTTIP_PINOCCHIO_VERSION}")
+# -ffp-contract=off: no fused multiply-add the numpy reference does not do. Never -march=native:
+# Eigen's alignment must match the wheel's (16 bytes).
+target_compile_options(_kernel PRIVATE -O3 -ffp-contract=off -Wno-deprecated-declarations)
+# softtip_pin/_kernel.so -> site-packages/cmeel.prefix/lib (the pin wheel's libraries)
+set_target_properties(_kernel PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
+install(TARGETS _kernel LIBRARY DESTINATION softtip_pin)

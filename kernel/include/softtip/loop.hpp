@@ -1,0 +1,161 @@
+// The closed-loop rollout (simulate.py `simulate`): control instants, the start-of-step mode,
+// the logged sample, one step with its events. The log arrays are allocated once by the caller
+// (numpy arrays) and written here; every log_every-th sample is kept.
+#pragma once
+#include <cmath>
+#include <functional>
+#include <string>
+
+#include "softtip/controllers.hpp"
+#include "softtip/events.hpp"
+#include "softtip/sensor.hpp"
+
+namespace softtip {
+
+constexpr double V_MAX = 1e3;  // [rad/s] a joint faster than this means the integration diverged
+
+// Raw views of the caller's log arrays (row-major, n_rows rows); nullptr: not logged.
+struct Log {
+  long n_rows = 0;
+  double *t = nullptr, *q = nullptr, *v = nullptr, *tau = nullptr, *p = nullptr, *theta_p = nullptr;
+  double *f_n = nullptr, *f_t = nullptr, *f_t2 = nullptr, *normal = nullptr, *cone_margin = nullptr;
+  double *o4 = nullptr, *o5 = nullptr, *op = nullptr, *f_n_des = nullptr, *f_t_des = nullptr;
+  double *kinetic = nullptr, *potential = nullptr, *elastic = nullptr;
+  bool *contact = nullptr, *slip = nullptr;
+  // built-in controller internals
+  double *e_n = nullptr, *e_t = nullptr, *F_cmd = nullptr, *Lam_cmd = nullptr, *I_n = nullptr, *I_t = nullptr;
+  double *psi_hat = nullptr, *beta = nullptr;
+  long n_beta = 0;
+};
+
+enum Status { OK = 0, BAD_TAU = 1, NONFINITE = 2, THROUGH = 3, DIVERGED = 4, INTERRUPTED = 5 };
+
+struct Result {
+  int status = OK;
+  long k = 0;         // the sample where it stopped (the partial rollout has k samples, fail(k))
+  long n_logged = 0;  // rows of the log written
+  double p = 0.0, cos_theta = 1.0;
+  bool in_contact = false;
+  VecX q, v;          // the state the message names
+};
+
+struct LoopConfig {
+  double dt = 1e-3;
+  long n_steps = 0;
+  long every = 1;      // control period in steps
+  long log_every = 1;
+  Integrator integrator = Integrator::heun;
+};
+
+// ControlFn(k, t, q, v, sensors, tau, f_n_des, f_t_des) -> 0 ok, 1 bad tau, 2 interrupted
+using ControlFn = std::function<int(long, double, const VecX &, const VecX &, const Sensors &, VecX &, double &, double &)>;
+using LogControlFn = std::function<void(long row)>;  // writes a compiled controller's internals
+using TickFn = std::function<bool(long k)>;          // progress and Ctrl-C; false: interrupted
+
+inline void log_sample(const PlantModel &pm, const PlantData &pd, Log &L, long row, double t, const VecX &q,
+                       const VecX &v, const VecX &tau, int mode, double fn_des, double ft_des) {
+  const PlantState &s = pd.s;
+  const int nq = pm.nq, nv = pm.nv;
+  L.t[row] = t;
+  for (int i = 0; i < nq; ++i) L.q[row * nq + i] = q[i];
+  for (int i = 0; i < nv; ++i) L.v[row * nv + i] = v[i];
+  for (int i = 0; i < nv; ++i) L.tau[row * nv + i] = tau[i];
+  L.p[row] = s.p;
+  const bool in_contact = s.p > 0.0;
+  if (pm.coulomb_total) {
+    L.f_n[row] = s.normal;
+    L.f_t[row] = s.t_total[0];
+    L.f_t2[row] = s.t_total[1];
+  } else {
+    L.f_n[row] = s.f_c;
+    L.f_t[row] = s.lam[0];
+    L.f_t2[row] = s.lam[1];
+  }
+  L.normal[row] = s.normal;
+  L.contact[row] = in_contact;
+  L.slip[row] = in_contact && mode == SLIP;
+  const Vec2 &T = pm.coulomb_total ? s.t_total : s.lam;
+  L.cone_margin[row] = in_contact ? pm.mu * s.normal - std::hypot(T[0], T[1]) : NaN;
+  const double dist = pm.r - s.p;
+  for (int i = 0; i < 3; ++i) {
+    L.o4[row * 3 + i] = s.o4[i];
+    L.o5[row * 3 + i] = s.o4[i] - dist * pm.n[i];
+  }
+  const bool par = std::abs(s.cos_theta) > 1e-12;
+  const double k = par ? dist / s.cos_theta : 0.0;
+  for (int i = 0; i < 3; ++i) L.op[row * 3 + i] = par ? s.o4[i] + k * s.u[i] : NaN;
+  L.theta_p[row] = signed_angle(s.u, pm.n, pm.bend);
+  L.kinetic[row] = pd.data.kinetic_energy;
+  L.potential[row] = pd.data.potential_energy;
+  L.elastic[row] = pm.law == Law::energy ? elastic_energy(pm.E, s.p, s.cos_theta) : NaN;
+  L.f_n_des[row] = fn_des;
+  L.f_t_des[row] = ft_des;
+}
+
+inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cfg, VecX q, VecX v, Log &L,
+                       const ControlFn &control, const LogControlFn &log_control, const TickFn &tick) {
+  const int nq = pm.nq, nv = pm.nv;
+  const long n_steps = cfg.n_steps, N = n_steps + 1;
+  StepContext c{pm, pd, cfg.integrator, FREE, Vec2::Zero()};
+  StepWork w(nq, nv);
+  VecX tau = VecX::Zero(nv), q_new(nq), v_new(nv), q1(nq), v1(nv);
+  Sensors sensors;
+  double fn_des = NaN, ft_des = NaN;
+  Result res;
+  long row = 0;
+  auto stop = [&](int status, long k) {
+    res.status = status;
+    res.k = k;
+    res.n_logged = row;
+    res.q = q;
+    res.v = v;
+    return res;
+  };
+  for (long k = 0; k < N; ++k) {
+    const double t = k * cfg.dt;
+    const bool control_instant = k % cfg.every == 0;
+    if (control_instant) {
+      const int st = control(k, t, q, v, sensors, tau, fn_des, ft_des);
+      if (st == 1) return stop(BAD_TAU, k);
+      if (st == 2) return stop(INTERRUPTED, k);
+    }
+    start_of_step(c, q, v, tau);
+    const PlantState &ev = pd.s;
+    if (!std::isfinite(dot_nv(ev.qdd, ev.qdd))) {
+      res.p = ev.p;
+      res.cos_theta = ev.cos_theta;
+      return stop(NONFINITE, k);
+    }
+    const bool in_contact = ev.p > 0.0;
+    if (k % cfg.log_every == 0) {
+      log_sample(pm, pd, L, row, t, q, v, tau, c.mode, fn_des, ft_des);
+      if (log_control) log_control(row);
+      ++row;
+    }
+    if (control_instant) sample_sensors(pm, ev, sensors);
+    if (ev.p > pm.r) {
+      res.p = ev.p;
+      return stop(THROUGH, k + 1);
+    }
+    if (k == n_steps) break;
+    step_with_events(c, w, q1, v1, q, v, tau, cfg.dt, in_contact, q_new, v_new);
+    if (!(std::isfinite(dot_nv(q_new, q_new)) && dot_nv(v_new, v_new) <= V_MAX * V_MAX)) {
+      const PlantState &last = pd.s;
+      res.p = last.p;
+      res.cos_theta = last.cos_theta;
+      res.in_contact = in_contact;
+      return stop(DIVERGED, k + 1);
+    }
+    q.swap(q_new);
+    v.swap(v_new);
+    if (tick && !tick(k)) return stop(INTERRUPTED, k + 1);
+  }
+  res.status = OK;
+  res.k = N;
+  res.n_logged = row;
+  res.q = q;
+  res.v = v;
+  return res;
+}
+
+}  // namespace softtip

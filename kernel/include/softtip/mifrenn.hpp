@@ -1,0 +1,123 @@
+// MiFRENN (Treesatayapun's multi-input fuzzy-rules-emulated network), one MISO output, as a
+// Model/Data pair. Mirrors softtip_pin/mifrenn.py (firing, __call__, update); docs/mifrenn.md.
+// A redesigned network replaces MiFRENNModel/MiFRENNData and these three functions; the
+// controller calls only mifrenn_output and mifrenn_update.
+#pragma once
+#include <algorithm>
+#include <cmath>
+#include <utility>
+#include <vector>
+
+#include <Eigen/Core>
+
+namespace softtip {
+
+struct MiFRENNModel {
+  std::vector<int> sizes;        // sets per input
+  Eigen::VectorXd c_all, inv_s;  // all centres, 1/sigma repeated per set
+  bool normalize = true;
+  double beta_lo = -10.0, beta_hi = 10.0, rate_safety = 0.5;
+  int n_rules = 0;
+};
+
+struct MiFRENNData {
+  Eigen::VectorXd beta, phi, mu, d, x_cache, tmp;
+  bool cached = false;
+  explicit MiFRENNData(const MiFRENNModel &m, const Eigen::VectorXd &beta0)
+      : beta(beta0), phi(m.n_rules), mu(m.c_all.size()), d(m.c_all.size()), x_cache(m.sizes.size()), tmp(m.n_rules) {}
+  MiFRENNData() = default;
+};
+
+// numpy's float64 add.reduce: the first element, plus the pairwise sum of the rest (8 accumulators).
+inline double numpy_pairwise(const double *a, long n) {
+  if (n < 8) {
+    double res = 0.0;
+    for (long i = 0; i < n; ++i) res += a[i];
+    return res;
+  }
+  if (n <= 128) {
+    double r[8];
+    for (int j = 0; j < 8; ++j) r[j] = a[j];
+    long i = 8;
+    for (; i < n - (n % 8); i += 8)
+      for (int j = 0; j < 8; ++j) r[j] += a[i + j];
+    double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
+    for (; i < n; ++i) res += a[i];
+    return res;
+  }
+  long n2 = n / 2;
+  n2 -= n2 % 8;
+  return numpy_pairwise(a, n2) + numpy_pairwise(a + n2, n - n2);
+}
+inline double numpy_sum(const double *a, long n) { return n ? a[0] + numpy_pairwise(a + 1, n - 1) : 0.0; }
+
+inline double end_set(double z) { return std::min(1.0, 2.0 / (1.0 + std::exp(std::min(700.0, z)))); }
+
+// Rule firing strengths phi(x) (normalised if the network is); cached for the last input.
+inline const Eigen::VectorXd &mifrenn_firing(const MiFRENNModel &m, MiFRENNData &d, const double *x) {
+  const int ni = static_cast<int>(m.sizes.size());
+  if (d.cached) {
+    bool same = true;
+    for (int i = 0; i < ni; ++i) same = same && d.x_cache[i] == x[i];
+    if (same) return d.phi;
+  }
+  int k = 0;
+  for (int i = 0; i < ni; ++i)
+    for (int j = 0; j < m.sizes[i]; ++j, ++k) d.d[k] = (x[i] - m.c_all[k]) * m.inv_s[k];
+  for (k = 0; k < d.d.size(); ++k) d.mu[k] = std::exp(-0.5 * d.d[k] * d.d[k]);
+  k = 0;
+  for (int i = 0; i < ni; ++i) {
+    const int i0 = k, i1 = k + m.sizes[i] - 1;
+    d.mu[i0] = end_set(2.0 * d.d[i0]);
+    d.mu[i1] = end_set(-2.0 * d.d[i1]);
+    k += m.sizes[i];
+  }
+  // product over inputs, the last input fastest (itertools.product order)
+  int len = m.sizes[0];
+  for (int j = 0; j < len; ++j) d.phi[j] = d.mu[j];
+  int off = m.sizes[0];
+  for (int i = 1; i < ni; ++i) {
+    const int K = m.sizes[i];
+    for (int a = len - 1; a >= 0; --a) {
+      const double pa = d.phi[a];
+      for (int b = K - 1; b >= 0; --b) d.tmp[a * K + b] = pa * d.mu[off + b];
+    }
+    len *= K;
+    for (int j = 0; j < len; ++j) d.phi[j] = d.tmp[j];
+    off += K;
+  }
+  if (m.normalize) {
+    const double total = numpy_sum(d.phi.data(), m.n_rules);
+    if (total > 1e-300)
+      for (int j = 0; j < m.n_rules; ++j) d.phi[j] = d.phi[j] / total;
+    else
+      d.phi.setConstant(1.0 / m.n_rules);
+  }
+  for (int i = 0; i < ni; ++i) d.x_cache[i] = x[i];
+  d.cached = true;
+  return d.phi;
+}
+
+inline double fma_dot(const Eigen::VectorXd &a, const Eigen::VectorXd &b) {
+  double s = a[0] * b[0];
+  for (long i = 1; i < a.size(); ++i) s = std::fma(a[i], b[i], s);
+  return s;
+}
+
+// y = beta . phi(x)
+inline double mifrenn_output(const MiFRENNModel &m, MiFRENNData &d, const double *x) {
+  return fma_dot(d.beta, mifrenn_firing(m, d, x));
+}
+
+// beta <- clip(beta + eta e phi), eta = min(rate, rate_safety * 2 / |phi|^2). Returns eta.
+inline double mifrenn_update(const MiFRENNModel &m, MiFRENNData &d, const double *x, double error, double rate) {
+  const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
+  const double eta = std::min(rate, m.rate_safety * 2.0 / std::max(fma_dot(phi, phi), 1e-300));
+  if (std::isfinite(error)) {
+    const double k = eta * error;
+    for (int j = 0; j < m.n_rules; ++j) d.beta[j] = std::min(std::max(d.beta[j] + k * phi[j], m.beta_lo), m.beta_hi);
+  }
+  return eta;
+}
+
+}  // namespace softtip

@@ -1,0 +1,400 @@
+// Python bindings of the kernel (softtip_pin._kernel). The Python side (softtip_pin/kernel.py) builds
+// the models from the project's objects, allocates the log arrays and turns statuses into the
+// project's exceptions with the Python path's messages.
+#include <chrono>
+#include <string>
+
+#include <nanobind/eigen/dense.h>
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/array.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/unique_ptr.h>
+#include <nanobind/stl/vector.h>
+
+#include "softtip/contact.hpp"
+#include "softtip/controllers.hpp"
+#include "softtip/events.hpp"
+#include "softtip/integrators.hpp"
+#include "softtip/loop.hpp"
+#include "softtip/mifrenn.hpp"
+#include "softtip/model_io.hpp"
+#include "softtip/plant.hpp"
+#include "softtip/sensor.hpp"
+
+namespace nb = nanobind;
+using namespace nb::literals;
+using namespace softtip;
+
+namespace {
+
+using Arr1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Arr2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+
+Vec3 vec3(const Arr1 &a) {
+  if (a.shape(0) != 3) throw nb::value_error("expected a 3-vector");
+  return Vec3(a(0), a(1), a(2));
+}
+
+struct Plant {
+  PlantModel m;
+  std::unique_ptr<PlantData> d;
+};
+
+struct Controller {
+  ControllerModel m;
+  std::unique_ptr<ControllerData> d;
+  nb::object plant_ref;  // keeps the plant (its model) alive
+};
+
+std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend,
+                                  Arr2 T, Arr2 TNx, std::vector<int> rows, double c0, double E, double xi,
+                                  double mu, double r, double drift_gain, double stick_velocity, int law,
+                                  bool coulomb_total) {
+  auto p = std::make_unique<Plant>();
+  PlantModel &m = p->m;
+  try {
+    m.model = model_from_string(model_text);
+  } catch (const std::exception &e) {
+    throw nb::value_error((std::string("the kernel could not read the Pinocchio model: ") + e.what()).c_str());
+  }
+  if (fid < 0 || fid >= static_cast<long>(m.model.nframes)) throw nb::value_error("tip frame index out of range");
+  m.fid = static_cast<pinocchio::FrameIndex>(fid);
+  m.nq = m.model.nq;
+  m.nv = m.model.nv;
+  m.vector_space = m.nq == m.nv;
+  m.axis_local = vec3(axis);
+  m.n = vec3(n);
+  m.s0 = vec3(s0);
+  m.bend = vec3(bend);
+  if (T.shape(0) != 2 || T.shape(1) != 3 || TNx.shape(0) != 2 || TNx.shape(1) != 3)
+    throw nb::value_error("T and TNx must be 2x3");
+  for (int i = 0; i < 2; ++i)
+    for (int j = 0; j < 3; ++j) {
+      m.T(i, j) = T(i, j);
+      m.TNx(i, j) = TNx(i, j);
+    }
+  if (rows.empty() || rows.size() > 2) throw nb::value_error("one or two rolling rows");
+  m.rows = rows;
+  m.c0 = c0;
+  m.E = E;
+  m.xi = xi;
+  m.mu = mu;
+  m.r = r;
+  m.drift_gain = drift_gain;
+  m.stick_velocity = stick_velocity;
+  m.law = law == 0 ? Law::seed : Law::energy;
+  m.coulomb_total = coulomb_total;
+  p->d = std::make_unique<PlantData>(m);
+  return p;
+}
+
+nb::dict state_dict(const PlantState &s) {
+  nb::dict out;
+  out["qdd"] = VecX(s.qdd);
+  out["lam"] = Eigen::Vector2d(s.lam);
+  out["v_slip"] = Eigen::Vector2d(s.v_slip);
+  out["t_law"] = Eigen::Vector2d(s.t_law);
+  out["t_total"] = Eigen::Vector2d(s.t_total);
+  out["o4"] = Eigen::Vector3d(s.o4);
+  out["u"] = Eigen::Vector3d(s.u);
+  out["p"] = s.p;
+  out["cos_theta"] = s.cos_theta;
+  out["f_c"] = s.f_c;
+  out["normal"] = s.normal;
+  out["mode"] = s.mode;
+  return out;
+}
+
+double *ptr(const nb::dict &logs, const char *key, long rows, long cols) {
+  if (!logs.contains(key)) return nullptr;
+  auto a = nb::cast<nb::ndarray<double, nb::c_contig, nb::device::cpu>>(logs[key]);
+  const long size = static_cast<long>(a.size());
+  if (size != rows * cols) throw nb::value_error((std::string("log array ") + key + " has the wrong size").c_str());
+  return a.data();
+}
+
+bool *bptr(const nb::dict &logs, const char *key, long rows) {
+  auto a = nb::cast<nb::ndarray<bool, nb::c_contig, nb::device::cpu>>(logs[key]);
+  if (static_cast<long>(a.size()) != rows) throw nb::value_error("bool log array has the wrong size");
+  return a.data();
+}
+
+nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_steps, long every, long log_every,
+             int integrator, nb::dict logs, nb::object controller, nb::object sensors_obj, nb::object hook,
+             nb::object progress) {
+  const PlantModel &pm = plant.m;
+  PlantData &pd = *plant.d;
+  if (q0.size() != pm.nq || v0.size() != pm.nv) throw nb::value_error("q0/v0 sizes");
+  LoopConfig cfg;
+  cfg.dt = dt;
+  cfg.n_steps = n_steps;
+  cfg.every = every;
+  cfg.log_every = log_every;
+  cfg.integrator = integrator == 1 ? Integrator::euler : integrator == 4 ? Integrator::rk4 : Integrator::heun;
+  const long rows = (n_steps + 1 + log_every - 1) / log_every;
+  Log L;
+  L.n_rows = rows;
+  L.t = ptr(logs, "t", rows, 1);
+  L.q = ptr(logs, "q", rows, pm.nq);
+  L.v = ptr(logs, "v", rows, pm.nv);
+  L.tau = ptr(logs, "tau", rows, pm.nv);
+  L.p = ptr(logs, "p", rows, 1);
+  L.theta_p = ptr(logs, "theta_p", rows, 1);
+  L.f_n = ptr(logs, "f_n", rows, 1);
+  L.f_t = ptr(logs, "f_t", rows, 1);
+  L.f_t2 = ptr(logs, "f_t2", rows, 1);
+  L.normal = ptr(logs, "normal", rows, 1);
+  L.cone_margin = ptr(logs, "cone_margin", rows, 1);
+  L.o4 = ptr(logs, "o4", rows, 3);
+  L.o5 = ptr(logs, "o5", rows, 3);
+  L.op = ptr(logs, "op", rows, 3);
+  L.f_n_des = ptr(logs, "f_n_des", rows, 1);
+  L.f_t_des = ptr(logs, "f_t_des", rows, 1);
+  L.kinetic = ptr(logs, "kinetic", rows, 1);
+  L.potential = ptr(logs, "potential", rows, 1);
+  L.elastic = ptr(logs, "elastic", rows, 1);
+  L.contact = bptr(logs, "contact", rows);
+  L.slip = bptr(logs, "slip", rows);
+  for (double *p : {L.t, L.q, L.v, L.tau, L.p, L.theta_p, L.f_n, L.f_t, L.f_t2, L.normal, L.cone_margin, L.o4, L.o5,
+                    L.op, L.f_n_des, L.f_t_des, L.kinetic, L.potential, L.elastic})
+    if (!p) throw nb::value_error("a log array is missing");
+
+  ControlFn control;
+  LogControlFn log_control;
+  nb::object bad_tau;
+  Controller *compiled = nb::isinstance<Controller>(controller) ? nb::inst_ptr<Controller>(controller) : nullptr;
+  if (compiled) {
+    if (compiled->m.plant != &plant.m) throw nb::value_error("the controller was built for another plant");
+    L.e_n = ptr(logs, "e_n", rows, 1);
+    L.e_t = ptr(logs, "e_t", rows, 1);
+    L.F_cmd = ptr(logs, "F_cmd", rows, 1);
+    L.Lam_cmd = ptr(logs, "Lam_cmd", rows, 1);
+    L.I_n = ptr(logs, "I_n", rows, 1);
+    L.I_t = ptr(logs, "I_t", rows, 1);
+    L.psi_hat = ptr(logs, "psi_hat", rows, 1);
+    L.n_beta = compiled->m.kind == ControllerKind::mifrenn ? compiled->m.net.n_rules : 0;
+    L.beta = L.n_beta ? ptr(logs, "beta", rows, L.n_beta) : nullptr;
+    const ControllerModel &cm = compiled->m;
+    ControllerData &cd = *compiled->d;
+    control = [&cm, &cd, &bad_tau](long, double t, const VecX &q, const VecX &v, const Sensors &s, VecX &tau,
+                                   double &fn, double &ft) {
+      softtip::control(cm, cd, t, q, v, s, tau);
+      setpoints_at(cm.sp, t, fn, ft);
+      if (!std::isfinite(dot_nv(tau, tau))) {
+        bad_tau = nb::cast(VecX(tau));
+        return 1;
+      }
+      return 0;
+    };
+    log_control = [&cd, &L](long row) {
+      const ControllerLog &g = cd.log;
+      if (L.e_n) L.e_n[row] = g.e_n;
+      if (L.e_t) L.e_t[row] = g.e_t;
+      if (L.F_cmd) L.F_cmd[row] = g.F_cmd;
+      if (L.Lam_cmd) L.Lam_cmd[row] = g.Lam_cmd;
+      if (L.I_n) L.I_n[row] = g.I_n;
+      if (L.I_t) L.I_t[row] = g.I_t;
+      if (L.psi_hat) L.psi_hat[row] = g.psi_hat;
+      if (L.beta)
+        for (long j = 0; j < L.n_beta; ++j) L.beta[row * L.n_beta + j] = cd.net.beta[j];
+    };
+  } else {
+    nb::object np_asarray = nb::module_::import_("numpy").attr("asarray");
+    nb::object np_float = nb::module_::import_("builtins").attr("float");
+    const long nv = pm.nv;
+    const bool has_hook = !hook.is_none();
+    control = [controller, sensors_obj, hook, has_hook, np_asarray, np_float, nv, &bad_tau](
+                  long k, double t, const VecX &q, const VecX &v, const Sensors &s, VecX &tau, double &fn,
+                  double &ft) {
+      try {
+        nb::setattr(sensors_obj, "f_n", nb::float_(s.f_n));
+        nb::setattr(sensors_obj, "f_t", nb::float_(s.f_t));
+        nb::setattr(sensors_obj, "f_t2", nb::float_(s.f_t2));
+        nb::setattr(sensors_obj, "in_contact", nb::bool_(s.in_contact));
+        nb::object out = controller(t, nb::cast(VecX(q)), nb::cast(VecX(v)), sensors_obj);
+        nb::object arr = np_asarray(out, "dtype"_a = np_float);
+        Arr1 a;
+        bool ok = nb::try_cast<Arr1>(arr, a) && static_cast<long>(a.shape(0)) == nv;
+        if (ok) {
+          for (long i = 0; i < nv; ++i) tau[i] = a(i);
+          ok = std::isfinite(dot_nv(tau, tau));
+        }
+        if (!ok) {
+          bad_tau = arr;
+          return 1;
+        }
+        if (has_hook) {
+          nb::tuple sp = nb::cast<nb::tuple>(hook(k, t));
+          fn = nb::cast<double>(sp[0]);
+          ft = nb::cast<double>(sp[1]);
+        }
+      } catch (nb::python_error &e) {
+        if (e.matches(PyExc_KeyboardInterrupt)) {
+          e.discard_as_unraisable("softtip");  // noqa: the interruption is reported as a status
+          return 2;
+        }
+        throw;
+      }
+      return 0;
+    };
+  }
+  const bool has_progress = !progress.is_none();
+  long next_report = 0;
+  const long report_every = std::max(1L, n_steps / 100);
+  TickFn tick = [&](long k) {
+    if (has_progress && k >= next_report) {
+      progress(static_cast<double>(k) / static_cast<double>(n_steps));
+      next_report += report_every;
+    }
+    if ((k & 255) == 0 && PyErr_CheckSignals() != 0) {
+      if (PyErr_ExceptionMatches(PyExc_KeyboardInterrupt)) {
+        PyErr_Clear();
+        return false;
+      }
+      throw nb::python_error();
+    }
+    return true;
+  };
+  Result r = run_loop(pm, pd, cfg, q0, v0, L, control, log_control, tick);
+  nb::dict out;
+  out["status"] = r.status;
+  out["k"] = r.k;
+  out["n_logged"] = r.n_logged;
+  out["p"] = r.p;
+  out["cos_theta"] = r.cos_theta;
+  out["in_contact"] = r.in_contact;
+  out["q"] = r.q;
+  out["v"] = r.v;
+  out["tau"] = bad_tau.is_valid() ? bad_tau : nb::none();
+  return out;
+}
+
+std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, double kv, double kp_n, double ki_n,
+                                            double kp_t, double ki_t, double sp_fn, double sp_ft, double ramp,
+                                            std::vector<std::array<double, 3>> steps, Arr1 n_hat, Arr1 t1_hat,
+                                            Arr1 b_hat, Arr1 axis, Arr1 t1_nskew, double radius, double rate,
+                                            double dead_zone, bool learn, std::vector<int> sizes, Arr1 c_all,
+                                            Arr1 inv_s, bool normalize, double beta_lo, double beta_hi,
+                                            double rate_safety, const VecX &beta0) {
+  Plant &plant = nb::cast<Plant &>(plant_obj);
+  auto c = std::make_unique<Controller>();
+  c->plant_ref = plant_obj;
+  ControllerModel &m = c->m;
+  m.kind = static_cast<ControllerKind>(kind);
+  m.plant = &plant.m;
+  m.kv = kv;
+  m.kp_n = kp_n;
+  m.ki_n = ki_n;
+  m.kp_t = kp_t;
+  m.ki_t = ki_t;
+  m.sp.f_n = sp_fn;
+  m.sp.f_t = sp_ft;
+  m.sp.ramp = ramp;
+  m.sp.steps = steps;
+  m.n_hat = vec3(n_hat);
+  m.t1_hat = vec3(t1_hat);
+  m.b_hat = vec3(b_hat);
+  m.axis_local = vec3(axis);
+  m.t1_nskew = vec3(t1_nskew);
+  m.radius = radius;
+  m.net_settings.rate = rate;
+  m.net_settings.dead_zone = dead_zone;
+  m.net_settings.learn = learn;
+  if (m.kind == ControllerKind::mifrenn) {
+    m.net.sizes = sizes;
+    m.net.c_all = Eigen::Map<const VecX>(c_all.data(), c_all.shape(0));
+    m.net.inv_s = Eigen::Map<const VecX>(inv_s.data(), inv_s.shape(0));
+    m.net.normalize = normalize;
+    m.net.beta_lo = beta_lo;
+    m.net.beta_hi = beta_hi;
+    m.net.rate_safety = rate_safety;
+    long n = 1;
+    long total = 0;
+    for (int s : sizes) {
+      n *= s;
+      total += s;
+    }
+    if (total != m.net.c_all.size() || total != m.net.inv_s.size() || n != beta0.size())
+      throw nb::value_error("MiFRENN sizes do not match its centres and beta");
+    m.net.n_rules = static_cast<int>(n);
+    m.beta0 = beta0;
+  }
+  c->d = std::make_unique<ControllerData>(m);
+  return c;
+}
+
+// The Pinocchio calls of one step of `stages` plant evaluations in stick, timed here: the floor.
+double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages, long reps) {
+  const PlantModel &pm = plant.m;
+  PlantData &pd = *plant.d;
+  auto &d = pd.data;
+  VecX x(pm.nv);
+  double best = 1e300;
+  for (int trial = 0; trial < 5; ++trial) {
+    const auto t0 = std::chrono::steady_clock::now();
+    for (long r = 0; r < reps; ++r)
+      for (int s = 0; s < stages; ++s) {
+        pinocchio::computeAllTerms(pm.model, d, q, v);
+        pinocchio::updateFramePlacement(pm.model, d, pm.fid);
+        pinocchio::cholesky::decompose(pm.model, d);
+        pinocchio::getFrameJacobian(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, pd.J);
+        auto vel = pinocchio::getFrameVelocity(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED);
+        auto acc = pinocchio::getFrameClassicalAcceleration(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED);
+        x = d.nle;
+        x[0] += vel.linear()[0] + acc.linear()[0];
+        pinocchio::cholesky::solve(pm.model, d, x);
+        x = pd.J.row(0).transpose();
+        pinocchio::cholesky::solve(pm.model, d, x);
+      }
+    const double us =
+        std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count() / reps;
+    best = std::min(best, us);
+  }
+  return best;
+}
+
+}  // namespace
+
+NB_MODULE(_kernel, m) {
+  m.doc() = "softtip-pin's compiled closed-loop kernel (C++ over Pinocchio). Use it through softtip_pin.simulate.";
+  m.attr("PINOCCHIO_VERSION") = SOFTTIP_PINOCCHIO_VERSION;
+  m.attr("STATUS") = nb::make_tuple("ok", "bad_tau", "nonfinite", "through", "diverged", "interrupted");
+
+  nb::class_<Plant>(m, "Plant")
+      .def_prop_ro("nq", [](const Plant &p) { return p.m.nq; })
+      .def_prop_ro("nv", [](const Plant &p) { return p.m.nv; })
+      .def("evaluate",
+           [](Plant &p, const VecX &q, const VecX &v, const VecX &tau, int mode, const Eigen::Vector2d &slip_dir,
+              bool has_slip_dir) {
+             return state_dict(evaluate(p.m, *p.d, q, v, tau, mode, slip_dir, has_slip_dir));
+           },
+           "q"_a, "v"_a, "tau"_a, "mode"_a, "slip_dir"_a, "has_slip_dir"_a = true)
+      .def("project_to_rolling",
+           [](Plant &p, const VecX &q, const VecX &v) {
+             VecX out = v;
+             project_to_rolling(p.m, *p.d, q, out);
+             return out;
+           })
+      .def("floor_us_per_step", &floor_us_per_step, "q"_a, "v"_a, "stages"_a, "reps"_a);
+
+  nb::class_<Controller>(m, "Controller")
+      .def_prop_ro("I_n", [](const Controller &c) { return c.d->I_n; })
+      .def_prop_ro("I_t", [](const Controller &c) { return c.d->I_t; })
+      .def_prop_ro("t_last", [](const Controller &c) { return c.d->started ? nb::cast(c.d->t_last) : nb::none(); })
+      .def_prop_ro("psi", [](const Controller &c) { return c.d->psi; })
+      .def_prop_ro("beta", [](const Controller &c) { return VecX(c.d->net.beta); })
+      .def("__call__",
+           [](Controller &c, double t, const VecX &q, const VecX &v, double f_n, double f_t, double f_t2,
+              bool in_contact) {
+             Sensors s{f_n, f_t, f_t2, in_contact};
+             VecX tau(c.m.plant->nv);
+             softtip::control(c.m, *c.d, t, q, v, s, tau);
+             return tau;
+           });
+
+  m.def("make_plant", &make_plant);
+  m.def("make_controller", &make_controller);
+  m.def("run", &run, "plant"_a, "q0"_a, "v0"_a, "dt"_a, "n_steps"_a, "every"_a, "log_every"_a, "integrator"_a,
+        "logs"_a, "controller"_a, "sensors"_a, "hook"_a.none(), "progress"_a.none());
+}
