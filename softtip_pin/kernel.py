@@ -32,12 +32,7 @@ import numpy as np
 from .contact import COS_THETA_MIN
 from .exceptions import ParameterError, SimulationError, SimulationInterrupted
 
-__all__ = ["available", "unavailable_reason", "kernel_plant", "simulate_kernel", "COULOMB_ON_TOTAL"]
-
-COULOMB_ON_TOTAL = False
-"""The kernel's friction rule. True: Coulomb on the whole contact force (MODEL.md §2, issue 8);
-False: the cone bounds the rolling multiplier alone (the Python reference until issue 8 lands).
-The kernel implements both; this follows the reference so the two backends agree."""
+__all__ = ["available", "unavailable_reason", "kernel_plant", "simulate_kernel"]
 
 _MODULE = None
 _REASON = ""
@@ -96,7 +91,7 @@ def kernel_plant(plant):
                       f64(plant.s0, float), f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float),
                       [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
                       float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),
-                      0 if plant.law == "seed" else 1, COULOMB_ON_TOTAL)
+                      0 if plant.law == "seed" else 1)
     plant._kernel_plant = kp
     return kp
 
@@ -126,17 +121,19 @@ def _compiled_controller(ctrl, plant, kp):
         mif = ([], np.zeros(0), np.zeros(0), True, -1.0, 1.0, 0.5, np.zeros(0), 0.0, 0.0, False)
     sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, rate, dead_zone, learn = mif
     steps = [tuple(float(x) for x in st3) for st3 in S.steps]
+    gains = [float(x) for x in (G.kv, G.kp_n, G.ki_n, G.kp_t, G.ki_t, G.contact_threshold, G.approach_gain,
+                                G.slide_gain, G.slide_integral, G.hold_gain)]
+    sp = [float(x) for x in (S.f_n, S.f_t, S.ramp, S.approach_speed, S.slide_speed, S.slide_start)]
     return _load().make_controller(
-        kp, kind, float(G.kv), float(G.kp_n), float(G.ki_n), float(G.kp_t), float(G.ki_t), float(S.f_n),
-        float(S.f_t), float(S.ramp), steps, f64(ctrl.n_hat, float), f64(ctrl.t1_hat, float), f64(ctrl.b_hat, float),
+        kp, kind, gains, sp, steps, f64(ctrl.n_hat, float), f64(ctrl.t1_hat, float), f64(ctrl.b_hat, float),
         f64(ctrl.axis_local, float), f64(ctrl._t1_nskew, float), float(ctrl.nominal.radius), rate, dead_zone, learn,
         sizes, c_all, inv_s, normalize, lo, hi, safety, beta0)
 
 
 def _internal_keys(ctrl) -> tuple[str, ...]:
-    keys = ("e_n", "e_t")
+    keys = ("e_n", "e_t", "f_n_meas", "f_t_meas", "F_cmd")
     if ctrl.force_loop:
-        keys += ("F_cmd", "Lam_cmd", "I_n", "I_t")
+        keys += ("Lam_cmd", "I_n", "I_t")
     if type(ctrl).__name__ == "MiFRENNController":
         keys += ("psi_hat",)
     return keys
@@ -146,15 +143,17 @@ def _sync_back(ctrl, kc, n_rules: int) -> None:
     """Copy the compiled controller's state into the Python object (as if the Python path had run)."""
     ctrl.I_n, ctrl.I_t = float(kc.I_n), float(kc.I_t)
     ctrl._t_last = kc.t_last
+    ctrl.targets = tuple(kc.targets)
     if n_rules:
         ctrl.network.beta[0] = kc.beta
         ctrl._psi = float(kc.psi)
 
 
 def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
-                    every, log_every) -> object:
+                    every, log_every, sensor, sensor_state) -> object:
     """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there)."""
-    from .simulate import INTEGRATORS, Sensors, _angle_message, _build, _divergence_message
+    from .sensors import Sensors
+    from .simulate import INTEGRATORS, _angle_message, _build, _divergence_message
 
     k = _load()
     tip, surface = plant.tip, plant.surface
@@ -163,11 +162,15 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     N = n_steps + 1
     rows = -(-N // log_every)
     nq, nv = arm.nq, arm.nv
-    rec = {key: np.full(rows, np.nan) for key in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "normal", "cone_margin",
+    rec = {key: np.full(rows, np.nan) for key in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio",
                                                   "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
-    rec.update(q=np.zeros((rows, nq)), v=np.zeros((rows, nv)), tau=np.zeros((rows, nv)),
-               o4=np.zeros((rows, 3)), o5=np.zeros((rows, 3)), op=np.zeros((rows, 3)),
+    rec.update(q=np.zeros((rows, nq)), v=np.zeros((rows, nv)), tau=np.zeros((rows, nv)), lam=np.zeros((rows, 2)),
+               wrench=np.zeros((rows, 6)), o4=np.zeros((rows, 3)), o5=np.zeros((rows, 3)), op=np.zeros((rows, 3)),
                contact=np.zeros(rows, bool), slip=np.zeros(rows, bool))
+    # the sensor's noise: the same numpy stream the Python path draws sample by sample
+    ss = sensor_state
+    n_samples = int(math.floor(duration / ss.period + 1e-9)) + 2 if sensor.noise > 0.0 else 0
+    noise = ss.rng.standard_normal((n_samples, 6)) if n_samples else np.zeros((0, 6))
     if hasattr(controller, "reset"):
         controller.reset(arm, q.copy(), v.copy())
     kc = _compiled_controller(controller, plant, kp)
@@ -187,7 +190,8 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
         target = controller
         record = getattr(controller, "record", None)
         setpoints = getattr(controller, "setpoints", None)
-        if record is not None or setpoints is not None:
+        has_targets = hasattr(controller, "targets")
+        if record is not None or setpoints is not None or has_targets:
             def hook(kk: int, t: float):
                 # the values a control instant logs, held over the samples up to the next instant
                 lo, hi = -(-kk // log_every), min((kk + every - 1) // log_every, rows - 1)
@@ -197,15 +201,21 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
                         if arr is None:
                             arr = internals[key] = np.full((rows,) + np.shape(val), np.nan)
                         arr[lo:hi + 1] = val
+                if has_targets:
+                    return controller.targets
                 return setpoints(t) if setpoints is not None else (math.nan, math.nan)
     wall = time.perf_counter()
     res = k.run(kp, q, v, dt, n_steps, every, log_every, INTEGRATORS[integrator], logs, target, sensors, hook,
-                progress)
+                progress, float(ss.period), np.ascontiguousarray(ss.bias, float),
+                np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise)
     if kc is not None:
         _sync_back(controller, kc, n_rules)
+    for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur
+        if key in internals and np.all(np.isnan(internals[key][:int(res["n_logged"])])):
+            del internals[key]
     status = k.STATUS[res["status"]]
     kk, n_logged = int(res["k"]), int(res["n_logged"])
-    args = (arm, tip, surface, dt, integrator, meta, controller, every)
+    args = (arm, tip, surface, dt, integrator, meta, controller, every, sensor)
 
     def fail(why: str):
         part = _build(rec, internals, n_logged, False, why, *args)
@@ -219,6 +229,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
         if progress is not None:
             progress(1.0)
         out = _build(rec, internals, n_logged, True, "ok", *args)
+        out.meta["backend"] = "kernel"
         out.meta["wall_time"] = time.perf_counter() - wall
         out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
         return out

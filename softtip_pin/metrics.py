@@ -36,7 +36,8 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         out.update(converged=False, settling_n=math.inf, settling_t=math.inf, settling=math.inf)
         return out
     e_n = r.f_n_des - r.f_n
-    e_t = r.f_t_des - r.f_t
+    # no tangent target while exploring (the tangent loop regulates a speed): no tangent error there
+    e_t = np.where(np.isnan(r.f_t_des) & np.isfinite(r.f_n_des), 0.0, r.f_t_des - r.f_t)
     b = band * f_d
     ts_n = settling_time(r.t, e_n, b)
     ts_t = settling_time(r.t, e_t, b)
@@ -54,10 +55,16 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         final_e_n=float(np.nanmean(np.abs(e_n[tail]))), final_e_t=float(np.nanmean(np.abs(e_t[tail]))),
         max_e_n_tail=float(np.nanmax(np.abs(e_n[tail]))), max_e_t_tail=float(np.nanmax(np.abs(e_t[tail]))),
         contact_fraction=float(np.mean(r.contact)), slip_fraction=float(np.mean(r.slip)),
-        cone_held=bool(np.all(r.cone_margin[contact] >= -1e-9)) if contact.any() else False,
+        cone_held=bool(np.all(r.cone_ratio[r.contact] <= 1.0 + 1e-9)) if r.contact.any() else False,
+        max_cone_ratio_rolling=float(np.nanmax(r.cone_ratio[contact])) if contact.any() else float("nan"),
         real_time_factor=float(r.meta.get("real_time_factor", float("nan"))),
     )
     out["converged"] = bool(r.success and math.isfinite(out["settling"]))
+    exploring = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des)
+    if exploring.any() and len(r) > 2:
+        # tactile exploration: the contact point's speed along the surface over the tail
+        v_o5 = np.gradient(r.o5, r.t, axis=0)
+        out["slide_speed"] = float(np.mean(np.linalg.norm(v_o5[tail], axis=1)))
     # set-point steps: time to re-enter the band after each step (inf if it never does before the next)
     steps = r.meta.get("scenario", {}).get("setpoints", {}).get("steps", ()) if isinstance(r.meta, dict) else ()
     if steps:

@@ -49,8 +49,7 @@ struct Controller {
 
 std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend,
                                   Arr2 T, Arr2 TNx, std::vector<int> rows, double c0, double E, double xi,
-                                  double mu, double r, double drift_gain, double stick_velocity, int law,
-                                  bool coulomb_total) {
+                                  double mu, double r, double drift_gain, double stick_velocity, int law) {
   auto p = std::make_unique<Plant>();
   PlantModel &m = p->m;
   try {
@@ -84,7 +83,6 @@ std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 
   m.drift_gain = drift_gain;
   m.stick_velocity = stick_velocity;
   m.law = law == 0 ? Law::seed : Law::energy;
-  m.coulomb_total = coulomb_total;
   p->d = std::make_unique<PlantData>(m);
   return p;
 }
@@ -122,7 +120,8 @@ bool *bptr(const nb::dict &logs, const char *key, long rows) {
 
 nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_steps, long every, long log_every,
              int integrator, nb::dict logs, nb::object controller, nb::object sensors_obj, nb::object hook,
-             nb::object progress) {
+             nb::object progress, double sensor_period, Arr1 sensor_bias, Arr1 sensor_noise_std, double sensor_alpha,
+             Arr2 noise) {
   const PlantModel &pm = plant.m;
   PlantData &pd = *plant.d;
   if (q0.size() != pm.nq || v0.size() != pm.nv) throw nb::value_error("q0/v0 sizes");
@@ -144,8 +143,10 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   L.f_n = ptr(logs, "f_n", rows, 1);
   L.f_t = ptr(logs, "f_t", rows, 1);
   L.f_t2 = ptr(logs, "f_t2", rows, 1);
-  L.normal = ptr(logs, "normal", rows, 1);
-  L.cone_margin = ptr(logs, "cone_margin", rows, 1);
+  L.f_c = ptr(logs, "f_c", rows, 1);
+  L.lam = ptr(logs, "lam", rows, 2);
+  L.wrench = ptr(logs, "wrench", rows, 6);
+  L.cone_ratio = ptr(logs, "cone_ratio", rows, 1);
   L.o4 = ptr(logs, "o4", rows, 3);
   L.o5 = ptr(logs, "o5", rows, 3);
   L.op = ptr(logs, "op", rows, 3);
@@ -156,9 +157,22 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   L.elastic = ptr(logs, "elastic", rows, 1);
   L.contact = bptr(logs, "contact", rows);
   L.slip = bptr(logs, "slip", rows);
-  for (double *p : {L.t, L.q, L.v, L.tau, L.p, L.theta_p, L.f_n, L.f_t, L.f_t2, L.normal, L.cone_margin, L.o4, L.o5,
-                    L.op, L.f_n_des, L.f_t_des, L.kinetic, L.potential, L.elastic})
+  for (double *p : {L.t, L.q, L.v, L.tau, L.p, L.theta_p, L.f_n, L.f_t, L.f_t2, L.f_c, L.lam, L.wrench, L.cone_ratio,
+                    L.o4, L.o5, L.op, L.f_n_des, L.f_t_des, L.kinetic, L.potential, L.elastic})
     if (!p) throw nb::value_error("a log array is missing");
+  WristSensorModel sm;
+  WristSensorData sd;
+  sm.period = sensor_period;
+  if (sensor_bias.shape(0) != 6 || sensor_noise_std.shape(0) != 6) throw nb::value_error("sensor vectors are 6");
+  for (int i = 0; i < 6; ++i) {
+    sm.bias[i] = sensor_bias(i);
+    sm.noise_std[i] = sensor_noise_std(i);
+  }
+  sm.alpha = sensor_alpha;
+  sm.noisy = noise.shape(0) > 0;
+  if (sm.noisy && noise.shape(1) != 6) throw nb::value_error("noise is (n, 6)");
+  sd.noise = noise.data();
+  sd.n_noise = static_cast<long>(noise.shape(0));
 
   ControlFn control;
   LogControlFn log_control;
@@ -167,6 +181,8 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   if (compiled) {
     if (compiled->m.plant != &plant.m) throw nb::value_error("the controller was built for another plant");
     L.e_n = ptr(logs, "e_n", rows, 1);
+    L.f_n_meas = ptr(logs, "f_n_meas", rows, 1);
+    L.f_t_meas = ptr(logs, "f_t_meas", rows, 1);
     L.e_t = ptr(logs, "e_t", rows, 1);
     L.F_cmd = ptr(logs, "F_cmd", rows, 1);
     L.Lam_cmd = ptr(logs, "Lam_cmd", rows, 1);
@@ -180,7 +196,8 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
     control = [&cm, &cd, &bad_tau](long, double t, const VecX &q, const VecX &v, const Sensors &s, VecX &tau,
                                    double &fn, double &ft) {
       softtip::control(cm, cd, t, q, v, s, tau);
-      setpoints_at(cm.sp, t, fn, ft);
+      fn = cd.targets[0];
+      ft = cd.targets[1];
       if (!std::isfinite(dot_nv(tau, tau))) {
         bad_tau = nb::cast(VecX(tau));
         return 1;
@@ -191,6 +208,8 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
       const ControllerLog &g = cd.log;
       if (L.e_n) L.e_n[row] = g.e_n;
       if (L.e_t) L.e_t[row] = g.e_t;
+      if (L.f_n_meas) L.f_n_meas[row] = g.f_n_meas;
+      if (L.f_t_meas) L.f_t_meas[row] = g.f_t_meas;
       if (L.F_cmd) L.F_cmd[row] = g.F_cmd;
       if (L.Lam_cmd) L.Lam_cmd[row] = g.Lam_cmd;
       if (L.I_n) L.I_n[row] = g.I_n;
@@ -208,10 +227,6 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
                   long k, double t, const VecX &q, const VecX &v, const Sensors &s, VecX &tau, double &fn,
                   double &ft) {
       try {
-        nb::setattr(sensors_obj, "f_n", nb::float_(s.f_n));
-        nb::setattr(sensors_obj, "f_t", nb::float_(s.f_t));
-        nb::setattr(sensors_obj, "f_t2", nb::float_(s.f_t2));
-        nb::setattr(sensors_obj, "in_contact", nb::bool_(s.in_contact));
         nb::object out = controller(t, nb::cast(VecX(q)), nb::cast(VecX(v)), sensors_obj);
         nb::object arr = np_asarray(out, "dtype"_a = np_float);
         Arr1 a;
@@ -256,7 +271,20 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
     }
     return true;
   };
-  Result r = run_loop(pm, pd, cfg, q0, v0, L, control, log_control, tick);
+  // a Python controller's Sensors object: its read-only reading buffer is written here at each sample
+  std::function<void(double)> on_sample;
+  double *w_py = nullptr;
+  if (!compiled) {
+    auto w = nb::cast<nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>>(sensors_obj.attr("_w"));
+    if (w.shape(0) != 6) throw nb::value_error("Sensors._w must be (6,)");
+    w_py = const_cast<double *>(w.data());
+  }
+  if (!compiled)
+    on_sample = [&](double t) {
+      for (int i = 0; i < 6; ++i) w_py[i] = sd.y[i];
+      nb::setattr(sensors_obj, "t", nb::float_(t));
+    };
+  Result r = run_loop(pm, pd, cfg, q0, v0, L, sm, sd, control, log_control, tick, on_sample);
   nb::dict out;
   out["status"] = r.status;
   out["k"] = r.k;
@@ -270,9 +298,8 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   return out;
 }
 
-std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, double kv, double kp_n, double ki_n,
-                                            double kp_t, double ki_t, double sp_fn, double sp_ft, double ramp,
-                                            std::vector<std::array<double, 3>> steps, Arr1 n_hat, Arr1 t1_hat,
+std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std::array<double, 10> gains,
+                                            std::array<double, 6> setpoints, std::vector<std::array<double, 3>> steps, Arr1 n_hat, Arr1 t1_hat,
                                             Arr1 b_hat, Arr1 axis, Arr1 t1_nskew, double radius, double rate,
                                             double dead_zone, bool learn, std::vector<int> sizes, Arr1 c_all,
                                             Arr1 inv_s, bool normalize, double beta_lo, double beta_hi,
@@ -283,14 +310,22 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, doub
   ControllerModel &m = c->m;
   m.kind = static_cast<ControllerKind>(kind);
   m.plant = &plant.m;
-  m.kv = kv;
-  m.kp_n = kp_n;
-  m.ki_n = ki_n;
-  m.kp_t = kp_t;
-  m.ki_t = ki_t;
-  m.sp.f_n = sp_fn;
-  m.sp.f_t = sp_ft;
-  m.sp.ramp = ramp;
+  m.kv = gains[0];
+  m.kp_n = gains[1];
+  m.ki_n = gains[2];
+  m.kp_t = gains[3];
+  m.ki_t = gains[4];
+  m.contact_threshold = gains[5];
+  m.approach_gain = gains[6];
+  m.slide_gain = gains[7];
+  m.slide_integral = gains[8];
+  m.hold_gain = gains[9];
+  m.sp.f_n = setpoints[0];
+  m.sp.f_t = setpoints[1];
+  m.sp.ramp = setpoints[2];
+  m.sp.approach_speed = setpoints[3];
+  m.sp.slide_speed = setpoints[4];
+  m.sp.slide_start = setpoints[5];
   m.sp.steps = steps;
   m.n_hat = vec3(n_hat);
   m.t1_hat = vec3(t1_hat);
@@ -384,10 +419,11 @@ NB_MODULE(_kernel, m) {
       .def_prop_ro("t_last", [](const Controller &c) { return c.d->started ? nb::cast(c.d->t_last) : nb::none(); })
       .def_prop_ro("psi", [](const Controller &c) { return c.d->psi; })
       .def_prop_ro("beta", [](const Controller &c) { return VecX(c.d->net.beta); })
+      .def_prop_ro("targets", [](const Controller &c) { return nb::make_tuple(c.d->targets[0], c.d->targets[1]); })
       .def("__call__",
-           [](Controller &c, double t, const VecX &q, const VecX &v, double f_n, double f_t, double f_t2,
-              bool in_contact) {
-             Sensors s{f_n, f_t, f_t2, in_contact};
+           [](Controller &c, double t, const VecX &q, const VecX &v, const Eigen::Matrix<double, 6, 1> &wrench) {
+             Sensors s;
+             s.wrench = wrench;
              VecX tau(c.m.plant->nv);
              softtip::control(c.m, *c.d, t, q, v, s, tau);
              return tau;
@@ -396,5 +432,6 @@ NB_MODULE(_kernel, m) {
   m.def("make_plant", &make_plant);
   m.def("make_controller", &make_controller);
   m.def("run", &run, "plant"_a, "q0"_a, "v0"_a, "dt"_a, "n_steps"_a, "every"_a, "log_every"_a, "integrator"_a,
-        "logs"_a, "controller"_a, "sensors"_a, "hook"_a.none(), "progress"_a.none());
+        "logs"_a, "controller"_a, "sensors"_a, "hook"_a.none(), "progress"_a.none(), "sensor_period"_a,
+        "sensor_bias"_a, "sensor_noise_std"_a, "sensor_alpha"_a, "noise"_a);
 }

@@ -10,10 +10,10 @@ namespace softtip {
 
 constexpr int SUBSTEPS = 10;
 
-// |T| > mu N beyond rounding: the cone is left (new contract: the total tangential force).
+// |T| > mu N beyond rounding (T the whole tangential force): the cone is left (simulate._cone_broken).
 inline bool outside_cone(const PlantModel &pm, const PlantState &s, Vec2 &slip_dir) {
   if (!std::isfinite(pm.mu)) return false;
-  const Vec2 &T = pm.coulomb_total ? s.t_total : s.lam;
+  const Vec2 &T = s.t_total;
   const double norm = std::hypot(T[0], T[1]);
   if (norm > pm.mu * s.normal * (1.0 + 1e-9) + 1e-12) {
     slip_dir = -T / norm;

@@ -18,12 +18,13 @@ constexpr double V_MAX = 1e3;  // [rad/s] a joint faster than this means the int
 struct Log {
   long n_rows = 0;
   double *t = nullptr, *q = nullptr, *v = nullptr, *tau = nullptr, *p = nullptr, *theta_p = nullptr;
-  double *f_n = nullptr, *f_t = nullptr, *f_t2 = nullptr, *normal = nullptr, *cone_margin = nullptr;
+  double *f_n = nullptr, *f_t = nullptr, *f_t2 = nullptr, *f_c = nullptr, *lam = nullptr, *wrench = nullptr;
+  double *cone_ratio = nullptr;
   double *o4 = nullptr, *o5 = nullptr, *op = nullptr, *f_n_des = nullptr, *f_t_des = nullptr;
   double *kinetic = nullptr, *potential = nullptr, *elastic = nullptr;
   bool *contact = nullptr, *slip = nullptr;
   // built-in controller internals
-  double *e_n = nullptr, *e_t = nullptr, *F_cmd = nullptr, *Lam_cmd = nullptr, *I_n = nullptr, *I_t = nullptr;
+  double *e_n = nullptr, *e_t = nullptr, *f_n_meas = nullptr, *f_t_meas = nullptr, *F_cmd = nullptr, *Lam_cmd = nullptr, *I_n = nullptr, *I_t = nullptr;
   double *psi_hat = nullptr, *beta = nullptr;
   long n_beta = 0;
 };
@@ -52,8 +53,15 @@ using ControlFn = std::function<int(long, double, const VecX &, const VecX &, co
 using LogControlFn = std::function<void(long row)>;  // writes a compiled controller's internals
 using TickFn = std::function<bool(long k)>;          // progress and Ctrl-C; false: interrupted
 
+// |T| / (mu N) (simulate._cone_ratio): 0/0 counts as 0.
+inline double cone_ratio(const PlantModel &pm, const PlantState &s) {
+  const double T = std::hypot(s.t_total[0], s.t_total[1]);
+  if (T <= 1e-12 || pm.mu == INF) return 0.0;
+  return pm.mu * s.normal > 0.0 ? T / (pm.mu * s.normal) : INF;
+}
+
 inline void log_sample(const PlantModel &pm, const PlantData &pd, Log &L, long row, double t, const VecX &q,
-                       const VecX &v, const VecX &tau, int mode, double fn_des, double ft_des) {
+                       const VecX &v, const VecX &tau, int mode, double fn_des, double ft_des, const Sensors &sensors) {
   const PlantState &s = pd.s;
   const int nq = pm.nq, nv = pm.nv;
   L.t[row] = t;
@@ -62,20 +70,16 @@ inline void log_sample(const PlantModel &pm, const PlantData &pd, Log &L, long r
   for (int i = 0; i < nv; ++i) L.tau[row * nv + i] = tau[i];
   L.p[row] = s.p;
   const bool in_contact = s.p > 0.0;
-  if (pm.coulomb_total) {
-    L.f_n[row] = s.normal;
-    L.f_t[row] = s.t_total[0];
-    L.f_t2[row] = s.t_total[1];
-  } else {
-    L.f_n[row] = s.f_c;
-    L.f_t[row] = s.lam[0];
-    L.f_t2[row] = s.lam[1];
-  }
-  L.normal[row] = s.normal;
+  L.f_n[row] = s.normal;  // the true split of the whole contact force (evaluation only)
+  L.f_t[row] = s.t_total[0];
+  L.f_t2[row] = s.t_total[1];
+  L.f_c[row] = s.f_c;
+  L.lam[row * 2] = s.lam[0];
+  L.lam[row * 2 + 1] = s.lam[1];
+  for (int i = 0; i < 6; ++i) L.wrench[row * 6 + i] = sensors.wrench[i];
   L.contact[row] = in_contact;
   L.slip[row] = in_contact && mode == SLIP;
-  const Vec2 &T = pm.coulomb_total ? s.t_total : s.lam;
-  L.cone_margin[row] = in_contact ? pm.mu * s.normal - std::hypot(T[0], T[1]) : NaN;
+  L.cone_ratio[row] = in_contact ? cone_ratio(pm, s) : NaN;
   const double dist = pm.r - s.p;
   for (int i = 0; i < 3; ++i) {
     L.o4[row * 3 + i] = s.o4[i];
@@ -93,13 +97,15 @@ inline void log_sample(const PlantModel &pm, const PlantData &pd, Log &L, long r
 }
 
 inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cfg, VecX q, VecX v, Log &L,
-                       const ControlFn &control, const LogControlFn &log_control, const TickFn &tick) {
+                       const WristSensorModel &sm, WristSensorData &sd, const ControlFn &control,
+                       const LogControlFn &log_control, const TickFn &tick, const std::function<void(double)> &on_sample) {
   const int nq = pm.nq, nv = pm.nv;
   const long n_steps = cfg.n_steps, N = n_steps + 1;
   StepContext c{pm, pd, cfg.integrator, FREE, Vec2::Zero()};
   StepWork w(nq, nv);
   VecX tau = VecX::Zero(nv), q_new(nq), v_new(nv), q1(nq), v1(nv);
   Sensors sensors;
+  Vec6 w_true = Vec6::Zero();
   double fn_des = NaN, ft_des = NaN;
   Result res;
   long row = 0;
@@ -127,12 +133,26 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
       return stop(NONFINITE, k);
     }
     const bool in_contact = ev.p > 0.0;
+    if (sensor_due(sm, sd, t)) {  // the wrist sensor samples the true wrench; the controller reads it next
+      if (in_contact) {
+        const double dist = pm.r - ev.p;
+        Vec3 o5;  // contact_points: O5 = O4 - d n; the lever O5 - O4 as simulate computes it
+        for (int i = 0; i < 3; ++i) o5[i] = ev.o4[i] - dist * pm.n[i];
+        const Vec3 lever = o5 - ev.o4;
+        true_wrench(pm, pd.data.oMf[pm.fid].rotation(), ev, lever, w_true);
+      } else {
+        w_true.setZero();
+      }
+      sensor_sample(sm, sd, w_true);
+      sensors.wrench = sd.y;
+      sensors.t = t;
+      if (on_sample) on_sample(t);
+    }
     if (k % cfg.log_every == 0) {
-      log_sample(pm, pd, L, row, t, q, v, tau, c.mode, fn_des, ft_des);
+      log_sample(pm, pd, L, row, t, q, v, tau, c.mode, fn_des, ft_des, sensors);
       if (log_control) log_control(row);
       ++row;
     }
-    if (control_instant) sample_sensors(pm, ev, sensors);
     if (ev.p > pm.r) {
       res.p = ev.p;
       return stop(THROUGH, k + 1);

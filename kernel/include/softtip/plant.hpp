@@ -42,9 +42,6 @@ struct PlantModel {
   double E = 0.0, xi = 0.0, mu = 1.0, r = 0.015;
   double drift_gain = 20.0, stick_velocity = 1e-3;
   Law law = Law::seed;
-  // Coulomb on the whole contact force (MODEL.md §2): N = n.F_law, T = lambda + T_law, |T| <= mu N.
-  // false: the earlier contract (the cone bounds lambda alone; N = f cos theta for seed).
-  bool coulomb_total = true;
 };
 
 // What one evaluation computed (plant.PlantState), plus the Coulomb split.
@@ -154,13 +151,12 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
   const auto vel = pinocchio::getFrameVelocity(m, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED);
   const Vec3 v4 = vel.linear(), w = vel.angular();
   const double pdot = -(n[0] * v4[0] + n[1] * v4[1] + n[2] * v4[2]);
+  // Coulomb on the whole contact force (MODEL.md §2): N the normal part, T_law = [t1 t2]^T F the law's
+  // tangential part, T = lambda + T_law the total tangential force, |T| <= mu N while rolling.
   s.f_c = contact_wrench(pm.law, pm.E, pm.xi, p, c, pdot, s.u, n, s.force, s.torque);
-  if (pm.coulomb_total) {
-    s.normal = dot3(n.data(), s.force.data());
-    for (int i = 0; i < 2; ++i) s.t_law[i] = std::fma(pm.T(i, 2), s.force[2], std::fma(pm.T(i, 1), s.force[1], pm.T(i, 0) * s.force[0]));
-  } else {
-    s.normal = pm.law == Law::seed ? s.f_c * c : s.f_c;
-  }
+  s.normal = pm.law == Law::seed ? s.f_c * c : s.f_c;
+  for (int i = 0; i < 2; ++i)
+    s.t_law[i] = std::fma(pm.T(i, 2), s.force[2], std::fma(pm.T(i, 1), s.force[1], pm.T(i, 0) * s.force[0]));
   const int nv = pm.nv;
   for (int j = 0; j < nv; ++j) pd.tmp[j] = col_dot3(pd.J.topRows<3>(), j, s.force);
   pd.rhs += pd.tmp;
@@ -176,20 +172,16 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
     s.v_slip[pm.rows[i]] = vs[i];
   }
   if (mode == SLIP || (mode == STICK && pm.mu == 0.0)) {
+    // slip: T = -mu N s_hat, so lambda = T - T_law
     const double speed = std::hypot(s.v_slip[0], s.v_slip[1]);
-    Vec2 total = Vec2::Zero();
     if (speed > 1e-9) {
       const double k = -pm.mu * s.normal / speed;
-      total = s.v_slip * k;
+      s.t_total = s.v_slip * k;
     } else if (has_slip_dir) {
       const double k = -pm.mu * s.normal;
-      total = slip_dir * k;
+      s.t_total = slip_dir * k;
     }
-    if (pm.coulomb_total) {
-      for (int i = 0; i < nr; ++i) s.lam[pm.rows[i]] = total[pm.rows[i]] - s.t_law[pm.rows[i]];
-    } else {
-      s.lam = total;
-    }
+    s.lam = s.t_total - s.t_law;
     for (int j = 0; j < nv; ++j) {
       double acc = pd.A(0, j) * s.lam[pm.rows[0]];
       for (int i = 1; i < nr; ++i) acc = std::fma(pd.A(i, j), s.lam[pm.rows[i]], acc);
@@ -199,14 +191,13 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
     s.qdd = pd.rhs;
     pinocchio::cholesky::solve(m, d, s.qdd);
     s.mode = SLIP;
-    s.t_total = pm.coulomb_total ? Vec2(s.lam + s.t_law) : s.lam;
     return s;
   }
   if (mode == FREE) {
     s.qdd = pd.rhs;
     pinocchio::cholesky::solve(m, d, s.qdd);
     s.mode = FREE;
-    s.t_total = pm.coulomb_total ? s.t_law : Vec2::Zero();
+    s.t_total = s.t_law;
     return s;
   }
   // stick: KKT through the Schur complement S = A M^-1 A^T (plant.py)
@@ -245,7 +236,7 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
     s.qdd = pd.a_free + l0 * pd.m0 + l1 * pd.m1;
   }
   s.mode = STICK;
-  s.t_total = pm.coulomb_total ? Vec2(s.lam + s.t_law) : s.lam;
+  s.t_total = s.lam + s.t_law;
   return s;
 }
 
@@ -299,16 +290,33 @@ inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &
   const double dist = dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
   rolling_rows(pm, J, dist, A);
   a0 = A.row(0).transpose();
-  if (pm.law == Law::seed) {
-    const Vec3 mu = -u;
-    for (int j = 0; j < nv; ++j) j_n[j] = col_dot3(J.topRows<3>(), j, mu);
-    return;
-  }
-  const double p = pm.r - dist, c = -dot3(u.data(), pm.n.data());
+  const double c = -dot3(u.data(), pm.n.data());
   const Vec3 &n = pm.n;
-  const Vec3 nxu(n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]);
-  const double k = (2 * std::max(p, 0.0) / (3 * c));
-  for (int j = 0; j < nv; ++j) j_n[j] = col_dot3(J.topRows<3>(), j, n) + k * col_dot3(J.bottomRows<3>(), j, nxu);
+  Vec3 F_hat;
+  double per_n;
+  if (pm.law == Law::seed) {
+    F_hat = -u;
+    per_n = 1.0 / c;
+    for (int j = 0; j < nv; ++j) j_n[j] = col_dot3(J.topRows<3>(), j, F_hat);
+  } else {
+    const double p = std::max(pm.r - dist, 0.0);
+    F_hat = n;
+    per_n = 1.0;
+    const Vec3 nxu(n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]);
+    const double k = (2 * p / (3 * c));
+    for (int j = 0; j < nv; ++j) j_n[j] = col_dot3(J.topRows<3>(), j, n) + k * col_dot3(J.bottomRows<3>(), j, nxu);
+  }
+  const int nr = static_cast<int>(pm.rows.size());
+  double sv[2];
+  for (int i = 0; i < nr; ++i) {
+    const int r = pm.rows[i];
+    sv[i] = std::fma(pm.T(r, 2), F_hat[2], std::fma(pm.T(r, 1), F_hat[1], pm.T(r, 0) * F_hat[0]));
+  }
+  for (int j = 0; j < nv; ++j) {
+    double ats = A(0, j) * sv[0];
+    for (int i = 1; i < nr; ++i) ats = std::fma(A(i, j), sv[i], ats);
+    j_n[j] = per_n * (j_n[j] - ats);
+  }
 }
 
 }  // namespace softtip
