@@ -61,13 +61,17 @@ def test_shipped_urdf_from_wheel(tmp_path):
     """Build a wheel, install it (not editable) into a folder, find the URDF from outside the checkout."""
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     wheels = tmp_path / "wheels"
+    # the pure-Python wheel: this test is about the URDF resource, not the compiled kernel (test_build.py)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(wheels), repo], check=True, capture_output=True)
+                    "-w", str(wheels), repo], check=True, capture_output=True,
+                   env={**os.environ, "SOFTTIP_PURE_PYTHON": "1"})
     whl = next(wheels.glob("softtip_pin-*.whl"))
     site = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(whl)],
                    check=True, capture_output=True)
     code = textwrap.dedent("""
+        import sys  # an editable checkout's import hook (scikit-build-core) would shadow the installed copy
+        sys.meta_path[:] = [f for f in sys.meta_path if type(f).__name__ != "ScikitBuildRedirectingFinder"]
         import softtip_pin, softtip_viz
         arm = softtip_pin.load_arm()
         print(softtip_pin.__file__)

@@ -1,0 +1,258 @@
+"""The compiled kernel against the Python reference: every integrator, law, mode, controller, both arms.
+
+Agreement: q, v and the forces within 1e-9 relative (built-in controllers, compiled; MiFRENN calls
+libm's exp where numpy uses its SIMD exp); with a Python controller called back, within 1e-12
+(bit-identical where the arithmetic is ordered the same: the tests below say which).
+"""
+
+import math
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+import softtip_pin as st
+from softtip_pin import kernel
+from softtip_pin.controllers import ForceGains, NominalContact, Setpoints, make_controller
+from softtip_pin.exceptions import ParameterError, SimulationError
+from softtip_pin.rollout import ARRAY_FIELDS
+from softtip_pin.scenario import PAPER, SCENARIOS, run_scenario
+
+pytestmark = pytest.mark.skipif(not kernel.available(), reason=f"compiled kernel unavailable: "
+                                f"{kernel.unavailable_reason()} (pip install . with a C++ compiler)")
+
+FORCES = ("f_n", "f_t", "f_t2", "f_c", "lam", "wrench", "cone_ratio")
+SIM = sys.modules["softtip_pin.simulate"]
+
+
+def _rel(a, b) -> float:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape
+    both = np.isnan(a) & np.isnan(b)
+    assert not (np.isnan(a) ^ np.isnan(b)).any(), "NaN pattern differs"
+    if both.all():
+        return 0.0
+    scale = max(float(np.max(np.abs(b[~both]))), 1e-300)
+    return float(np.max(np.abs(np.where(both, 0.0, a - b)))) / scale
+
+
+def assert_agree(a, b, tol):
+    assert a.success == b.success and a.message == b.message
+    assert np.array_equal(a.contact, b.contact) and np.array_equal(a.slip, b.slip)
+    worst = {f: _rel(getattr(a, f), getattr(b, f)) for f in ARRAY_FIELDS if f not in ("contact", "slip")}
+    assert max(worst.values()) <= tol, worst
+    assert sorted(a.internals) == sorted(b.internals)
+    for key in b.internals:
+        assert _rel(a.internals[key], b.internals[key]) <= tol, key
+    return worst
+
+
+def both(monkeypatch, scenario, controller, **kw):
+    """The scenario under both backends (run_scenario takes no backend: patch simulate's default)."""
+    out = {}
+    for backend in ("kernel", "python"):
+        orig = SIM.simulate
+
+        def sim(*a, _orig=orig, _b=backend, **k):
+            return _orig(*a, backend=_b, **k)
+
+        monkeypatch.setattr("softtip_pin.scenario.simulate", sim)
+        out[backend] = run_scenario(scenario, controller, **kw)
+    assert out["kernel"].meta["backend"] == "kernel" and out["python"].meta["backend"] == "python"
+    return out["kernel"], out["python"]
+
+
+@pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
+@pytest.mark.parametrize("controller", ["mifrenn", "oracle", "nominal", "damping"])
+def test_paper_every_integrator_and_controller(monkeypatch, integrator, controller):
+    a, b = both(monkeypatch, PAPER, controller, duration=1.0, integrator=integrator)
+    if controller == "damping":  # gravity compensation holds the arm off the plane: free motion only
+        assert not b.contact.any()
+    else:  # touching at rest, then rolling
+        assert b.contact.mean() > 0.95 and (b.contact & ~b.slip).sum() > 500
+    assert_agree(a, b, 1e-9)
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_scenario_library(monkeypatch, name):
+    """touchdown (free, then contact), tilt, energy law, explore (rolling then sliding), noisy sensor."""
+    sc = SCENARIOS[name]
+    a, b = both(monkeypatch, sc, "mifrenn", duration=min(sc.duration, 2.5))
+    assert_agree(a, b, 1e-9)
+    if name == "touchdown":
+        assert not b.contact[0] and b.contact[-1]
+    if name == "explore":
+        assert b.slip[b.t > 1.6].mean() > 0.5
+
+
+@pytest.mark.parametrize("law", ["seed", "energy"])
+@pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
+def test_passive_bounce_free_touchdown_liftoff_slip(arm, law, integrator):
+    """A passive arm dropped on the plane: free flight, touchdowns, lift-offs, slips (μ = 0.3)."""
+    tip = st.SoftTip(radius=0.015, young_modulus=1e5, friction=0.3, law=law, damping=2.0)
+    surface = st.Surface()
+    q0 = st.planar_ik(0.55, 0.03, -math.pi / 2 - 0.3)
+    runs = [st.simulate(arm, tip, surface, st.zero_torque, q0, duration=0.6, dt=5e-4, integrator=integrator,
+                        backend=bk, raise_on_error=False) for bk in ("kernel", "python")]
+    b = runs[1]
+    assert not b.contact[0] and b.contact.any()
+    assert (np.diff(b.contact.astype(int)) == -1).any() or b.slip.any()
+    worst = assert_agree(runs[0], b, 1e-12)  # a Python controller: the same arithmetic, call for call
+    assert max(worst[f] for f in ("q", "v") + FORCES) <= 1e-12
+
+
+def test_python_controller_bit_identical(arm):
+    """A user's controller (reads the wrist reading, logs internals, has set-points) called from C++."""
+
+    class Push:
+        name = "push"
+
+        def __init__(self):
+            self.seen = []
+
+        def reset(self, arm_, q0, v0):
+            self.seen.clear()
+
+        def setpoints(self, t):
+            return 1.0, 0.0
+
+        def record(self):
+            return {"wz": self.w, "pair": np.array([self.w, -self.w])}
+
+        def __call__(self, t, q, v, sensors):
+            self.w = float(sensors.wrench[2])
+            self.seen.append(sensors.t)
+            return arm.gravity(q) - 0.8 * v + np.array([0.0, 0.0, -0.05])
+
+    sc = PAPER
+    q0, v0 = sc.initial_state(arm)
+    r = [st.simulate(arm, sc.tip, sc.surface(), Push(), q0, v0, duration=0.5, backend=bk, control_period=2e-3)
+         for bk in ("kernel", "python")]
+    for f in ARRAY_FIELDS:
+        assert np.array_equal(getattr(r[0], f), getattr(r[1], f), equal_nan=True), f
+    for key in ("wz", "pair"):
+        assert np.array_equal(r[0].internals[key], r[1].internals[key], equal_nan=True)
+
+
+@pytest.fixture(scope="module")
+def ur5():
+    arm = st.load_arm(st.example_robot_urdf("ur_description", "ur5_robot.urdf"), tip_frame="tool0")
+    tip = st.SoftTip(radius=0.015, young_modulus=1e5, axis=(0, 0, 1))
+    q0 = np.array([0.3, -1.7, 1.9, -1.77, -1.5708, 0.0])
+    o4 = arm.tip_position(q0)
+    surface = st.Surface(point=(0, 0, o4[2] - 0.015), normal=(0, 0, 1))
+    return arm, tip, surface, st.Plant(arm, tip, surface), q0
+
+
+@pytest.mark.parametrize("controller", ["mifrenn", "oracle", "nominal", "damping"])
+@pytest.mark.parametrize("integrator", ["heun", "rk4"])
+def test_ur5_two_rolling_rows(ur5, controller, integrator):
+    arm, tip, surface, plant, q0 = ur5
+    out = []
+    for bk in ("kernel", "python"):
+        ctrl = make_controller(controller, arm, plant, nominal=NominalContact(axis=(0, 0, 1)),
+                               setpoints=Setpoints(1.0, 0.2), gains=ForceGains(kv=6.0))
+        out.append(st.simulate(arm, tip, surface, ctrl, q0, duration=0.6, plant=plant, integrator=integrator,
+                               backend=bk))
+    assert (not out[1].contact.any()) if controller == "damping" else out[1].contact.mean() > 0.95
+    assert_agree(out[0], out[1], 1e-9)
+
+
+def test_ur5_slip_in_3d(ur5):
+    arm, _, _, _, q0 = ur5
+    tip = st.SoftTip(radius=0.015, young_modulus=1e5, axis=(0, 0, 1), friction=0.1)
+    o4 = arm.tip_position(q0)
+    surface = st.Surface(point=(0, 0, o4[2] - 0.015), normal=(0, 0, 1))
+    plant = st.Plant(arm, tip, surface)
+    out = []
+    for bk in ("kernel", "python"):
+        ctrl = make_controller("nominal", arm, plant, nominal=NominalContact(axis=(0, 0, 1)),
+                               setpoints=Setpoints(1.0, 0.5), gains=ForceGains(kv=6.0))
+        out.append(st.simulate(arm, tip, surface, ctrl, q0, duration=0.6, plant=plant, backend=bk))
+    assert out[1].slip.any()
+    assert_agree(out[0], out[1], 1e-9)
+
+
+def test_controller_state_copied_back(monkeypatch):
+    a, b = both(monkeypatch, PAPER, "mifrenn", duration=0.3)
+    ctrl_k = make_controller("mifrenn", st.load_arm(), gains=PAPER.gains, setpoints=PAPER.setpoints,
+                             nominal=PAPER.nominal, settings=PAPER.mifrenn)
+    arm = ctrl_k.arm
+    q0, v0 = PAPER.initial_state(arm)
+    ctrl_p = make_controller("mifrenn", arm, gains=PAPER.gains, setpoints=PAPER.setpoints,
+                             nominal=PAPER.nominal, settings=PAPER.mifrenn)
+    for c, bk in ((ctrl_k, "kernel"), (ctrl_p, "python")):
+        st.simulate(arm, PAPER.tip, PAPER.surface(), c, q0, v0, duration=0.3, backend=bk)
+    assert np.allclose(ctrl_k.network.beta, ctrl_p.network.beta, rtol=0, atol=1e-12)
+    assert ctrl_k.I_n == pytest.approx(ctrl_p.I_n, rel=1e-9) and ctrl_k._t_last == ctrl_p._t_last
+    assert ctrl_k.targets == pytest.approx(ctrl_p.targets)
+
+
+@pytest.mark.parametrize("backend", ["kernel", "python"])
+def test_log_every_thins_the_same_samples(arm, backend):
+    sc = PAPER
+    q0, v0 = sc.initial_state(arm)
+    ctrl = make_controller("nominal", arm, gains=sc.gains, setpoints=sc.setpoints, nominal=sc.nominal)
+    full = st.simulate(arm, sc.tip, sc.surface(), ctrl, q0, v0, duration=0.3, backend=backend)
+    thin = st.simulate(arm, sc.tip, sc.surface(), ctrl, q0, v0, duration=0.3, backend=backend, log_every=7)
+    assert len(thin) == -(-len(full) // 7)
+    for f in ARRAY_FIELDS:
+        assert np.array_equal(getattr(thin, f), getattr(full, f)[::7], equal_nan=True), f
+    for key, val in full.internals.items():
+        assert np.array_equal(thin.internals[key], val[::7], equal_nan=True), key
+
+
+@pytest.mark.parametrize("bad", [lambda t, q, v, s: np.array([1.0, np.nan, 0.0]), lambda t, q, v, s: [1.0, 2.0]])
+def test_bad_torque_same_error(arm, bad):
+    sc = PAPER
+    q0, v0 = sc.initial_state(arm)
+    errs = []
+    for bk in ("kernel", "python"):
+        with pytest.raises(SimulationError) as e:
+            st.simulate(arm, sc.tip, sc.surface(), bad, q0, v0, duration=0.1, backend=bk)
+        errs.append(e.value)
+    assert str(errs[0]) == str(errs[1]) and errs[0].time == errs[1].time
+    assert len(errs[0].rollout) == len(errs[1].rollout)
+
+
+def test_divergence_same_error(arm):
+    """Too soft a tip for a strong push: the tip centre goes through the surface, same message."""
+    tip = st.SoftTip(radius=0.015, young_modulus=1e3)
+    q0 = st.planar_ik(0.55, 0.015, -math.pi / 2 - 0.3)
+
+    def shove(t, q, v, s):
+        return arm.gravity(q) + np.array([-20.0, 0.0, 0.0])
+
+    rs = [st.simulate(arm, tip, st.Surface(), shove, q0, duration=1.0, backend=bk, raise_on_error=False)
+          for bk in ("kernel", "python")]
+    assert not rs[1].success
+    assert rs[0].message == rs[1].message
+    assert_agree(rs[0], rs[1], 1e-12)
+
+
+def test_unknown_backend_is_a_parameter_error(arm):
+    with pytest.raises(ParameterError, match="backend"):
+        st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), backend="fortran")
+
+
+def test_default_backend_is_the_kernel(arm):
+    r = st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), duration=0.01)
+    assert r.meta["backend"] == "kernel"
+
+
+def test_pinocchio_version_mismatch_falls_back_with_one_warning(monkeypatch, arm):
+    import pinocchio
+
+    monkeypatch.setattr(kernel, "_MODULE", None)
+    monkeypatch.setattr(kernel, "_REASON", "")
+    monkeypatch.setattr(pinocchio, "__version__", "0.0.1")
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        assert not kernel.available()
+        assert not kernel.available()  # decided once: one warning
+    assert len([x for x in w if "built against Pinocchio" in str(x.message)]) == 1
+    r = st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), duration=0.01)
+    assert r.meta["backend"] == "python"
+    with pytest.raises(ParameterError, match="built against"):
+        st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), duration=0.01, backend="kernel")
