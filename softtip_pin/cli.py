@@ -12,6 +12,7 @@ import os
 import sys
 from pathlib import Path
 
+from ._table import table as _table
 from .exceptions import SofttipError
 
 EPILOG = """\
@@ -24,17 +25,6 @@ examples:
   softtip check-urdf my_robot.urdf --tip-frame tool0
   softtip urdf --l1 0.5 --tip-radius 0.02 --out my_arm.urdf
 """
-
-
-def _table(rows: list[tuple[str, ...]], header: tuple[str, ...] | None = None) -> str:
-    allrows = ([header] if header else []) + [tuple(str(c) for c in r) for r in rows]
-    widths = [max(len(r[i]) for r in allrows) for i in range(len(allrows[0]))]
-    lines = []
-    for k, r in enumerate(allrows):
-        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)).rstrip())
-        if header and k == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:

@@ -125,9 +125,19 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
 
 
 def _print_table(rows, header=None) -> None:
-    from .cli import _table
+    from ._table import table
 
-    print(_table(rows, header))
+    print(table(rows, header))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return n
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -143,7 +153,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     failed = None
     try:
         r = run_scenario(sc, args.controller, arm=arm, progress=_progress_printer("simulating"),
-                         raise_on_error=True, integrator=args.integrator)
+                         raise_on_error=True, integrator=args.integrator, backend=args.backend,
+                         log_every=args.log_every)
     except SimulationError as e:  # a diverged or interrupted rollout: save what there is
         failed = e
         r = e.rollout
@@ -334,8 +345,54 @@ def _scenario_listing() -> str:
     return "\n".join(lines) + "\n\n"
 
 
+def _cmd_bench(args) -> int:
+    from .bench import KEYS, run_bench
+
+    def progress(i, n):
+        if not args.json:
+            print(f"  repetition {i}/{n} done", file=sys.stderr, flush=True)
+
+    res, notes = run_bench(args.duration, args.repeat, progress=progress)
+    if args.json:
+        if notes["mujoco_reason"]:
+            print(f"softtip bench: ratio_to_mujoco is null: {notes['mujoco_reason']}", file=sys.stderr)
+        print(json.dumps({k: res[k] for k in KEYS}))
+        return 0
+    mj = notes["mujoco_us_per_step"]
+
+    def us(x):
+        return f"{x:.2f} µs/step"
+
+    rows = [
+        ("(a) kernel, paper scenario, built-in MiFRENN", us(res["us_per_step"]),
+         f"realtime_factor {res['realtime_factor']:.0f}x"),
+        ("(b) Python backend, the same", us(res["python_us_per_step"]),
+         f"{res['python_us_per_step'] / res['us_per_step']:.0f}x slower than (a)"),
+        ("(c) kernel + a cheap Python controller", us(notes["cheap_us_per_step"]),
+         f"ratio_to_mujoco {res['ratio_to_mujoco']:.2f}" if mj else "ratio_to_mujoco n/a"),
+        ("    MuJoCo + the same Python controller", us(mj) if mj else "n/a", notes["mujoco_reason"] or "mj_step, Euler"),
+        ("(d) floor: the Pinocchio calls of a step", us(res["floor_us_per_step"]),
+         f"ratio_to_floor {res['ratio_to_floor']:.2f}"),
+    ]
+    print(f"softtip bench: {notes['integrator']} at dt = {notes['dt']:g} s, {notes['duration']:g} s rollouts "
+          f"(Python backend: {notes['python_duration']:g} s), best of {notes['repeat']}, interleaved")
+    _print_table(rows, ("case", "cost", "ratio"))
+    print("targets: realtime_factor >= 250, ratio_to_mujoco <= 1.0, ratio_to_floor <= 1.5")
+    return 0
+
+
 def add_commands(sub) -> None:
-    """Register run, plot, view, compare and sweep on the ``softtip`` parser."""
+    """Register run, plot, view, compare, sweep and bench on the ``softtip`` parser."""
+    p = sub.add_parser("bench", help="time the compiled kernel against the Python backend, MuJoCo and its floor",
+                       description="Time (a) the paper scenario on the kernel, (b) on the Python backend, (c) a cheap "
+                       "Python controller on the kernel and on MuJoCo, (d) the Pinocchio calls of one step; "
+                       "interleaved, best of N.")
+    p.add_argument("--json", action="store_true", help="print one JSON object (us_per_step, realtime_factor, "
+                   "python_us_per_step, ratio_to_mujoco, floor_us_per_step, ratio_to_floor)")
+    p.add_argument("--repeat", type=_positive_int, default=3, metavar="N", help="repetitions, best kept (default 3)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated time per rollout (default 5)")
+    p.set_defaults(func=_cmd_bench)
+
     p = sub.add_parser("run", help="simulate a scenario and write rollout, summary, figures, animation",
                        description="Simulate the paper scenario (or another) under a force controller, then "
                        "write the rollout, a summary, figures and a Meshcat animation. Never blocks unless --view.",
@@ -344,6 +401,10 @@ def add_commands(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>)")
     p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")
     p.add_argument("--no-html", action="store_true", help="skip the Meshcat animation (faster)")
+    p.add_argument("--backend", choices=("kernel", "python"), default=None,
+                   help="the compiled kernel (default when installed) or the pure-Python reference loop")
+    p.add_argument("--log-every", type=_positive_int, default=1, metavar="N",
+                   help="keep every N-th sample in the rollout (long runs: less memory; default 1)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("plot", help="redraw the figures of a run", description="Redraw the figures of a run.")

@@ -117,8 +117,12 @@ SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLO
 
 def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
                  duration: float | None = None, dt: float | None = None, progress=None,
-                 raise_on_error: bool = False, integrator: str = "heun", **controller_kw) -> Rollout:
-    """Simulate ``scenario`` under the named controller and return the rollout."""
+                 raise_on_error: bool = False, integrator: str = "heun", backend: str | None = None,
+                 log_every: int = 1, **controller_kw) -> Rollout:
+    """Simulate ``scenario`` under the named controller and return the rollout.
+
+    ``backend`` and ``log_every`` are :func:`~softtip_pin.simulate`'s (the kernel by default).
+    """
     arm = arm or load_arm()
     plant = Plant(arm, scenario.tip, scenario.surface())
     kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
@@ -131,5 +135,5 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
                     duration if duration is not None else scenario.duration,
                     dt if dt is not None else scenario.dt, plant=plant, progress=progress,
                     raise_on_error=raise_on_error, integrator=integrator,
-                    control_period=scenario.control_period, sensor=scenario.sensor,
-                    meta={"scenario": scenario.as_dict(), "controller": controller})
+                    control_period=scenario.control_period, sensor=scenario.sensor, backend=backend,
+                    log_every=log_every, meta={"scenario": scenario.as_dict(), "controller": controller})

@@ -23,7 +23,7 @@ from .exceptions import BackendNotFoundError, ParameterError, SofttipError
 from .metrics import summarize
 from .scenario import Scenario
 
-__all__ = ["Job", "run_job", "run_jobs", "stability_map_jobs", "read_results"]
+__all__ = ["Job", "run_job", "run_batch", "batches", "run_jobs", "stability_map_jobs", "read_results"]
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,28 @@ def run_job(job: Job) -> dict:
         s = summarize(r)
     s.update(label=job.label, controller=job.controller, **dict(job.params))
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()}
+
+
+def run_batch(jobs: Sequence[Job]) -> list[dict]:
+    """Run several jobs in this process (one worker's share of a sweep) and return their summaries."""
+    return [run_job(job) for job in jobs]
+
+
+def batches(jobs: Sequence[Job], workers: int, per_worker: int = 4) -> list[list[Job]]:
+    """Split ``jobs`` into about ``per_worker`` batches a worker (contiguous, sizes differing by at most one).
+
+    A batch is the unit a worker process receives: the process, its imports and its arm serve
+    every rollout of the batch, and its results are appended when the batch ends (several batches a
+    worker keep both cores busy to the end and the results file current).
+    """
+    n = max(1, min(len(jobs), workers * per_worker))
+    size, extra = divmod(len(jobs), n)
+    out, i = [], 0
+    for b in range(n):
+        k = size + (1 if b < extra else 0)
+        out.append(list(jobs[i:i + k]))
+        i += k
+    return [b for b in out if b]
 
 
 def read_results(path: str | Path) -> list[dict]:
@@ -122,9 +144,9 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
             collect(run_job(job) for job in todo)
         else:
             with ProcessPoolExecutor(max_workers=n) as pool:
-                futures = [pool.submit(run_job, job) for job in todo]
+                futures = [pool.submit(run_batch, batch) for batch in batches(todo, n)]
                 try:
-                    collect(fut.result() for fut in as_completed(futures))
+                    collect(row for fut in as_completed(futures) for row in fut.result())
                 except BaseException:
                     for f in futures:
                         f.cancel()

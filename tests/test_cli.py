@@ -124,17 +124,20 @@ def test_sweep_small_grid_and_resume(tmp_path, capsys):
     assert (tmp_path / "results.jsonl").read_text().splitlines() == lines
 
 
-def test_ctrl_c_keeps_the_partial_rollout(tmp_path):
+@pytest.mark.parametrize("backend, duration", [("python", "60"), ("kernel", "3000")])
+def test_ctrl_c_keeps_the_partial_rollout(tmp_path, backend, duration):
     import signal
     import time
 
-    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", "60", "--no-html", "--out",
-                             str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the kernel runs 60 s in well under the 6 s wait: a longer rollout, thinned to keep it small
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", duration, "--no-html",
+                             "--backend", backend, "--log-every", "100", "--out", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(6)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "interrupted" in err and "Traceback" not in err
     r = st.Rollout.load(tmp_path / "rollout.npz")
-    assert not r.success and 0 < r.t[-1] < 60 and np.isfinite(r.q).all()
+    assert not r.success and 0 < r.t[-1] < float(duration) and np.isfinite(r.q).all()
     assert json.loads((tmp_path / "summary.json").read_text())["success"] is False

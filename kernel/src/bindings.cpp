@@ -359,33 +359,44 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
   return c;
 }
 
-// The Pinocchio calls of one step of `stages` plant evaluations in stick, timed here: the floor.
+// The floor: the Pinocchio calls one closed-loop step makes, timed here. Per step: `stages` plant
+// evaluations in stick (computeAllTerms, the frame placement, Cholesky, the frame Jacobian, velocity
+// and classical acceleration, two solves) and the controller's gravity and frame Jacobian.
 double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages, long reps) {
   const PlantModel &pm = plant.m;
   PlantData &pd = *plant.d;
   auto &d = pd.data;
+  pinocchio::Data dc(pm.model);
+  Mat6X Jc = Mat6X::Zero(6, pm.nv);
   VecX x(pm.nv);
-  double best = 1e300;
+  double best = 1e300, sink = 0.0;
   for (int trial = 0; trial < 5; ++trial) {
     const auto t0 = std::chrono::steady_clock::now();
-    for (long r = 0; r < reps; ++r)
+    for (long r = 0; r < reps; ++r) {
       for (int s = 0; s < stages; ++s) {
         pinocchio::computeAllTerms(pm.model, d, q, v);
         pinocchio::updateFramePlacement(pm.model, d, pm.fid);
         pinocchio::cholesky::decompose(pm.model, d);
         pinocchio::getFrameJacobian(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, pd.J);
-        auto vel = pinocchio::getFrameVelocity(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED);
-        auto acc = pinocchio::getFrameClassicalAcceleration(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED);
+        const auto vel = pinocchio::getFrameVelocity(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED);
+        const auto acc = pinocchio::getFrameClassicalAcceleration(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED);
         x = d.nle;
         x[0] += vel.linear()[0] + acc.linear()[0];
         pinocchio::cholesky::solve(pm.model, d, x);
+        sink += x[0];
         x = pd.J.row(0).transpose();
         pinocchio::cholesky::solve(pm.model, d, x);
+        sink += x[0];
       }
+      const auto &g = pinocchio::computeGeneralizedGravity(pm.model, dc, q);
+      pinocchio::computeFrameJacobian(pm.model, dc, q, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, Jc);
+      sink += g[0] + Jc(0, 0);
+    }
     const double us =
         std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count() / reps;
     best = std::min(best, us);
   }
+  if (!std::isfinite(sink)) best = NaN;  // keeps the work observable
   return best;
 }
 
