@@ -204,10 +204,13 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
                 if has_targets:
                     return controller.targets
                 return setpoints(t) if setpoints is not None else (math.nan, math.nan)
+    q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
+    q_ro.setflags(write=False)
+    v_ro.setflags(write=False)
     wall = time.perf_counter()
     res = k.run(kp, q, v, dt, n_steps, every, log_every, INTEGRATORS[integrator], logs, target, sensors, hook,
                 progress, float(ss.period), np.ascontiguousarray(ss.bias, float),
-                np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise)
+                np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise, q_ro, v_ro)
     if kc is not None:
         _sync_back(controller, kc, n_rules)
     for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur

@@ -6,7 +6,6 @@ libm's exp where numpy uses its SIMD exp); with a Python controller called back,
 """
 
 import math
-import sys
 import warnings
 
 import numpy as np
@@ -23,7 +22,6 @@ pytestmark = pytest.mark.skipif(not kernel.available(), reason=f"compiled kernel
                                 f"{kernel.unavailable_reason()} (pip install . with a C++ compiler)")
 
 FORCES = ("f_n", "f_t", "f_t2", "f_c", "lam", "wrench", "cone_ratio")
-SIM = sys.modules["softtip_pin.simulate"]
 
 
 def _rel(a, b) -> float:
@@ -49,16 +47,8 @@ def assert_agree(a, b, tol):
 
 
 def both(monkeypatch, scenario, controller, **kw):
-    """The scenario under both backends (run_scenario takes no backend: patch simulate's default)."""
-    out = {}
-    for backend in ("kernel", "python"):
-        orig = SIM.simulate
-
-        def sim(*a, _orig=orig, _b=backend, **k):
-            return _orig(*a, backend=_b, **k)
-
-        monkeypatch.setattr("softtip_pin.scenario.simulate", sim)
-        out[backend] = run_scenario(scenario, controller, **kw)
+    """The scenario under both backends."""
+    out = {bk: run_scenario(scenario, controller, backend=bk, **kw) for bk in ("kernel", "python")}
     assert out["kernel"].meta["backend"] == "kernel" and out["python"].meta["backend"] == "python"
     return out["kernel"], out["python"]
 
@@ -256,3 +246,19 @@ def test_pinocchio_version_mismatch_falls_back_with_one_warning(monkeypatch, arm
     assert r.meta["backend"] == "python"
     with pytest.raises(ParameterError, match="built against"):
         st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), duration=0.01, backend="kernel")
+
+
+def test_encoders_are_read_only_copies_in_both_backends(arm):
+    sc = PAPER
+    q0, v0 = sc.initial_state(arm)
+
+    def writer(t, q, v, s):
+        q[0] = 0.0  # a controller may not move the robot by writing its encoders
+
+
+    for bk in ("kernel", "python"):
+        with pytest.raises(ValueError, match="read-only"):
+            st.simulate(arm, sc.tip, sc.surface(), writer, q0, v0, duration=0.01, backend=bk)
+    r = st.simulate(arm, sc.tip, sc.surface(), lambda t, q, v, s: np.zeros((arm.nv, 2))[:, 0], q0, v0,
+                    duration=0.01, backend="kernel")  # a strided float64 vector is a valid torque
+    assert r.success

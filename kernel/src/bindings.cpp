@@ -121,7 +121,7 @@ bool *bptr(const nb::dict &logs, const char *key, long rows) {
 nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_steps, long every, long log_every,
              int integrator, nb::dict logs, nb::object controller, nb::object sensors_obj, nb::object hook,
              nb::object progress, double sensor_period, Arr1 sensor_bias, Arr1 sensor_noise_std, double sensor_alpha,
-             Arr2 noise) {
+             Arr2 noise, nb::object q_ro, nb::object v_ro) {
   const PlantModel &pm = plant.m;
   PlantData &pd = *plant.d;
   if (q0.size() != pm.nq || v0.size() != pm.nv) throw nb::value_error("q0/v0 sizes");
@@ -219,18 +219,31 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
         for (long j = 0; j < L.n_beta; ++j) L.beta[row * L.n_beta + j] = cd.net.beta[j];
     };
   } else {
-    nb::object np_asarray = nb::module_::import_("numpy").attr("asarray");
+    nb::object np_asarray = nb::module_::import_("numpy").attr("array");  // a copy: contiguous
     nb::object np_float = nb::module_::import_("builtins").attr("float");
-    const long nv = pm.nv;
+    const long nv = pm.nv, nq = pm.nq;
     const bool has_hook = !hook.is_none();
-    control = [controller, sensors_obj, hook, has_hook, np_asarray, np_float, nv, &bad_tau](
+    // the controller's read-only copies of the encoders (simulate's q_ro, v_ro): refilled, never reallocated
+    auto buffer = [](nb::object o, long n) {
+      auto a = nb::cast<nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>>(o);
+      if (static_cast<long>(a.shape(0)) != n) throw nb::value_error("q_ro/v_ro sizes");
+      return const_cast<double *>(a.data());
+    };
+    double *qb = buffer(q_ro, nq), *vb = buffer(v_ro, nv);
+    control = [controller, sensors_obj, hook, has_hook, np_asarray, np_float, nq, nv, qb, vb, q_ro, v_ro, &bad_tau](
                   long k, double t, const VecX &q, const VecX &v, const Sensors &s, VecX &tau, double &fn,
                   double &ft) {
       try {
-        nb::object out = controller(t, nb::cast(VecX(q)), nb::cast(VecX(v)), sensors_obj);
-        nb::object arr = np_asarray(out, "dtype"_a = np_float);
+        for (long i = 0; i < nq; ++i) qb[i] = q[i];
+        for (long i = 0; i < nv; ++i) vb[i] = v[i];
+        nb::object out = controller(t, q_ro, v_ro, sensors_obj);
         Arr1 a;
-        bool ok = nb::try_cast<Arr1>(arr, a) && static_cast<long>(a.shape(0)) == nv;
+        nb::object arr = out;  // np.array(out, dtype=float) unless it already is a float64 vector
+        if (!nb::try_cast<Arr1>(out, a)) {
+          arr = np_asarray(out, "dtype"_a = np_float);
+          if (!nb::try_cast<Arr1>(arr, a)) a = Arr1();
+        }
+        bool ok = a.is_valid() && static_cast<long>(a.shape(0)) == nv;
         if (ok) {
           for (long i = 0; i < nv; ++i) tau[i] = a(i);
           ok = std::isfinite(dot_nv(tau, tau));
@@ -444,5 +457,5 @@ NB_MODULE(_kernel, m) {
   m.def("make_controller", &make_controller);
   m.def("run", &run, "plant"_a, "q0"_a, "v0"_a, "dt"_a, "n_steps"_a, "every"_a, "log_every"_a, "integrator"_a,
         "logs"_a, "controller"_a, "sensors"_a, "hook"_a.none(), "progress"_a.none(), "sensor_period"_a,
-        "sensor_bias"_a, "sensor_noise_std"_a, "sensor_alpha"_a, "noise"_a);
+        "sensor_bias"_a, "sensor_noise_std"_a, "sensor_alpha"_a, "noise"_a, "q_ro"_a, "v_ro"_a);
 }
