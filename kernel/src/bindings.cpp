@@ -121,7 +121,7 @@ bool *bptr(const nb::dict &logs, const char *key, long rows) {
 nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_steps, long every, long log_every,
              int integrator, nb::dict logs, nb::object controller, nb::object sensors_obj, nb::object hook,
              nb::object progress, double sensor_period, Arr1 sensor_bias, Arr1 sensor_noise_std, double sensor_alpha,
-             Arr2 noise, nb::object q_ro, nb::object v_ro) {
+             Arr2 noise, nb::object q_ro, nb::object v_ro, double substep_tol) {
   const PlantModel &pm = plant.m;
   PlantData &pd = *plant.d;
   if (q0.size() != pm.nq || v0.size() != pm.nv) throw nb::value_error("q0/v0 sizes");
@@ -130,6 +130,7 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   cfg.n_steps = n_steps;
   cfg.every = every;
   cfg.log_every = log_every;
+  cfg.substep_tol = substep_tol;
   cfg.integrator = integrator == 1 ? Integrator::euler : integrator == 4 ? Integrator::rk4 : Integrator::heun;
   const long rows = (n_steps + 1 + log_every - 1) / log_every;
   Log L;
@@ -302,6 +303,7 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   out["status"] = r.status;
   out["k"] = r.k;
   out["n_logged"] = r.n_logged;
+  out["extra_pieces"] = r.extra_pieces;
   out["p"] = r.p;
   out["cos_theta"] = r.cos_theta;
   out["in_contact"] = r.in_contact;
@@ -457,5 +459,5 @@ NB_MODULE(_kernel, m) {
   m.def("make_controller", &make_controller);
   m.def("run", &run, "plant"_a, "q0"_a, "v0"_a, "dt"_a, "n_steps"_a, "every"_a, "log_every"_a, "integrator"_a,
         "logs"_a, "controller"_a, "sensors"_a, "hook"_a.none(), "progress"_a.none(), "sensor_period"_a,
-        "sensor_bias"_a, "sensor_noise_std"_a, "sensor_alpha"_a, "noise"_a, "q_ro"_a, "v_ro"_a);
+        "sensor_bias"_a, "sensor_noise_std"_a, "sensor_alpha"_a, "noise"_a, "q_ro"_a, "v_ro"_a, "substep_tol"_a);
 }

@@ -8,7 +8,8 @@
 
 namespace softtip {
 
-constexpr int SUBSTEPS = 10;
+constexpr int SUBSTEPS = 10;    // steps in which contact is made or broken are redone in this many pieces
+constexpr int MAX_PIECES = 64;  // at most this many pieces of one step
 
 // |T| > mu N beyond rounding (T the whole tangential force): the cone is left (simulate._cone_broken).
 inline bool outside_cone(const PlantModel &pm, const PlantState &s, Vec2 &slip_dir) {
@@ -55,15 +56,19 @@ inline void start_of_step(StepContext &c, const VecX &q, VecX &v, const VecX &ta
 }
 
 // The step from (q, v) with the start-of-step evaluation in pd.s; handles the slip stop inside the
-// step and the contact-change substeps. in_contact: p > 0 at the start.
-inline void step_with_events(StepContext &c, StepWork &w, VecX &q1, VecX &v1, const VecX &q, const VecX &v,
-                             const VecX &tau, double dt, bool in_contact, VecX &q_new, VecX &v_new) {
+// step, the contact-change substeps and the pieces an impact asks for (the step's error estimate
+// 0.5 dt |a_end - a_start| above substep_tol). in_contact: p > 0 at the start. Returns the extra pieces.
+inline int step_with_events(StepContext &c, StepWork &w, VecX &q1, VecX &v1, VecX &a0, const VecX &q,
+                            const VecX &v, const VecX &tau, double dt, bool in_contact, double substep_tol,
+                            VecX &q_new, VecX &v_new) {
   const PlantModel &pm = c.pm;
   const PlantState &s = c.pd.s;
   const double vs_start = c.mode == SLIP ? std::fma(s.v_slip[1], c.slip_dir[1], s.v_slip[0] * c.slip_dir[0]) : 0.0;
+  a0 = s.qdd;
   w.a1 = s.qdd;
   step(c, w, q, v, tau, true, dt, q_new, v_new);
-  if (c.mode == SLIP && c.integrator != Integrator::euler) {
+  bool split = false;  // the slip stopped inside the step, which was split there
+  if (c.mode == SLIP && c.integrator != Integrator::euler && pm.mu > 0.0) {  // frictionless: never sticks
     const double vs_end = std::fma(s.v_slip[1], c.slip_dir[1], s.v_slip[0] * c.slip_dir[0]);  // last stage
     if (vs_start > 0.0 && vs_end <= 0.0) {
       // the slip stops inside the step: integrate to the interpolated instant, roll from there
@@ -71,26 +76,41 @@ inline void step_with_events(StepContext &c, StepWork &w, VecX &q1, VecX &v1, co
       step(c, w, q, v, tau, false, h1, q1, v1);
       project_to_rolling(pm, c.pd, q1, v1);
       c.mode = STICK;
+      split = true;
       evaluate(pm, c.pd, q1, v1, tau, c.mode, c.slip_dir);
       if (outside_cone(pm, s, c.slip_dir)) c.mode = SLIP;
       step(c, w, q1, v1, tau, false, dt - h1, q_new, v_new);
     }
   }
-  if (c.integrator != Integrator::euler) {
+  int pieces = 1;
+  if (c.integrator != Integrator::euler && !split) {
     const Vec3 rel = s.o4 - pm.s0;
     const double p_new = pm.r - dot3(pm.n.data(), rel.data());
-    if ((p_new > 0.0) != in_contact) {
-      // contact made or broken inside the step: redo it in SUBSTEPS pieces (mode frozen)
-      const double hs = dt / SUBSTEPS;
-      q1 = q;
-      v1 = v;
-      for (int i = 0; i < SUBSTEPS; ++i) {
-        step(c, w, q1, v1, tau, false, hs, q_new, v_new);
-        q1 = q_new;
-        v1 = v_new;
+    // contact made or broken inside the step: the force law is only C1 at p = 0
+    if ((p_new > 0.0) != in_contact) pieces = SUBSTEPS;
+    if (in_contact || p_new > 0.0) {
+      // an impact: the velocity change between the step's first and last stage
+      double dd = 0.0;
+      for (long i = 0; i < a0.size(); ++i) {
+        const double da = s.qdd[i] - a0[i];
+        dd = i ? std::fma(da, da, dd) : da * da;
       }
+      const double est = 0.5 * dt * std::sqrt(dd);
+      if (est > substep_tol)
+        pieces = std::max(pieces, std::min(MAX_PIECES, static_cast<int>(std::ceil(std::sqrt(est / substep_tol)))));
     }
   }
+  if (pieces > 1) {
+    const double hs = dt / pieces;
+    q1 = q;
+    v1 = v;
+    for (int i = 0; i < pieces; ++i) {
+      step(c, w, q1, v1, tau, false, hs, q_new, v_new);
+      q1 = q_new;
+      v1 = v_new;
+    }
+  }
+  return pieces - 1;
 }
 
 }  // namespace softtip

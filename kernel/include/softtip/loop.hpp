@@ -37,6 +37,7 @@ struct Result {
   long n_logged = 0;  // rows of the log written
   double p = 0.0, cos_theta = 1.0;
   bool in_contact = false;
+  long extra_pieces = 0;  // pieces the impacts asked for beyond one a step
   VecX q, v;          // the state the message names
 };
 
@@ -46,6 +47,7 @@ struct LoopConfig {
   long every = 1;      // control period in steps
   long log_every = 1;
   Integrator integrator = Integrator::heun;
+  double substep_tol = 3e-4;  // [rad/s] simulate's SUBSTEP_TOL (inf: no pieces)
 };
 
 // ControlFn(k, t, q, v, sensors, tau, f_n_des, f_t_des) -> 0 ok, 1 bad tau, 2 interrupted
@@ -103,7 +105,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
   const long n_steps = cfg.n_steps, N = n_steps + 1;
   StepContext c{pm, pd, cfg.integrator, FREE, Vec2::Zero()};
   StepWork w(nq, nv);
-  VecX tau = VecX::Zero(nv), q_new(nq), v_new(nv), q1(nq), v1(nv);
+  VecX tau = VecX::Zero(nv), q_new(nq), v_new(nv), q1(nq), v1(nv), a0(nv);
   Sensors sensors;
   Vec6 w_true = Vec6::Zero();
   double fn_des = NaN, ft_des = NaN;
@@ -158,7 +160,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
       return stop(THROUGH, k + 1);
     }
     if (k == n_steps) break;
-    step_with_events(c, w, q1, v1, q, v, tau, cfg.dt, in_contact, q_new, v_new);
+    res.extra_pieces += step_with_events(c, w, q1, v1, a0, q, v, tau, cfg.dt, in_contact, cfg.substep_tol, q_new, v_new);
     if (!(std::isfinite(dot_nv(q_new, q_new)) && dot_nv(v_new, v_new) <= V_MAX * V_MAX)) {
       const PlantState &last = pd.s;
       res.p = last.p;
