@@ -150,7 +150,7 @@ def _sync_back(ctrl, kc, n_rules: int) -> None:
 
 
 def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
-                    every, log_every, sensor, sensor_state) -> object:
+                    every, log_every, sensor, sensor_state, substep_tol) -> object:
     """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there)."""
     from .sensors import Sensors
     from .simulate import INTEGRATORS, _angle_message, _build, _divergence_message
@@ -210,7 +210,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     wall = time.perf_counter()
     res = k.run(kp, q, v, dt, n_steps, every, log_every, INTEGRATORS[integrator], logs, target, sensors, hook,
                 progress, float(ss.period), np.ascontiguousarray(ss.bias, float),
-                np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise, q_ro, v_ro)
+                np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise, q_ro, v_ro, float(substep_tol))
     if kc is not None:
         _sync_back(controller, kc, n_rules)
     for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur
@@ -233,6 +233,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
             progress(1.0)
         out = _build(rec, internals, n_logged, True, "ok", *args)
         out.meta["backend"] = "kernel"
+        out.meta["extra_pieces"] = int(res["extra_pieces"])
         out.meta["wall_time"] = time.perf_counter() - wall
         out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
         return out

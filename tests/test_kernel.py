@@ -37,6 +37,7 @@ def _rel(a, b) -> float:
 
 def assert_agree(a, b, tol):
     assert a.success == b.success and a.message == b.message
+    assert a.meta.get("extra_pieces") == b.meta.get("extra_pieces")  # the impact pieces, step by step
     assert np.array_equal(a.contact, b.contact) and np.array_equal(a.slip, b.slip)
     worst = {f: _rel(getattr(a, f), getattr(b, f)) for f in ARRAY_FIELDS if f not in ("contact", "slip")}
     assert max(worst.values()) <= tol, worst
