@@ -108,6 +108,14 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     import pinocchio as pin
 
     model = arm.model
+    if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
+        raise ParameterError("log_every", log_every, "an integer >= 1")
+    if resolve_backend(backend) == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
+        from .kernel import simulate_kernel
+
+        sensor_k = sensor if sensor is not None else WristSensor(rate=min(1000.0, 1.0 / dt))
+        return simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress,
+                               meta, every, int(log_every), sensor_k, SensorState(sensor_k, dt), substep_tol)
     n_steps = int(round(duration / dt))
     N = n_steps + 1
     nq, nv = arm.nq, arm.nv
@@ -124,13 +132,6 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     if sensor is None:
         sensor = WristSensor(rate=min(1000.0, 1.0 / dt))
     sensor_state = SensorState(sensor, dt)
-    if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
-        raise ParameterError("log_every", log_every, "an integer >= 1")
-    if resolve_backend(backend) == "kernel":
-        from .kernel import simulate_kernel
-
-        return simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress,
-                               meta, every, int(log_every), sensor, sensor_state, substep_tol)
     sensors = Sensors()
     w_true = np.zeros(6)
     q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
