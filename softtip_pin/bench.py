@@ -42,7 +42,7 @@ class CheapController:
         self.push = np.zeros(arm.nv)
         self.push[: len(push)] = push[: arm.nv]
 
-    def __call__(self, t, q, v, sensors):
+    def __call__(self, t, q, v, sensors):  # noqa: D102 - the controller signature
         return self._g(self.model, self.data, q) - self.kv * v + self.push
 
 

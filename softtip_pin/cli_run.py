@@ -370,7 +370,8 @@ def _cmd_bench(args) -> int:
          f"{res['python_us_per_step'] / res['us_per_step']:.0f}x slower than (a)"),
         ("(c) kernel + a cheap Python controller", us(notes["cheap_us_per_step"]),
          f"ratio_to_mujoco {res['ratio_to_mujoco']:.2f}" if mj else "ratio_to_mujoco n/a"),
-        ("    MuJoCo + the same Python controller", us(mj) if mj else "n/a", notes["mujoco_reason"] or "mj_step, Euler"),
+        ("    MuJoCo + the same Python controller", us(mj) if mj else "n/a",
+         notes["mujoco_reason"] or "mj_step, Euler"),
         ("(d) floor: the Pinocchio calls of a step", us(res["floor_us_per_step"]),
          f"ratio_to_floor {res['ratio_to_floor']:.2f}"),
     ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -85,8 +86,12 @@ class Rollout:
         arrays["header_json"] = np.array(json.dumps(header, default=_jsonable))
 
         def write(tmp: Path) -> None:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
+            # np.savez_compressed's layout (one .npy a member) at zlib level 1: the same size here,
+            # 2.5x faster to write (it was most of `softtip run`'s cost per simulated second)
+            with open(tmp, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+                for name, arr in arrays.items():
+                    with z.open(name + ".npy", "w", force_zip64=True) as member:
+                        np.lib.format.write_array(member, arr, allow_pickle=False)
 
         return atomic_write(path, write)
 

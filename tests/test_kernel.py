@@ -21,6 +21,7 @@ from softtip_pin.scenario import PAPER, SCENARIOS, run_scenario
 pytestmark = pytest.mark.skipif(not kernel.available(), reason=f"compiled kernel unavailable: "
                                 f"{kernel.unavailable_reason()} (pip install . with a C++ compiler)")
 
+Q_UP = st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3)  # the planar arm's tip 8.5 cm above the plane
 FORCES = ("f_n", "f_t", "f_t2", "f_c", "lam", "wrench", "cone_ratio")
 
 
@@ -224,11 +225,11 @@ def test_divergence_same_error(arm):
 
 def test_unknown_backend_is_a_parameter_error(arm):
     with pytest.raises(ParameterError, match="backend"):
-        st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), backend="fortran")
+        st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, Q_UP, backend="fortran")
 
 
 def test_default_backend_is_the_kernel(arm):
-    r = st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), duration=0.01)
+    r = st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, Q_UP, duration=0.01)
     assert r.meta["backend"] == "kernel"
 
 
@@ -243,10 +244,11 @@ def test_pinocchio_version_mismatch_falls_back_with_one_warning(monkeypatch, arm
         assert not kernel.available()
         assert not kernel.available()  # decided once: one warning
     assert len([x for x in w if "built against Pinocchio" in str(x.message)]) == 1
-    r = st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), duration=0.01)
+    r = st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, Q_UP, duration=0.01)
     assert r.meta["backend"] == "python"
     with pytest.raises(ParameterError, match="built against"):
-        st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, st.planar_ik(0.55, 0.1, -math.pi / 2 - 0.3), duration=0.01, backend="kernel")
+        st.simulate(arm, st.SoftTip(), st.Surface(), st.zero_torque, Q_UP, duration=0.01,
+                    backend="kernel")
 
 
 def test_encoders_are_read_only_copies_in_both_backends(arm):

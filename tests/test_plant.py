@@ -296,7 +296,7 @@ def test_save_interrupted_leaves_no_file(arm, tmp_path, monkeypatch):
     def boom(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(np, "savez_compressed", boom)
+    monkeypatch.setattr(np.lib.format, "write_array", boom)  # interrupted while writing an array
     with pytest.raises(KeyboardInterrupt):
         r.save(tmp_path / "r.npz")
     assert list(tmp_path.iterdir()) == []
