@@ -16,9 +16,11 @@ import argparse
 import os
 import signal
 import sys
-import unicodedata
 from pathlib import Path
 
+from ._signals import Terminated, _on_sigterm, was_terminated  # noqa: F401 - re-exported
+from ._table import MAX_MESSAGE, MAX_NAME, shown  # noqa: F401 - re-exported
+from ._table import table as _table
 from .exceptions import SofttipError
 
 EPILOG = """\
@@ -32,37 +34,6 @@ examples:
   softtip check-urdf my_robot.urdf --tip-frame tool0
   softtip urdf --l1 0.5 --tip-radius 0.02 --out my_arm.urdf
 """
-
-
-MAX_NAME = 80
-"""Longest name printed in a table cell [characters]; longer ones end with "…"."""
-MAX_MESSAGE = 2000
-"""Longest error message printed [characters]."""
-
-
-def shown(text: object, limit: int = MAX_NAME) -> str:
-    """``text`` safe for one terminal line: control and format characters escaped, at most ``limit`` characters.
-
-    A link named ``"a&#10;OK  robot …"`` would otherwise print a forged line; one of 1 MB, 1 MB.
-    """
-    s = str(text)
-    if len(s) > 4 * limit:
-        s = s[: 4 * limit]
-    if not s.isprintable():
-        s = "".join(c if c.isprintable() and unicodedata.category(c)[0] != "C"
-                    else c.encode("unicode_escape").decode("ascii") for c in s)
-    return s if len(s) <= limit else s[: limit - 1] + "…"
-
-
-def _table(rows: list[tuple[str, ...]], header: tuple[str, ...] | None = None) -> str:
-    allrows = ([header] if header else []) + [tuple(shown(c) for c in r) for r in rows]
-    widths = [max(len(r[i]) for r in allrows) for i in range(len(allrows[0]))]
-    lines = []
-    for k, r in enumerate(allrows):
-        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)).rstrip())
-        if header and k == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
@@ -187,23 +158,6 @@ def _add_later_commands(sub) -> None:
     except ImportError:  # pragma: no cover - during bootstrap only
         return
     add_commands(sub)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the program is, so it ends as Ctrl-C does (partial results kept), exit 143."""
-
-
-_TERMINATED: list[int] = []
-
-
-def was_terminated() -> bool:
-    """True once SIGTERM has arrived (a command that kept partial results exits 143, not 130)."""
-    return bool(_TERMINATED)
-
-
-def _on_sigterm(signum, frame):
-    _TERMINATED.append(signum)
-    raise Terminated
 
 
 def _tolerant_streams() -> None:

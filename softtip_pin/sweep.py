@@ -25,7 +25,7 @@ from .exceptions import BackendNotFoundError, ParameterError, SofttipError
 from .metrics import summarize
 from .scenario import Scenario
 
-__all__ = ["Job", "run_job", "run_jobs", "stability_map_jobs", "read_results", "job_setup", "cell_id",
+__all__ = ["Job", "run_job", "run_batch", "batches", "run_jobs", "stability_map_jobs", "read_results", "job_setup", "cell_id",
            "SweepBusyError", "StaleResultsError"]
 
 MAX_GRID = 10000
@@ -146,6 +146,28 @@ def _read_lines(path: Path) -> tuple[list[dict], int]:
         else:
             damaged += 1
     return rows, damaged
+
+
+def run_batch(jobs: Sequence[Job]) -> list[dict]:
+    """Run several jobs in this process (one worker's share of a sweep) and return their summaries."""
+    return [run_job(job) for job in jobs]
+
+
+def batches(jobs: Sequence[Job], workers: int, per_worker: int = 4) -> list[list[Job]]:
+    """Split ``jobs`` into about ``per_worker`` batches a worker (contiguous, sizes differing by at most one).
+
+    A batch is the unit a worker process receives: the process, its imports and its arm serve
+    every rollout of the batch, and its results are appended when the batch ends (several batches a
+    worker keep both cores busy to the end and the results file current).
+    """
+    n = max(1, min(len(jobs), workers * per_worker))
+    size, extra = divmod(len(jobs), n)
+    out, i = [], 0
+    for b in range(n):
+        k = size + (1 if b < extra else 0)
+        out.append(list(jobs[i:i + k]))
+        i += k
+    return [b for b in out if b]
 
 
 def read_results(path: str | Path) -> list[dict]:
@@ -283,7 +305,7 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler) ->
             collect(_run_cell(t) for t in tasks)
         else:
             _run_pool(tasks, n, collect)
-    else:
+    elif backend == "dask":
         try:
             from dask.distributed import Client
             from dask.distributed import as_completed as dask_completed
@@ -293,6 +315,10 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler) ->
         with client:
             collect(fut.result() for fut in dask_completed(client.map(_run_cell, tasks, pure=False)))
     return [latest[(j.label, cells[j.label])] for j in jobs]
+
+
+def _run_cells(tasks: list[tuple[Job, dict]]) -> list[dict]:
+    return [_run_cell(t) for t in tasks]
 
 
 def _run_cell(task: tuple[Job, dict]) -> dict:
@@ -323,8 +349,9 @@ def _run_pool(tasks, n: int, collect) -> None:
     pool = ProcessPoolExecutor(max_workers=n, initializer=_worker_init, initargs=(os.getpid(),))
     futures = []
     try:
-        futures = [pool.submit(_run_cell, t) for t in tasks]
-        collect(fut.result() for fut in as_completed(futures))
+        # batched: a worker process, its imports and its arm serve several cells (no start per rollout)
+        futures = [pool.submit(_run_cells, batch) for batch in batches(tasks, n)]
+        collect(row for fut in as_completed(futures) for row in fut.result())
     except BaseException:
         for f in futures:
             f.cancel()
