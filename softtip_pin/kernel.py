@@ -102,8 +102,9 @@ def _compiled_controller(ctrl, plant, kp):
     """The compiled twin of a built-in controller, or None (then the loop calls the object back)."""
     from . import controllers as C
 
-    kind = {C.DampingController: 0, C.OracleController: 1, C.NominalController: 2,
-            C.MiFRENNController: 3}.get(type(ctrl))
+    # The redesigned MiFRENN and the adaptive baseline (softtip_pin/adaptive.py, docs/mifrenn.md §7) are
+    # called back from the loop until their compiled twins exist: the kernel's kind 3 is the earlier design.
+    kind = {C.DampingController: 0, C.OracleController: 1, C.NominalController: 2}.get(type(ctrl))
     if kind is None or ctrl.arm.model is not plant.arm.model or ctrl.fid != plant.fid:
         return None
     if kind == 1 and ctrl.plant is not plant:
