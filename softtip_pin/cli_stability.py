@@ -22,7 +22,7 @@ def _cell(args: tuple) -> dict:
 
     sc = scenario.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(kv)})
     fn = spectral_radius if measure == "spectral" else basin_radius
-    out = fn(sc, controller, _arm(), settle=settle)
+    out = fn(sc, controller, _arm(sc), settle=settle)
     out.update(knowledge=float(w), kv=float(kv), controller=controller, measure=measure)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
 

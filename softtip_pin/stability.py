@@ -83,6 +83,7 @@ def _equilibrium(scenario: Scenario, controller: str, arm, settle: float):
     from .controllers import make_controller
     from .simulate import simulate
 
+    scenario, arm, _ = scenario.prepared(arm)  # the robot's tip, start pose by IK and gains from the model
     plant = Plant(arm, scenario.tip, scenario.surface())
     kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
     if controller in ("mifrenn", "adaptive"):
@@ -148,6 +149,7 @@ def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, s
     from .model import load_arm
 
     arm = arm or load_arm()
+    scenario, arm, _ = scenario.prepared(arm)  # gains from the model where the scenario leaves them None
     kv = scenario.gains.kv
     settle_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
     phi, x, r = period_map(settle_sc, controller, arm, settle)
@@ -176,7 +178,8 @@ def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, s
 def _start(scenario: Scenario, s: float, theta_star: float, p_star: float) -> Scenario:
     r = scenario.tip.radius
     # the contact angle opens towards the base (-), where the arm keeps its reach
-    return scenario.with_(theta_p0=theta_star - s * POSE_STEP, z0=r - (p_star + s * PENETRATION_STEP),
+    # q0=None: the start pose is solved again (IK) for the perturbed angle and depth
+    return scenario.with_(q0=None, theta_p0=theta_star - s * POSE_STEP, z0=r - (p_star + s * PENETRATION_STEP),
                           **{"setpoints.ramp": 0.0})
 
 
@@ -191,6 +194,7 @@ def basin_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, sett
     from .model import load_arm
 
     arm = arm or load_arm()
+    scenario, arm, _ = scenario.prepared(arm)  # gains from the model where the scenario leaves them None
     ref_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
     ref = run_scenario(ref_sc.with_(duration=settle), controller, arm=arm)
     if not (ref.success and summarize(ref).get("converged")):

@@ -59,8 +59,8 @@ def both(monkeypatch, scenario, controller, **kw):
 @pytest.mark.parametrize("controller", ["mifrenn", "oracle", "nominal", "damping"])
 def test_paper_every_integrator_and_controller(monkeypatch, integrator, controller):
     a, b = both(monkeypatch, PAPER, controller, duration=1.0, integrator=integrator)
-    if controller == "damping":  # gravity compensation holds the arm off the plane: free motion only
-        assert not b.contact.any()
+    if controller == "damping":  # gravity compensation holds the tip where IK put it, touching: no force
+        assert np.nanmax(b.f_n) < 1e-9
     else:  # touching at rest, then rolling
         assert b.contact.mean() > 0.95 and (b.contact & ~b.slip).sum() > 500
     assert_agree(a, b, 1e-9)
@@ -168,14 +168,14 @@ def test_ur5_slip_in_3d(ur5):
 
 def test_controller_state_copied_back(monkeypatch):
     a, b = both(monkeypatch, PAPER, "mifrenn", duration=0.3)
-    ctrl_k = make_controller("mifrenn", st.load_arm(), gains=PAPER.gains, setpoints=PAPER.setpoints,
-                             nominal=PAPER.nominal, settings=PAPER.mifrenn)
-    arm = ctrl_k.arm
-    q0, v0 = PAPER.initial_state(arm)
-    ctrl_p = make_controller("mifrenn", arm, gains=PAPER.gains, setpoints=PAPER.setpoints,
-                             nominal=PAPER.nominal, settings=PAPER.mifrenn)
+    sc, arm, _ = PAPER.prepared(st.load_arm())  # gains from the model, start pose by IK
+    ctrl_k = make_controller("mifrenn", arm, gains=sc.gains, setpoints=sc.setpoints,
+                             nominal=sc.nominal, settings=sc.mifrenn)
+    q0, v0 = sc.initial_state(arm)
+    ctrl_p = make_controller("mifrenn", arm, gains=sc.gains, setpoints=sc.setpoints,
+                             nominal=sc.nominal, settings=sc.mifrenn)
     for c, bk in ((ctrl_k, "kernel"), (ctrl_p, "python")):
-        st.simulate(arm, PAPER.tip, PAPER.surface(), c, q0, v0, duration=0.3, backend=bk)
+        st.simulate(arm, sc.tip, sc.surface(), c, q0, v0, duration=0.3, backend=bk)
     assert np.allclose(ctrl_k.network.beta, ctrl_p.network.beta, rtol=0, atol=1e-12)
     assert ctrl_k.I_n == pytest.approx(ctrl_p.I_n, rel=1e-9) and ctrl_k._t_last == ctrl_p._t_last
     assert ctrl_k.targets == pytest.approx(ctrl_p.targets)
@@ -183,7 +183,7 @@ def test_controller_state_copied_back(monkeypatch):
 
 @pytest.mark.parametrize("backend", ["kernel", "python"])
 def test_log_every_thins_the_same_samples(arm, backend):
-    sc = PAPER
+    sc, arm, _ = PAPER.prepared(arm)
     q0, v0 = sc.initial_state(arm)
     ctrl = make_controller("nominal", arm, gains=sc.gains, setpoints=sc.setpoints, nominal=sc.nominal)
     full = st.simulate(arm, sc.tip, sc.surface(), ctrl, q0, v0, duration=0.3, backend=backend)
