@@ -122,14 +122,17 @@ def _cmd_stability(args: argparse.Namespace) -> int:
 
     def progress(done, total, row):
         key = "rho" if args.measure == "spectral" else "basin"
-        print(f"  [{done:3d}/{total}] w={row['knowledge']:+.2f} kv={row['kv']:.3g}: {key} = {row.get(key)}"
+        val = row.get(key)
+        shown = f"{val:.4g}" if isinstance(val, float) else str(val)
+        print(f"  [{done:3d}/{total}] w={row['knowledge']:+.2f} kv={row['kv']:.3g}: {key} = {shown}"
               f"   ({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
 
     rows = run_grid(base, args.controller, args.measure, ws, kvs, settle=args.settle, processes=procs,
                     progress=progress)
     csv_path = write_csv(rows, args.measure, out / f"{args.measure}.csv")
+    ki = "from the model" if base.gains.ki_n is None else f"{base.gains.ki_n:g}"
     png = plot_map(rows, args.measure, out / f"{args.measure}.png",
-                   f"{args.controller}: {args.measure} ({base.name}, kp={base.gains.kp_n:g}, ki={base.gains.ki_n:g})")
+                   f"{args.controller}: {args.measure} ({base.name}, kp={base.gains.kp_n:g}, ki={ki})")
     print(f"wrote:\n  {csv_path}\n  {png}")
     return 0
 
