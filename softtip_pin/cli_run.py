@@ -7,6 +7,7 @@ they draw; the library itself never imports it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._validate import check_range
 from .exceptions import ParameterError, SimulationError, SimulationInterrupted, SofttipError
 
 RUN_EPILOG = """\
@@ -69,6 +71,98 @@ def _prepare_out(path: str) -> Path:
     except OSError as e:
         raise SofttipError(f"cannot write to the output folder {out}: {e.strerror}; choose another --out") from None
     return out
+
+
+RUN_OUTPUTS = ("rollout.npz", "summary.json", "rollout.html")
+"""What ``softtip run`` writes besides the figures (``softtip_viz.FIGURES``)."""
+
+
+class FolderBusyError(SofttipError):
+    """Another softtip command is writing to the same output folder."""
+
+
+@contextlib.contextmanager
+def _folder_lock(out: Path):
+    """Hold ``out/.softtip.lock`` for the command's lifetime: a second run into the same folder is refused."""
+    import fcntl
+
+    lock = out / ".softtip.lock"
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+    except OSError as e:
+        raise SofttipError(f"cannot create {lock}: {e.strerror}; choose another --out") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            owner = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            raise FolderBusyError(f"{out} is being written by another softtip command (pid {owner}); wait for it "
+                                  "to finish, or choose another --out") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield out
+    finally:
+        os.close(fd)
+
+
+def _clear_previous_run(out: Path) -> None:
+    """Remove a previous run's outputs, so the folder never mixes two runs.
+
+    An old rollout.html or mifrenn.png would otherwise sit beside a --no-html or an oracle
+    run's results. Only done in a folder that holds a previous run (rollout.npz or summary.json).
+    """
+    from softtip_viz.figures import FIGURES
+
+    if not any((out / name).exists() for name in ("rollout.npz", "summary.json")):
+        return
+    for name in (*RUN_OUTPUTS, *FIGURES):
+        with contextlib.suppress(FileNotFoundError):
+            (out / name).unlink()
+
+
+def _float_flag(args, flag: str, low: float, high: float, unit: str = "", **kw) -> None:
+    val = getattr(args, flag, None)
+    if val is not None:
+        check_range(f"--{flag.replace('_', '-')}", val, low, high, unit=unit, **kw)
+
+
+BYTES_PER_SAMPLE = 1024
+"""Memory a rollout sample needs, generously [bytes]: the logged arrays (about 40 floats for the
+3-DoF arm and a controller's internals), the copies made while saving and plotting."""
+MAX_ROLLOUT_MEMORY = 4 * 1024**3
+"""Most memory a rollout may take [bytes] (also at most half of the memory available)."""
+
+
+def check_rollout_fits(duration: float, dt: float, what: str = "the rollout") -> int:
+    """The number of samples of a rollout, refused by an estimate *before* anything is allocated."""
+    from .model import _available_memory
+
+    samples = duration / dt + 1
+    need = samples * BYTES_PER_SAMPLE
+    budget = min(MAX_ROLLOUT_MEMORY, _available_memory() // 2)
+    if not math.isfinite(need) or need > budget:
+        raise ParameterError("--duration / --dt", f"{duration:g} s / {dt:g} s",
+                             f"at most {budget / BYTES_PER_SAMPLE:.3g} samples ({budget / 1e9:.1f} GB) for {what}, "
+                             f"not {samples:.3g} (about {need / 1e9:.3g} GB): shorten --duration or raise --dt")
+    return int(samples)
+
+
+def _check_run_flags(args) -> None:
+    """Refuse impossible flags with one line before anything runs (inf, nan, negative seeds, tiny steps)."""
+    _float_flag(args, "duration", 0.0, 1e5, "s", low_open=True)
+    _float_flag(args, "dt", 1e-7, 0.05, "s")
+    # young_modulus, radius, friction: SoftTip checks them, naming its fields
+    _float_flag(args, "surface_height", -1.0, 1.0, "m")
+    _float_flag(args, "surface_tilt", -1.5, 1.5, "rad")
+    _float_flag(args, "theta0", -1.5, 1.5, "rad")
+    for flag in ("kv", "kp", "ki"):
+        _float_flag(args, flag, 0.0, 1e6)
+    _float_flag(args, "knowledge", -1e3, 1e3)
+    _float_flag(args, "f_n", -1e3, 1e3, "N")
+    _float_flag(args, "f_t", -1e3, 1e3, "N")
+    seed = getattr(args, "seed", None)
+    if seed is not None and not 0 <= seed < 2**63:
+        raise ParameterError("--seed", seed, "an integer in [0, 2**63)")
 
 
 def _robot_changes(args) -> dict:
@@ -126,6 +220,10 @@ def _scenario_from_args(args):
         if getattr(args, flag, None) is not None:
             ch[key] = getattr(args, flag)
     sc = sc.with_(**ch)
+    every = sc.control_period / sc.dt
+    if abs(every - round(every)) > 1e-9 * every:
+        raise ParameterError("--dt", sc.dt, f"a step that divides the control period {sc.control_period:g} s")
+    check_rollout_fits(sc.duration, sc.dt)
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
         sc = sc.with_(x0=sc.x0 + rng.uniform(-0.01, 0.01), theta_p0=sc.theta_p0 + rng.uniform(-0.05, 0.05))
@@ -171,9 +269,19 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
 
 
 def _print_table(rows, header=None) -> None:
-    from .cli import _table
+    from ._table import table
 
-    print(_table(rows, header))
+    print(table(rows, header))
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return n
 
 
 def _robot_line(sc, arm) -> str:
@@ -205,6 +313,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from .prepare import changed_parameters, robot_label
     from .scenario import SCENARIOS, run_scenario
 
+    _check_run_flags(args)
     sc = _scenario_from_args(args)  # bad flags end here, before any folder is made
     changed = changed_parameters(SCENARIOS[args.scenario], sc)
     sc, arm, notes = sc.prepared()  # robot, IK start pose, gains: these can fail too
@@ -212,6 +321,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     default_out = f"results/{args.scenario}_{args.controller}" if robot == "arm3" else \
         f"results/{args.scenario}_{robot}_{args.controller}"
     out = _prepare_out(args.out or default_out)
+    with _folder_lock(out):
+        _clear_previous_run(out)
+        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize)
+
+
+def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize) -> int:
+    from ._signals import was_terminated
+
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
           f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
           flush=True)
@@ -220,7 +337,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     failed = None
     try:
         r = run_scenario(sc, args.controller, arm=arm, progress=_progress_printer("simulating"),
-                         raise_on_error=True, integrator=args.integrator)
+                         raise_on_error=True, integrator=args.integrator, backend=args.backend,
+                         log_every=args.log_every)
     except SimulationError as e:  # a diverged or interrupted rollout: save what there is
         failed = e
         r = e.rollout
@@ -252,7 +370,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if failed is not None:
         print(f"softtip: error: the rollout stopped early: {failed} (the partial rollout and its figures "
               "were written)", file=sys.stderr)
-        return 130 if isinstance(failed, SimulationInterrupted) else 1
+        if isinstance(failed, SimulationInterrupted):
+            return 143 if was_terminated() else 130
+        return 1
     if not s.get("touched", True):
         gap = max(float(np.nanmin(-r.p)) * 1e3, 0.0) if len(r) else float("nan")  # [mm]
         where = "it rested on it without pressing" if gap < 1e-6 else f"it came no closer than {gap:.3g} mm"
@@ -285,10 +405,15 @@ def _cmd_plot(args) -> int:
 
     r, p = _load_rollout(args.path)
     out = _prepare_out(args.out) if args.out else p.parent
-    for path in sv.plot_rollout(r, out):
-        print(f"wrote {path}")
-    if args.html:
-        print(f"wrote {sv.export_html(r, out / 'rollout.html')}")
+    with _folder_lock(out):
+        written = sv.plot_rollout(r, out)
+        for path in written:
+            print(f"wrote {path}")
+        for name in set(sv.FIGURES) - {Path(w).name for w in written}:  # another rollout's figure
+            with contextlib.suppress(FileNotFoundError):
+                (out / name).unlink()
+        if args.html:
+            print(f"wrote {sv.export_html(r, out / 'rollout.html')}")
     return 0
 
 
@@ -347,7 +472,13 @@ def _cmd_sweep(args) -> int:
 
     if args.scenario not in SCENARIOS:
         raise ParameterError("--scenario", args.scenario, f"one of {sorted(SCENARIOS)}")
+    _float_flag(args, "duration", 0.0, 1e5, "s", low_open=True)
+    for flag in ("kp", "ki"):
+        _float_flag(args, flag, 0.0, 1e6)
+    if args.processes is not None and not 1 <= args.processes <= 1024:
+        raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
     base = SCENARIOS[args.scenario].with_(**_robot_changes(args))
+    check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
     knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
     out = _prepare_out(args.out)
     if args.duration is not None:
@@ -474,8 +605,55 @@ def _scenario_listing() -> str:
     return "\n".join(lines) + "\n\n"
 
 
+def _cmd_bench(args) -> int:
+    from .bench import KEYS, run_bench
+
+    def progress(i, n):
+        if not args.json:
+            print(f"  repetition {i}/{n} done", file=sys.stderr, flush=True)
+
+    res, notes = run_bench(args.duration, args.repeat, progress=progress)
+    if args.json:
+        if notes["mujoco_reason"]:
+            print(f"softtip bench: ratio_to_mujoco is null: {notes['mujoco_reason']}", file=sys.stderr)
+        print(json.dumps({k: res[k] for k in KEYS}))
+        return 0
+    mj = notes["mujoco_us_per_step"]
+
+    def us(x):
+        return f"{x:.2f} µs/step"
+
+    rows = [
+        ("(a) kernel, paper scenario, built-in MiFRENN", us(res["us_per_step"]),
+         f"realtime_factor {res['realtime_factor']:.0f}x"),
+        ("(b) Python backend, the same", us(res["python_us_per_step"]),
+         f"{res['python_us_per_step'] / res['us_per_step']:.0f}x slower than (a)"),
+        ("(c) kernel + a cheap Python controller", us(notes["cheap_us_per_step"]),
+         f"ratio_to_mujoco {res['ratio_to_mujoco']:.2f}" if mj else "ratio_to_mujoco n/a"),
+        ("    MuJoCo + the same Python controller", us(mj) if mj else "n/a",
+         notes["mujoco_reason"] or "mj_step, Euler"),
+        ("(d) floor: the Pinocchio calls of a step", us(res["floor_us_per_step"]),
+         f"ratio_to_floor {res['ratio_to_floor']:.2f}"),
+    ]
+    print(f"softtip bench: {notes['integrator']} at dt = {notes['dt']:g} s, {notes['duration']:g} s rollouts "
+          f"(Python backend: {notes['python_duration']:g} s), best of {notes['repeat']}, interleaved")
+    _print_table(rows, ("case", "cost", "ratio"))
+    print("targets: realtime_factor >= 250, ratio_to_mujoco <= 1.0, ratio_to_floor <= 1.5")
+    return 0
+
+
 def add_commands(sub) -> None:
-    """Register run, plot, view, compare, sweep and robots on the ``softtip`` parser."""
+    """Register run, plot, view, compare, sweep, robots and bench on the ``softtip`` parser."""
+    p = sub.add_parser("bench", help="time the compiled kernel against the Python backend, MuJoCo and its floor",
+                       description="Time (a) the paper scenario on the kernel, (b) on the Python backend, (c) a cheap "
+                       "Python controller on the kernel and on MuJoCo, (d) the Pinocchio calls of one step; "
+                       "interleaved, best of N.")
+    p.add_argument("--json", action="store_true", help="print one JSON object (us_per_step, realtime_factor, "
+                   "python_us_per_step, ratio_to_mujoco, floor_us_per_step, ratio_to_floor)")
+    p.add_argument("--repeat", type=_positive_int, default=3, metavar="N", help="repetitions, best kept (default 3)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated time per rollout (default 5)")
+    p.set_defaults(func=_cmd_bench)
+
     p = sub.add_parser("run", help="simulate a scenario and write rollout, summary, figures, animation",
                        description="Simulate the paper scenario (or another) under a force controller, then "
                        "write the rollout, a summary, figures and a Meshcat animation. Never blocks unless --view.",
@@ -486,6 +664,10 @@ def add_commands(sub) -> None:
                    "results/<scenario>_<robot>_<controller> for another robot)")
     p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")
     p.add_argument("--no-html", action="store_true", help="skip the Meshcat animation (faster)")
+    p.add_argument("--backend", choices=("kernel", "python"), default=None,
+                   help="the compiled kernel (default when installed) or the pure-Python reference loop")
+    p.add_argument("--log-every", type=_positive_int, default=1, metavar="N",
+                   help="keep every N-th sample in the rollout (long runs: less memory; default 1)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("robots", help="list the robots softtip run --robot knows, with tip frame and axis",
@@ -541,3 +723,7 @@ def add_commands(sub) -> None:
                    help="folder of results.jsonl, stability_map.csv and .png (default: results/stability_map)")
     add_robot_flags(p)
     p.set_defaults(func=_cmd_sweep)
+
+    from .cli_stability import add_command as add_stability
+
+    add_stability(sub)

@@ -138,12 +138,13 @@ SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLO
 def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
                  duration: float | None = None, dt: float | None = None, progress=None,
                  raise_on_error: bool = False, integrator: str = "heun", substep_tol: float | None = None,
-                 **controller_kw) -> Rollout:
+                 backend: str | None = None, log_every: int = 1, **controller_kw) -> Rollout:
     """Simulate ``scenario`` under the named controller and return the rollout.
 
     The scenario is first fitted to its robot (or to ``arm``): tip axis, contact point, start
     pose by IK and the gains it leaves ``None`` (:func:`softtip_pin.prepare.prepare`);
     ``meta["scenario"]`` records the fitted scenario and ``meta["notes"]`` what was chosen.
+    ``backend`` and ``log_every`` are :func:`~softtip_pin.simulate`'s (the kernel by default).
     """
     from .prepare import changed_parameters, robot_label
 
@@ -151,7 +152,7 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
     scenario, arm, notes = scenario.prepared(arm)
     plant = Plant(arm, scenario.tip, scenario.surface())
     kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
-    if controller == "mifrenn":
+    if controller in ("mifrenn", "adaptive"):  # the same learning gains for both
         kw["settings"] = scenario.mifrenn
     kw.update(controller_kw)
     ctrl = make_controller(controller, arm, plant, **kw)
@@ -161,6 +162,6 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
                     dt if dt is not None else scenario.dt, plant=plant, progress=progress,
                     raise_on_error=raise_on_error, integrator=integrator,
                     control_period=scenario.control_period, sensor=scenario.sensor,
-                    **({} if substep_tol is None else {"substep_tol": substep_tol}),
-                    meta={"scenario": scenario.as_dict(), "controller": controller, "notes": notes,
-                          "robot": robot_label(scenario), "changed": changed})
+                    **({} if substep_tol is None else {"substep_tol": substep_tol}), backend=backend,
+                    log_every=log_every, meta={"scenario": scenario.as_dict(), "controller": controller,
+                                               "notes": notes, "robot": robot_label(scenario), "changed": changed})

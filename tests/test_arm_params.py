@@ -61,15 +61,25 @@ def test_shipped_urdf_from_wheel(tmp_path):
     """Build a wheel, install it (not editable) into a folder, find the URDF from outside the checkout."""
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     wheels = tmp_path / "wheels"
+    # the pure-Python wheel: this test is about the URDF resource, not the compiled kernel (test_build.py)
     subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(wheels), repo], check=True, capture_output=True)
+                    "-w", str(wheels), repo], check=True, capture_output=True,
+                   env={**os.environ, "SOFTTIP_PURE_PYTHON": "1"})
     whl = next(wheels.glob("softtip_pin-*.whl"))
     site = tmp_path / "site"
     subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(whl)],
                    check=True, capture_output=True)
     code = textwrap.dedent("""
+        import sys  # an editable checkout's import hook (scikit-build-core) would shadow the installed copy
+        sys.meta_path[:] = [f for f in sys.meta_path if type(f).__name__ != "ScikitBuildRedirectingFinder"]
         import softtip_pin, softtip_viz
         arm = softtip_pin.load_arm()
+        # built without the kernel: it says so, and simulate runs on the Python backend
+        from softtip_pin import kernel
+        assert not kernel.available() and "not installed" in kernel.unavailable_reason()
+        r = softtip_pin.simulate(arm, softtip_pin.SoftTip(), softtip_pin.Surface(), softtip_pin.zero_torque,
+                                 softtip_pin.planar_ik(0.55, 0.1, -1.9), duration=0.01)
+        assert r.meta["backend"] == "python"
         print(softtip_pin.__file__)
         print(arm.urdf_path)
     """)
