@@ -169,8 +169,7 @@ class ForceController:
             raise ParameterError("gains", gains, "numbers (None means 'from the model': fill it with "
                                  "softtip_pin.gains.model_gains, or run through run_scenario)")
         self.arm, self.gains, self.setpoints, self.nominal = arm, gains, setpoints, nominal
-        self._kv = np.asarray(gains.kv, float)  # a number, or one per joint
-        if self._kv.ndim and self._kv.shape != (arm.nv,):
+        if not np.isscalar(gains.kv) and len(gains.kv) != arm.nv:
             raise ParameterError("gains.kv", gains.kv, f"one number or {arm.nv} (one per joint)")
         self.data = arm.model.createData()
         self.fid = arm.tip_frame_id
@@ -233,7 +232,8 @@ class ForceController:
     # --- the control law ----------------------------------------------------------------
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
         g = self._pin.computeGeneralizedGravity(self.arm.model, self.data, q)
-        tau = g - self._kv * v
+        kv = self.gains.kv  # read each call: the stability study swaps the gains of a built controller
+        tau = g - (kv * v if isinstance(kv, float) else np.asarray(kv, float) * v)
         dt = 0.0 if self._t_last is None else t - self._t_last
         self._t_last = t
         J, u, R = self._rigid(q)

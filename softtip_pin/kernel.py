@@ -110,6 +110,8 @@ def _compiled_controller(ctrl, plant, kp):
     if kind == 1 and ctrl.plant is not plant:
         return None
     G, S = ctrl.gains, ctrl.setpoints
+    if not np.isscalar(G.kv):  # per-joint damping (softtip_pin.gains): the compiled twin takes one Kv
+        return None
     f64 = np.ascontiguousarray
     if kind == 3:
         net, st = ctrl.network, ctrl.settings
