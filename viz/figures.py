@@ -145,38 +145,57 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     return paths
 
 
+def _rule_labels(r: Rollout, n_beta: int) -> tuple[list[str], int]:
+    """Rule labels (centres of their input sets) and the number of outputs the consequents hold."""
+    m = r.meta if isinstance(r.meta, dict) else {}
+    sc = m.get("scenario", {}) if isinstance(m.get("scenario"), dict) else {}
+    mf = sc.get("mifrenn", {})
+    try:  # the geometry-learning network: inputs (theta_hat, |F|), outputs (psi, delta)
+        from softtip_pin.contact_id import MiFRENNSettings
+
+        net = MiFRENNSettings(**mf).build(float(sc.get("nominal", {}).get("radius", 0.015)),
+                                          float(sc.get("setpoints", {}).get("f_n", 1.0)))
+        labels = [f"θ̂ {c[0]:+.2f}, |F| {c[1]:.1f} N" for c in net.rule_centers]
+    except Exception:  # noqa: BLE001 - an older network, or none: number the rules
+        n_out = 1
+        return [f"rule {k}" for k in range(n_beta)], n_out
+    n_out = max(1, n_beta // max(1, len(labels)))
+    return labels, n_out
+
+
 def _plot_mifrenn(r: Rollout, path: Path) -> Path:
     plt = _plt()
     t = r.t
-    fig, ax = plt.subplots(2, 1, figsize=(7.5, 6.2), sharex=True, gridspec_kw={"height_ratios": [1, 1.4]})
+    beta = np.asarray(r.internals["beta"], float)
+    beta = beta.reshape(len(t), -1)
+    labels, n_out = _rule_labels(r, beta.shape[1])
+    n_rules = beta.shape[1] // n_out
+    fig, ax = plt.subplots(1 + n_out, 1, figsize=(7.5, 3.2 + 2.6 * n_out), sharex=True,
+                           gridspec_kw={"height_ratios": [1] + [1.2] * n_out})
     psi = r.internals.get("psi_hat", np.full(len(t), np.nan))
     true = _true_normal_angle(r)
-    ax[0].plot(t, psi * 1e3, label=r"$\hat\psi$: the MiFRENN's normal-force direction")
+    ax[0].plot(t, psi * 1e3, label=r"$\hat\psi$: the estimated normal-force direction")
     ax[0].axhline(true * 1e3, color="k", ls="--", lw=1, label="true surface normal (from the assumed one)")
-    ax[0].plot(t, r.theta_p * 1e3, color="C2", lw=0.8, label=r"$\theta_p$: link 3's line (the knowledge prior)")
-    ax[0].set_ylabel("angle from the assumed normal [mrad]")
+    ax[0].plot(t, r.theta_p * 1e3, color="C2", lw=0.8, label=r"$\theta_p$: the tip axis (link 3's line)")
+    ax[0].set_ylabel("angle from the\nassumed normal [mrad]", fontsize=8)
     ax[0].legend(fontsize=7, loc="best")
     ax[0].grid(alpha=0.3)
-    gap = float(np.nanmean(psi[-max(1, len(t) // 10):]) - true) if len(t) else float("nan")
-    ax[0].set_title(f"gap at the end {gap * 1e3:.0f} mrad: learning stops once both errors are inside the dead "
-                    "zone;\nthe integral terms then carry the remaining direction error", fontsize=8)
-    beta = np.asarray(r.internals["beta"], float)
-    labels = [f"b{k}" for k in range(beta.shape[1])]
-    try:
-        from softtip_pin.controllers import MiFRENNSettings
-
-        mf = r.meta.get("scenario", {}).get("mifrenn", {})
-        net = MiFRENNSettings(**mf).build()
-        labels = [f"θ̂ {c[0]:+.2f}, ẽ {c[1]:+.1f}" for c in net.rule_centers]
-    except (TypeError, ValueError, AttributeError):
-        pass
-    im = ax[1].imshow(beta.T * 1e3, aspect="auto", origin="lower", cmap="RdBu_r",
-                      extent=(float(t[0]), float(t[-1]), -0.5, beta.shape[1] - 0.5), interpolation="nearest")
-    step = max(1, beta.shape[1] // 18)
-    ax[1].set_yticks(range(0, beta.shape[1], step), labels[::step], fontsize=6)
-    ax[1].set_ylabel("rule (centre of its θ̂ [rad] and ẽ sets)", fontsize=8)
-    ax[1].set_xlabel("time [s]")
-    fig.colorbar(im, ax=ax[1], label=r"consequent $\beta_k$ [mrad]")
+    tail = psi[-max(1, len(t) // 10):]
+    gap = float(np.nanmean(tail) - true) if np.any(np.isfinite(tail)) else float("nan")
+    why = ("the estimate found the true normal" if abs(gap) < 5e-3 else
+           "the force integrators carry the remaining direction error (docs/mifrenn.md)")
+    ax[0].set_title(f"gap to the true normal at the end: {gap * 1e3:.0f} mrad: {why}", fontsize=8)
+    names = [(r"consequents of $\hat\psi$ [mrad]", 1e3), (r"consequents of $\hat\delta$ [$10^{-3}$]", 1e3)]
+    for j in range(n_out):
+        block = beta[:, j * n_rules:(j + 1) * n_rules] * names[min(j, 1)][1]
+        lim = float(np.nanmax(np.abs(block))) or 1.0
+        im = ax[1 + j].imshow(block.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-lim, vmax=lim,
+                              extent=(float(t[0]), float(t[-1]), -0.5, n_rules - 0.5), interpolation="nearest")
+        step = max(1, n_rules // 18)
+        ax[1 + j].set_yticks(range(0, n_rules, step), labels[:n_rules:step], fontsize=6)
+        ax[1 + j].set_ylabel("rule", fontsize=8)
+        fig.colorbar(im, ax=ax[1 + j], label=names[min(j, 1)][0] if n_out > 1 else r"consequent $\beta_k$ [mrad]")
+    ax[-1].set_xlabel("time [s]")
     fig.suptitle(_title(r, "MiFRENN"), fontsize=10)
     fig.tight_layout()
     return _save(fig, path)
