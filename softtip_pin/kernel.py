@@ -152,8 +152,10 @@ def _sync_back(ctrl, kc, n_rules: int) -> None:
 def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
                     every, log_every, sensor, sensor_state, substep_tol) -> object:
     """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there)."""
+    from .integrators import INTEGRATORS
+    from .rollout_log import build_rollout as _build
     from .sensors import Sensors
-    from .simulate import INTEGRATORS, _angle_message, _build, _divergence_message
+    from .simulate import _angle_message, _divergence_message
 
     k = _load()
     tip, surface = plant.tip, plant.surface
