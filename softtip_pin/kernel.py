@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+import weakref
 
 import numpy as np
 
@@ -70,17 +71,22 @@ def unavailable_reason() -> str:
     return _REASON
 
 
+# built once per Python object, forgotten with it (weak keys: nothing added to the objects' state,
+# which stay picklable for worker processes)
+_MODEL_TEXT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PLANTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def _model_text(arm) -> str:
-    text = getattr(arm, "_kernel_model_text", None)
+    text = _MODEL_TEXT.get(arm)
     if text is None:
-        text = arm.model.saveToString()
-        arm._kernel_model_text = text
+        text = _MODEL_TEXT[arm] = arm.model.saveToString()
     return text
 
 
 def kernel_plant(plant):
-    """The kernel's plant for a :class:`~softtip_pin.plant.Plant` (built once, cached on it)."""
-    kp = getattr(plant, "_kernel_plant", None)
+    """The kernel's plant for a :class:`~softtip_pin.plant.Plant` (built once, cached for it)."""
+    kp = _PLANTS.get(plant)
     if kp is not None:
         return kp
     k = _load()
@@ -92,7 +98,7 @@ def kernel_plant(plant):
                       [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
                       float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),
                       0 if plant.law == "seed" else 1)
-    plant._kernel_plant = kp
+    _PLANTS[plant] = kp
     return kp
 
 
@@ -139,8 +145,11 @@ def _internal_keys(ctrl) -> tuple[str, ...]:
     return keys
 
 
-def _sync_back(ctrl, kc, n_rules: int) -> None:
+def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
     """Copy the compiled controller's state into the Python object (as if the Python path had run)."""
+    if n_logged:
+        last = {k: float(a[n_logged - 1]) for k, a in internals.items() if a.ndim == 1}
+        ctrl._log = {k: val for k, val in last.items() if k not in ("psi_hat",) and not math.isnan(val)}
     ctrl.I_n, ctrl.I_t = float(kc.I_n), float(kc.I_t)
     ctrl._t_last = kc.t_last
     ctrl.targets = tuple(kc.targets)
@@ -214,7 +223,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
                 progress, float(ss.period), np.ascontiguousarray(ss.bias, float),
                 np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise, q_ro, v_ro, float(substep_tol))
     if kc is not None:
-        _sync_back(controller, kc, n_rules)
+        _sync_back(controller, kc, n_rules, internals, int(res["n_logged"]))
     for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur
         if key in internals and np.all(np.isnan(internals[key][:int(res["n_logged"])])):
             del internals[key]

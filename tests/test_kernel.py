@@ -179,6 +179,19 @@ def test_controller_state_copied_back(monkeypatch):
     assert np.allclose(ctrl_k.network.beta, ctrl_p.network.beta, rtol=0, atol=1e-12)
     assert ctrl_k.I_n == pytest.approx(ctrl_p.I_n, rel=1e-9) and ctrl_k._t_last == ctrl_p._t_last
     assert ctrl_k.targets == pytest.approx(ctrl_p.targets)
+    rk, rp = ctrl_k.record(), ctrl_p.record()
+    assert sorted(rk) == sorted(rp)
+    for key in rp:
+        assert np.allclose(rk[key], rp[key], rtol=1e-9, atol=0), key
+
+
+def test_kernel_plant_built_once_and_kept_off_the_python_objects(arm):
+    plant = st.Plant(arm, PAPER.tip, PAPER.surface())
+    before = set(vars(plant)) | {"arm:" + k for k in vars(arm)}
+    q0, v0 = PAPER.initial_state(arm)
+    st.simulate(arm, PAPER.tip, PAPER.surface(), st.zero_torque, q0, v0, duration=0.01, plant=plant)
+    assert kernel.kernel_plant(plant) is kernel.kernel_plant(plant)  # built once for this plant
+    assert set(vars(plant)) | {"arm:" + k for k in vars(arm)} == before  # no state added to them
 
 
 @pytest.mark.parametrize("backend", ["kernel", "python"])
