@@ -278,3 +278,19 @@ def test_encoders_are_read_only_copies_in_both_backends(arm):
     r = st.simulate(arm, sc.tip, sc.surface(), lambda t, q, v, s: np.zeros((arm.nv, 2))[:, 0], q0, v0,
                     duration=0.01, backend="kernel")  # a strided float64 vector is a valid torque
     assert r.success
+
+
+@pytest.mark.parametrize("backend", ["kernel", "python"])
+def test_ctrl_c_in_a_python_controller_keeps_the_partial_rollout(arm, backend, capfd):
+    sc = PAPER
+    q0, v0 = sc.initial_state(arm)
+
+    def interrupted(t, q, v, s):
+        if t >= 0.05:
+            raise KeyboardInterrupt
+        return arm.gravity(q)
+
+    with pytest.raises(st.SimulationInterrupted) as e:
+        st.simulate(arm, sc.tip, sc.surface(), interrupted, q0, v0, duration=1.0, backend=backend)
+    assert e.value.time == pytest.approx(0.05) and len(e.value.rollout) == 50
+    assert "Traceback" not in capfd.readouterr().err

@@ -260,7 +260,8 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
         }
       } catch (nb::python_error &e) {
         if (e.matches(PyExc_KeyboardInterrupt)) {
-          e.discard_as_unraisable("softtip");  // noqa: the interruption is reported as a status
+          e.restore();  // the interruption is reported as a status: clear it, print nothing
+          PyErr_Clear();
           return 2;
         }
         throw;
