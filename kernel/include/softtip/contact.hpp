@@ -14,9 +14,27 @@ enum class Law { seed = 0, energy = 1 };
 // COS_THETA_MIN of contact.py: cos(75 deg); past it the hemisphere model does not hold.
 inline double cos_theta_min() { return std::cos(75.0 * M_PI / 180.0); }
 
+// a * b + c rounded once (IEEE fused multiply-add), as OpenBLAS's kernels compute it. The build
+// targets baseline x86-64 (no -mfma: Eigen's alignment must match the pin wheel's), so std::fma is a
+// call into libm; where the CPU has FMA (checked once) one VEX-encoded scalar instruction does it
+// inline. VEX.128 scalar instructions leave no dirty upper register state: no SSE/AVX transition cost.
+// The result is the same bits either way.
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+inline const bool cpu_has_fma = (__builtin_cpu_init(), __builtin_cpu_supports("fma"));
+inline double fmadd(double a, double b, double c) {
+  if (__builtin_expect(cpu_has_fma, 1)) {
+    __asm__("vfmadd231sd %[b], %[a], %[c]" : [c] "+x"(c) : [a] "x"(a), [b] "x"(b));
+    return c;
+  }
+  return std::fma(a, b, c);
+}
+#else
+inline double fmadd(double a, double b, double c) { return std::fma(a, b, c); }
+#endif
+
 // Dot product of 3-vectors as numpy/OpenBLAS evaluates it: an FMA chain in index order.
 inline double dot3(const double *a, const double *b) {
-  return std::fma(a[2], b[2], std::fma(a[1], b[1], a[0] * b[0]));
+  return fmadd(a[2], b[2], fmadd(a[1], b[1], a[0] * b[0]));
 }
 
 // theta_p: the angle from -n to u, signed by ((-n) x u) . b  (contact.signed_angle).

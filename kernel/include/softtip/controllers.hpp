@@ -94,7 +94,7 @@ struct ControllerData {
 
 inline double dot_nv(const VecX &a, const VecX &b) {
   double s = a[0] * b[0];
-  for (long i = 1; i < a.size(); ++i) s = std::fma(a[i], b[i], s);
+  for (long i = 1; i < a.size(); ++i) s = fmadd(a[i], b[i], s);
   return s;
 }
 
@@ -143,8 +143,8 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   const Eigen::Matrix3d R = cd.data.oMf[pm.fid].rotation();
   Vec3 u, F;
   for (int i = 0; i < 3; ++i) {
-    u[i] = std::fma(R(i, 2), cm.axis_local[2], std::fma(R(i, 1), cm.axis_local[1], R(i, 0) * cm.axis_local[0]));
-    F[i] = std::fma(R(i, 2), sensors.wrench[2], std::fma(R(i, 1), sensors.wrench[1], R(i, 0) * sensors.wrench[0]));
+    u[i] = fmadd(R(i, 2), cm.axis_local[2], fmadd(R(i, 1), cm.axis_local[1], R(i, 0) * cm.axis_local[0]));
+    F[i] = fmadd(R(i, 2), sensors.wrench[2], fmadd(R(i, 1), sensors.wrench[1], R(i, 0) * sensors.wrench[0]));
   }
   // measure: the wrist force split along the assumed plane
   const Vec3 &nh = cm.n_hat, &t1 = cm.t1_hat;

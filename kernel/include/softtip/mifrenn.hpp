@@ -10,6 +10,8 @@
 
 #include <Eigen/Core>
 
+#include "softtip/contact.hpp"
+
 namespace softtip {
 
 struct MiFRENNModel {
@@ -100,7 +102,7 @@ inline const Eigen::VectorXd &mifrenn_firing(const MiFRENNModel &m, MiFRENNData 
 
 inline double fma_dot(const Eigen::VectorXd &a, const Eigen::VectorXd &b) {
   double s = a[0] * b[0];
-  for (long i = 1; i < a.size(); ++i) s = std::fma(a[i], b[i], s);
+  for (long i = 1; i < a.size(); ++i) s = fmadd(a[i], b[i], s);
   return s;
 }
 

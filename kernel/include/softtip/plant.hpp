@@ -75,13 +75,13 @@ struct PlantData {
 // out_j = sum_k M(k, j) x_k over k = 0..2 as an FMA chain (numpy's  M[:3].T @ x).
 template <typename Block>
 inline double col_dot3(const Block &M, int j, const Vec3 &x) {
-  return std::fma(M(2, j), x[2], std::fma(M(1, j), x[1], M(0, j) * x[0]));
+  return fmadd(M(2, j), x[2], fmadd(M(1, j), x[1], M(0, j) * x[0]));
 }
 
 template <typename VA, typename VB>
 inline double dotn(const VA &a, const VB &b, int n) {
   double s = a[0] * b[0];
-  for (int i = 1; i < n; ++i) s = std::fma(a[i], b[i], s);
+  for (int i = 1; i < n; ++i) s = fmadd(a[i], b[i], s);
   return s;
 }
 
@@ -91,8 +91,8 @@ inline void rolling_rows(const PlantModel &pm, const Mat6X &J, double dist, Mat2
   for (size_t i = 0; i < pm.rows.size(); ++i) {
     const int r = pm.rows[i];
     for (int j = 0; j < nv; ++j) {
-      const double a = std::fma(pm.T(r, 2), J(2, j), std::fma(pm.T(r, 1), J(1, j), pm.T(r, 0) * J(0, j)));
-      const double b = std::fma(pm.TNx(r, 2), J(5, j), std::fma(pm.TNx(r, 1), J(4, j), pm.TNx(r, 0) * J(3, j)));
+      const double a = fmadd(pm.T(r, 2), J(2, j), fmadd(pm.T(r, 1), J(1, j), pm.T(r, 0) * J(0, j)));
+      const double b = fmadd(pm.TNx(r, 2), J(5, j), fmadd(pm.TNx(r, 1), J(4, j), pm.TNx(r, 0) * J(3, j)));
       A(i, j) = a + dist * b;
     }
   }
@@ -105,7 +105,7 @@ inline void tip_geometry(const PlantModel &pm, PlantData &pd) {
   s.o4 = oMf.translation();
   const auto &R = oMf.rotation();
   for (int i = 0; i < 3; ++i)
-    s.u[i] = std::fma(R(i, 2), pm.axis_local[2], std::fma(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
+    s.u[i] = fmadd(R(i, 2), pm.axis_local[2], fmadd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
   const Vec3 &n = pm.n;
   s.dist = n[0] * s.o4[0] + n[1] * s.o4[1] + n[2] * s.o4[2] - pm.c0;
   s.p = pm.r - s.dist;
@@ -156,7 +156,7 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
   s.f_c = contact_wrench(pm.law, pm.E, pm.xi, p, c, pdot, s.u, n, s.force, s.torque);
   s.normal = pm.law == Law::seed ? s.f_c * c : s.f_c;
   for (int i = 0; i < 2; ++i)
-    s.t_law[i] = std::fma(pm.T(i, 2), s.force[2], std::fma(pm.T(i, 1), s.force[1], pm.T(i, 0) * s.force[0]));
+    s.t_law[i] = fmadd(pm.T(i, 2), s.force[2], fmadd(pm.T(i, 1), s.force[1], pm.T(i, 0) * s.force[0]));
   const int nv = pm.nv;
   for (int j = 0; j < nv; ++j) pd.tmp[j] = col_dot3(pd.J.topRows<3>(), j, s.force);
   pd.rhs += pd.tmp;
@@ -184,7 +184,7 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
     s.lam = s.t_total - s.t_law;
     for (int j = 0; j < nv; ++j) {
       double acc = pd.A(0, j) * s.lam[pm.rows[0]];
-      for (int i = 1; i < nr; ++i) acc = std::fma(pd.A(i, j), s.lam[pm.rows[i]], acc);
+      for (int i = 1; i < nr; ++i) acc = fmadd(pd.A(i, j), s.lam[pm.rows[i]], acc);
       pd.tmp[j] = acc;
     }
     pd.rhs += pd.tmp;
@@ -210,8 +210,8 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
   Vec2 gamma;
   for (int i = 0; i < nr; ++i) {
     const int r = pm.rows[i];
-    const double drift = std::fma(pm.T(r, 2), al[2], std::fma(pm.T(r, 1), al[1], pm.T(r, 0) * al[0])) +
-                         std::fma(pm.TNx(r, 2), e[2], std::fma(pm.TNx(r, 1), e[1], pm.TNx(r, 0) * e[0]));
+    const double drift = fmadd(pm.T(r, 2), al[2], fmadd(pm.T(r, 1), al[1], pm.T(r, 0) * al[0])) +
+                         fmadd(pm.TNx(r, 2), e[2], fmadd(pm.TNx(r, 1), e[1], pm.TNx(r, 0) * e[0]));
     gamma[i] = -drift - pm.drift_gain * vs[i] - dotn(pd.A.row(i), pd.a_free, nv);
   }
   if (nr == 1) {
@@ -270,7 +270,7 @@ inline void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q,
       dotn(pd.A.row(1), pd.m1, nv);
   const Vec2 b(dotn(pd.A.row(0), v, nv), dotn(pd.A.row(1), v, nv));
   const Vec2 x = S.partialPivLu().solve(b);
-  for (int j = 0; j < nv; ++j) v[j] = v[j] - std::fma(pd.m1[j], x[1], pd.m0[j] * x[0]);
+  for (int j = 0; j < nv; ++j) v[j] = v[j] - fmadd(pd.m1[j], x[1], pd.m0[j] * x[0]);
 }
 
 // The true generalized directions at q (plant.contact_directions): j_n (nv) and the first rolling row.
@@ -286,7 +286,7 @@ inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &
   const auto &R = oMf.rotation();
   Vec3 u;
   for (int i = 0; i < 3; ++i)
-    u[i] = std::fma(R(i, 2), pm.axis_local[2], std::fma(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
+    u[i] = fmadd(R(i, 2), pm.axis_local[2], fmadd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
   const double dist = dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
   rolling_rows(pm, J, dist, A);
   a0 = A.row(0).transpose();
@@ -310,11 +310,11 @@ inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &
   double sv[2];
   for (int i = 0; i < nr; ++i) {
     const int r = pm.rows[i];
-    sv[i] = std::fma(pm.T(r, 2), F_hat[2], std::fma(pm.T(r, 1), F_hat[1], pm.T(r, 0) * F_hat[0]));
+    sv[i] = fmadd(pm.T(r, 2), F_hat[2], fmadd(pm.T(r, 1), F_hat[1], pm.T(r, 0) * F_hat[0]));
   }
   for (int j = 0; j < nv; ++j) {
     double ats = A(0, j) * sv[0];
-    for (int i = 1; i < nr; ++i) ats = std::fma(A(i, j), sv[i], ats);
+    for (int i = 1; i < nr; ++i) ats = fmadd(A(i, j), sv[i], ats);
     j_n[j] = per_n * (j_n[j] - ats);
   }
 }

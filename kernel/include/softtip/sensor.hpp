@@ -39,14 +39,14 @@ inline bool sensor_due(const WristSensorModel &m, const WristSensorData &d, doub
 // The true wrench (sensors.true_wrench): R = tip rotation, o5 - o4 the lever of the rolling force.
 inline void true_wrench(const PlantModel &pm, const Eigen::Matrix3d &R, const PlantState &s, const Vec3 &r, Vec6 &out) {
   Vec3 f_lam, f, tq;
-  for (int i = 0; i < 3; ++i) f_lam[i] = std::fma(pm.T(1, i), s.lam[1], pm.T(0, i) * s.lam[0]);
+  for (int i = 0; i < 3; ++i) f_lam[i] = fmadd(pm.T(1, i), s.lam[1], pm.T(0, i) * s.lam[0]);
   f = s.force + f_lam;
   tq[0] = s.torque[0] + (r[1] * f_lam[2] - r[2] * f_lam[1]);
   tq[1] = s.torque[1] + (r[2] * f_lam[0] - r[0] * f_lam[2]);
   tq[2] = s.torque[2] + (r[0] * f_lam[1] - r[1] * f_lam[0]);
   for (int i = 0; i < 3; ++i) {
-    out[i] = std::fma(R(2, i), f[2], std::fma(R(1, i), f[1], R(0, i) * f[0]));
-    out[3 + i] = std::fma(R(2, i), tq[2], std::fma(R(1, i), tq[1], R(0, i) * tq[0]));
+    out[i] = fmadd(R(2, i), f[2], fmadd(R(1, i), f[1], R(0, i) * f[0]));
+    out[3 + i] = fmadd(R(2, i), tq[2], fmadd(R(1, i), tq[1], R(0, i) * tq[0]));
   }
 }
 
