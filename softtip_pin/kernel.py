@@ -173,11 +173,13 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     N = n_steps + 1
     rows = -(-N // log_every)
     nq, nv = arm.nq, arm.nv
-    rec = {key: np.full(rows, np.nan) for key in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio",
-                                                  "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
-    rec.update(q=np.zeros((rows, nq)), v=np.zeros((rows, nv)), tau=np.zeros((rows, nv)), lam=np.zeros((rows, 2)),
-               wrench=np.zeros((rows, 6)), o4=np.zeros((rows, 3)), o5=np.zeros((rows, 3)), op=np.zeros((rows, 3)),
-               contact=np.zeros(rows, bool), slip=np.zeros(rows, bool))
+    # the kernel writes every field of every row it logs, and the rollout keeps only those rows:
+    # no fill pass over the arrays (np.empty)
+    rec = {key: np.empty(rows) for key in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio",
+                                           "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
+    rec.update(q=np.empty((rows, nq)), v=np.empty((rows, nv)), tau=np.empty((rows, nv)), lam=np.empty((rows, 2)),
+               wrench=np.empty((rows, 6)), o4=np.empty((rows, 3)), o5=np.empty((rows, 3)), op=np.empty((rows, 3)),
+               contact=np.empty(rows, bool), slip=np.empty(rows, bool))
     # the sensor's noise: the same numpy stream the Python path draws sample by sample
     ss = sensor_state
     n_samples = int(math.floor(duration / ss.period + 1e-9)) + 2 if sensor.noise > 0.0 else 0
@@ -192,10 +194,10 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     n_rules = 0
     if kc is not None:
         for key in _internal_keys(controller):
-            internals[key] = logs[key] = np.full(rows, np.nan)
+            internals[key] = logs[key] = np.empty(rows)
         if type(controller).__name__ == "MiFRENNController":
             n_rules = controller.network.n_rules
-            internals["beta"] = logs["beta"] = np.full((rows, n_rules), np.nan)
+            internals["beta"] = logs["beta"] = np.empty((rows, n_rules))
         target = kc
     else:
         target = controller
