@@ -104,45 +104,61 @@ def kernel_plant(plant):
 
 
 
-def _compiled_controller(ctrl, plant, kp):
-    """The compiled twin of a built-in controller, or None (then the loop calls the object back)."""
-    from . import controllers as C
+GEOMETRY_KEYS = ("psi_hat", "d_hat", "rolling_residual", "rate_used", "posture_moment")
+"""What the geometry-learning controllers (adaptive, mifrenn) add to the base record()."""
 
-    # The redesigned MiFRENN and the adaptive baseline (softtip_pin/adaptive.py, docs/mifrenn.md §7) are
-    # called back from the loop until their compiled twins exist: the kernel's kind 3 is the earlier design.
-    kind = {C.DampingController: 0, C.OracleController: 1, C.NominalController: 2}.get(type(ctrl))
+
+def _kind(ctrl) -> int | None:
+    from . import controllers as C
+    from .adaptive import AdaptiveController, MiFRENNController
+
+    return {C.DampingController: 0, C.OracleController: 1, C.NominalController: 2, MiFRENNController: 3,
+            AdaptiveController: 4}.get(type(ctrl))
+
+
+def _compiled_controller(ctrl, plant, kp):
+    """The compiled twin of a built-in controller (after its reset), or None (then the loop calls it back)."""
+    kind = _kind(ctrl)
     if kind is None or ctrl.arm.model is not plant.arm.model or ctrl.fid != plant.fid:
         return None
     if kind == 1 and ctrl.plant is not plant:
         return None
     G, S = ctrl.gains, ctrl.setpoints
     f64 = np.ascontiguousarray
-    if kind == 3:
-        net, st = ctrl.network, ctrl.settings
-        if net.n_outputs != 1:
-            return None
-        mif = ([int(s) for s in net.sizes], f64(net._c_all, float), f64(net._inv_s_all, float), bool(net.normalize),
-               float(net.beta_bounds[0]), float(net.beta_bounds[1]), float(net.rate_safety),
-               f64(net.beta[0], float), float(st.rate), float(st.dead_zone), bool(st.learn))
-    else:
-        mif = ([], np.zeros(0), np.zeros(0), True, -1.0, 1.0, 0.5, np.zeros(0), 0.0, 0.0, False)
-    sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, rate, dead_zone, learn = mif
+    geo: dict = {}
+    n_hat, t1_hat = ctrl.n_hat, ctrl.t1_hat
+    mif = ([], np.zeros(0), np.zeros(0), True, -1.0, 1.0, 0.5, np.zeros(0), 1)
+    if kind in (3, 4):  # adaptive.py: the assumed plane n0, t10; the learned state after reset
+        st = ctrl.settings
+        n_hat, t1_hat = ctrl._n0, ctrl._t10
+        theta = ctrl._theta if kind == 4 else (0.0, 0.0)
+        geo = {k: getattr(st, k) for k in ("rate", "rate_safety", "psi_max", "min_speed", "learn_force", "friction",
+                                           "consistency", "posture_gain", "clip", "learn")}
+        geo.update(n_hat=f64(ctrl.n_hat, float), t1_hat=f64(ctrl.t1_hat, float), t1_nskew=f64(ctrl._t1_nskew, float),
+                   psi=float(ctrl._psi), delta=float(ctrl._delta), d_hat=float(ctrl._d_hat), theta0=float(theta[0]),
+                   theta1=float(theta[1]))
+        if kind == 3:
+            net = ctrl.network
+            mif = ([int(x) for x in net.sizes], f64(net._c_all, float), f64(net._inv_s_all, float),
+                   bool(net.normalize), float(net.beta_bounds[0]), float(net.beta_bounds[1]), float(net.rate_safety),
+                   f64(net.beta.reshape(-1), float), int(net.n_outputs))
+    sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, n_outputs = mif
     steps = [tuple(float(x) for x in st3) for st3 in S.steps]
     gains = [float(x) for x in (G.kv, G.kp_n, G.ki_n, G.kp_t, G.ki_t, G.contact_threshold, G.approach_gain,
                                 G.slide_gain, G.slide_integral, G.hold_gain)]
     sp = [float(x) for x in (S.f_n, S.f_t, S.ramp, S.approach_speed, S.slide_speed, S.slide_start)]
     return _load().make_controller(
-        kp, kind, gains, sp, steps, f64(ctrl.n_hat, float), f64(ctrl.t1_hat, float), f64(ctrl.b_hat, float),
-        f64(ctrl.axis_local, float), f64(ctrl._t1_nskew, float), float(ctrl.nominal.radius), rate, dead_zone, learn,
-        sizes, c_all, inv_s, normalize, lo, hi, safety, beta0)
+        kp, kind, gains, sp, steps, f64(n_hat, float), f64(t1_hat, float), f64(ctrl.b_hat, float),
+        f64(ctrl.axis_local, float), f64(ctrl._t1_nskew, float), float(ctrl.nominal.radius), geo,
+        sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, n_outputs)
 
 
 def _internal_keys(ctrl) -> tuple[str, ...]:
     keys = ("e_n", "e_t", "f_n_meas", "f_t_meas", "F_cmd")
     if ctrl.force_loop:
         keys += ("Lam_cmd", "I_n", "I_t")
-    if type(ctrl).__name__ == "MiFRENNController":
-        keys += ("psi_hat",)
+    if _kind(ctrl) in (3, 4):
+        keys += GEOMETRY_KEYS
     return keys
 
 
@@ -150,13 +166,20 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
     """Copy the compiled controller's state into the Python object (as if the Python path had run)."""
     if n_logged:
         last = {k: float(a[n_logged - 1]) for k, a in internals.items() if a.ndim == 1}
-        ctrl._log = {k: val for k, val in last.items() if k not in ("psi_hat",) and not math.isnan(val)}
+        ctrl._log = {k: val for k, val in last.items() if k not in GEOMETRY_KEYS and not math.isnan(val)}
     ctrl.I_n, ctrl.I_t = float(kc.I_n), float(kc.I_t)
     ctrl._t_last = kc.t_last
     ctrl.targets = tuple(kc.targets)
+    if _kind(ctrl) in (3, 4):
+        g = kc.geometry
+        ctrl._psi, ctrl._delta, ctrl._d_hat = float(g["psi"]), float(g["delta"]), float(g["d_hat"])
+        ctrl.n_hat, ctrl.t1_hat, ctrl._t1_nskew = g["n_hat"], g["t1_hat"], g["t1_nskew"]
+        ctrl.t2_hat = np.cross(ctrl.n_hat, ctrl.t1_hat)
+        ctrl._eps, ctrl._eta, ctrl._m_hold, ctrl._hold = float(g["eps"]), float(g["eta"]), float(g["m_hold"]), g["hold"]
+        if _kind(ctrl) == 4:
+            ctrl._theta[:] = g["theta"]
     if n_rules:
-        ctrl.network.beta[0] = kc.beta
-        ctrl._psi = float(kc.psi)
+        ctrl.network.beta[:] = np.asarray(kc.beta).reshape(ctrl.network.beta.shape)
 
 
 def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
@@ -196,8 +219,8 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     if kc is not None:
         for key in _internal_keys(controller):
             internals[key] = logs[key] = np.empty(rows)
-        if type(controller).__name__ == "MiFRENNController":
-            n_rules = controller.network.n_rules
+        if _kind(controller) == 3:
+            n_rules = controller.network.n_rules * controller.network.n_outputs
             internals["beta"] = logs["beta"] = np.empty((rows, n_rules))
         target = kc
     else:

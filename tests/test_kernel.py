@@ -56,7 +56,7 @@ def both(monkeypatch, scenario, controller, **kw):
 
 
 @pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
-@pytest.mark.parametrize("controller", ["mifrenn", "oracle", "nominal", "damping"])
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal", "damping"])
 def test_paper_every_integrator_and_controller(monkeypatch, integrator, controller):
     a, b = both(monkeypatch, PAPER, controller, duration=1.0, integrator=integrator)
     if controller == "damping":  # gravity compensation holds the tip where IK put it, touching: no force
@@ -66,11 +66,12 @@ def test_paper_every_integrator_and_controller(monkeypatch, integrator, controll
     assert_agree(a, b, 1e-9)
 
 
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive"])
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_scenario_library(monkeypatch, name):
+def test_scenario_library(monkeypatch, name, controller):
     """touchdown (free, then contact), tilt, energy law, explore (rolling then sliding), noisy sensor."""
     sc = SCENARIOS[name]
-    a, b = both(monkeypatch, sc, "mifrenn", duration=min(sc.duration, 2.5))
+    a, b = both(monkeypatch, sc, controller, duration=min(sc.duration, 2.5))
     assert_agree(a, b, 1e-9)
     if name == "touchdown":
         assert not b.contact[0] and b.contact[-1]
@@ -137,7 +138,7 @@ def ur5():
     return arm, tip, surface, st.Plant(arm, tip, surface), q0
 
 
-@pytest.mark.parametrize("controller", ["mifrenn", "oracle", "nominal", "damping"])
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal", "damping"])
 @pytest.mark.parametrize("integrator", ["heun", "rk4"])
 def test_ur5_two_rolling_rows(ur5, controller, integrator):
     arm, tip, surface, plant, q0 = ur5
@@ -294,3 +295,15 @@ def test_ctrl_c_in_a_python_controller_keeps_the_partial_rollout(arm, backend, c
         st.simulate(arm, sc.tip, sc.surface(), interrupted, q0, v0, duration=1.0, backend=backend)
     assert e.value.time == pytest.approx(0.05) and len(e.value.rollout) == 50
     assert "Traceback" not in capfd.readouterr().err
+
+
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal", "damping"])
+def test_built_in_controllers_run_compiled(arm, controller):
+    """No built-in controller is called back through Python: each has its compiled twin."""
+    sc, arm, _ = PAPER.prepared(arm)
+    plant = st.Plant(arm, sc.tip, sc.surface())
+    ctrl = make_controller(controller, arm, plant, gains=sc.gains, setpoints=sc.setpoints, nominal=sc.nominal,
+                           **({"settings": sc.mifrenn} if controller in ("mifrenn", "adaptive") else {}))
+    q0, v0 = sc.initial_state(arm)
+    ctrl.reset(arm, q0, v0)
+    assert kernel._compiled_controller(ctrl, plant, kernel.kernel_plant(plant)) is not None

@@ -190,7 +190,11 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
     L.I_n = ptr(logs, "I_n", rows, 1);
     L.I_t = ptr(logs, "I_t", rows, 1);
     L.psi_hat = ptr(logs, "psi_hat", rows, 1);
-    L.n_beta = compiled->m.kind == ControllerKind::mifrenn ? compiled->m.net.n_rules : 0;
+    L.d_hat = ptr(logs, "d_hat", rows, 1);
+    L.rolling_residual = ptr(logs, "rolling_residual", rows, 1);
+    L.rate_used = ptr(logs, "rate_used", rows, 1);
+    L.posture_moment = ptr(logs, "posture_moment", rows, 1);
+    L.n_beta = compiled->m.kind == ControllerKind::mifrenn ? compiled->m.net.n_rules * compiled->m.net.n_outputs : 0;
     L.beta = L.n_beta ? ptr(logs, "beta", rows, L.n_beta) : nullptr;
     const ControllerModel &cm = compiled->m;
     ControllerData &cd = *compiled->d;
@@ -216,6 +220,10 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
       if (L.I_n) L.I_n[row] = g.I_n;
       if (L.I_t) L.I_t[row] = g.I_t;
       if (L.psi_hat) L.psi_hat[row] = g.psi_hat;
+      if (L.d_hat) L.d_hat[row] = g.d_hat;
+      if (L.rolling_residual) L.rolling_residual[row] = g.rolling_residual;
+      if (L.rate_used) L.rate_used[row] = g.rate_used;
+      if (L.posture_moment) L.posture_moment[row] = g.posture_moment;
       if (L.beta)
         for (long j = 0; j < L.n_beta; ++j) L.beta[row * L.n_beta + j] = cd.net.beta[j];
     };
@@ -314,12 +322,19 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   return out;
 }
 
+Vec3 vec3_of(nb::handle h) {
+  const VecX v = nb::cast<VecX>(h);
+  if (v.size() != 3) throw nb::value_error("expected a 3-vector");
+  return Vec3(v[0], v[1], v[2]);
+}
+
+// geo: the geometry-learning controllers' settings and their state after reset (softtip_pin/kernel.py)
 std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std::array<double, 10> gains,
-                                            std::array<double, 6> setpoints, std::vector<std::array<double, 3>> steps, Arr1 n_hat, Arr1 t1_hat,
-                                            Arr1 b_hat, Arr1 axis, Arr1 t1_nskew, double radius, double rate,
-                                            double dead_zone, bool learn, std::vector<int> sizes, Arr1 c_all,
+                                            std::array<double, 6> setpoints, std::vector<std::array<double, 3>> steps,
+                                            Arr1 n_hat, Arr1 t1_hat, Arr1 b_hat, Arr1 axis, Arr1 t1_nskew,
+                                            double radius, nb::dict geo, std::vector<int> sizes, Arr1 c_all,
                                             Arr1 inv_s, bool normalize, double beta_lo, double beta_hi,
-                                            double rate_safety, const VecX &beta0) {
+                                            double rate_safety, const VecX &beta0, int n_outputs) {
   Plant &plant = nb::cast<Plant &>(plant_obj);
   auto c = std::make_unique<Controller>();
   c->plant_ref = plant_obj;
@@ -349,9 +364,28 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
   m.axis_local = vec3(axis);
   m.t1_nskew = vec3(t1_nskew);
   m.radius = radius;
-  m.net_settings.rate = rate;
-  m.net_settings.dead_zone = dead_zone;
-  m.net_settings.learn = learn;
+  if (learns_geometry(m)) {
+    auto num = [&geo](const char *k) { return nb::cast<double>(geo[k]); };
+    GeometrySettings &g = m.geo;
+    g.rate = num("rate");
+    g.rate_safety = num("rate_safety");
+    g.psi_max = num("psi_max");
+    g.min_speed = num("min_speed");
+    g.learn_force = num("learn_force");
+    g.friction = num("friction");
+    g.consistency = num("consistency");
+    g.posture_gain = num("posture_gain");
+    g.clip = nb::cast<bool>(geo["clip"]);
+    g.learn = nb::cast<bool>(geo["learn"]);
+    m.n_l0 = vec3_of(geo["n_hat"]);
+    m.t1_l0 = vec3_of(geo["t1_hat"]);
+    m.t1_nskew_l0 = vec3_of(geo["t1_nskew"]);
+    m.psi0 = num("psi");
+    m.delta0 = num("delta");
+    m.d_hat0 = num("d_hat");
+    m.theta0[0] = num("theta0");
+    m.theta0[1] = num("theta1");
+  }
   if (m.kind == ControllerKind::mifrenn) {
     m.net.sizes = sizes;
     m.net.c_all = Eigen::Map<const VecX>(c_all.data(), c_all.shape(0));
@@ -360,13 +394,14 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
     m.net.beta_lo = beta_lo;
     m.net.beta_hi = beta_hi;
     m.net.rate_safety = rate_safety;
+    m.net.n_outputs = n_outputs;
     long n = 1;
     long total = 0;
     for (int s : sizes) {
       n *= s;
       total += s;
     }
-    if (total != m.net.c_all.size() || total != m.net.inv_s.size() || n != beta0.size())
+    if (total != m.net.c_all.size() || total != m.net.inv_s.size() || n * n_outputs != beta0.size())
       throw nb::value_error("MiFRENN sizes do not match its centres and beta");
     m.net.n_rules = static_cast<int>(n);
     m.beta0 = beta0;
@@ -445,6 +480,22 @@ NB_MODULE(_kernel, m) {
       .def_prop_ro("I_t", [](const Controller &c) { return c.d->I_t; })
       .def_prop_ro("t_last", [](const Controller &c) { return c.d->started ? nb::cast(c.d->t_last) : nb::none(); })
       .def_prop_ro("psi", [](const Controller &c) { return c.d->psi; })
+      .def_prop_ro("geometry", [](const Controller &c) {
+        const ControllerData &d = *c.d;
+        nb::dict g;
+        g["psi"] = d.psi;
+        g["delta"] = d.delta;
+        g["d_hat"] = d.d_hat;
+        g["n_hat"] = Eigen::Vector3d(d.n_l);
+        g["t1_hat"] = Eigen::Vector3d(d.t1_l);
+        g["t1_nskew"] = Eigen::Vector3d(d.t1_nskew_l);
+        g["theta"] = Eigen::Vector2d(d.theta[0], d.theta[1]);
+        g["eps"] = d.eps;
+        g["eta"] = d.eta;
+        g["m_hold"] = d.m_hold;
+        g["hold"] = d.holding_posture ? nb::cast(d.hold) : nb::none();
+        return g;
+      })
       .def_prop_ro("beta", [](const Controller &c) { return VecX(c.d->net.beta); })
       .def_prop_ro("targets", [](const Controller &c) { return nb::make_tuple(c.d->targets[0], c.d->targets[1]); })
       .def("__call__",

@@ -17,7 +17,9 @@
 
 namespace softtip {
 
-enum class ControllerKind { damping = 0, oracle = 1, nominal = 2, mifrenn = 3 };
+// mifrenn and adaptive: the geometry-learning controllers of softtip_pin/adaptive.py (the plane angle
+// psi_hat and the lever correction delta_hat, from a MiFRENN pair or as two constants)
+enum class ControllerKind { damping = 0, oracle = 1, nominal = 2, mifrenn = 3, adaptive = 4 };
 
 struct Setpoints {
   double f_n = 1.0, f_t = 0.3, ramp = 0.5;
@@ -42,9 +44,11 @@ inline void setpoints_at(const Setpoints &sp, double t, double &fn, double &ft) 
   }
 }
 
-struct MiFRENNSettings {
-  double rate = 100.0, dead_zone = 0.002;
-  bool learn = true;
+// contact_id.MiFRENNSettings: how the geometry is learned (the same for adaptive and mifrenn)
+struct GeometrySettings {
+  double rate = 2.0e4, rate_safety = 0.5, psi_max = 1.0, min_speed = 1e-5, learn_force = 0.5, friction = 0.6,
+         consistency = 1.0, posture_gain = 3.0;
+  bool clip = true, learn = true;
 };
 
 struct ControllerModel {
@@ -55,15 +59,19 @@ struct ControllerModel {
   Setpoints sp;
   Vec3 n_hat, t1_hat, b_hat, axis_local, t1_nskew;  // the assumed plane, tip axis, t1^T [n]x
   double radius = 0.015;                               // nominal tip radius
-  MiFRENNSettings net_settings;
-  MiFRENNModel net;
-  Eigen::VectorXd beta0;
+  GeometrySettings geo;
+  MiFRENNModel net;      // mifrenn: the network (n_outputs = 2)
+  Eigen::VectorXd beta0;  // its consequents after reset (row-major, n_outputs x n_rules)
+  // the geometry estimate after reset (the Python object's state): plane, lever, adaptive's theta
+  Vec3 n_l0 = Vec3::Zero(), t1_l0 = Vec3::Zero(), t1_nskew_l0 = Vec3::Zero();
+  double psi0 = 0.0, delta0 = 0.0, d_hat0 = 0.0, theta0[2] = {0.0, 0.0};
 };
 
 // What a controller logs each sample (Rollout.internals).
 struct ControllerLog {
-  double e_n = NaN, e_t = NaN, f_n_meas = NaN, f_t_meas = NaN, F_cmd = NaN, Lam_cmd = NaN, I_n = NaN, I_t = NaN,
-         psi_hat = NaN;
+  double e_n = NaN, e_t = NaN, f_n_meas = NaN, f_t_meas = NaN, F_cmd = NaN, Lam_cmd = NaN, I_n = NaN, I_t = NaN;
+  // the geometry-learning controllers' record()
+  double psi_hat = NaN, d_hat = NaN, rolling_residual = NaN, rate_used = NaN, posture_moment = NaN;
 };
 
 struct ControllerData {
@@ -80,8 +88,12 @@ struct ControllerData {
   double targets[2] = {NaN, NaN};
   MiFRENNData net;
   double x[2] = {0.0, 0.0};
-  double psi = 0.0;
-  Vec3 d_hat = Vec3::Zero();
+  // the geometry-learning state (GeometryLearningController)
+  Vec3 n_l, t1_l, t1_nskew_l, v4 = Vec3::Zero();
+  double psi = 0.0, delta = 0.0, d_hat = 0.0, theta[2] = {0.0, 0.0};
+  VecX jw_b;
+  double w_b = 0.0, eps = 0.0, eta = 0.0, m_hold = 0.0, hold = 0.0;
+  bool holding_posture = false;
   ControllerLog log;
   explicit ControllerData(const ControllerModel &cm)
       : data(cm.plant->model), oracle_data(cm.plant->model), J(6, cm.plant->nv), J2(6, cm.plant->nv),
@@ -89,6 +101,15 @@ struct ControllerData {
     if (cm.kind == ControllerKind::mifrenn) net = MiFRENNData(cm.net, cm.beta0);
     J.setZero();
     touched = !(cm.sp.approach_speed > 0.0);
+    jw_b = VecX::Zero(cm.plant->nv);
+    n_l = cm.n_l0;
+    t1_l = cm.t1_l0;
+    t1_nskew_l = cm.t1_nskew_l0;
+    psi = cm.psi0;
+    delta = cm.delta0;
+    d_hat = cm.d_hat0;
+    theta[0] = cm.theta0[0];
+    theta[1] = cm.theta0[1];
   }
 };
 
@@ -104,21 +125,88 @@ inline void nominal_rolling_row(const ControllerModel &cm, const Mat6X &J, VecX 
     a[j] = col_dot3(J.topRows<3>(), j, cm.t1_hat) + cm.radius * col_dot3(J.bottomRows<3>(), j, cm.t1_nskew);
 }
 
-// MiFRENN self-tuning (MiFRENNController.learn).
-inline void mifrenn_learn(const ControllerModel &cm, ControllerData &cd, double e_n, double e_t, double F, double dt) {
-  const auto &st = cm.net_settings;
-  if (!st.learn || dt <= 0.0 || std::max(std::abs(e_n), std::abs(e_t)) < st.dead_zone) return;
-  const Vec3 &b = cm.b_hat, &d = cd.d_hat;
-  const Vec3 turn(b[1] * d[2] - b[2] * d[1], b[2] * d[0] - b[0] * d[2], b[0] * d[1] - b[1] * d[0]);
-  for (int j = 0; j < cd.j_psi.size(); ++j) cd.j_psi[j] = col_dot3(cd.J.topRows<3>(), j, turn);
-  const double nn = dot_nv(cd.j_n, cd.j_n), na = dot_nv(cd.j_n, cd.a), aa = dot_nv(cd.a, cd.a);
-  const double det = nn * aa - na * na;
-  if (det <= 1e-12 * std::max(nn * aa, 1e-300)) return;
-  const double rn = dot_nv(cd.j_n, cd.j_psi) * F, ra = dot_nv(cd.a, cd.j_psi) * F;
-  const double s0 = (aa * rn - na * ra) / det;
-  const double s1 = (nn * ra - na * rn) / det;
-  const double pseudo = e_n * s0 + e_t * s1;
-  mifrenn_update(cm.net, cd.net, cd.x, pseudo, st.rate * dt);
+inline bool learns_geometry(const ControllerModel &cm) {
+  return cm.kind == ControllerKind::mifrenn || cm.kind == ControllerKind::adaptive;
+}
+
+// (psi_hat, delta_hat) at the input x: the MiFRENN pair's outputs, or adaptive's constants.
+inline void geometry_estimate(const ControllerModel &cm, ControllerData &cd, double &psi, double &delta) {
+  if (cm.kind == ControllerKind::adaptive) {
+    psi = cd.theta[0];
+    delta = cd.theta[1];
+    return;
+  }
+  double y[2];
+  mifrenn_outputs(cm.net, cd.net, cd.x, y);
+  psi = y[0];
+  delta = y[1];
+}
+
+// _apply: the assumed plane turned by psi about the bend axis (plane_from_angle), the lever r (1 + delta).
+inline void geometry_apply(const ControllerModel &cm, ControllerData &cd, double psi, double delta) {
+  cd.psi = psi;
+  cd.delta = delta;
+  const double c = std::cos(psi), s = std::sin(psi);
+  const Vec3 &n0 = cm.n_hat, &t10 = cm.t1_hat;
+  for (int i = 0; i < 3; ++i) {
+    cd.n_l[i] = c * n0[i] + s * t10[i];
+    cd.t1_l[i] = c * t10[i] - s * n0[i];
+  }
+  const Vec3 &n = cd.n_l;
+  const double S[3][3] = {{0.0, -n[2], n[1]}, {n[2], 0.0, -n[0]}, {-n[1], n[0], 0.0}};  // skew(n)
+  for (int j = 0; j < 3; ++j) cd.t1_nskew_l[j] = fmadd(cd.t1_l[2], S[2][j], fmadd(cd.t1_l[1], S[1][j], cd.t1_l[0] * S[0][j]));
+  cd.d_hat = cm.radius * (1.0 + delta);
+}
+
+// One bounded descent step on the rolling residual (GeometryLearningController.learn).
+inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double f_n_meas, double f_t_meas) {
+  const GeometrySettings &st = cm.geo;
+  const Vec3 &n = cd.n_l, &t1 = cd.t1_l, &v4 = cd.v4;
+  const double d_hat = cm.radius * (1.0 + cd.delta);
+  const double eps = t1[0] * v4[0] + t1[1] * v4[1] + t1[2] * v4[2] - d_hat * cd.w_b;
+  const double s_psi = -(n[0] * v4[0] + n[1] * v4[1] + n[2] * v4[2]);
+  const double s_delta = -cm.radius * cd.w_b;
+  cd.eps = eps;
+  cd.eta = 0.0;
+  const double speed = std::hypot(s_psi, s_delta);
+  if (!st.learn || speed < st.min_speed || std::abs(eps) > st.consistency * speed ||
+      f_n_meas < st.learn_force * cm.sp.f_n || std::abs(f_t_meas) > st.friction * f_n_meas)
+    return;
+  if (cm.kind == ControllerKind::adaptive) {
+    const double ss = s_psi * s_psi + s_delta * s_delta;
+    const double eta = st.clip ? std::min(st.rate, st.rate_safety * 2.0 / ss) : st.rate;
+    cd.theta[0] = cd.theta[0] - eta * eps * s_psi;
+    cd.theta[1] = cd.theta[1] - eta * eps * s_delta;
+    for (double &th : cd.theta) th = std::min(std::max(th, -st.psi_max), st.psi_max);
+    cd.eta = eta;
+    return;
+  }
+  const double sens[2] = {s_psi, s_delta};
+  cd.eta = mifrenn_descend(cm.net, cd.net, cd.x, eps, sens, st.rate, st.clip);
+}
+
+// GeometryLearningController.__call__'s tail: hold the tip's orientation from the moment the contact is
+// established (not while exploring); re-armed at every touchdown. Also fills the record() fields.
+inline void geometry_posture(const ControllerModel &cm, ControllerData &cd, bool in_contact, double f_n_meas,
+                             VecX &tau, bool exploring = false) {
+  cd.m_hold = 0.0;
+  const bool established = in_contact && f_n_meas >= cm.geo.learn_force * cm.sp.f_n;
+  if (!established) {
+    cd.holding_posture = false;
+  } else if (!exploring) {
+    const double theta = cd.x[0];
+    if (!cd.holding_posture) {
+      cd.holding_posture = true;
+      cd.hold = theta;
+    }
+    cd.m_hold = cm.geo.posture_gain * (cd.hold - theta);
+    for (long j = 0; j < tau.size(); ++j) tau[j] = tau[j] + cd.m_hold * cd.jw_b[j];
+  }
+  cd.log.psi_hat = cd.psi;
+  cd.log.d_hat = cd.d_hat;
+  cd.log.rolling_residual = cd.eps;
+  cd.log.rate_used = cd.eta;
+  cd.log.posture_moment = cd.m_hold;
 }
 
 // J[:3] v along a direction: d . (J_O4 v)
@@ -146,8 +234,9 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
     u[i] = fmadd(R(i, 2), cm.axis_local[2], fmadd(R(i, 1), cm.axis_local[1], R(i, 0) * cm.axis_local[0]));
     F[i] = fmadd(R(i, 2), sensors.wrench[2], fmadd(R(i, 1), sensors.wrench[1], R(i, 0) * sensors.wrench[0]));
   }
-  // measure: the wrist force split along the assumed plane
-  const Vec3 &nh = cm.n_hat, &t1 = cm.t1_hat;
+  // measure: the wrist force split along the assumed plane (the learned one for mifrenn and adaptive)
+  const bool geometry = learns_geometry(cm);
+  const Vec3 &nh = geometry ? cd.n_l : cm.n_hat, &t1 = geometry ? cd.t1_l : cm.t1_hat;
   const double f_n = nh[0] * F[0] + nh[1] * F[1] + nh[2] * F[2];
   const double f_t = t1[0] * F[0] + t1[1] * F[1] + t1[2] * F[2];
   const bool in_contact = std::sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2]) > cm.contact_threshold;
@@ -155,7 +244,6 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   cd.log = ControllerLog();
   cd.log.f_n_meas = f_n;
   cd.log.f_t_meas = f_t;
-  if (cm.kind == ControllerKind::mifrenn) cd.log.psi_hat = cd.psi;
   if (!cd.touched) {
     if (!in_contact) {  // approach: a velocity loop towards the assumed plane
       const double v_n = along(cd.J, v, nh);
@@ -163,6 +251,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
       cd.targets[0] = cd.targets[1] = NaN;
       cd.log.F_cmd = push;
       for (int j = 0; j < nv; ++j) tau[j] = tau[j] - col_dot3(cd.J.topRows<3>(), j, nh) * push;
+      if (geometry) geometry_posture(cm, cd, false, f_n, tau);
       return;
     }
     cd.touched = true;
@@ -188,7 +277,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   if (exploring) {
     const double v_t = along(cd.J, v, t1);
     const double e_v = cm.sp.slide_speed - v_t;
-    const double theta = signed_angle(u, cm.n_hat, cm.b_hat);
+    const double theta = signed_angle(u, nh, cm.b_hat);
     if (!cd.holding) {  // bumpless switch
       cd.holding = true;
       cd.theta_hold = theta;
@@ -210,19 +299,22 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
       for (int j = 0; j < nv; ++j) cd.j_n[j] = col_dot3(cd.J.topRows<3>(), j, cm.n_hat);
       nominal_rolling_row(cm, cd.J, cd.a);
       break;
-    case ControllerKind::mifrenn: {
-      double fd_abs, ld_abs;
-      setpoints_at(cm.sp, t, fd_abs, ld_abs);  // MiFRENNController.directions reads setpoints(t)
-      cd.x[0] = signed_angle(u, cm.n_hat, cm.b_hat);
-      cd.x[1] = std::max(-1.0, std::min(1.0, (fd_abs - f_n) / std::max(fd_abs, 1e-9)));
-      const double psi = mifrenn_output(cm.net, cd.net, cd.x);
-      cd.psi = psi;
-      const double cp = std::cos(psi), sp = std::sin(psi);
-      for (int i = 0; i < 3; ++i) cd.d_hat[i] = cp * cm.n_hat[i] + sp * cm.t1_hat[i];
-      for (int j = 0; j < nv; ++j) cd.j_n[j] = col_dot3(cd.J.topRows<3>(), j, cd.d_hat);
-      nominal_rolling_row(cm, cd.J, cd.a);
-      if (in_contact && !exploring) mifrenn_learn(cm, cd, e_n, e_t, Fc, dt);
-      cd.log.psi_hat = cd.psi;
+    case ControllerKind::mifrenn:
+    case ControllerKind::adaptive: {  // GeometryLearningController.directions, then learn
+      const Vec3 f(sensors.wrench[0], sensors.wrench[1], sensors.wrench[2]);
+      cd.x[0] = signed_angle(u, cm.n_hat, cm.b_hat);  // against the assumed normal n0
+      cd.x[1] = std::sqrt(dot3(f.data(), f.data()));
+      double psi, delta;
+      geometry_estimate(cm, cd, psi, delta);
+      geometry_apply(cm, cd, psi, delta);
+      for (int i = 0; i < 3; ++i) cd.v4[i] = dotn(cd.J.row(i), v, nv);
+      for (int j = 0; j < nv; ++j) cd.jw_b[j] = col_dot3(cd.J.bottomRows<3>(), j, cm.b_hat);
+      cd.w_b = dot_nv(cd.jw_b, v);
+      for (int j = 0; j < nv; ++j) {
+        cd.a[j] = col_dot3(cd.J.topRows<3>(), j, cd.t1_l) + cd.d_hat * col_dot3(cd.J.bottomRows<3>(), j, cd.t1_nskew_l);
+        cd.j_n[j] = col_dot3(cd.J.topRows<3>(), j, cd.n_l);
+      }
+      if (in_contact && !exploring) geometry_learn(cm, cd, f_n, f_t);
       break;
     }
     default:
@@ -233,6 +325,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   cd.log.Lam_cmd = Lam;
   cd.log.I_n = cd.I_n;
   cd.log.I_t = cd.I_t;
+  if (geometry) geometry_posture(cm, cd, in_contact, f_n, tau, exploring);
 }
 
 }  // namespace softtip

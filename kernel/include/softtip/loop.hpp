@@ -25,7 +25,8 @@ struct Log {
   bool *contact = nullptr, *slip = nullptr;
   // built-in controller internals
   double *e_n = nullptr, *e_t = nullptr, *f_n_meas = nullptr, *f_t_meas = nullptr, *F_cmd = nullptr, *Lam_cmd = nullptr, *I_n = nullptr, *I_t = nullptr;
-  double *psi_hat = nullptr, *beta = nullptr;
+  double *psi_hat = nullptr, *beta = nullptr, *d_hat = nullptr, *rolling_residual = nullptr, *rate_used = nullptr;
+  double *posture_moment = nullptr;
   long n_beta = 0;
 };
 

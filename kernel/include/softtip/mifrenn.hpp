@@ -20,6 +20,7 @@ struct MiFRENNModel {
   bool normalize = true;
   double beta_lo = -10.0, beta_hi = 10.0, rate_safety = 0.5;
   int n_rules = 0;
+  int n_outputs = 1;  // MISO networks sharing their antecedents: beta is n_outputs x n_rules (row-major)
 };
 
 struct MiFRENNData {
@@ -27,6 +28,7 @@ struct MiFRENNData {
   bool cached = false;
   explicit MiFRENNData(const MiFRENNModel &m, const Eigen::VectorXd &beta0)
       : beta(beta0), phi(m.n_rules), mu(m.c_all.size()), d(m.c_all.size()), x_cache(m.sizes.size()), tmp(m.n_rules) {}
+  // beta(j, k): output j, rule k
   MiFRENNData() = default;
 };
 
@@ -106,18 +108,36 @@ inline double fma_dot(const Eigen::VectorXd &a, const Eigen::VectorXd &b) {
   return s;
 }
 
-// y = beta . phi(x)
-inline double mifrenn_output(const MiFRENNModel &m, MiFRENNData &d, const double *x) {
-  return fma_dot(d.beta, mifrenn_firing(m, d, x));
+inline double fma_dot(const double *a, const double *b, long n) {
+  double s = a[0] * b[0];
+  for (long i = 1; i < n; ++i) s = fmadd(a[i], b[i], s);
+  return s;
 }
 
-// beta <- clip(beta + eta e phi), eta = min(rate, rate_safety * 2 / |phi|^2). Returns eta.
-inline double mifrenn_update(const MiFRENNModel &m, MiFRENNData &d, const double *x, double error, double rate) {
+// y = beta phi(x) (MiFRENN.__call__): one dot product per output
+inline void mifrenn_outputs(const MiFRENNModel &m, MiFRENNData &d, const double *x, double *y) {
   const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
-  const double eta = std::min(rate, m.rate_safety * 2.0 / std::max(fma_dot(phi, phi), 1e-300));
-  if (std::isfinite(error)) {
-    const double k = eta * error;
-    for (int j = 0; j < m.n_rules; ++j) d.beta[j] = std::min(std::max(d.beta[j] + k * phi[j], m.beta_lo), m.beta_hi);
+  for (int j = 0; j < m.n_outputs; ++j) y[j] = fma_dot(d.beta.data() + j * m.n_rules, phi.data(), m.n_rules);
+}
+
+// MiFRENN.descend: beta_j <- clip(beta_j - eta r s_j phi), eta = min(rate, safety 2 / (|s|^2 |phi|^2)).
+inline double mifrenn_descend(const MiFRENNModel &m, MiFRENNData &d, const double *x, double residual,
+                              const double *s, double rate, bool clip) {
+  const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
+  double eta = rate;
+  if (clip) {
+    const double ss = fma_dot(s, s, m.n_outputs), pp = fma_dot(phi.data(), phi.data(), m.n_rules);
+    eta = std::min(eta, m.rate_safety * 2.0 / std::max(ss * pp, 1e-300));
+  }
+  bool finite = std::isfinite(residual);
+  for (int j = 0; j < m.n_outputs; ++j) finite = finite && std::isfinite(s[j]);
+  if (finite) {
+    const double k = eta * residual;
+    for (int j = 0; j < m.n_outputs; ++j)
+      for (int r = 0; r < m.n_rules; ++r) {
+        double &b = d.beta[j * m.n_rules + r];
+        b = std::min(std::max(b - k * (s[j] * phi[r]), m.beta_lo), m.beta_hi);
+      }
   }
   return eta;
 }
