@@ -103,8 +103,7 @@ def run_bench(duration: float = 5.0, repeat: int = 3, python_duration: float | N
         raise SofttipError(f"softtip bench needs the compiled kernel: {kernel.unavailable_reason()}")
     integrator = inspect.signature(simulate).parameters["integrator"].default
     dt = DEFAULT_DT
-    sc = PAPER
-    arm = load_arm()
+    sc, arm, _ = PAPER.prepared(load_arm())  # gains from the model, the start pose by IK (run_scenario's)
     surface = sc.surface()
     plant = Plant(arm, sc.tip, surface)
     q0, v0 = sc.initial_state(arm)
