@@ -56,7 +56,7 @@ def both(monkeypatch, scenario, controller, **kw):
 
 
 @pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
-@pytest.mark.parametrize("controller", ["mifrenn", "oracle", "nominal", "damping"])
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal", "damping"])
 def test_paper_every_integrator_and_controller(monkeypatch, integrator, controller):
     a, b = both(monkeypatch, PAPER, controller, duration=1.0, integrator=integrator)
     if controller == "damping":  # gravity compensation holds the tip where IK put it, touching: no force
@@ -66,11 +66,12 @@ def test_paper_every_integrator_and_controller(monkeypatch, integrator, controll
     assert_agree(a, b, 1e-9)
 
 
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive"])
 @pytest.mark.parametrize("name", sorted(SCENARIOS))
-def test_scenario_library(monkeypatch, name):
+def test_scenario_library(monkeypatch, name, controller):
     """touchdown (free, then contact), tilt, energy law, explore (rolling then sliding), noisy sensor."""
     sc = SCENARIOS[name]
-    a, b = both(monkeypatch, sc, "mifrenn", duration=min(sc.duration, 2.5))
+    a, b = both(monkeypatch, sc, controller, duration=min(sc.duration, 2.5))
     assert_agree(a, b, 1e-9)
     if name == "touchdown":
         assert not b.contact[0] and b.contact[-1]
@@ -137,7 +138,7 @@ def ur5():
     return arm, tip, surface, st.Plant(arm, tip, surface), q0
 
 
-@pytest.mark.parametrize("controller", ["mifrenn", "oracle", "nominal", "damping"])
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal", "damping"])
 @pytest.mark.parametrize("integrator", ["heun", "rk4"])
 def test_ur5_two_rolling_rows(ur5, controller, integrator):
     arm, tip, surface, plant, q0 = ur5
@@ -179,6 +180,19 @@ def test_controller_state_copied_back(monkeypatch):
     assert np.allclose(ctrl_k.network.beta, ctrl_p.network.beta, rtol=0, atol=1e-12)
     assert ctrl_k.I_n == pytest.approx(ctrl_p.I_n, rel=1e-9) and ctrl_k._t_last == ctrl_p._t_last
     assert ctrl_k.targets == pytest.approx(ctrl_p.targets)
+    rk, rp = ctrl_k.record(), ctrl_p.record()
+    assert sorted(rk) == sorted(rp)
+    for key in rp:
+        assert np.allclose(rk[key], rp[key], rtol=1e-9, atol=0), key
+
+
+def test_kernel_plant_built_once_and_kept_off_the_python_objects(arm):
+    plant = st.Plant(arm, PAPER.tip, PAPER.surface())
+    before = set(vars(plant)) | {"arm:" + k for k in vars(arm)}
+    q0, v0 = PAPER.initial_state(arm)
+    st.simulate(arm, PAPER.tip, PAPER.surface(), st.zero_torque, q0, v0, duration=0.01, plant=plant)
+    assert kernel.kernel_plant(plant) is kernel.kernel_plant(plant)  # built once for this plant
+    assert set(vars(plant)) | {"arm:" + k for k in vars(arm)} == before  # no state added to them
 
 
 @pytest.mark.parametrize("backend", ["kernel", "python"])
@@ -265,3 +279,31 @@ def test_encoders_are_read_only_copies_in_both_backends(arm):
     r = st.simulate(arm, sc.tip, sc.surface(), lambda t, q, v, s: np.zeros((arm.nv, 2))[:, 0], q0, v0,
                     duration=0.01, backend="kernel")  # a strided float64 vector is a valid torque
     assert r.success
+
+
+@pytest.mark.parametrize("backend", ["kernel", "python"])
+def test_ctrl_c_in_a_python_controller_keeps_the_partial_rollout(arm, backend, capfd):
+    sc = PAPER
+    q0, v0 = sc.initial_state(arm)
+
+    def interrupted(t, q, v, s):
+        if t >= 0.05:
+            raise KeyboardInterrupt
+        return arm.gravity(q)
+
+    with pytest.raises(st.SimulationInterrupted) as e:
+        st.simulate(arm, sc.tip, sc.surface(), interrupted, q0, v0, duration=1.0, backend=backend)
+    assert e.value.time == pytest.approx(0.05) and len(e.value.rollout) == 50
+    assert "Traceback" not in capfd.readouterr().err
+
+
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal", "damping"])
+def test_built_in_controllers_run_compiled(arm, controller):
+    """No built-in controller is called back through Python: each has its compiled twin."""
+    sc, arm, _ = PAPER.prepared(arm)
+    plant = st.Plant(arm, sc.tip, sc.surface())
+    ctrl = make_controller(controller, arm, plant, gains=sc.gains, setpoints=sc.setpoints, nominal=sc.nominal,
+                           **({"settings": sc.mifrenn} if controller in ("mifrenn", "adaptive") else {}))
+    q0, v0 = sc.initial_state(arm)
+    ctrl.reset(arm, q0, v0)
+    assert kernel._compiled_controller(ctrl, plant, kernel.kernel_plant(plant)) is not None
