@@ -135,12 +135,15 @@ def check_collada_textures(dae: Path, roots: tuple[Path, ...], where: str) -> No
             if not text:
                 continue
             shown = f"{text} (in {dae.name})"
-            forms = {text, _strip_file_scheme(text)}
-            for form in forms:
-                p = Path(form)
-                if "://" in form:
-                    raise URDFError(where, f"texture '{shown}' uses a URL scheme; only files beside the mesh are read.")
-                _checked_file(where, shown, p if p.is_absolute() else dae.parent / p, roots, "texture")
+            form = _strip_file_scheme(text)
+            if "://" in form:
+                raise URDFError(where, f"texture '{shown}' uses a URL scheme; only files beside the mesh are read.")
+            p = Path(form)
+            _checked_file(where, shown, p if p.is_absolute() else dae.parent / p, roots, "texture")
+            raw = Path(text)  # what Pinocchio opens: the text as a path, relative to the .dae
+            raw = raw if raw.is_absolute() else dae.parent / raw
+            if raw.exists():
+                _checked_file(where, shown, raw, roots, "texture")
 
 
 def viewer_urdf_text(urdf_path: str | Path, package_dirs=()) -> str:

@@ -28,6 +28,7 @@ __all__ = ["offline_visualizer", "live_visualizer", "LOOPBACK", "SERVER_START_TI
 
 LOOPBACK = "127.0.0.1"
 SERVER_START_TIMEOUT = 60.0  # [s] for the child to print its URLs (2 shared cores: imports are slow)
+REPLY_TIMEOUT = 60.0  # [s] for the server to answer one command
 _PR_SET_PDEATHSIG = 1
 
 
@@ -107,7 +108,20 @@ def _live_window_class():
                 old.close(linger=0)
             self.zmq_socket = self.context.socket(zmq.REQ)
             self.zmq_socket.setsockopt(zmq.LINGER, 0)
+            self.zmq_socket.setsockopt(zmq.RCVTIMEO, int(REPLY_TIMEOUT * 1000))  # never block forever
+            self.zmq_socket.setsockopt(zmq.SNDTIMEO, int(REPLY_TIMEOUT * 1000))
             self.zmq_socket.connect(self.zmq_url)
+
+        def send(self, command) -> None:  # noqa: D102
+            import zmq
+
+            from softtip_pin.exceptions import SofttipError
+
+            try:
+                super().send(command)
+            except zmq.Again:
+                raise SofttipError(f"the Meshcat server did not answer within {REPLY_TIMEOUT:g} s; it was stopped "
+                                   "(run the command again)") from None
 
         def close(self) -> None:
             """Stop the server (terminate, then kill after 5 s) and release the sockets."""
@@ -218,6 +232,16 @@ def _serve(watchdog_fd: int, parent_pid: int) -> None:
     from meshcat.servers.zmqserver import ZMQWebSocketBridge
 
     class LoopbackBridge(ZMQWebSocketBridge):
+        def forward_to_websockets(self, frames):
+            # meshcat writes to every websocket of its pool; one a client has just closed raises
+            # WebSocketClosedError, the ZeroMQ request is never answered and the parent blocks
+            _, _, data = frames
+            for ws in list(self.websocket_pool):
+                try:
+                    ws.write_message(data, binary=True)
+                except Exception:  # noqa: BLE001 - a closed or broken client is dropped, not fatal
+                    self.websocket_pool.discard(ws)
+
         def make_app(self):
             app = super().make_app()
             listen = app.listen
