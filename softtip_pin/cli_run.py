@@ -154,6 +154,9 @@ def _check_run_flags(args) -> None:
     _float_flag(args, "knowledge", -1e3, 1e3)
     _float_flag(args, "f_n", -1e3, 1e3, "N")
     _float_flag(args, "f_t", -1e3, 1e3, "N")
+    _float_flag(args, "sensor_noise", 0.0, 1e3, "N")
+    _float_flag(args, "sensor_bias", -1e3, 1e3, "N")
+    _float_flag(args, "sensor_cutoff", 0.0, 1e6, "Hz", low_open=True)
     seed = getattr(args, "seed", None)
     if seed is not None and not 0 <= seed < 2**63:
         raise ParameterError("--seed", seed, "an integer in [0, 2**63)")
@@ -186,6 +189,10 @@ def _scenario_from_args(args):
             ch[key] = val
     if getattr(args, "no_learning", False):
         ch["mifrenn.learn"] = False
+    for flag, key in (("sensor_noise", "sensor.noise"), ("sensor_bias", "sensor.bias"),
+                      ("sensor_cutoff", "sensor.cutoff")):
+        if getattr(args, flag, None) is not None:
+            ch[key] = getattr(args, flag)
     sc = sc.with_(**ch)
     every = sc.control_period / sc.dt
     if abs(every - round(every)) > 1e-9 * every:
@@ -211,7 +218,8 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
         ("final |e_n| / |e_t| (mean, last 0.5 s)", f"{f(s.get('final_e_n'), 'N')} / {f(s.get('final_e_t'), 'N')}"),
         ("in contact / slipping", f"{f(100 * s.get('contact_fraction', 0), '%')} / "
                                   f"{f(100 * s.get('slip_fraction', 0), '%')} of the time"),
-        ("friction cone held while rolling", "yes" if s.get("cone_held") else "no"),
+        ("Coulomb cone |T| <= mu N (whole force)", ("held" if s.get("cone_held") else "VIOLATED") +
+         f", max |T|/(mu N) rolling {f(s.get('max_cone_ratio_rolling'))}"),
         ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')} "
                                   f"({f(s.get('real_time_factor'), 'x real time')})"),
     ]
@@ -406,7 +414,11 @@ def _add_scenario_flags(p) -> None:
     from .controllers import CONTROLLERS
     from .simulate import INTEGRATORS
 
-    p.add_argument("--scenario", default="paper", help="named scenario (default: paper; see docs/scenario.md)")
+    from .scenario import SCENARIOS
+
+    p.add_argument("--scenario", default="paper", choices=tuple(SCENARIOS), metavar="NAME",
+                   help=f"named scenario, one of {', '.join(SCENARIOS)} (default: paper; listed below and in "
+                        "docs/scenario.md)")
     p.add_argument("--controller", default="mifrenn", choices=CONTROLLERS, help="default: mifrenn (the paper's)")
     p.add_argument("--duration", type=float, metavar="S", help="simulated time [s] (default 5)")
     p.add_argument("--dt", type=float, metavar="S", help="integration step [s] (default 0.001; divides 1 ms)")
@@ -421,6 +433,11 @@ def _add_scenario_flags(p) -> None:
     g.add_argument("--surface-height", type=float, metavar="M", help="plane height [m] (default 0)")
     g.add_argument("--surface-tilt", type=float, metavar="RAD", help="plane tilt [rad] (default 0)")
     g.add_argument("--theta0", type=float, metavar="RAD", help="initial contact angle theta_p [rad] (default 0.3)")
+    g = p.add_argument_group("the wrist force/torque sensor (what the controllers read)")
+    g.add_argument("--sensor-noise", type=float, metavar="N", help="force noise std per axis [N] (default 0)")
+    g.add_argument("--sensor-bias", type=float, metavar="N", help="constant force offset [N], seeded direction "
+                   "(default 0)")
+    g.add_argument("--sensor-cutoff", type=float, metavar="HZ", help="first-order low-pass cutoff [Hz] (default: none)")
     g = p.add_argument_group("the controller")
     g.add_argument("--kv", type=float, metavar="K", help="damping injection Kv [N·m·s/rad] (default 1)")
     g.add_argument("--kp", type=float, metavar="K", help="proportional force gain, both loops (default 0.5)")
@@ -431,12 +448,23 @@ def _add_scenario_flags(p) -> None:
     g.add_argument("--f-t", type=float, metavar="N", help="desired tangent force [N] (default 0.3)")
 
 
+def _scenario_listing() -> str:
+    import textwrap
+
+    from .scenario import SCENARIOS
+
+    lines = ["scenarios (--scenario NAME):"]
+    for name, sc in SCENARIOS.items():
+        lines += textwrap.wrap(sc.description, 100, initial_indent=f"  {name:<10s}  ", subsequent_indent=" " * 14)
+    return "\n".join(lines) + "\n\n"
+
+
 def add_commands(sub) -> None:
     """Register run, plot, view, compare and sweep on the ``softtip`` parser."""
     p = sub.add_parser("run", help="simulate a scenario and write rollout, summary, figures, animation",
                        description="Simulate the paper scenario (or another) under a force controller, then "
                        "write the rollout, a summary, figures and a Meshcat animation. Never blocks unless --view.",
-                       epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=_scenario_listing() + RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     _add_scenario_flags(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>)")
     p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")
