@@ -140,3 +140,132 @@ def test_fuzzed_urdf_never_escapes(tmp_path, pos, junk, cut):
         st.load_arm(path)
     except st.URDFError:
         pass
+
+
+# --- issue 12: numbers as urdfdom reads them, physical inertias, mimic joints, memory, output ---------------
+@pytest.mark.parametrize("value", ["6_0", "0x1p-1", "infinity", "0.6 ", "0,6", "1d0", "0b1", "٦"])
+def test_mass_urdfdom_reads_differently_is_refused(value, tmp_path, capsys):
+    """Python's float() takes these; urdfdom reads them as 0 (the robot then has no mass)."""
+    p = _write(tmp_path, _sub(r'<mass value="0.6"/>', f'<mass value="{value}"/>'))
+    assert main(["check-urdf", str(p)]) == 2
+    out, err = capsys.readouterr()
+    assert "OK" not in out and ("decimal notation" in err or "not finite" in err), err
+    assert err.count("\n") == 1
+
+
+def test_inertia_urdfdom_reads_differently_is_refused(tmp_path):
+    with pytest.raises(st.URDFError, match="decimal notation"):
+        st.load_arm(_write(tmp_path, _sub(r'iyy="0.00456"', 'iyy="4_56e-6"')))
+
+
+def test_loaded_mass_is_compared_with_the_validated_one(tmp_path, monkeypatch):
+    """The second line: should the validator ever read a number as urdfdom does not, the load is refused."""
+    import softtip_pin.urdf_check as uc
+
+    monkeypatch.setattr(uc, "_number", float)  # a validator that reads numbers as Python does
+    with pytest.raises(st.URDFError, match="Pinocchio loaded joint 'joint2' with mass 0 kg where the file reads 60 kg"):
+        st.load_arm(_write(tmp_path, _sub(r'<mass value="0.6"/>', '<mass value="6_0"/>')))
+
+
+def test_inertia_breaking_the_triangle_inequality_is_refused(tmp_path):
+    text = re.sub(r'ixx="[^"]*"', 'ixx="0.001"', GOOD, count=1)
+    text = re.sub(r'iyy="[^"]*"', 'iyy="0.001"', text, count=1)
+    text = re.sub(r'izz="[^"]*"', 'izz="0.003"', text, count=1)
+    text = re.sub(r'ixy="[^"]*"', 'ixy="0"', text, count=1)
+    with pytest.raises(st.URDFError, match="triangle inequality"):
+        st.load_arm(_write(tmp_path, text))
+
+
+def test_mimic_joint_on_the_tip_chain_is_refused(tmp_path):
+    text = _sub(r'(<joint name="joint2" type="revolute">)', r'\1<mimic joint="joint1" multiplier="1"/>')
+    with pytest.raises(st.URDFError, match="'joint2' .* is a <mimic> joint"):
+        st.load_arm(_write(tmp_path, text))
+
+
+def test_mimic_joint_off_the_tip_chain_is_named(tmp_path, capsys):
+    finger = ('<link name="finger"><inertial><mass value="0.01"/><inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" '
+              'iyz="0" izz="1e-6"/></inertial></link><joint name="finger_joint" type="prismatic">'
+              '<parent link="link2"/><child link="finger"/><axis xyz="0 0 1"/><limit lower="0" upper="0.01" '
+              'effort="1" velocity="1"/><mimic joint="joint1"/></joint></robot>')
+    p = _write(tmp_path, _sub(r"</robot>", finger))
+    assert main(["check-urdf", str(p)]) == 0
+    assert "'finger_joint' (copies 'joint1') are independent joints" in capsys.readouterr().out
+
+
+def _chain(n: int) -> str:
+    inert = '<inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/></inertial>'
+    parts = [f'<robot name="chain"><link name="l0">{inert}</link>']
+    for i in range(1, n + 1):
+        parts.append(f'<link name="l{i}">{inert}</link><joint name="j{i}" type="revolute"><parent link="l{i - 1}"/>'
+                     f'<child link="l{i}"/><origin xyz="0 0 0.1"/><axis xyz="0 1 0"/>'
+                     '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>')
+    parts.append(f'<link name="tip"/><joint name="jt" type="fixed"><parent link="l{n}"/><child link="tip"/>'
+                 "</joint></robot>")
+    return "".join(parts)
+
+
+def test_998_joint_chain_is_refused_by_a_memory_estimate_in_under_a_second(tmp_path):
+    """createData() would need ~24 GB (the OOM killer); the estimate refuses before Pinocchio builds anything."""
+    import time
+
+    p = _write(tmp_path, _chain(998))
+    assert p.stat().st_size > 250_000
+    t0 = time.monotonic()
+    with pytest.raises(st.URDFError, match="998 degrees of freedom.*GB"):
+        st.load_arm(p)
+    assert time.monotonic() - t0 < 1.0
+
+
+def test_chain_within_the_memory_bound_loads(tmp_path):
+    arm = st.load_arm(_write(tmp_path, _chain(40)))
+    assert arm.nv == 40
+
+
+def test_names_cannot_forge_lines_or_flood_the_terminal(tmp_path, capsys):
+    forged = "link1&#10;OK  evil.urdf: robot 'trusted', root link 'base'&#x9b;2J&#13;"
+    text = GOOD.replace('"link1"', f'"{forged}"').replace("'link1'", f"'{forged}'")
+    huge = "x" * 1_000_000
+    text = text.replace('<robot name="', f'<robot name="{huge}', 1)
+    p = _write(tmp_path, text)
+    assert main(["check-urdf", str(p)]) == 0
+    out = capsys.readouterr().out
+    lines = out.splitlines()
+    assert sum(line.startswith("OK") for line in lines) == 1
+    assert "\x9b" not in out and "\r" not in out and "\\n" in out  # shown escaped, the 8-bit CSI too
+    assert len(out) < 20_000
+
+
+def test_error_with_a_control_character_is_one_line(tmp_path, capsys):
+    p = _write(tmp_path, _sub(r"</robot>", '<link name="a&#10;b&#13;c"/><link name="a&#10;b&#13;c"/></robot>'))
+    assert main(["check-urdf", str(p)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("softtip: error:") and "defined twice" in err
+
+
+@pytest.mark.parametrize("kind", ["fifo", "proc"])
+def test_non_regular_urdf_is_refused_before_reading(kind, tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    if kind == "fifo":
+        path = tmp_path / "robot.urdf"
+        os.mkfifo(path)
+    else:
+        path = "/proc/self/status"
+    res = subprocess.run([sys.executable, "-m", "softtip_pin", "check-urdf", str(path)], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2 and "not a regular file" in res.stderr, res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_proc_kmsg_does_not_hang():
+    import os
+    import subprocess
+    import sys
+
+    if not os.access("/proc/kmsg", os.R_OK):
+        pytest.skip("/proc/kmsg is not readable here")
+    res = subprocess.run([sys.executable, "-m", "softtip_pin", "check-urdf", "/proc/kmsg"], capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode == 2 and "not a regular file" in res.stderr
