@@ -321,6 +321,8 @@ def _cmd_plot(args) -> int:
 def _cmd_view(args) -> int:
     import softtip_viz as sv
 
+    if args.seconds is not None and not args.seconds > 0:  # nan too
+        raise ParameterError("--seconds", args.seconds, "a positive number of seconds (default: until Ctrl-C)")
     r, _ = _load_rollout(args.path)
     sv.serve(r, seconds=args.seconds)
     return 0

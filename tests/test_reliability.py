@@ -54,10 +54,11 @@ def good_npz(rollout, tmp_path_factory):
     (["sweep", "--knowledge", "0:1:1000000000"], "--knowledge"),
     (["sweep", "--kv", "0,inf"], "--kv"),
     (["sweep", "--processes", "0"], "--processes"),
+    (["view", ".", "--seconds", "nan"], "--seconds"),
 ])
 def test_bad_flags_one_line_before_allocating(argv, needle, tmp_path, capsys):
     t0 = time.monotonic()
-    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    assert main([*argv, *([] if argv[0] == "view" else ["--out", str(tmp_path / "o")])]) == 2
     err = capsys.readouterr().err
     _one_line_error(err)
     assert needle in err

@@ -86,7 +86,7 @@ def test_export_starts_no_server_and_opens_no_port(rollout, tmp_path, monkeypatc
 def test_live_server_listens_on_loopback_only_and_stops(rollout):
     from softtip_viz.scene import Viewer
 
-    with Viewer(rollout, live=True) as v:
+    with Viewer(rollout) as v:  # live by default
         proc = v.vis.window.server_proc
         addrs = _tree_listening(proc.pid)
         assert len(addrs) >= 2, addrs  # the web server and ZeroMQ
@@ -108,7 +108,7 @@ def test_server_survives_websocket_churn(rollout):
 
     handshake = (b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
                  b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n\r\n")
-    with Viewer(rollout, live=True) as v:
+    with Viewer(rollout) as v:
         port = int(v.url.split(":")[2].split("/")[0])
         for _ in range(1500):
             with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
