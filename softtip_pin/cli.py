@@ -16,9 +16,11 @@ import argparse
 import os
 import signal
 import sys
-import unicodedata
 from pathlib import Path
 
+from ._signals import Terminated, _on_sigterm, was_terminated  # noqa: F401 - re-exported
+from ._table import MAX_MESSAGE, MAX_NAME, shown  # noqa: F401 - re-exported
+from ._table import table as _table
 from .exceptions import SofttipError
 
 EPILOG = """\
@@ -28,52 +30,26 @@ examples:
   softtip compare results/paper_mifrenn results/paper_oracle
   softtip view results/paper_mifrenn    replay in the browser (Ctrl-C to stop)
   softtip info                          the shipped arm's model summary
+  softtip robots                        the robots known by name (softtip run --robot ur5)
   softtip check-urdf my_robot.urdf --tip-frame tool0
   softtip urdf --l1 0.5 --tip-radius 0.02 --out my_arm.urdf
 """
 
 
-MAX_NAME = 80
-"""Longest name printed in a table cell [characters]; longer ones end with "…"."""
-MAX_MESSAGE = 2000
-"""Longest error message printed [characters]."""
-
-
-def shown(text: object, limit: int = MAX_NAME) -> str:
-    """``text`` safe for one terminal line: control and format characters escaped, at most ``limit`` characters.
-
-    A link named ``"a&#10;OK  robot …"`` would otherwise print a forged line; one of 1 MB, 1 MB.
-    """
-    s = str(text)
-    if len(s) > 4 * limit:
-        s = s[: 4 * limit]
-    if not s.isprintable():
-        s = "".join(c if c.isprintable() and unicodedata.category(c)[0] != "C"
-                    else c.encode("unicode_escape").decode("ascii") for c in s)
-    return s if len(s) <= limit else s[: limit - 1] + "…"
-
-
-def _table(rows: list[tuple[str, ...]], header: tuple[str, ...] | None = None) -> str:
-    allrows = ([header] if header else []) + [tuple(shown(c) for c in r) for r in rows]
-    widths = [max(len(r[i]) for r in allrows) for i in range(len(allrows[0]))]
-    lines = []
-    for k, r in enumerate(allrows):
-        lines.append("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=False)).rstrip())
-        if header and k == 0:
-            lines.append("  ".join("-" * w for w in widths))
-    return "\n".join(lines)
-
-
 def _cmd_info(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .model import load_arm
+    from .robots import load_robot
 
-    arm = load_arm(args.urdf, tip_frame=args.tip_frame)
+    if args.urdf is not None and args.robot is not None:
+        raise SofttipError("give a URDF file or --robot NAME, not both")
+    arm, spec = load_robot(args.robot, urdf=args.urdf, tip_frame=args.tip_frame)
     q0 = arm.neutral()
     print(f"model      {shown(arm.summary.robot_name) or '(unnamed)'}  ({shown(arm.urdf_path, 400)})")
     print(f"dof        nq={arm.nq}  nv={arm.nv}")
     print(f"tip frame  {shown(arm.tip_frame)}  at q=0: {np.array2string(arm.tip_position(q0), precision=4)} m")
+    if args.urdf is None:
+        print(f"tip axis   {' '.join(f'{c:g}' for c in spec.tip_axis)} (in the tip frame; softtip run --tip-axis)")
     print(f"mass       {arm.total_mass:.4g} kg in all\n")
     rows = []
     urdf_type = {j.name: j.type for j in arm.summary.joints}
@@ -81,7 +57,9 @@ def _cmd_info(args: argparse.Namespace) -> int:
         j = arm.model.joints[i]
         lo, hi = arm.model.lowerPositionLimit[j.idx_q], arm.model.upperPositionLimit[j.idx_q]
         child_mass = arm.model.inertias[i].mass
-        rows.append((name, urdf_type.get(name, j.shortname()), f"[{lo:+.3g}, {hi:+.3g}]", f"{child_mass:.4g}"))
+        # a continuous joint is stored as (cos, sin): Pinocchio's "limits" are the bounds of those, ±1
+        limits = "continuous (no limits)" if j.nq == 2 and j.nv == 1 else f"[{lo:+.3g}, {hi:+.3g}]"
+        rows.append((name, urdf_type.get(name, j.shortname()), limits, f"{child_mass:.4g}"))
     print(_table(rows, ("joint", "type", "limits", "body mass [kg]")))
     g = arm.gravity(q0)
     print(f"\ngravity torque at q=0 [N·m]: {np.array2string(g, precision=4)}")
@@ -146,7 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="print the model summary of the shipped arm or a URDF",
                        description="Print a URDF's model summary: joints, limits, masses, tip frame.")
     p.add_argument("urdf", nargs="?", default=None, help="a URDF file (default: the shipped 3-DoF arm)")
-    p.add_argument("--tip-frame", default="tip", metavar="NAME", help="frame at the tip centre (default: tip)")
+    p.add_argument("--robot", metavar="NAME", help="a robot by name instead (softtip robots lists them)")
+    p.add_argument("--tip-frame", default=None, metavar="NAME", help="frame at the tip centre (default: the "
+                   "robot's; tip for a URDF file)")
     p.set_defaults(func=_cmd_info)
 
     p = sub.add_parser("check-urdf", help="validate a URDF and summarise it",
@@ -178,23 +158,6 @@ def _add_later_commands(sub) -> None:
     except ImportError:  # pragma: no cover - during bootstrap only
         return
     add_commands(sub)
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the program is, so it ends as Ctrl-C does (partial results kept), exit 143."""
-
-
-_TERMINATED: list[int] = []
-
-
-def was_terminated() -> bool:
-    """True once SIGTERM has arrived (a command that kept partial results exits 143, not 130)."""
-    return bool(_TERMINATED)
-
-
-def _on_sigterm(signum, frame):
-    _TERMINATED.append(signum)
-    raise Terminated
 
 
 def _tolerant_streams() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -76,6 +77,14 @@ class Rollout:
     def __len__(self) -> int:
         return len(self.t)
 
+    def __repr__(self) -> str:
+        m = self.meta if isinstance(self.meta, dict) else {}
+        robot = m.get("robot") or (Path(m["urdf"]).stem if m.get("urdf") else "?")
+        touched = f"{100 * float(np.mean(self.contact)):.0f} % in contact" if len(self) else "empty"
+        return (f"Rollout({robot}, {m.get('controller', '?')}, {len(self)} samples over {self.duration:.3g} s, "
+                f"nq={self.q.shape[1] if self.q.ndim == 2 else '?'}, {touched}, "
+                f"{'success' if self.success else 'failed: ' + self.message[:60]})")
+
     def truncated(self, n: int) -> Rollout:
         """The first ``n`` samples."""
         kw = {f: getattr(self, f)[:n] for f in ARRAY_FIELDS}
@@ -91,8 +100,12 @@ class Rollout:
         arrays["header_json"] = np.array(json.dumps(header, default=_jsonable))
 
         def write(tmp: Path) -> None:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
+            # np.savez_compressed's layout (one .npy a member) at zlib level 1: the same size here,
+            # 2.5x faster to write (it was most of `softtip run`'s cost per simulated second)
+            with open(tmp, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+                for name, arr in arrays.items():
+                    with z.open(name + ".npy", "w", force_zip64=True) as member:
+                        np.lib.format.write_array(member, arr, allow_pickle=False)
 
         return atomic_write(path, write)
 

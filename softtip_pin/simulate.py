@@ -37,9 +37,10 @@ from .plant import FREE, SLIP, STICK, Plant
 from .rollout import Rollout
 from .sensors import Sensors, SensorState, WristSensor, true_wrench
 
-__all__ = ["Sensors", "simulate", "INTEGRATORS", "DEFAULT_DT", "zero_torque"]
+__all__ = ["Sensors", "simulate", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend"]
 
 INTEGRATORS = {"euler": 1, "heun": 2, "rk4": 4}
+BACKENDS = ("kernel", "python")
 """Available integrators and their order (semi-implicit Euler, Heun's RK2, classical RK4)."""
 
 DEFAULT_DT = 1e-3
@@ -62,7 +63,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
              raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
              meta: dict | None = None, plant: Plant | None = None,
              control_period: float | None = None, sensor: WristSensor | None = None,
-             substep_tol: float = SUBSTEP_TOL) -> Rollout:
+             substep_tol: float = SUBSTEP_TOL, backend: str | None = None, log_every: int = 1) -> Rollout:
     """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
 
     Args:
@@ -81,6 +82,10 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         sensor: The wrist :class:`~softtip_pin.sensors.WristSensor` (default: ideal, at 1 kHz or 1/dt if slower).
         substep_tol: [rad/s] a step in contact whose error estimate exceeds it is redone in pieces
             (``math.inf``: never; docs/integrator.md).
+        backend: ``"kernel"`` (the compiled loop, :mod:`softtip_pin.kernel`; the default when it is
+            installed) or ``"python"`` (this module's loop, the readable reference).
+        log_every: Keep every N-th sample in the rollout (long runs). The kernel allocates only the
+            kept samples; the Python path thins at the end.
 
     """
     duration = check_range("duration", duration, 0.0, 1e5, low_open=True, unit="s")
@@ -103,6 +108,14 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     import pinocchio as pin
 
     model = arm.model
+    if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
+        raise ParameterError("log_every", log_every, "an integer >= 1")
+    if resolve_backend(backend) == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
+        from .kernel import simulate_kernel
+
+        sensor_k = sensor if sensor is not None else WristSensor(rate=min(1000.0, 1.0 / dt))
+        return simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress,
+                               meta, every, int(log_every), sensor_k, SensorState(sensor_k, dt), substep_tol)
     n_steps = int(round(duration / dt))
     N = n_steps + 1
     nq, nv = arm.nq, arm.nv
@@ -317,10 +330,34 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     if progress is not None:
         progress(1.0)
     out = _build(rec, internals, N, True, "ok", arm, tip, surface, dt, integrator, meta, controller, every, sensor)
+    if log_every > 1:
+        out = _thinned(out, int(log_every))
+    out.meta["backend"] = "python"
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["extra_pieces"] = n_pieces
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
     return out
+
+
+def resolve_backend(backend: str | None) -> str:
+    """``"kernel"`` or ``"python"``: None picks the kernel when it is installed and usable."""
+    from . import kernel
+
+    if backend is None:
+        return "kernel" if kernel.available() else "python"
+    if backend not in BACKENDS:
+        raise ParameterError("backend", backend, f"one of {BACKENDS}")
+    if backend == "kernel" and not kernel.available():
+        raise ParameterError("backend", "kernel", f"'python' here: {kernel.unavailable_reason()}")
+    return backend
+
+
+def _thinned(r: Rollout, every: int) -> Rollout:
+    from .rollout import ARRAY_FIELDS
+
+    kw = {f: getattr(r, f)[::every] for f in ARRAY_FIELDS}
+    return Rollout(**kw, internals={k: v[::every] for k, v in r.internals.items()}, success=r.success,
+                   message=r.message, meta=r.meta)
 
 
 def _cone_broken(ev, mu: float) -> np.ndarray | None:

@@ -187,10 +187,10 @@ def test_no_html_run_leaves_nothing_of_the_previous_run(tmp_path):
     for name in ("rollout.html", "mifrenn.png", "summary.json", "forces.png"):
         (tmp_path / name).write_text("from the previous run")
     (tmp_path / "notes.txt").write_text("the user's own file")
-    assert main(["run", "--controller", "damping", "--duration", "0.1", "--no-html", "--out", str(tmp_path)]) == 0
+    assert main(["run", "--controller", "oracle", "--duration", "0.3", "--no-html", "--out", str(tmp_path)]) == 0
     assert not (tmp_path / "rollout.html").exists() and not (tmp_path / "mifrenn.png").exists()
     assert (tmp_path / "forces.png").read_bytes()[:4] == b"\x89PNG"
-    assert json.loads((tmp_path / "summary.json").read_text())["controller"] == "damping"
+    assert json.loads((tmp_path / "summary.json").read_text())["controller"] == "oracle"
     assert (tmp_path / "notes.txt").read_text() == "the user's own file"
 
 
