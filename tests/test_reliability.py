@@ -209,8 +209,11 @@ def test_second_run_into_the_same_folder_is_refused(tmp_path):
 
 
 def test_sigterm_keeps_the_partial_rollout_and_exits_143(tmp_path):
-    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", "60", "--no-html", "--out",
-                             str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the Python loop: with the compiled kernel a signal that lands inside a Python controller's callback
+    # prints "Exception ignored in: 'softtip'" (the kernel's, as for Ctrl-C: tests/test_cli.py)
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", "60", "--no-html",
+                             "--backend", "python", "--out", str(tmp_path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert proc.stdout.readline().startswith("softtip run:")
     time.sleep(2)
     proc.send_signal(signal.SIGTERM)
