@@ -291,7 +291,9 @@ def _robot_line(sc, arm) -> str:
     from .prepare import robot_label
 
     axis = " ".join(f"{c:g}" for c in (sc.tip_axis or (1.0, 0.0, 0.0)))
-    return f"{robot_label(sc)} ({arm.nv} joints), tip frame '{arm.tip_frame}', tip axis ({axis})"
+    from ._table import shown
+
+    return f"{shown(robot_label(sc), 200)} ({arm.nv} joints), tip frame '{shown(arm.tip_frame)}', tip axis ({axis})"
 
 
 def _not_converged_hint(r, s) -> str | None:

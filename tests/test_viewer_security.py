@@ -77,9 +77,13 @@ def test_export_starts_no_server_and_opens_no_port(rollout, tmp_path, monkeypatc
 
     monkeypatch.setattr(subprocess, "Popen", no_process)
     me = psutil.Process()
-    before = set(_listening(me))
+
+    def live_children():  # earlier tests' reaped-late zombies are not this export's
+        return {c.pid for c in me.children(recursive=True) if c.status() != psutil.STATUS_ZOMBIE}
+
+    before, children = set(_listening(me)), live_children()
     path = sv.export_html(rollout, tmp_path / "rollout.html")
-    assert set(_listening(me)) == before and me.children() == []
+    assert set(_listening(me)) == before and live_children() <= children
     page = path.read_text()
     assert "MeshCat.Viewer" in page and "handle_command_bytearray" in page and "softtip-caption" in page
 
