@@ -143,9 +143,19 @@ def _read_lines(path: Path) -> tuple[list[dict], int]:
             continue
         if _valid_row(row):
             rows.append(row)
+        elif _legacy_row(row):
+            raise StaleResultsError(
+                f"{path} was written by an older softtip, whose lines do not record their parameters (cell "
+                f"'{str(row['label'])[:60]}'); give this sweep another --out, or delete that file to start afresh")
         else:
             damaged += 1
     return rows, damaged
+
+
+def _legacy_row(row) -> bool:
+    """A complete summary from before cells carried their parameters: not damage, but of unknown identity."""
+    return (isinstance(row, dict) and "cell" not in row and isinstance(row.get("label"), str)
+            and isinstance(row.get("converged"), bool) and isinstance(row.get("success"), bool))
 
 
 def run_batch(jobs: Sequence[Job]) -> list[dict]:

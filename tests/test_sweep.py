@@ -75,6 +75,20 @@ def test_folder_made_with_other_parameters_is_refused(tmp_path):
     assert len(run_jobs(more, path, processes=1)) == 3
 
 
+def test_results_of_an_older_softtip_are_refused_not_rewritten(tmp_path):
+    from softtip_pin.sweep import StaleResultsError
+
+    path = tmp_path / "results.jsonl"
+    run_jobs(_jobs(), path, processes=1)
+    lines = path.read_text().splitlines()
+    old = [{k: v for k, v in json.loads(x).items() if k not in ("cell", "setup")} for x in lines]
+    path.write_text("".join(json.dumps(r) + "\n" for r in old))
+    before = path.read_bytes()
+    with pytest.raises(StaleResultsError, match="older softtip"):
+        run_jobs(_jobs(), path, processes=1)
+    assert path.read_bytes() == before
+
+
 def test_cli_sweep_with_another_duration_is_one_line(tmp_path, capsys):
     from softtip_pin.cli import main
 
