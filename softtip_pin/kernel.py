@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 import time
 import warnings
+import weakref
 
 import numpy as np
 
@@ -70,17 +71,22 @@ def unavailable_reason() -> str:
     return _REASON
 
 
+# built once per Python object, forgotten with it (weak keys: nothing added to the objects' state,
+# which stay picklable for worker processes)
+_MODEL_TEXT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+_PLANTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
 def _model_text(arm) -> str:
-    text = getattr(arm, "_kernel_model_text", None)
+    text = _MODEL_TEXT.get(arm)
     if text is None:
-        text = arm.model.saveToString()
-        arm._kernel_model_text = text
+        text = _MODEL_TEXT[arm] = arm.model.saveToString()
     return text
 
 
 def kernel_plant(plant):
-    """The kernel's plant for a :class:`~softtip_pin.plant.Plant` (built once, cached on it)."""
-    kp = getattr(plant, "_kernel_plant", None)
+    """The kernel's plant for a :class:`~softtip_pin.plant.Plant` (built once, cached for it)."""
+    kp = _PLANTS.get(plant)
     if kp is not None:
         return kp
     k = _load()
@@ -92,69 +98,97 @@ def kernel_plant(plant):
                       [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
                       float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),
                       0 if plant.law == "seed" else 1)
-    plant._kernel_plant = kp
+    _PLANTS[plant] = kp
     return kp
 
 
 
 
-def _compiled_controller(ctrl, plant, kp):
-    """The compiled twin of a built-in controller, or None (then the loop calls the object back)."""
-    from . import controllers as C
+GEOMETRY_KEYS = ("psi_hat", "d_hat", "rolling_residual", "rate_used", "posture_moment")
+"""What the geometry-learning controllers (adaptive, mifrenn) add to the base record()."""
 
-    # The redesigned MiFRENN and the adaptive baseline (softtip_pin/adaptive.py, docs/mifrenn.md §7) are
-    # called back from the loop until their compiled twins exist: the kernel's kind 3 is the earlier design.
-    kind = {C.DampingController: 0, C.OracleController: 1, C.NominalController: 2}.get(type(ctrl))
+
+def _kind(ctrl) -> int | None:
+    from . import controllers as C
+    from .adaptive import AdaptiveController, MiFRENNController
+
+    return {C.DampingController: 0, C.OracleController: 1, C.NominalController: 2, MiFRENNController: 3,
+            AdaptiveController: 4}.get(type(ctrl))
+
+
+def _compiled_controller(ctrl, plant, kp):
+    """The compiled twin of a built-in controller (after its reset), or None (then the loop calls it back)."""
+    kind = _kind(ctrl)
     if kind is None or ctrl.arm.model is not plant.arm.model or ctrl.fid != plant.fid:
         return None
     if kind == 1 and ctrl.plant is not plant:
         return None
     G, S = ctrl.gains, ctrl.setpoints
     f64 = np.ascontiguousarray
-    if kind == 3:
-        net, st = ctrl.network, ctrl.settings
-        if net.n_outputs != 1:
-            return None
-        mif = ([int(s) for s in net.sizes], f64(net._c_all, float), f64(net._inv_s_all, float), bool(net.normalize),
-               float(net.beta_bounds[0]), float(net.beta_bounds[1]), float(net.rate_safety),
-               f64(net.beta[0], float), float(st.rate), float(st.dead_zone), bool(st.learn))
-    else:
-        mif = ([], np.zeros(0), np.zeros(0), True, -1.0, 1.0, 0.5, np.zeros(0), 0.0, 0.0, False)
-    sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, rate, dead_zone, learn = mif
+    geo: dict = {}
+    n_hat, t1_hat = ctrl.n_hat, ctrl.t1_hat
+    mif = ([], np.zeros(0), np.zeros(0), True, -1.0, 1.0, 0.5, np.zeros(0), 1)
+    if kind in (3, 4):  # adaptive.py: the assumed plane n0, t10; the learned state after reset
+        st = ctrl.settings
+        n_hat, t1_hat = ctrl._n0, ctrl._t10
+        theta = ctrl._theta if kind == 4 else (0.0, 0.0)
+        geo = {k: getattr(st, k) for k in ("rate", "rate_safety", "psi_max", "min_speed", "learn_force", "friction",
+                                           "consistency", "posture_gain", "clip", "learn")}
+        geo.update(n_hat=f64(ctrl.n_hat, float), t1_hat=f64(ctrl.t1_hat, float), t1_nskew=f64(ctrl._t1_nskew, float),
+                   psi=float(ctrl._psi), delta=float(ctrl._delta), d_hat=float(ctrl._d_hat), theta0=float(theta[0]),
+                   theta1=float(theta[1]))
+        if kind == 3:
+            net = ctrl.network
+            mif = ([int(x) for x in net.sizes], f64(net._c_all, float), f64(net._inv_s_all, float),
+                   bool(net.normalize), float(net.beta_bounds[0]), float(net.beta_bounds[1]), float(net.rate_safety),
+                   f64(net.beta.reshape(-1), float), int(net.n_outputs))
+    sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, n_outputs = mif
     steps = [tuple(float(x) for x in st3) for st3 in S.steps]
     gains = [float(x) for x in (G.kv, G.kp_n, G.ki_n, G.kp_t, G.ki_t, G.contact_threshold, G.approach_gain,
                                 G.slide_gain, G.slide_integral, G.hold_gain)]
     sp = [float(x) for x in (S.f_n, S.f_t, S.ramp, S.approach_speed, S.slide_speed, S.slide_start)]
     return _load().make_controller(
-        kp, kind, gains, sp, steps, f64(ctrl.n_hat, float), f64(ctrl.t1_hat, float), f64(ctrl.b_hat, float),
-        f64(ctrl.axis_local, float), f64(ctrl._t1_nskew, float), float(ctrl.nominal.radius), rate, dead_zone, learn,
-        sizes, c_all, inv_s, normalize, lo, hi, safety, beta0)
+        kp, kind, gains, sp, steps, f64(n_hat, float), f64(t1_hat, float), f64(ctrl.b_hat, float),
+        f64(ctrl.axis_local, float), f64(ctrl._t1_nskew, float), float(ctrl.nominal.radius), geo,
+        sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, n_outputs)
 
 
 def _internal_keys(ctrl) -> tuple[str, ...]:
     keys = ("e_n", "e_t", "f_n_meas", "f_t_meas", "F_cmd")
     if ctrl.force_loop:
         keys += ("Lam_cmd", "I_n", "I_t")
-    if type(ctrl).__name__ == "MiFRENNController":
-        keys += ("psi_hat",)
+    if _kind(ctrl) in (3, 4):
+        keys += GEOMETRY_KEYS
     return keys
 
 
-def _sync_back(ctrl, kc, n_rules: int) -> None:
+def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
     """Copy the compiled controller's state into the Python object (as if the Python path had run)."""
+    if n_logged:
+        last = {k: float(a[n_logged - 1]) for k, a in internals.items() if a.ndim == 1}
+        ctrl._log = {k: val for k, val in last.items() if k not in GEOMETRY_KEYS and not math.isnan(val)}
     ctrl.I_n, ctrl.I_t = float(kc.I_n), float(kc.I_t)
     ctrl._t_last = kc.t_last
     ctrl.targets = tuple(kc.targets)
+    if _kind(ctrl) in (3, 4):
+        g = kc.geometry
+        ctrl._psi, ctrl._delta, ctrl._d_hat = float(g["psi"]), float(g["delta"]), float(g["d_hat"])
+        ctrl.n_hat, ctrl.t1_hat, ctrl._t1_nskew = g["n_hat"], g["t1_hat"], g["t1_nskew"]
+        ctrl.t2_hat = np.cross(ctrl.n_hat, ctrl.t1_hat)
+        ctrl._eps, ctrl._eta, ctrl._m_hold, ctrl._hold = float(g["eps"]), float(g["eta"]), float(g["m_hold"]), g["hold"]
+        if _kind(ctrl) == 4:
+            ctrl._theta[:] = g["theta"]
     if n_rules:
-        ctrl.network.beta[0] = kc.beta
-        ctrl._psi = float(kc.psi)
+        ctrl.network.beta[:] = np.asarray(kc.beta).reshape(ctrl.network.beta.shape)
 
 
 def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
                     every, log_every, sensor, sensor_state, substep_tol) -> object:
     """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there)."""
+    from .integrators import INTEGRATORS
+    from .rollout_log import build_rollout as _build
     from .sensors import Sensors
-    from .simulate import INTEGRATORS, _angle_message, _build, _divergence_message
+    from .simulate import _angle_message, _divergence_message
 
     k = _load()
     tip, surface = plant.tip, plant.surface
@@ -163,11 +197,13 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     N = n_steps + 1
     rows = -(-N // log_every)
     nq, nv = arm.nq, arm.nv
-    rec = {key: np.full(rows, np.nan) for key in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio",
-                                                  "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
-    rec.update(q=np.zeros((rows, nq)), v=np.zeros((rows, nv)), tau=np.zeros((rows, nv)), lam=np.zeros((rows, 2)),
-               wrench=np.zeros((rows, 6)), o4=np.zeros((rows, 3)), o5=np.zeros((rows, 3)), op=np.zeros((rows, 3)),
-               contact=np.zeros(rows, bool), slip=np.zeros(rows, bool))
+    # the kernel writes every field of every row it logs, and the rollout keeps only those rows:
+    # no fill pass over the arrays (np.empty)
+    rec = {key: np.empty(rows) for key in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio",
+                                           "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
+    rec.update(q=np.empty((rows, nq)), v=np.empty((rows, nv)), tau=np.empty((rows, nv)), lam=np.empty((rows, 2)),
+               wrench=np.empty((rows, 6)), o4=np.empty((rows, 3)), o5=np.empty((rows, 3)), op=np.empty((rows, 3)),
+               contact=np.empty(rows, bool), slip=np.empty(rows, bool))
     # the sensor's noise: the same numpy stream the Python path draws sample by sample
     ss = sensor_state
     n_samples = int(math.floor(duration / ss.period + 1e-9)) + 2 if sensor.noise > 0.0 else 0
@@ -182,10 +218,10 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     n_rules = 0
     if kc is not None:
         for key in _internal_keys(controller):
-            internals[key] = logs[key] = np.full(rows, np.nan)
-        if type(controller).__name__ == "MiFRENNController":
-            n_rules = controller.network.n_rules
-            internals["beta"] = logs["beta"] = np.full((rows, n_rules), np.nan)
+            internals[key] = logs[key] = np.empty(rows)
+        if _kind(controller) == 3:
+            n_rules = controller.network.n_rules * controller.network.n_outputs
+            internals["beta"] = logs["beta"] = np.empty((rows, n_rules))
         target = kc
     else:
         target = controller
@@ -213,7 +249,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
                 progress, float(ss.period), np.ascontiguousarray(ss.bias, float),
                 np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise, q_ro, v_ro, float(substep_tol))
     if kc is not None:
-        _sync_back(controller, kc, n_rules)
+        _sync_back(controller, kc, n_rules, internals, int(res["n_logged"]))
     for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur
         if key in internals and np.all(np.isnan(internals[key][:int(res["n_logged"])])):
             del internals[key]
