@@ -160,6 +160,9 @@ def _check_run_flags(args) -> None:
     _float_flag(args, "knowledge", -1e3, 1e3)
     _float_flag(args, "f_n", -1e3, 1e3, "N")
     _float_flag(args, "f_t", -1e3, 1e3, "N")
+    _float_flag(args, "sensor_noise", 0.0, 1e3, "N")
+    _float_flag(args, "sensor_bias", -1e3, 1e3, "N")
+    _float_flag(args, "sensor_cutoff", 0.0, 1e6, "Hz", low_open=True)
     seed = getattr(args, "seed", None)
     if seed is not None and not 0 <= seed < 2**63:
         raise ParameterError("--seed", seed, "an integer in [0, 2**63)")
@@ -288,7 +291,9 @@ def _robot_line(sc, arm) -> str:
     from .prepare import robot_label
 
     axis = " ".join(f"{c:g}" for c in (sc.tip_axis or (1.0, 0.0, 0.0)))
-    return f"{robot_label(sc)} ({arm.nv} joints), tip frame '{arm.tip_frame}', tip axis ({axis})"
+    from ._table import shown
+
+    return f"{shown(robot_label(sc), 200)} ({arm.nv} joints), tip frame '{shown(arm.tip_frame)}', tip axis ({axis})"
 
 
 def _not_converged_hint(r, s) -> str | None:
@@ -420,6 +425,8 @@ def _cmd_plot(args) -> int:
 def _cmd_view(args) -> int:
     import softtip_viz as sv
 
+    if args.seconds is not None and not args.seconds > 0:  # nan too
+        raise ParameterError("--seconds", args.seconds, "a positive number of seconds (default: until Ctrl-C)")
     robot_flags = _robot_changes(args)
     if args.path is not None and robot_flags:
         raise SofttipError("give a run folder or --robot/--urdf, not both (a run knows its robot)")

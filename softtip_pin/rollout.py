@@ -176,7 +176,7 @@ class Rollout:
         except (KeyError, ValueError, TypeError, IndexError, RecursionError):
             raise damaged("no valid header") from None
         if header.get("format") != FORMAT:
-            raise SofttipError(f"{path}: a rollout of format {header.get('format')}, this softtip-pin reads "
+            raise SofttipError(f"{path}: a rollout of format {header.get('format')!r:.40}, this softtip-pin reads "
                                f"format {FORMAT}; re-run the simulation to write it anew")
         missing = [f for f in ARRAY_FIELDS if f not in arrays]
         if missing:
