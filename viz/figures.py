@@ -77,10 +77,16 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     # forces
     three_d = bool(np.nanmax(np.abs(r.f_t2)) > 0) if len(r) else False  # a planar arm has no t2 force
     fig, ax = plt.subplots(3 if three_d else 2, 1, figsize=(7, 6.5 if three_d else 5), sharex=True)
-    ax[0].plot(t, r.f_n, label="$f_n$ measured")
+    # the true split of the whole contact force along the true surface, and the controller's own split of
+    # its wrist reading along the plane it assumes (they differ when the plane is not the assumed one)
+    ax[0].plot(t, r.f_n, label="$N$ (true)")
+    if "f_n_meas" in r.internals:
+        ax[0].plot(t, r.internals["f_n_meas"], color="C0", ls=":", lw=1, label="as the controller measures it")
     ax[0].plot(t, r.f_n_des, "k--", lw=1, label="$f_d$")
     ax[0].set_ylabel("normal force [N]")
-    ax[1].plot(t, r.f_t, color="C1", label="$f_t$ measured")
+    ax[1].plot(t, r.f_t, color="C1", label="$T$ (true)")
+    if "f_t_meas" in r.internals:
+        ax[1].plot(t, r.internals["f_t_meas"], color="C1", ls=":", lw=1, label="as the controller measures it")
     ax[1].plot(t, r.f_t_des, "k--", lw=1, label="set-point")
     if np.any(r.slip):
         ax[1].fill_between(t, 0, 1, where=r.slip, transform=ax[1].get_xaxis_transform(), color="r", alpha=0.12,
