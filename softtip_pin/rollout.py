@@ -100,9 +100,10 @@ class Rollout:
         arrays["header_json"] = np.array(json.dumps(header, default=_jsonable))
 
         def write(tmp: Path) -> None:
-            # np.savez_compressed's layout (one .npy a member) at zlib level 1: the same size here,
-            # 2.5x faster to write (it was most of `softtip run`'s cost per simulated second)
-            with open(tmp, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_DEFLATED, compresslevel=1) as z:
+            # np.savez's layout (one .npy a member), stored: measured on a 10 s rollout, 6 ms and 5.6 MB
+            # against 77 ms and 2.5 MB at zlib level 1, whose cost per simulated second was twice the
+            # simulation's (`softtip run`'s marginal speed, docs/performance.md); --log-every thins a long run
+            with open(tmp, "wb") as fh, zipfile.ZipFile(fh, "w", zipfile.ZIP_STORED) as z:
                 for name, arr in arrays.items():
                     with z.open(name + ".npy", "w", force_zip64=True) as member:
                         np.lib.format.write_array(member, arr, allow_pickle=False)

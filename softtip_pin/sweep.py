@@ -379,7 +379,12 @@ def _run_pool(tasks, n: int, collect) -> None:
 
 def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[float],
                        integrator: str = "heun") -> list[Job]:
-    """The grid knowledge w × damping Kv for the ``mifrenn`` controller."""
+    """The grid knowledge w × damping Kv for the ``mifrenn`` controller.
+
+    The base is fitted to its robot once, here (start pose by IK, the gains it leaves to the model):
+    every cell then starts from the same pose with the same other gains, and varies w and Kv only.
+    """
+    base = base.prepared(_arm(base))[0]
     jobs = []
     for w in knowledge:
         for k in kv:

@@ -68,6 +68,35 @@ def _true_normal_angle(r: Rollout) -> float:
     return float(np.arctan2(np.cross(n_hat, n) @ b, n_hat @ n))
 
 
+
+MAX_POINTS = 3000
+"""Most points a plotted line keeps: a figure is about 700 px wide, so a long rollout is drawn from
+the minimum and the maximum of each of 1500 time buckets (spikes survive), at a cost that does not
+grow with the rollout's length."""
+
+
+def _envelope(t, y):
+    """``(t, y)`` thinned to at most :data:`MAX_POINTS` by the min and max of each bucket, in time order."""
+    t, y = np.asarray(t), np.asarray(y, float)
+    n = len(t)
+    if n <= MAX_POINTS:
+        return t, y
+    k = -(-n // (MAX_POINTS // 2))
+    m = (n // k) * k
+    yb = y[:m].reshape(-1, k)
+    lo = np.argmin(np.where(np.isnan(yb), np.inf, yb), axis=1)
+    hi = np.argmax(np.where(np.isnan(yb), -np.inf, yb), axis=1)
+    idx = np.sort(np.stack([lo, hi], axis=1), axis=1) + (np.arange(len(yb)) * k)[:, None]
+    idx = np.concatenate([idx.ravel(), np.arange(m, n)])
+    return t[idx], y[idx]
+
+
+def _line(ax, t, y, *args, log: bool = False, **kw):
+    """``ax.plot`` (``ax.semilogy`` with ``log``) of a time series, thinned by :func:`_envelope`."""
+    te, ye = _envelope(t, y)
+    return (ax.semilogy if log else ax.plot)(te, ye, *args, **kw)
+
+
 def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     """Write the standard figures of one rollout into ``out_dir``; returns their paths."""
     plt = _plt()
@@ -79,21 +108,22 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     fig, ax = plt.subplots(3 if three_d else 2, 1, figsize=(7, 6.5 if three_d else 5), sharex=True)
     # the true split of the whole contact force along the true surface, and the controller's own split of
     # its wrist reading along the plane it assumes (they differ when the plane is not the assumed one)
-    ax[0].plot(t, r.f_n, label="$N$ (true)")
+    _line(ax[0], t, r.f_n, label="$N$ (true)")
     if "f_n_meas" in r.internals:
-        ax[0].plot(t, r.internals["f_n_meas"], color="C0", ls=":", lw=1, label="as the controller measures it")
-    ax[0].plot(t, r.f_n_des, "k--", lw=1, label="$f_d$")
+        _line(ax[0], t, r.internals["f_n_meas"], color="C0", ls=":", lw=1, label="as the controller measures it")
+    _line(ax[0], t, r.f_n_des, "k--", lw=1, label="$f_d$")
     ax[0].set_ylabel("normal force [N]")
-    ax[1].plot(t, r.f_t, color="C1", label="$T$ (true)")
+    _line(ax[1], t, r.f_t, color="C1", label="$T$ (true)")
     if "f_t_meas" in r.internals:
-        ax[1].plot(t, r.internals["f_t_meas"], color="C1", ls=":", lw=1, label="as the controller measures it")
-    ax[1].plot(t, r.f_t_des, "k--", lw=1, label="set-point")
+        _line(ax[1], t, r.internals["f_t_meas"], color="C1", ls=":", lw=1, label="as the controller measures it")
+    _line(ax[1], t, r.f_t_des, "k--", lw=1, label="set-point")
     if np.any(r.slip):
-        ax[1].fill_between(t, 0, 1, where=r.slip, transform=ax[1].get_xaxis_transform(), color="r", alpha=0.12,
-                           label="slipping")
+        step = max(1, len(t) // MAX_POINTS)  # the slipping spans, sampled as finely as the lines
+        ax[1].fill_between(t[::step], 0, 1, where=r.slip[::step], transform=ax[1].get_xaxis_transform(), color="r",
+                           alpha=0.12, label="slipping")
     ax[1].set_ylabel("tangent force $t_1$ [N]")
     if three_d:
-        ax[2].plot(t, r.f_t2, color="C4", label="$f_{t2}$ (not regulated)")
+        _line(ax[2], t, r.f_t2, color="C4", label="$f_{t2}$ (not regulated)")
         ax[2].axhline(0.0, color="k", ls="--", lw=1)
         ax[2].set_ylabel("tangent force $t_2$ [N]")
     ax[-1].set_xlabel("time [s]")
@@ -106,8 +136,8 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     # errors (log)
     fig, ax = plt.subplots(figsize=(7, 3.6))
     f_d = float(np.nanmax(r.f_n_des)) if np.any(np.isfinite(r.f_n_des)) else 1.0
-    ax.semilogy(t, np.abs(r.f_n_des - r.f_n) + 1e-12, label="$|e_n|$")
-    ax.semilogy(t, np.abs(r.f_t_des - r.f_t) + 1e-12, label="$|e_t|$")
+    _line(ax, t, np.abs(r.f_n_des - r.f_n) + 1e-12, log=True, label="$|e_n|$")
+    _line(ax, t, np.abs(r.f_t_des - r.f_t) + 1e-12, log=True, label="$|e_t|$")
     ax.axhline(0.02 * f_d, color="k", ls="--", lw=0.8, label="2 % of $f_d$")
     ax.set_ylim(1e-7, None)
     ax.set_xlabel("time [s]")
@@ -119,9 +149,9 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     paths.append(_save(fig, out / "errors.png"))
     # contact
     fig, ax = plt.subplots(2, 1, figsize=(7, 4.5), sharex=True)
-    ax[0].plot(t, r.p * 1e3)
+    _line(ax[0], t, r.p * 1e3)
     ax[0].set_ylabel("penetration p [mm]")
-    ax[1].plot(t, r.theta_p * 1e3, color="C2")
+    _line(ax[1], t, r.theta_p * 1e3, color="C2")
     ax[1].set_ylabel(r"contact angle $\theta_p$ [mrad]")
     ax[1].set_xlabel("time [s]")
     for a in ax:
@@ -134,8 +164,8 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     names = r.meta.get("joint_names", [f"q{i + 1}" for i in range(r.v.shape[1])])
     dq = _joint_offsets(r) * 1e3
     for i in range(dq.shape[1]):
-        ax[0].plot(t, dq[:, i], label=names[i] if i < len(names) else f"q{i + 1}")
-        ax[1].plot(t, r.tau[:, i])
+        _line(ax[0], t, dq[:, i], label=names[i] if i < len(names) else f"q{i + 1}")
+        _line(ax[1], t, r.tau[:, i])
     ax[0].set_ylabel("$q - q_0$ [mrad]")
     ax[1].set_ylabel("torque [N·m]")
     ax[1].set_xlabel("time [s]")
@@ -180,9 +210,9 @@ def _plot_mifrenn(r: Rollout, path: Path) -> Path:
                            gridspec_kw={"height_ratios": [1] + [1.2] * n_out})
     psi = r.internals.get("psi_hat", np.full(len(t), np.nan))
     true = _true_normal_angle(r)
-    ax[0].plot(t, psi * 1e3, label=r"$\hat\psi$: the estimated normal-force direction")
+    _line(ax[0], t, psi * 1e3, label=r"$\hat\psi$: the estimated normal-force direction")
     ax[0].axhline(true * 1e3, color="k", ls="--", lw=1, label="true surface normal (from the assumed one)")
-    ax[0].plot(t, r.theta_p * 1e3, color="C2", lw=0.8, label=r"$\theta_p$: the tip axis (link 3's line)")
+    _line(ax[0], t, r.theta_p * 1e3, color="C2", lw=0.8, label=r"$\theta_p$: the tip axis (link 3's line)")
     ax[0].set_ylabel("angle from the\nassumed normal [mrad]", fontsize=8)
     ax[0].legend(fontsize=7, loc="best")
     ax[0].grid(alpha=0.3)
@@ -193,7 +223,8 @@ def _plot_mifrenn(r: Rollout, path: Path) -> Path:
     ax[0].set_title(f"gap to the true normal at the end: {gap * 1e3:.0f} mrad: {why}", fontsize=8)
     names = [(r"consequents of $\hat\psi$ [mrad]", 1e3), (r"consequents of $\hat\delta$ [$10^{-3}$]", 1e3)]
     for j in range(n_out):
-        block = beta[:, j * n_rules:(j + 1) * n_rules] * names[min(j, 1)][1]
+        cols = max(1, len(beta) // MAX_POINTS)  # at most MAX_POINTS image columns, whatever the length
+        block = beta[::cols, j * n_rules:(j + 1) * n_rules] * names[min(j, 1)][1]
         lim = float(np.nanmax(np.abs(block))) or 1.0
         im = ax[1 + j].imshow(block.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-lim, vmax=lim,
                               extent=(float(t[0]), float(t[-1]), -0.5, n_rules - 0.5), interpolation="nearest")
@@ -212,12 +243,12 @@ def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str |
     plt = _plt()
     fig, ax = plt.subplots(3, 1, figsize=(7.5, 7), sharex=True)
     for r, lab in zip(rollouts, labels, strict=False):
-        ax[0].plot(r.t, r.f_n, label=lab)
-        ax[1].plot(r.t, r.f_t, label=lab)
-        ax[2].semilogy(r.t, np.abs(r.f_n_des - r.f_n) + np.abs(r.f_t_des - r.f_t) + 1e-12, label=lab)
+        _line(ax[0], r.t, r.f_n, label=lab)
+        _line(ax[1], r.t, r.f_t, label=lab)
+        _line(ax[2], r.t, np.abs(r.f_n_des - r.f_n) + np.abs(r.f_t_des - r.f_t) + 1e-12, log=True, label=lab)
     r0 = rollouts[0]
-    ax[0].plot(r0.t, r0.f_n_des, "k--", lw=0.8, label="set-point")
-    ax[1].plot(r0.t, r0.f_t_des, "k--", lw=0.8)
+    _line(ax[0], r0.t, r0.f_n_des, "k--", lw=0.8, label="set-point")
+    _line(ax[1], r0.t, r0.f_t_des, "k--", lw=0.8)
     ax[0].set_ylabel("$f_n$ [N]")
     ax[1].set_ylabel(r"tangent force $f_t$ [N]")
     ax[2].set_ylabel("$|e_n|+|e_t|$ [N]")
