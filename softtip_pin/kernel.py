@@ -124,8 +124,6 @@ def _compiled_controller(ctrl, plant, kp):
     if kind == 1 and ctrl.plant is not plant:
         return None
     G, S = ctrl.gains, ctrl.setpoints
-    if not np.isscalar(G.kv):  # per-joint damping (softtip_pin.gains): the compiled twin takes one Kv
-        return None
     f64 = np.ascontiguousarray
     geo: dict = {}
     n_hat, t1_hat = ctrl.n_hat, ctrl.t1_hat
@@ -145,8 +143,12 @@ def _compiled_controller(ctrl, plant, kp):
                    bool(net.normalize), float(net.beta_bounds[0]), float(net.beta_bounds[1]), float(net.rate_safety),
                    f64(net.beta.reshape(-1), float), int(net.n_outputs))
     sizes, c_all, inv_s, normalize, lo, hi, safety, beta0, n_outputs = mif
+    kv = G.kv
+    if not np.isscalar(kv):  # per-joint damping (softtip_pin.gains' floor): one Kv a joint
+        geo["kv_joint"] = f64(kv, float)
+        kv = 0.0
     steps = [tuple(float(x) for x in st3) for st3 in S.steps]
-    gains = [float(x) for x in (G.kv, G.kp_n, G.ki_n, G.kp_t, G.ki_t, G.contact_threshold, G.approach_gain,
+    gains = [float(x) for x in (kv, G.kp_n, G.ki_n, G.kp_t, G.ki_t, G.contact_threshold, G.approach_gain,
                                 G.slide_gain, G.slide_integral, G.hold_gain)]
     sp = [float(x) for x in (S.f_n, S.f_t, S.ramp, S.approach_speed, S.slide_speed, S.slide_start)]
     return _load().make_controller(
@@ -272,6 +274,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
             progress(1.0)
         out = _build(rec, internals, n_logged, True, "ok", *args)
         out.meta["backend"] = "kernel"
+        out.meta["controller_compiled"] = kc is not None  # False: the controller was called back from C++
         out.meta["extra_pieces"] = int(res["extra_pieces"])
         out.meta["wall_time"] = time.perf_counter() - wall
         out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)

@@ -307,3 +307,13 @@ def test_built_in_controllers_run_compiled(arm, controller):
     q0, v0 = sc.initial_state(arm)
     ctrl.reset(arm, q0, v0)
     assert kernel._compiled_controller(ctrl, plant, kernel.kernel_plant(plant)) is not None
+
+
+@pytest.mark.parametrize("controller", ["mifrenn", "nominal"])
+def test_per_joint_damping_runs_compiled_and_agrees(monkeypatch, controller):
+    # UR5's model gains give one Kv a joint (the damping floor of softtip_pin.gains): still compiled
+    sc = PAPER.with_(robot="ur5")
+    a, b = both(monkeypatch, sc, controller, duration=0.5)
+    assert not np.isscalar(b.meta["scenario"]["gains"]["kv"])
+    assert a.meta["controller_compiled"]
+    assert_agree(a, b, 1e-9)

@@ -351,6 +351,7 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
   m.slide_gain = gains[7];
   m.slide_integral = gains[8];
   m.hold_gain = gains[9];
+  if (geo.contains("kv_joint")) m.kv_joint = nb::cast<Eigen::VectorXd>(geo["kv_joint"]);
   m.sp.f_n = setpoints[0];
   m.sp.f_t = setpoints[1];
   m.sp.ramp = setpoints[2];
