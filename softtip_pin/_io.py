@@ -2,13 +2,40 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import stat
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 from .exceptions import SofttipError
+
+
+@contextlib.contextmanager
+def exclusive_lock(lock: Path, busy: Callable[[str], Exception]) -> Iterator[None]:
+    """Hold ``lock`` (a file holding the owner's pid) exclusively for the ``with`` block.
+
+    A second holder is refused at once with ``busy(owner_pid)``, never made to wait. Closing
+    the descriptor releases the lock; the file stays (removing it would race with a waiting one).
+    """
+    import fcntl
+
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
+    except OSError as e:
+        raise SofttipError(f"cannot create the lock {lock}: {e.strerror}; choose another --out") from None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            owner = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
+            raise busy(owner) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield
+    finally:
+        os.close(fd)
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:

@@ -84,25 +84,14 @@ class FolderBusyError(SofttipError):
 @contextlib.contextmanager
 def _folder_lock(out: Path):
     """Hold ``out/.softtip.lock`` for the command's lifetime: a second run into the same folder is refused."""
-    import fcntl
+    from ._io import exclusive_lock
 
-    lock = out / ".softtip.lock"
-    try:
-        fd = os.open(lock, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
-    except OSError as e:
-        raise SofttipError(f"cannot create {lock}: {e.strerror}; choose another --out") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            owner = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
-            raise FolderBusyError(f"{out} is being written by another softtip command (pid {owner}); wait for it "
-                                  "to finish, or choose another --out") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+    def busy(owner: str) -> SofttipError:
+        return FolderBusyError(f"{out} is being written by another softtip command (pid {owner}); wait for it "
+                               "to finish, or choose another --out")
+
+    with exclusive_lock(out / ".softtip.lock", busy):
         yield out
-    finally:
-        os.close(fd)
 
 
 def _clear_previous_run(out: Path) -> None:

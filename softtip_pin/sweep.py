@@ -201,26 +201,14 @@ def _append(path: Path, row: dict) -> None:
 @contextlib.contextmanager
 def _locked(results: Path):
     """Hold ``<results>.lock`` exclusively; a second sweep on the same file is refused, not interleaved."""
-    import fcntl
+    from ._io import exclusive_lock
 
-    lock_path = results.with_name(results.name + ".lock")
-    try:
-        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | getattr(os, "O_CLOEXEC", 0), 0o644)
-    except OSError as e:
-        raise SofttipError(f"cannot create the lock {lock_path}: {e.strerror}; choose another --out") from None
-    try:
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            owner = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "?"
-            raise SweepBusyError(
-                f"{results} is being written by another sweep (pid {owner}); wait for it to finish, "
-                "or give this one another --out") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+    def busy(owner: str) -> SofttipError:
+        return SweepBusyError(f"{results} is being written by another sweep (pid {owner}); wait for it to finish, "
+                              "or give this one another --out")
+
+    with exclusive_lock(results.with_name(results.name + ".lock"), busy):
         yield
-    finally:
-        os.close(fd)  # releases the lock; the file stays (removing it would race with a waiting sweep)
 
 
 def _varying_keys(setups: list[dict]) -> set[str]:
