@@ -45,7 +45,6 @@ def _shot(url: str, out: Path, budget: int) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def pages(tmp_path_factory):
-    import meshcat
     import softtip_viz as sv
 
     d = tmp_path_factory.mktemp("browser")
@@ -55,11 +54,9 @@ def pages(tmp_path_factory):
     swing = st.simulate(st.load_arm(), st.SoftTip(), st.Surface.planar(height=-2.0), st.zero_torque,
                         [0.6, -0.3, -0.2], duration=2.0)
     sv.export_html(swing, d / "swing.html")
-    vis = meshcat.Visualizer()
-    try:
-        (d / "empty.html").write_text(vis.static_html())
-    finally:
-        vis.window.server_proc.kill()
+    from softtip_viz.server import offline_visualizer
+
+    (d / "empty.html").write_text(offline_visualizer().static_html())  # the empty page, no server, no port
     return d, r
 
 
