@@ -173,12 +173,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
     v.swap(v_new);
     if (tick && !tick(k)) return stop(INTERRUPTED, k + 1);
   }
-  res.status = OK;
-  res.k = N;
-  res.n_logged = row;
-  res.q = q;
-  res.v = v;
-  return res;
+  return stop(OK, N);
 }
 
 }  // namespace softtip
