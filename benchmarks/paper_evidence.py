@@ -42,6 +42,18 @@ MAP_CASES = [("paper", "the paper scenario (ki = 4)", PAPER),
                  **PFF, **{"tip.law": "energy", "surface_tilt": 0.3}))]
 
 
+def _grid_table(rows, kvs, key: str, spec: str) -> list[str]:
+    """Markdown rows of ``key`` over knowledge (lines) x Kv (columns); '-' where it is missing."""
+    out = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in kvs) + " |", "|" + "---|" * (1 + len(kvs))]
+    for w in KNOWLEDGE:
+        cells = []
+        for k in kvs:
+            r = next(r for r in rows if r["knowledge"] == w and r["kv"] == k)
+            cells.append("-" if r.get(key) is None else spec.format(r[key]))
+        out.append(f"| {w:+g} | " + " | ".join(cells) + " |")
+    return out
+
+
 def fmt(x, spec="{:.2f}"):
     return "never" if x is None or (isinstance(x, float) and not math.isfinite(x)) else spec.format(x)
 
@@ -265,21 +277,8 @@ Rerunning the script reuses `results/evidence/map_*.json`; delete them to recomp
         h_sp = ("knowledge moves the boundary" if moves else
                 "only damping sets the boundary; knowledge does not move it")
         h_ba = ("knowledge changes the basin" if varies else "knowledge does not change the basin")
-        rho_rows = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in KV_SPECTRAL) + " |",
-                    "|" + "---|" * (1 + len(KV_SPECTRAL))]
-        for w in KNOWLEDGE:
-            cells = []
-            for k in KV_SPECTRAL:
-                r = next(r for r in sp if r["knowledge"] == w and r["kv"] == k)
-                cells.append("-" if r.get("rho") is None else f"{r['rho']:.5f}")
-            rho_rows.append(f"| {w:+g} | " + " | ".join(cells) + " |")
-        b_rows = ["| w \\ Kv | " + " | ".join(f"{k:g}" for k in KV_BASIN) + " |", "|" + "---|" * (1 + len(KV_BASIN))]
-        for w in KNOWLEDGE:
-            cells = []
-            for k in KV_BASIN:
-                r = next(r for r in ba if r["knowledge"] == w and r["kv"] == k)
-                cells.append("-" if r.get("basin") is None else f"{r['basin']:.3f}")
-            b_rows.append(f"| {w:+g} | " + " | ".join(cells) + " |")
+        rho_rows = _grid_table(sp, KV_SPECTRAL, "rho", "{:.5f}")
+        b_rows = _grid_table(ba, KV_BASIN, "basin", "{:.3f}")
         rho_spread = max((max(v) - min(v)) for v in (
             [r["rho"] for r in sp if r["kv"] == k and r["rho"] is not None] or [0.0] for k in KV_SPECTRAL))
         basin_note = "; ".join(f"Kv = {k:g}: {fmt(lo, '{:.3f}')} to {fmt(hi, '{:.3f}')}"

@@ -68,13 +68,6 @@ class PlantState:
     normal: float = 0.0  # [N] normal part N = n . F of the whole contact force (friction cone)
     mode: int = FREE
 
-    @property
-    def cone_ratio(self) -> float:
-        """|T| / N: the friction coefficient this contact needs (nan out of contact)."""
-        if self.p <= 0.0 or not self.normal > 0.0:
-            return float("nan")
-        return math.hypot(self.tangent[0], self.tangent[1]) / self.normal
-
 
 class Plant:
     """The soft-tip arm on a plane; :meth:`evaluate` is the continuous dynamics in one mode.

@@ -211,7 +211,7 @@ def _normalised(meta: dict) -> dict:
 def _jsonable(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
-    if isinstance(x, (np.floating, np.integer)):
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
         return x.item()
     if hasattr(x, "__dataclass_fields__"):
         return {f.name: getattr(x, f.name) for f in fields(x) if f.init}

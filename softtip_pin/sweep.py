@@ -92,15 +92,9 @@ def job_setup(job: Job) -> dict:
             flat[prefix] = value
 
     walk("", job.scenario.as_dict())
-    return json.loads(json.dumps(flat, sort_keys=True, default=_jsonable_value))
+    from .rollout import _jsonable
 
-
-def _jsonable_value(x):
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, (np.floating, np.integer, np.bool_)):
-        return x.item()
-    return str(x)
+    return json.loads(json.dumps(flat, sort_keys=True, default=_jsonable))
 
 
 def cell_id(setup: dict) -> str:
