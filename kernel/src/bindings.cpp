@@ -412,7 +412,7 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
 }
 
 // The floor: the Pinocchio calls one closed-loop step makes, timed here. Per step: `stages` plant
-// evaluations in stick (computeAllTerms, the frame placement, Cholesky, the frame Jacobian, velocity
+// evaluations in stick (dynamics_terms, the frame placement, Cholesky, the frame Jacobian, velocity
 // and classical acceleration, two solves) and the controller's gravity and frame Jacobian.
 double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages, long reps) {
   const PlantModel &pm = plant.m;
@@ -426,7 +426,7 @@ double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages,
     const auto t0 = std::chrono::steady_clock::now();
     for (long r = 0; r < reps; ++r) {
       for (int s = 0; s < stages; ++s) {
-        pinocchio::computeAllTerms(pm.model, d, q, v);
+        dynamics_terms(pm.model, d, q, v);
         pinocchio::updateFramePlacement(pm.model, d, pm.fid);
         pinocchio::cholesky::decompose(pm.model, d);
         pinocchio::getFrameJacobian(pm.model, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, pd.J);

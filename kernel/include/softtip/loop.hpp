@@ -63,7 +63,7 @@ inline double cone_ratio(const PlantModel &pm, const PlantState &s) {
   return pm.mu * s.normal > 0.0 ? T / (pm.mu * s.normal) : INF;
 }
 
-inline void log_sample(const PlantModel &pm, const PlantData &pd, Log &L, long row, double t, const VecX &q,
+inline void log_sample(const PlantModel &pm, PlantData &pd, Log &L, long row, double t, const VecX &q,
                        const VecX &v, const VecX &tau, int mode, double fn_des, double ft_des, const Sensors &sensors) {
   const PlantState &s = pd.s;
   const int nq = pm.nq, nv = pm.nv;
@@ -92,6 +92,7 @@ inline void log_sample(const PlantModel &pm, const PlantData &pd, Log &L, long r
   const double k = par ? dist / s.cos_theta : 0.0;
   for (int i = 0; i < 3; ++i) L.op[row * 3 + i] = par ? s.o4[i] + k * s.u[i] : NaN;
   L.theta_p[row] = signed_angle(s.u, pm.n, pm.bend);
+  terms_energy(pm.model, pd.data);  // of this very evaluation (the reference reads computeAllTerms')
   L.kinetic[row] = pd.data.kinetic_energy;
   L.potential[row] = pd.data.potential_energy;
   L.elastic[row] = pm.law == Law::energy ? elastic_energy(pm.E, s.p, s.cos_theta) : NaN;

@@ -10,13 +10,13 @@
 #include <Eigen/Core>
 
 #include "pinocchio/algorithm/cholesky.hpp"
-#include "pinocchio/algorithm/compute-all-terms.hpp"
 #include "pinocchio/algorithm/frames.hpp"
 #include "pinocchio/algorithm/jacobian.hpp"
 #include "pinocchio/algorithm/joint-configuration.hpp"
 #include "pinocchio/multibody.hpp"
 
 #include "softtip/contact.hpp"
+#include "softtip/dynamics.hpp"
 
 namespace softtip {
 
@@ -121,7 +121,7 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
   auto &d = pd.data;
   const auto &m = pm.model;
   PlantState &s = pd.s;
-  pinocchio::computeAllTerms(m, d, q, v);
+  dynamics_terms(m, d, q, v);
   pinocchio::updateFramePlacement(m, d, pm.fid);
   tip_geometry(pm, pd);
   const double p = s.p, c = s.cos_theta, dist = s.dist;
@@ -246,7 +246,7 @@ inline void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q,
   auto &d = pd.data;
   const auto &m = pm.model;
   const int nv = pm.nv;
-  pinocchio::computeAllTerms(m, d, q, v);
+  dynamics_terms(m, d, q, v);
   const auto &oMf = pinocchio::updateFramePlacement(m, d, pm.fid);
   const double dist = dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
   pd.J.setZero();
