@@ -7,8 +7,8 @@
     kernel, against MuJoCo stepping the same arm (masses, inertias, lengths) with the same
     controller object from a Python loop: ``ratio_to_mujoco`` = ours / MuJoCo (``None`` when MuJoCo
     is not installed: ``pip install 'softtip-pin[bench]'``);
-(d) the Pinocchio calls one step of (a) makes (the plant's evaluations and the controller's),
-    timed inside the kernel: ``floor_us_per_step``; ``ratio_to_floor`` = (a) / (d).
+(d) the Pinocchio calls one step of (a) makes (the plant's evaluations, the controller's, and the
+    energies of the logged sample), timed inside the kernel: ``floor_us_per_step``; ``ratio_to_floor`` = (a) / (d).
 
 Each repetition runs (a), (b), (c), MuJoCo and (d) in turn (a shared machine drifts; interleaving
 spreads the drift over all of them), and the best of the repetitions is kept.
@@ -143,7 +143,7 @@ def run_bench(duration: float = 5.0, repeat: int = 3, python_duration: float | N
         best["c"] = min(best["c"], cheap_kernel())
         if not mj_reason:
             best["mj"] = min(best["mj"], _mujoco_run(arm, duration, q0))
-        best["d"] = min(best["d"], kp.floor_us_per_step(q0, v0 + 0.01, stages, 2000))
+        best["d"] = min(best["d"], kp.floor_us_per_step(q0, v0 + 0.01, stages, 2000, True))
         if progress:
             progress(i + 1, repeat)
     us = best["a"]

@@ -26,6 +26,7 @@ to ``rate_safety`` times that bound. After each step β is **projected** on the 
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
@@ -93,6 +94,8 @@ class MiFRENN:
         self._slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
         self._ends = [(a, b - 1) for a, b in self._slices]
         self._cache_phi = np.zeros(0)
+        for a in (*self.centers, self.widths, self.rule_index, self.rule_centers, self._c_all, self._inv_s_all):
+            a.setflags(write=False)  # fixed antecedents (copies share them); only beta is tuned
 
     @property
     def n_inputs(self) -> int:
@@ -261,9 +264,10 @@ class MiFRENN:
     # --- persistence ----------------------------------------------------------------------
     def copy(self) -> MiFRENN:
         """An independent copy (same antecedents, copied β)."""
-        net = MiFRENN(self.centers, self.widths, self.n_outputs, normalize=self.normalize,
-                      beta_bounds=self.beta_bounds, rate_safety=self.rate_safety, labels=self.labels)
+        net = copy.copy(self)  # the antecedents are read-only arrays: shared, not rebuilt
+        net.labels = [list(lab) for lab in self.labels]
         net.beta = self.beta.copy()
+        net._cache_key, net._cache_phi = None, np.zeros(0)
         return net
 
     def save(self, path: str | Path) -> Path:

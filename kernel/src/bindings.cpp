@@ -283,7 +283,7 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   TickFn tick = [&](long k) {
     if (has_progress && k >= next_report) {
       progress(static_cast<double>(k) / static_cast<double>(n_steps));
-      next_report += report_every;
+      next_report = k + report_every;
     }
     if ((k & 255) == 0 && PyErr_CheckSignals() != 0) {
       if (PyErr_ExceptionMatches(PyExc_KeyboardInterrupt)) {
@@ -413,8 +413,9 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
 
 // The floor: the Pinocchio calls one closed-loop step makes, timed here. Per step: `stages` plant
 // evaluations in stick (dynamics_terms, the frame placement, Cholesky, the frame Jacobian, velocity
-// and classical acceleration, two solves) and the controller's gravity and frame Jacobian.
-double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages, long reps) {
+// and classical acceleration, two solves), the controller's gravity and frame Jacobian, and the
+// energies of the logged sample (logged: every step is logged).
+double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages, long reps, bool logged) {
   const PlantModel &pm = plant.m;
   PlantData &pd = *plant.d;
   auto &d = pd.data;
@@ -443,6 +444,10 @@ double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages,
       const auto &g = pinocchio::computeGeneralizedGravity(pm.model, dc, q);
       pinocchio::computeFrameJacobian(pm.model, dc, q, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, Jc);
       sink += g[0] + Jc(0, 0);
+      if (logged) {
+        terms_energy(pm.model, d);  // of the data the last evaluation left (the loop: the start of the step)
+        sink += d.kinetic_energy;
+      }
     }
     const double us =
         std::chrono::duration<double, std::micro>(std::chrono::steady_clock::now() - t0).count() / reps;
@@ -474,7 +479,7 @@ NB_MODULE(_kernel, m) {
              project_to_rolling(p.m, *p.d, q, out);
              return out;
            })
-      .def("floor_us_per_step", &floor_us_per_step, "q"_a, "v"_a, "stages"_a, "reps"_a);
+      .def("floor_us_per_step", &floor_us_per_step, "q"_a, "v"_a, "stages"_a, "reps"_a, "logged"_a = true);
 
   nb::class_<Controller>(m, "Controller")
       .def_prop_ro("I_n", [](const Controller &c) { return c.d->I_n; })

@@ -12,6 +12,7 @@
 
 namespace softtip {
 
+constexpr long TICK_EVERY = 64;  // steps between progress and Ctrl-C checks (a power of 2)
 constexpr double V_MAX = 1e3;  // [rad/s] a joint faster than this means the integration diverged
 
 // Raw views of the caller's log arrays (row-major, n_rows rows); nullptr: not logged.
@@ -172,7 +173,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
     }
     q.swap(q_new);
     v.swap(v_new);
-    if (tick && !tick(k)) return stop(INTERRUPTED, k + 1);
+    if ((k & (TICK_EVERY - 1)) == 0 && tick && !tick(k)) return stop(INTERRUPTED, k + 1);
   }
   return stop(OK, N);
 }

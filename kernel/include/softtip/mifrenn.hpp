@@ -68,10 +68,11 @@ inline const Eigen::VectorXd &mifrenn_firing(const MiFRENNModel &m, MiFRENNData 
   int k = 0;
   for (int i = 0; i < ni; ++i)
     for (int j = 0; j < m.sizes[i]; ++j, ++k) d.d[k] = (x[i] - m.c_all[k]) * m.inv_s[k];
-  for (k = 0; k < d.d.size(); ++k) d.mu[k] = std::exp(-0.5 * d.d[k] * d.d[k]);
+  // Gaussian sets inside, sigmoid-shouldered sets at both ends (MiFRENN._mu)
   k = 0;
   for (int i = 0; i < ni; ++i) {
     const int i0 = k, i1 = k + m.sizes[i] - 1;
+    for (int j = i0 + 1; j < i1; ++j) d.mu[j] = std::exp(-0.5 * d.d[j] * d.d[j]);
     d.mu[i0] = end_set(2.0 * d.d[i0]);
     d.mu[i1] = end_set(-2.0 * d.d[i1]);
     k += m.sizes[i];
