@@ -87,7 +87,7 @@ def _mujoco_run(arm, duration: float, q0: np.ndarray) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
-def run_bench(duration: float = 5.0, repeat: int = 3, python_duration: float | None = None,
+def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | None = None,
               progress=None) -> tuple[dict, dict]:
     """Measure (a)–(d); returns ``(result, notes)``: the six keys, and what was run (for the table)."""
     from . import kernel
@@ -126,6 +126,8 @@ def run_bench(duration: float = 5.0, repeat: int = 3, python_duration: float | N
         wall = time.perf_counter() - t0
         if not r.success:
             raise RuntimeError(r.message)
+        if backend == "kernel":
+            best["loop"] = min(best["loop"], r.meta["loop_time"])
         return wall
 
     def cheap_kernel() -> float:
@@ -136,7 +138,7 @@ def run_bench(duration: float = 5.0, repeat: int = 3, python_duration: float | N
 
     stages = {"euler": 1, "heun": 2, "rk4": 4}[integrator]
     kp = kernel.kernel_plant(plant)
-    best = {k: math.inf for k in ("a", "b", "c", "mj", "d")}
+    best = {k: math.inf for k in ("a", "b", "c", "mj", "d", "loop")}
     for i in range(repeat):
         best["a"] = min(best["a"], paper("kernel", duration) / n_steps * 1e6)
         best["b"] = min(best["b"], paper("python", py_duration) / py_steps * 1e6)
@@ -157,5 +159,6 @@ def run_bench(duration: float = 5.0, repeat: int = 3, python_duration: float | N
     }
     notes = {"integrator": integrator, "dt": dt, "duration": duration, "python_duration": py_duration,
              "repeat": repeat, "cheap_us_per_step": best["c"], "mujoco_us_per_step": None if mj_reason else best["mj"],
-             "mujoco_reason": mj_reason, "stages": stages}
+             "mujoco_reason": mj_reason, "stages": stages,
+             "loop_us_per_step": best["loop"] / n_steps * 1e6}  # (a) without the Python around the loop
     return result, notes

@@ -122,17 +122,26 @@ MAX_ROLLOUT_MEMORY = 4 * 1024**3
 """Most memory a rollout may take [bytes] (also at most half of the memory available)."""
 
 
-def check_rollout_fits(duration: float, dt: float, what: str = "the rollout") -> int:
-    """The number of samples of a rollout, refused by an estimate *before* anything is allocated."""
+def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", log_every: int = 1,
+                       backend: str | None = None) -> int:
+    """The number of samples of a rollout, refused by an estimate *before* anything is allocated.
+
+    The kernel allocates only the samples ``log_every`` keeps; the Python backend logs every step
+    and thins at the end.
+    """
     from .model import _available_memory
+    from .simulate import resolve_backend
 
     samples = duration / dt + 1
+    if log_every > 1 and math.isfinite(samples) and resolve_backend(backend) == "kernel":
+        samples = math.ceil(samples / log_every)
     need = samples * BYTES_PER_SAMPLE
+    remedy = "shorten --duration or raise --dt" + (" or --log-every" if what == "the rollout" else "")
     budget = min(MAX_ROLLOUT_MEMORY, _available_memory() // 2)
     if not math.isfinite(need) or need > budget:
         raise ParameterError("--duration / --dt", f"{duration:g} s / {dt:g} s",
                              f"at most {budget / BYTES_PER_SAMPLE:.3g} samples ({budget / 1e9:.1f} GB) for {what}, "
-                             f"not {samples:.3g} (about {need / 1e9:.3g} GB): shorten --duration or raise --dt")
+                             f"not {samples:.3g} (about {need / 1e9:.3g} GB): {remedy}")
     return int(samples)
 
 
@@ -215,7 +224,8 @@ def _scenario_from_args(args):
     every = sc.control_period / sc.dt
     if abs(every - round(every)) > 1e-9 * every:
         raise ParameterError("--dt", sc.dt, f"a step that divides the control period {sc.control_period:g} s")
-    check_rollout_fits(sc.duration, sc.dt)
+    check_rollout_fits(sc.duration, sc.dt, log_every=getattr(args, "log_every", 1) or 1,
+                       backend=getattr(args, "backend", None))
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
         sc = sc.with_(x0=sc.x0 + rng.uniform(-0.01, 0.01), theta_p0=sc.theta_p0 + rng.uniform(-0.05, 0.05))
@@ -622,6 +632,8 @@ def _cmd_bench(args) -> int:
     rows = [
         ("(a) kernel, paper scenario, built-in MiFRENN", us(res["us_per_step"]),
          f"realtime_factor {res['realtime_factor']:.0f}x"),
+        ("    of which the compiled loop", us(notes["loop_us_per_step"]),
+         f"{notes['loop_us_per_step'] / res['floor_us_per_step']:.2f}x the floor"),
         ("(b) Python backend, the same", us(res["python_us_per_step"]),
          f"{res['python_us_per_step'] / res['us_per_step']:.0f}x slower than (a)"),
         ("(c) kernel + a cheap Python controller", us(notes["cheap_us_per_step"]),
@@ -646,7 +658,7 @@ def add_commands(sub) -> None:
                        "interleaved, best of N.")
     p.add_argument("--json", action="store_true", help="print one JSON object (us_per_step, realtime_factor, "
                    "python_us_per_step, ratio_to_mujoco, floor_us_per_step, ratio_to_floor)")
-    p.add_argument("--repeat", type=_positive_int, default=3, metavar="N", help="repetitions, best kept (default 3)")
+    p.add_argument("--repeat", type=_positive_int, default=5, metavar="N", help="repetitions, best kept (default 5)")
     p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated time per rollout (default 5)")
     p.set_defaults(func=_cmd_bench)
 

@@ -277,6 +277,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
         out.meta["controller_compiled"] = kc is not None  # False: the controller was called back from C++
         out.meta["extra_pieces"] = int(res["extra_pieces"])
         out.meta["wall_time"] = time.perf_counter() - wall
+        out.meta["loop_time"] = float(res["loop_seconds"])  # the compiled loop alone
         out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
         return out
     qf, vf = res["q"], res["v"]

@@ -124,12 +124,13 @@ def test_sweep_small_grid_and_resume(tmp_path, capsys):
     assert (tmp_path / "results.jsonl").read_text().splitlines() == lines
 
 
-@pytest.mark.parametrize("backend, duration", [("python", "60"), ("kernel", "3000")])
+@pytest.mark.parametrize("backend, duration", [("python", "60"), ("kernel", "20000")])
 def test_ctrl_c_keeps_the_partial_rollout(tmp_path, backend, duration):
     import signal
     import time
 
-    # the kernel runs 60 s in well under the 6 s wait: a longer rollout, thinned to keep it small
+    # the kernel runs 60 s in a fraction of the 6 s wait (about 3 us a step): a rollout that takes about a
+    # minute here, thinned to keep it small, so that even a machine several times faster is still in it
     proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", duration, "--no-html",
                              "--backend", backend, "--log-every", "100", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

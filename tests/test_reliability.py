@@ -195,8 +195,10 @@ def test_no_html_run_leaves_nothing_of_the_previous_run(tmp_path):
 
 
 def test_second_run_into_the_same_folder_is_refused(tmp_path):
-    first = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", "60", "--no-html",
-                              "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # a rollout that runs for about a minute on the kernel (thinned), ended by the SIGINT below
+    first = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", "20000", "--log-every", "100",
+                              "--no-html", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
     try:
         assert first.stdout.readline().startswith("softtip run:")  # printed once the folder is locked
         res = _softtip("run", "--duration", "0.1", "--no-html", "--out", str(tmp_path))
@@ -234,3 +236,16 @@ def test_non_utf8_terminal(encoding):
     assert "Traceback" not in res.stderr and "gravity torque" in res.stdout
     res = _softtip("run", "--controller", "nonesuch", env=env, encoding=encoding)
     assert res.returncode == 2 and "Traceback" not in res.stderr
+
+
+def test_memory_estimate_counts_only_the_kept_samples():
+    from softtip_pin import kernel
+    from softtip_pin.cli_run import check_rollout_fits
+    from softtip_pin.exceptions import ParameterError
+
+    with pytest.raises(ParameterError, match="or --log-every"):
+        check_rollout_fits(20000.0, 1e-3)  # 2e7 samples: about 20 GB
+    with pytest.raises(ParameterError):  # the Python backend logs every step, then thins
+        check_rollout_fits(20000.0, 1e-3, log_every=100, backend="python")
+    if kernel.available():  # the kernel allocates the 2e5 kept rows only
+        assert check_rollout_fits(20000.0, 1e-3, log_every=100, backend="kernel") == 200001

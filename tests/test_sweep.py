@@ -160,7 +160,9 @@ def _sweep_process(tmp_path):
     import subprocess
     import sys
 
-    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "sweep", "--knowledge", "0,0.5,1", "--kv", "1,2",
+    # 40 rollouts of 60 s: several seconds of work on the kernel (about 0.25 s a rollout here), so
+    # the signal lands while the workers are in their rollouts, not after the sweep has ended
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "sweep", "--knowledge", "0:1:20", "--kv", "1,2",
                              "--duration", "60", "--processes", "2", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60

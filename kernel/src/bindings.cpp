@@ -307,8 +307,11 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
       for (int i = 0; i < 6; ++i) w_py[i] = sd.y[i];
       nb::setattr(sensors_obj, "t", nb::float_(t));
     };
+  const auto t_loop = std::chrono::steady_clock::now();
   Result r = run_loop(pm, pd, cfg, q0, v0, L, sm, sd, control, log_control, tick, on_sample);
+  const double loop_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_loop).count();
   nb::dict out;
+  out["loop_seconds"] = loop_seconds;  // the compiled loop alone (simulate's wall time adds the Python around it)
   out["status"] = r.status;
   out["k"] = r.k;
   out["n_logged"] = r.n_logged;
