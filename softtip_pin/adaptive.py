@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from .contact import signed_angle, skew
+from .contact import cross3, signed_angle, skew
 from .contact_id import MiFRENNSettings, nominal_lever, plane_from_angle, rolling_residual
 from .controllers import ForceController
 from .mifrenn import MiFRENN
@@ -78,7 +78,7 @@ class GeometryLearningController(ForceController):
     def _apply(self, psi: float, delta: float) -> None:
         self._psi, self._delta = psi, delta
         self.n_hat, self.t1_hat = plane_from_angle(self._n0, self._t10, psi)
-        self.t2_hat = np.cross(self.n_hat, self.t1_hat)
+        self.t2_hat = cross3(self.n_hat, self.t1_hat)
         self._t1_nskew = self.t1_hat @ skew(self.n_hat)
         self._d_hat = self.nominal.radius * (1.0 + delta)
 

@@ -227,6 +227,13 @@ def skew(v) -> np.ndarray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+def cross3(a, b) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same bits (the same products and differences), ~10x cheaper."""
+    a0, a1, a2 = (float(c) for c in a)
+    b0, b1, b2 = (float(c) for c in b)
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+
+
 def signed_angle(u: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
     r"""θp: the angle from :math:`-n` to :math:`u`, signed by :math:`((-n)\times u)\cdot b`."""
     # (-n) x u, written out: np.cross costs ~100 us a call

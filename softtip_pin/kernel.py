@@ -30,7 +30,7 @@ import weakref
 
 import numpy as np
 
-from .contact import COS_THETA_MIN
+from .contact import COS_THETA_MIN, cross3
 from .exceptions import ParameterError, SimulationError, SimulationInterrupted
 
 __all__ = ["available", "unavailable_reason", "kernel_plant", "simulate_kernel"]
@@ -178,7 +178,7 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
         g = kc.geometry
         ctrl._psi, ctrl._delta, ctrl._d_hat = float(g["psi"]), float(g["delta"]), float(g["d_hat"])
         ctrl.n_hat, ctrl.t1_hat, ctrl._t1_nskew = g["n_hat"], g["t1_hat"], g["t1_nskew"]
-        ctrl.t2_hat = np.cross(ctrl.n_hat, ctrl.t1_hat)
+        ctrl.t2_hat = cross3(ctrl.n_hat, ctrl.t1_hat)
         ctrl._eps, ctrl._eta, ctrl._m_hold, ctrl._hold = float(g["eps"]), float(g["eta"]), float(g["m_hold"]), g["hold"]
         if _kind(ctrl) == 4:
             ctrl._theta[:] = g["theta"]
@@ -254,8 +254,10 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
                 np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise, q_ro, v_ro, float(substep_tol))
     if kc is not None:
         _sync_back(controller, kc, n_rules, internals, int(res["n_logged"]))
+    n_kept = int(res["n_logged"])
     for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur
-        if key in internals and np.all(np.isnan(internals[key][:int(res["n_logged"])])):
+        arr = internals.get(key)  # (a logged last value settles it without a scan)
+        if arr is not None and (n_kept == 0 or math.isnan(arr[n_kept - 1])) and np.isnan(arr[:n_kept]).all():
             del internals[key]
     status = k.STATUS[res["status"]]
     kk, n_logged = int(res["k"]), int(res["n_logged"])

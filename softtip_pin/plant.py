@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._validate import check_range
-from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench, skew
+from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench, cross3, skew
 from .model import Arm
 
 __all__ = ["Plant", "PlantState", "FREE", "STICK", "SLIP", "MODE_NAMES"]
@@ -276,7 +276,7 @@ class Plant:
         else:
             p = max(self.r - dist, 0.0)
             F_hat, per_n = self.n, 1.0
-            j = J[:3].T @ self.n + (2 * p / (3 * c)) * (J[3:].T @ np.cross(self.n, u))
+            j = J[:3].T @ self.n + (2 * p / (3 * c)) * (J[3:].T @ cross3(self.n, u))
         s = self._T_act @ F_hat
         return per_n * (j - A.T @ s), A
 

@@ -150,3 +150,14 @@ def test_seed_law_has_curl_energy_law_does_not(arm):
         energy = _curl_ratio(Plant(arm, SoftTip(law="energy"), Surface()), q)
         assert seed > 0.08
         assert energy < 1e-5
+
+
+def test_cross3_is_np_cross_to_the_bit():
+    from softtip_pin.contact import cross3
+
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        a = rng.standard_normal(3) * 10.0 ** rng.uniform(-8, 8)
+        b = rng.standard_normal(3) * 10.0 ** rng.uniform(-8, 8)
+        assert np.array_equal(cross3(a, b), np.cross(a, b))
+    assert np.array_equal(cross3([1, 0, 0], [0, 1, 0]), [0.0, 0.0, 1.0])
