@@ -29,6 +29,8 @@ def main(argv=None) -> int:
     ap.add_argument("--long", type=float, default=10.0, help="the long run [s] (default 10)")
     ap.add_argument("--resolve", type=float, default=60.0, help="a run long enough to resolve (default 60)")
     a = ap.parse_args(argv)
+    if a.repeat < 2:
+        raise SystemExit("run_marginal: --repeat must be at least 2 (the first runs pay the imports)")
     from softtip_pin.cli import main as softtip
 
     durations = (a.short, a.long, a.resolve)

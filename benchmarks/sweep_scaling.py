@@ -7,7 +7,8 @@ Runs the same stability-map grid (``--cells`` rollouts of the paper scenario, mi
 ``--repeat``. Both go through the worker pool (one worker is a pool of one), so both pay the same
 process start. Prints wall time, the CPU time the workers used, the cores they got (CPU / wall),
 and the speed-up; the machine's load average is printed beside it, because on a shared machine the
-speed-up is bounded by the cores the others leave free.
+speed-up is bounded by the cores the others leave free (the load average before the run is
+the others'; after it, it includes the benchmark's own workers).
 """
 from __future__ import annotations
 
@@ -15,7 +16,6 @@ import argparse
 import os
 import resource
 import sys
-import tempfile
 import time
 
 
@@ -54,21 +54,21 @@ def main(argv=None) -> int:
     n_k = max(1, -(-a.cells // n_w))
     jobs = stability_map_jobs(PAPER, np.linspace(0.0, 1.0, n_w), np.geomspace(0.5, 4.0, n_k))[:a.cells]
     best = {1: (float("inf"), 0.0), a.workers: (float("inf"), 0.0)}
-    with tempfile.TemporaryDirectory():
-        for i in range(a.repeat):
-            for w in (1, a.workers):
-                wall, cpu = measure(jobs, w)
-                if wall < best[w][0]:
-                    best[w] = (wall, cpu)
-            print(f"  repetition {i + 1}/{a.repeat} done (load average {os.getloadavg()[0]:.2f})", file=sys.stderr)
+    load0 = os.getloadavg()[0]  # before our own workers add to it
+    for i in range(a.repeat):
+        for w in (1, a.workers):
+            wall, cpu = measure(jobs, w)
+            if wall < best[w][0]:
+                best[w] = (wall, cpu)
+        print(f"  repetition {i + 1}/{a.repeat} done", file=sys.stderr)
     (w1, c1), (wn, cn) = best[1], best[a.workers]
     print(f"sweep_scaling: {len(jobs)} rollouts of 5 s (paper, mifrenn), best of {a.repeat}, interleaved, "
           f"{os.cpu_count()} cores")
     print(f"{'workers':>8}  {'wall s':>7}  {'CPU s':>6}  {'cores used':>10}")
     print(f"{1:>8}  {w1:7.2f}  {c1:6.2f}  {c1 / w1:10.2f}")
     print(f"{a.workers:>8}  {wn:7.2f}  {cn:6.2f}  {cn / wn:10.2f}")
-    print(f"speed-up 1 -> {a.workers}: {w1 / wn:.2f}x (goal >= 1.8x for 2); load average now "
-          f"{os.getloadavg()[0]:.2f}")
+    print(f"speed-up 1 -> {a.workers}: {w1 / wn:.2f}x (goal >= 1.8x for 2); load average before the run "
+          f"{load0:.2f} (other jobs; after it, ours included: {os.getloadavg()[0]:.2f})")
     return 0
 
 

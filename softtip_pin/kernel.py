@@ -256,8 +256,12 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
         _sync_back(controller, kc, n_rules, internals, int(res["n_logged"]))
     n_kept = int(res["n_logged"])
     for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur
-        arr = internals.get(key)  # (a logged last value settles it without a scan)
-        if arr is not None and (n_kept == 0 or math.isnan(arr[n_kept - 1])) and np.isnan(arr[:n_kept]).all():
+        arr = internals.get(key)
+        if arr is None:
+            continue
+        if n_kept and arr.ndim == 1 and not math.isnan(arr[n_kept - 1]):
+            continue  # a logged last value settles it without a scan
+        if np.isnan(arr[:n_kept]).all():
             del internals[key]
     status = k.STATUS[res["status"]]
     kk, n_logged = int(res["k"]), int(res["n_logged"])

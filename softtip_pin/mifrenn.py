@@ -265,6 +265,7 @@ class MiFRENN:
     def copy(self) -> MiFRENN:
         """An independent copy (same antecedents, copied β)."""
         net = copy.copy(self)  # the antecedents are read-only arrays: shared, not rebuilt
+        net.centers = list(self.centers)
         net.labels = [list(lab) for lab in self.labels]
         net.beta = self.beta.copy()
         net._cache_key, net._cache_phi = None, np.zeros(0)

@@ -345,18 +345,36 @@ def _run_pool(tasks, n: int, collect) -> None:
         futures = [pool.submit(_run_cells, batch) for batch in batches(tasks, n)]
         collect(row for fut in as_completed(futures) for row in fut.result())
     except BaseException:
-        for f in futures:
-            f.cancel()
-        procs = list((getattr(pool, "_processes", None) or {}).values())  # the executor's own worker table
-        for p in procs:
-            with contextlib.suppress(Exception):
-                p.kill()
-        pool.shutdown(wait=False, cancel_futures=True)
-        for p in procs:
-            with contextlib.suppress(Exception):
-                p.join(timeout=2)
+        _kill_pool(pool, futures)
         raise
     pool.shutdown(wait=True)
+
+
+def _kill_pool(pool: ProcessPoolExecutor, futures) -> None:
+    """Kill the workers, and wait (at most a few seconds, a second Ctrl-C included) until the
+    executor's manager thread has closed its wake-up pipe: Python 3.11's exit hook writes to that
+    pipe without a lock, and a close racing it printed an OSError traceback at exit."""
+    import time
+
+    deadline = time.monotonic() + 5.0
+    steps = [lambda: [f.cancel() for f in futures]]
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # the executor's own worker table
+    steps += [lambda p=p: p.kill() for p in procs]
+    steps.append(lambda: pool.shutdown(wait=False, cancel_futures=True))
+    steps += [lambda p=p: p.join(timeout=2) for p in procs]
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        steps.append(lambda: manager.join(timeout=max(0.0, deadline - time.monotonic())))
+    for step in steps:
+        while True:
+            try:
+                step()
+                break
+            except KeyboardInterrupt:  # a second Ctrl-C while cleaning up: finish the cleanup first
+                if time.monotonic() > deadline:
+                    break
+            except Exception:  # noqa: BLE001 - a worker already gone
+                break
 
 
 def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[float],

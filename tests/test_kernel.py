@@ -111,7 +111,8 @@ def test_python_controller_bit_identical(arm):
             return 1.0, 0.0
 
         def record(self):
-            return {"wz": self.w, "pair": np.array([self.w, -self.w])}
+            # a vector under a name the built-in controllers log as a scalar (F_cmd) is the user's choice
+            return {"wz": self.w, "pair": np.array([self.w, -self.w]), "F_cmd": np.array([self.w, 1.0])}
 
         def __call__(self, t, q, v, sensors):
             self.w = float(sensors.wrench[2])
@@ -124,7 +125,7 @@ def test_python_controller_bit_identical(arm):
          for bk in ("kernel", "python")]
     for f in ARRAY_FIELDS:
         assert np.array_equal(getattr(r[0], f), getattr(r[1], f), equal_nan=True), f
-    for key in ("wz", "pair"):
+    for key in ("wz", "pair", "F_cmd"):
         assert np.array_equal(r[0].internals[key], r[1].internals[key], equal_nan=True)
 
 

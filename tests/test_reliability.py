@@ -195,10 +195,12 @@ def test_no_html_run_leaves_nothing_of_the_previous_run(tmp_path):
 
 
 def test_second_run_into_the_same_folder_is_refused(tmp_path):
-    # a rollout that runs for about a minute on the kernel (thinned), ended by the SIGINT below
-    first = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", "--duration", "20000", "--log-every", "100",
-                              "--no-html", "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+    from softtip_pin import kernel
+
+    # a rollout that runs for about a minute (thinned on the kernel), ended by the SIGINT below
+    long = ["--duration", "20000", "--log-every", "100"] if kernel.available() else ["--duration", "60"]
+    first = subprocess.Popen([sys.executable, "-m", "softtip_pin", "run", *long, "--no-html", "--out", str(tmp_path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         assert first.stdout.readline().startswith("softtip run:")  # printed once the folder is locked
         res = _softtip("run", "--duration", "0.1", "--no-html", "--out", str(tmp_path))
@@ -249,3 +251,11 @@ def test_memory_estimate_counts_only_the_kept_samples():
         check_rollout_fits(20000.0, 1e-3, log_every=100, backend="python")
     if kernel.available():  # the kernel allocates the 2e5 kept rows only
         assert check_rollout_fits(20000.0, 1e-3, log_every=100, backend="kernel") == 200001
+        # ... but draws a noisy sensor's noise for the whole rollout up front: 1e8 samples, 4.8 GB
+        from softtip_pin.model import _available_memory
+        from softtip_pin.sensors import WristSensor
+
+        with pytest.raises(ParameterError):
+            check_rollout_fits(1e5, 1e-3, log_every=100, backend="kernel", sensor=WristSensor(noise=0.01))
+        if _available_memory() >= 4 * 1024**3:  # the 1e6 kept rows alone (1 GB) fit
+            assert check_rollout_fits(1e5, 1e-3, log_every=100, backend="kernel", sensor=WristSensor()) == 1000001
