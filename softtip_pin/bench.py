@@ -11,7 +11,9 @@
     energies of the logged sample), timed inside the kernel: ``floor_us_per_step``; ``ratio_to_floor`` = (a) / (d).
 
 Each repetition runs (a), (b), (c), MuJoCo and (d) in turn (a shared machine drifts; interleaving
-spreads the drift over all of them), and the best of the repetitions is kept.
+spreads the drift over all of them), and the best of the repetitions is kept. (a) and (d) are
+sampled alike: one block of the rollout's number of steps each repetition (a best of many short
+blocks would favour the floor).
 """
 
 from __future__ import annotations
@@ -145,7 +147,7 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
         best["c"] = min(best["c"], cheap_kernel())
         if not mj_reason:
             best["mj"] = min(best["mj"], _mujoco_run(arm, duration, q0))
-        best["d"] = min(best["d"], kp.floor_us_per_step(q0, v0 + 0.01, stages, 2000, True))
+        best["d"] = min(best["d"], kp.floor_us_per_step(q0, v0 + 0.01, stages, n_steps, True, 1))
         if progress:
             progress(i + 1, repeat)
     us = best["a"]

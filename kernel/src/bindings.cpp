@@ -417,8 +417,8 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
 // The floor: the Pinocchio calls one closed-loop step makes, timed here. Per step: `stages` plant
 // evaluations in stick (dynamics_terms, the frame placement, Cholesky, the frame Jacobian, velocity
 // and classical acceleration, two solves), the controller's gravity and frame Jacobian, and the
-// energies of the logged sample (logged: every step is logged).
-double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages, long reps, bool logged) {
+// energies of the logged sample (logged: every step is logged); the best of `trials` blocks of `reps` steps.
+double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages, long reps, bool logged, int trials) {
   const PlantModel &pm = plant.m;
   PlantData &pd = *plant.d;
   auto &d = pd.data;
@@ -426,7 +426,7 @@ double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages,
   Mat6X Jc = Mat6X::Zero(6, pm.nv);
   VecX x(pm.nv);
   double best = 1e300, sink = 0.0;
-  for (int trial = 0; trial < 5; ++trial) {
+  for (int trial = 0; trial < trials; ++trial) {
     const auto t0 = std::chrono::steady_clock::now();
     for (long r = 0; r < reps; ++r) {
       for (int s = 0; s < stages; ++s) {
@@ -482,7 +482,7 @@ NB_MODULE(_kernel, m) {
              project_to_rolling(p.m, *p.d, q, out);
              return out;
            })
-      .def("floor_us_per_step", &floor_us_per_step, "q"_a, "v"_a, "stages"_a, "reps"_a, "logged"_a = true);
+      .def("floor_us_per_step", &floor_us_per_step, "q"_a, "v"_a, "stages"_a, "reps"_a, "logged"_a = true, "trials"_a = 5);
 
   nb::class_<Controller>(m, "Controller")
       .def_prop_ro("I_n", [](const Controller &c) { return c.d->I_n; })
