@@ -318,3 +318,34 @@ def test_per_joint_damping_runs_compiled_and_agrees(monkeypatch, controller):
     assert not np.isscalar(b.meta["scenario"]["gains"]["kv"])
     assert a.meta["controller_compiled"]
     assert_agree(a, b, 1e-9)
+
+
+@pytest.mark.parametrize("robot", ["arm3", "ur5", "panda", "continuous"])
+def test_lean_dynamics_pass_is_computeAllTerms_to_the_bit(robot):
+    """kernel/include/softtip/dynamics.hpp against pinocchio.computeAllTerms: M (upper), nle, J, energies.
+
+    Unaligned revolutes (arm3), aligned revolutes (UR5), prismatic fingers (Panda), continuous
+    joints with nq = 2 (the double pendulum), at random states.
+    """
+    import pinocchio as pin
+
+    from softtip_pin.plant import Plant
+    from softtip_pin.robots import load_robot
+
+    if robot == "continuous":
+        arm = st.load_arm(st.example_robot_urdf("double_pendulum_description", "double_pendulum_continuous.urdf"),
+                          tip_frame="link2")
+    else:
+        arm = load_robot(robot)[0]
+    kp = kernel.kernel_plant(Plant(arm, PAPER.tip, PAPER.surface()))
+    model, data = arm.model, arm.model.createData()
+    rng = np.random.default_rng(3)
+    for _ in range(25):
+        q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
+        v = rng.standard_normal(model.nv) * 2.0
+        M, nle, J, kinetic, potential = kp.rigid_terms(q, v)
+        pin.computeAllTerms(model, data, q, v)
+        assert np.array_equal(M, np.triu(data.M))
+        assert np.array_equal(nle, data.nle)
+        assert np.array_equal(J, data.J)
+        assert kinetic == data.kinetic_energy and potential == data.potential_energy

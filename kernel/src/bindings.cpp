@@ -476,6 +476,16 @@ NB_MODULE(_kernel, m) {
              return state_dict(evaluate(p.m, *p.d, q, v, tau, mode, slip_dir, has_slip_dir));
            },
            "q"_a, "v"_a, "tau"_a, "mode"_a, "slip_dir"_a, "has_slip_dir"_a = true)
+      .def("rigid_terms",  // dynamics_terms and the energies, for tests against computeAllTerms
+           [](Plant &p, const VecX &q, const VecX &v) {
+             auto &d = p.d->data;
+             dynamics_terms(p.m.model, d, q, v);
+             terms_energy(p.m.model, d);
+             Eigen::MatrixXd M = d.M.triangularView<Eigen::Upper>();
+             Eigen::MatrixXd J = d.J;
+             return nb::make_tuple(M, VecX(d.nle), J, d.kinetic_energy, d.potential_energy);
+           },
+           "q"_a, "v"_a)
       .def("project_to_rolling",
            [](Plant &p, const VecX &q, const VecX &v) {
              VecX out = v;
