@@ -128,12 +128,16 @@ class SensorState:
         self.period = 1.0 / sensor.rate
         if self.period < dt * (1 - 1e-9):
             raise ParameterError("sensor rate", sensor.rate, f"at most 1/dt = {1 / dt:g} Hz (it samples the plant)")
-        self.rng = np.random.default_rng(sensor.seed)
-        direction = self.rng.normal(size=6)
-        direction[:3] /= np.linalg.norm(direction[:3])
-        direction[3:] /= np.linalg.norm(direction[3:])
         scale = np.array([1.0, 1.0, 1.0, sensor.lever, sensor.lever, sensor.lever])
-        self.bias = sensor.bias * scale * direction
+        if sensor.bias > 0.0 or sensor.noise > 0.0:  # the stream: the bias direction first, then the noise
+            self.rng: np.random.Generator | None = np.random.default_rng(sensor.seed)
+            direction = self.rng.normal(size=6)
+            direction[:3] /= np.linalg.norm(direction[:3])
+            direction[3:] /= np.linalg.norm(direction[3:])
+            self.bias = sensor.bias * scale * direction
+        else:  # an ideal sensor draws nothing (a generator costs ~50 us to seed)
+            self.rng = None
+            self.bias = np.zeros(6)
         self.noise_std = sensor.noise * scale
         self.alpha = 1.0 - math.exp(-2 * math.pi * sensor.cutoff * self.period) if sensor.cutoff > 0 else 1.0
         self.y = np.zeros(6)  # the filter starts from rest
