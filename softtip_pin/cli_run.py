@@ -122,25 +122,25 @@ MAX_ROLLOUT_MEMORY = 4 * 1024**3
 """Most memory a rollout may take [bytes] (also at most half of the memory available)."""
 
 
-def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", log_every: int = 1,
+def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", log_every: int | None = None,
                        backend: str | None = None, sensor=None) -> int:
     """The number of samples of a rollout, refused by an estimate *before* anything is allocated.
 
     The kernel allocates only the samples ``log_every`` keeps, and draws a noisy sensor's noise for
     the whole rollout up front (6 numbers a sensor sample); the Python backend logs every step and
-    thins at the end.
+    thins at the end. ``log_every=None``: the command has no ``--log-every`` (the remedy omits it).
     """
     from .model import _available_memory
     from .simulate import resolve_backend
 
     samples = duration / dt + 1
     kernel = math.isfinite(samples) and resolve_backend(backend) == "kernel"
-    if log_every > 1 and kernel:
+    if log_every is not None and log_every > 1 and kernel:
         samples = math.ceil(samples / log_every)
     need = samples * BYTES_PER_SAMPLE
     if kernel and sensor is not None and sensor.noise > 0.0:
         need += (duration * min(sensor.rate, 1.0 / dt) + 2) * 6 * 8
-    remedy = "shorten --duration or raise --dt" + (" or --log-every" if what == "the rollout" else "")
+    remedy = "shorten --duration or raise --dt" + (" or --log-every" if log_every is not None else "")
     budget = min(MAX_ROLLOUT_MEMORY, _available_memory() // 2)
     if not math.isfinite(need) or need > budget:
         raise ParameterError("--duration / --dt", f"{duration:g} s / {dt:g} s",
@@ -228,7 +228,7 @@ def _scenario_from_args(args):
     every = sc.control_period / sc.dt
     if abs(every - round(every)) > 1e-9 * every:
         raise ParameterError("--dt", sc.dt, f"a step that divides the control period {sc.control_period:g} s")
-    check_rollout_fits(sc.duration, sc.dt, log_every=getattr(args, "log_every", 1) or 1,
+    check_rollout_fits(sc.duration, sc.dt, log_every=getattr(args, "log_every", None),
                        backend=getattr(args, "backend", None), sensor=sc.sensor)
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
