@@ -247,7 +247,8 @@ def test_memory_estimate_counts_only_the_kept_samples():
 
     with pytest.raises(ParameterError, match="or --log-every"):
         check_rollout_fits(20000.0, 1e-3, log_every=1)  # 2e7 samples: about 20 GB
-    with pytest.raises(ParameterError, match="shorten --duration or raise --dt") as refused:  # a command without --log-every
+    # a command without --log-every (the sweep): the remedy does not name it
+    with pytest.raises(ParameterError, match="shorten --duration or raise --dt") as refused:
         check_rollout_fits(20000.0, 1e-3, "each rollout")
     assert "--log-every" not in str(refused.value)
     with pytest.raises(ParameterError):  # the Python backend logs every step, then thins
