@@ -208,11 +208,16 @@ def _normalised(meta: dict) -> dict:
     return json.loads(json.dumps(meta, default=_jsonable))
 
 
+def init_fields(x) -> dict:
+    """A dataclass's constructor fields as a dict (shallow: ``dataclasses.asdict`` without its deep copy)."""
+    return {f.name: getattr(x, f.name) for f in fields(x) if f.init}
+
+
 def _jsonable(x):
     if isinstance(x, np.ndarray):
         return x.tolist()
     if isinstance(x, (np.floating, np.integer, np.bool_)):
         return x.item()
     if hasattr(x, "__dataclass_fields__"):
-        return {f.name: getattr(x, f.name) for f in fields(x) if f.init}
+        return init_fields(x)
     return str(x)

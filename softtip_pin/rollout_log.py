@@ -5,14 +5,12 @@ The kernel's twin is ``Log`` and ``log_sample`` in ``kernel/include/softtip/loop
 
 from __future__ import annotations
 
-from dataclasses import fields
-
 import numpy as np
 
 from .contact import signed_angle
 from .events import cone_ratio
 from .plant import SLIP
-from .rollout import Rollout
+from .rollout import Rollout, init_fields
 
 __all__ = ["RolloutLog", "build_rollout", "thinned"]
 
@@ -72,21 +70,15 @@ class RolloutLog:
         return build_rollout(self.rec, self.internals, n, success, message, *args)
 
 
-def _fields(obj) -> dict:
-    """A frozen dataclass of numbers and tuples as a dict (``dataclasses.asdict``'s result, without its
-    recursive deep copy: ~10x cheaper, and nothing in it is mutable)."""
-    return {f.name: getattr(obj, f.name) for f in fields(obj)}
-
-
 def build_rollout(rec, internals, n, success, message, arm, tip, surface, dt, integrator, meta, controller,
                   every, sensor) -> Rollout:
     """A :class:`~softtip_pin.Rollout` of the first ``n`` rows of the arrays, with the run's parameters in meta."""
     kw = {k: val[:n] for k, val in rec.items()}
     info = {
         "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
-        "tip": _fields(tip), "surface": {"point": surface.point, "normal": surface.normal,
+        "tip": init_fields(tip), "surface": {"point": surface.point, "normal": surface.normal,
                                         "bend_axis": surface.bend_axis},
-        "dt": dt, "integrator": integrator, "control_period": dt * every, "sensor": _fields(sensor),
+        "dt": dt, "integrator": integrator, "control_period": dt * every, "sensor": init_fields(sensor),
         "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
     }
     info.update(meta or {})

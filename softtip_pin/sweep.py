@@ -351,9 +351,11 @@ def _run_pool(tasks, n: int, collect) -> None:
 
 
 def _kill_pool(pool: ProcessPoolExecutor, futures) -> None:
-    """Kill the workers, and wait (at most a few seconds, a second Ctrl-C included) until the
-    executor's manager thread has closed its wake-up pipe: Python 3.11's exit hook writes to that
-    pipe without a lock, and a close racing it printed an OSError traceback at exit."""
+    """Kill the workers and wait until the executor's manager thread has closed its wake-up pipe.
+
+    At most 5 s, a second Ctrl-C included: Python 3.11's exit hook writes to that pipe without a
+    lock, and a close racing it printed an OSError traceback at exit.
+    """
     import time
 
     deadline = time.monotonic() + 5.0
