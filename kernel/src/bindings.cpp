@@ -118,6 +118,29 @@ bool *bptr(const nb::dict &logs, const char *key, long rows) {
   return a.data();
 }
 
+// The compiled controllers' logged internals: the rollout's key, the log's column, the controller's value
+// (the keys softtip_pin/kernel.py's _internal_keys asks for).
+struct Internal {
+  const char *key;
+  double *Log::*column;
+  double ControllerLog::*value;
+};
+constexpr Internal INTERNALS[] = {
+    {"e_n", &Log::e_n, &ControllerLog::e_n},
+    {"e_t", &Log::e_t, &ControllerLog::e_t},
+    {"f_n_meas", &Log::f_n_meas, &ControllerLog::f_n_meas},
+    {"f_t_meas", &Log::f_t_meas, &ControllerLog::f_t_meas},
+    {"F_cmd", &Log::F_cmd, &ControllerLog::F_cmd},
+    {"Lam_cmd", &Log::Lam_cmd, &ControllerLog::Lam_cmd},
+    {"I_n", &Log::I_n, &ControllerLog::I_n},
+    {"I_t", &Log::I_t, &ControllerLog::I_t},
+    {"psi_hat", &Log::psi_hat, &ControllerLog::psi_hat},
+    {"d_hat", &Log::d_hat, &ControllerLog::d_hat},
+    {"rolling_residual", &Log::rolling_residual, &ControllerLog::rolling_residual},
+    {"rate_used", &Log::rate_used, &ControllerLog::rate_used},
+    {"posture_moment", &Log::posture_moment, &ControllerLog::posture_moment},
+};
+
 nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_steps, long every, long log_every,
              int integrator, nb::dict logs, nb::object controller, nb::object sensors_obj, nb::object hook,
              nb::object progress, double sensor_period, Arr1 sensor_bias, Arr1 sensor_noise_std, double sensor_alpha,
@@ -181,19 +204,7 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   Controller *compiled = nb::isinstance<Controller>(controller) ? nb::inst_ptr<Controller>(controller) : nullptr;
   if (compiled) {
     if (compiled->m.plant != &plant.m) throw nb::value_error("the controller was built for another plant");
-    L.e_n = ptr(logs, "e_n", rows, 1);
-    L.f_n_meas = ptr(logs, "f_n_meas", rows, 1);
-    L.f_t_meas = ptr(logs, "f_t_meas", rows, 1);
-    L.e_t = ptr(logs, "e_t", rows, 1);
-    L.F_cmd = ptr(logs, "F_cmd", rows, 1);
-    L.Lam_cmd = ptr(logs, "Lam_cmd", rows, 1);
-    L.I_n = ptr(logs, "I_n", rows, 1);
-    L.I_t = ptr(logs, "I_t", rows, 1);
-    L.psi_hat = ptr(logs, "psi_hat", rows, 1);
-    L.d_hat = ptr(logs, "d_hat", rows, 1);
-    L.rolling_residual = ptr(logs, "rolling_residual", rows, 1);
-    L.rate_used = ptr(logs, "rate_used", rows, 1);
-    L.posture_moment = ptr(logs, "posture_moment", rows, 1);
+    for (const Internal &f : INTERNALS) L.*f.column = ptr(logs, f.key, rows, 1);
     L.n_beta = compiled->m.kind == ControllerKind::mifrenn ? compiled->m.net.n_rules * compiled->m.net.n_outputs : 0;
     L.beta = L.n_beta ? ptr(logs, "beta", rows, L.n_beta) : nullptr;
     const ControllerModel &cm = compiled->m;
@@ -211,19 +222,8 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
     };
     log_control = [&cd, &L](long row) {
       const ControllerLog &g = cd.log;
-      if (L.e_n) L.e_n[row] = g.e_n;
-      if (L.e_t) L.e_t[row] = g.e_t;
-      if (L.f_n_meas) L.f_n_meas[row] = g.f_n_meas;
-      if (L.f_t_meas) L.f_t_meas[row] = g.f_t_meas;
-      if (L.F_cmd) L.F_cmd[row] = g.F_cmd;
-      if (L.Lam_cmd) L.Lam_cmd[row] = g.Lam_cmd;
-      if (L.I_n) L.I_n[row] = g.I_n;
-      if (L.I_t) L.I_t[row] = g.I_t;
-      if (L.psi_hat) L.psi_hat[row] = g.psi_hat;
-      if (L.d_hat) L.d_hat[row] = g.d_hat;
-      if (L.rolling_residual) L.rolling_residual[row] = g.rolling_residual;
-      if (L.rate_used) L.rate_used[row] = g.rate_used;
-      if (L.posture_moment) L.posture_moment[row] = g.posture_moment;
+      for (const Internal &f : INTERNALS)
+        if (double *column = L.*f.column) column[row] = g.*f.value;
       if (L.beta)
         for (long j = 0; j < L.n_beta; ++j) L.beta[row * L.n_beta + j] = cd.net.beta[j];
     };
