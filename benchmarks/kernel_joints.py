@@ -36,7 +36,8 @@ for name, arm, frame, q0 in (("UR5 (6)", ur5, "tool0", qu), (f"Panda ({panda.nv}
 print(f"{'robot':16s} {'nv':>3s} {'nominal us/step':>16s} {'python us/step':>15s} {'floor us/step':>14s} contact")
 for name, arm, _frame, axis, q0, surface, tip in cases:
     plant = st.Plant(arm, tip, surface)
-    best = {"k": 1e9, "p": 1e9}
+    best = {"k": 1e9, "p": 1e9, "floor": 1e9}
+    kp = kernel.kernel_plant(plant)
     for _ in range(3):
         for bk, dur in (("kernel", 2.0), ("python", 0.3)):
             ctrl = make_controller("nominal", arm, plant, nominal=NominalContact(axis=axis),
@@ -45,5 +46,7 @@ for name, arm, _frame, axis, q0, surface, tip in cases:
             r = st.simulate(arm, tip, surface, ctrl, q0, duration=dur, plant=plant, backend=bk, raise_on_error=False)
             w = (time.perf_counter() - t0) / (len(r.t) - 1) * 1e6
             best[bk[0]] = min(best[bk[0]], w)
-    fl = kernel.kernel_plant(plant).floor_us_per_step(q0, np.zeros(arm.nv) + 0.01, 2, 2000)
+        # sampled as softtip bench does: one block of the kernel rollout's 2000 steps a repetition
+        best["floor"] = min(best["floor"], kp.floor_us_per_step(q0, np.zeros(arm.nv) + 0.01, 2, 2000, True, 1))
+    fl = best["floor"]
     print(f"{name:16s} {arm.nv:3d} {best['k']:16.2f} {best['p']:15.1f} {fl:14.2f} {r.contact.mean():.2f} {r.success}")
