@@ -1,4 +1,4 @@
-# The compiled closed-loop kernel (softtip_pin._kernel), built by scikit-build-core.
+# The compiled closed-loop kernel (softtip_pin.sim._kernel), built by scikit-build-core.
 # Build facts: ../shared ECOSYSTEM notes, summarised in kernel/README.md.
 cmake_minimum_required(VERSION 3.18)
 project(softtip_pin LANGUAGES NONE)
@@ -77,6 +77,6 @@ target_compile_definitions(_kernel PRIVATE
 # -ffp-contract=off: no fused multiply-add the numpy reference does not do. Never -march=native:
 # Eigen's alignment must match the wheel's (16 bytes).
 target_compile_options(_kernel PRIVATE -O3 -ffp-contract=off -Wno-deprecated-declarations)
-# softtip_pin/_kernel.so -> site-packages/cmeel.prefix/lib (the pin wheel's libraries)
-set_target_properties(_kernel PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
-install(TARGETS _kernel LIBRARY DESTINATION softtip_pin)
+# softtip_pin/sim/_kernel.so (the simulation layer's binary) -> site-packages/cmeel.prefix/lib (the pin wheel's libraries)
+set_target_properties(_kernel PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
+install(TARGETS _kernel LIBRARY DESTINATION softtip_pin/sim)

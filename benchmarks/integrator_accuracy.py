@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 import softtip_pin as st
-from softtip_pin.scenario import SCENARIOS, run_scenario
-from softtip_pin.simulate import zero_torque
+from softtip_pin.sim.scenario import SCENARIOS, run_scenario
+from softtip_pin.sim.simulate import zero_torque
 
 FIG = Path(__file__).resolve().parent.parent / "docs" / "figures"
 DEFAULT_SCHEMES = "euler:0.001,heun-fixed:0.001,heun:0.001,heun:0.0005,rk4-fixed:0.001,rk4:0.001"

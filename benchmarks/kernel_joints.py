@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 
 import softtip_pin as st
-from softtip_pin import kernel
-from softtip_pin.controllers import ForceGains, NominalContact, Setpoints, make_controller
-from softtip_pin.scenario import PAPER
+from softtip_pin.control.controllers import ForceGains, NominalContact, Setpoints
+from softtip_pin.control.factory import make_controller
+from softtip_pin.sim import kernel
+from softtip_pin.sim.scenario import PAPER
 
 cases = []
 arm3 = st.load_arm()

@@ -13,9 +13,10 @@ import time
 from pathlib import Path
 
 import softtip_pin as st
-from softtip_pin.cli_stability import plot_map, run_grid, write_csv
-from softtip_pin.scenario import PAPER, SCENARIOS, run_scenario
-from softtip_pin.sweep import Job, run_jobs
+from softtip_pin.cli.stability import plot_map, write_csv
+from softtip_pin.sim.scenario import PAPER, SCENARIOS, run_scenario
+from softtip_pin.studies.stability import run_grid
+from softtip_pin.studies.sweep import Job, run_jobs
 
 ROOT = Path(__file__).resolve().parent.parent
 FIG = ROOT / "docs" / "figures"
@@ -259,7 +260,7 @@ def stability_section(maps):
 Knowledge w is the MiFRENN's prior for the rolling lever, d̂₀ = r̂ − w p̂(f, θ) (w = 0 the rigid
 tip, w = 1 the nominal soft tip, w < 0 and w = 2 wrong beliefs); its prior for the plane is the
 assumed one. **Spectral radius**: ρ of the linearised one-control-period map at the equilibrium
-(finite differences, `softtip_pin.stability`), the equilibrium found with Kv = 1 and the map
+(finite differences, `softtip_pin.studies.stability`), the equilibrium found with Kv = 1 and the map
 linearised with the cell's Kv (the equilibrium does not depend on Kv). **Basin**: the largest s
 in [0, 1] for which a start at rest s·(0.5 rad, 2 mm) off the equilibrium's contact angle and
 penetration still converges (learning from the knowledge, integrators empty, no ramp; bisection to

@@ -3,7 +3,7 @@
     python benchmarks/sweep_scaling.py [--cells 168] [--workers 2] [--repeat 3]
 
 Runs the same stability-map grid (``--cells`` rollouts of the paper scenario, mifrenn) through
-``softtip_pin.sweep.run_jobs`` with 1 and with N worker processes, interleaved, best of
+``softtip_pin.studies.sweep.run_jobs`` with 1 and with N worker processes, interleaved, best of
 ``--repeat``. Both go through the worker pool (one worker is a pool of one), so both pay the same
 process start. Prints wall time, the CPU time the workers used, the cores they got (CPU / wall),
 and the speed-up; the machine's load average is printed beside it, because on a shared machine the
@@ -26,7 +26,7 @@ def _children_cpu() -> float:
 
 def measure(jobs, workers: int) -> tuple[float, float]:
     """(wall, CPU of the workers) of one sweep of ``jobs`` on ``workers`` pool processes."""
-    from softtip_pin.sweep import _run_pool, job_setup
+    from softtip_pin.studies.sweep import _run_pool, job_setup
 
     tasks = [(j, job_setup(j)) for j in jobs]
     rows: list = []
@@ -47,8 +47,8 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     import numpy as np
 
-    from softtip_pin.scenario import PAPER
-    from softtip_pin.sweep import stability_map_jobs
+    from softtip_pin.sim.scenario import PAPER
+    from softtip_pin.studies.sweep import stability_map_jobs
 
     n_w = max(1, int(round(np.sqrt(a.cells / 2))))
     n_k = max(1, -(-a.cells // n_w))

@@ -1,22 +1,21 @@
 """softtip-pin: a soft hemispherical fingertip on Pinocchio robot models, and its force control.
 
-The layers, bottom up: the robot model (:func:`load_arm`), the soft contact
-(:mod:`softtip_pin.contact`), the constrained plant and simulator
-(:func:`simulate`), the MiFRENN network (:mod:`softtip_pin.mifrenn`) and the force
-controllers (:mod:`softtip_pin.controllers`). ``softtip_viz`` draws results; this
-package never imports it.
+The package is six layers, each importing only from those below it (``lint-imports`` checks the
+contract in pyproject.toml; docs/architecture.md is the map):
+
+* :mod:`softtip_pin.cli` — the ``softtip`` command, one module a command;
+* :mod:`softtip_pin.studies` — sweeps, stability domains, the benchmark, the metrics of a rollout;
+* :mod:`softtip_pin.sim` — the closed loop (:func:`simulate`), the compiled kernel's Python side,
+  rollouts, scenarios;
+* :mod:`softtip_pin.control` — the force controllers, the gains, MiFRENN, the geometry learners;
+* :mod:`softtip_pin.physics` — the tip, the surface, the contact laws, the plant, the sensor;
+* :mod:`softtip_pin.robot` — the Pinocchio model, URDF checks, the robots by name, IK;
+
+and beneath them all ``exceptions``, ``_io``, ``_validate`` and ``_linalg``. ``softtip_viz`` draws
+results; this package never imports it. The names below are the public API.
 """
 
-from .arm_params import DEFAULT_ARM, ArmParams, arm_urdf_string, write_arm_urdf
-from .contact import (
-    CONTACT_LAWS,
-    SoftTip,
-    Surface,
-    contact_geometry,
-    elastic_energy,
-    penetration_for_force,
-    restitution_force,
-)
+from . import _compat
 from .exceptions import (
     BackendNotFoundError,
     FrameNotFoundError,
@@ -27,17 +26,30 @@ from .exceptions import (
     StateError,
     URDFError,
 )
-from .ik import IKError, place_tip, solve_contact_pose
-from .kinematics import planar_ik
-from .model import Arm, load_arm
-from .plant import Plant
-from .resources import example_robot_data_share, example_robot_urdf, shipped_urdf_path
-from .robots import ROBOTS, load_robot, parse_tip_axis
-from .rollout import Rollout
-from .simulate import DEFAULT_DT, INTEGRATORS, Sensors, simulate, zero_torque
-from .urdf_check import URDFSummary, validate_urdf
+from .physics.contact import (
+    CONTACT_LAWS,
+    SoftTip,
+    Surface,
+    contact_geometry,
+    elastic_energy,
+    penetration_for_force,
+    restitution_force,
+)
+from .physics.plant import Plant
+from .physics.sensors import Sensors
+from .robot.arm_params import DEFAULT_ARM, ArmParams, arm_urdf_string, write_arm_urdf
+from .robot.ik import IKError, place_tip, solve_contact_pose
+from .robot.kinematics import planar_ik
+from .robot.model import Arm, load_arm
+from .robot.resources import example_robot_data_share, example_robot_urdf, shipped_urdf_path
+from .robot.robots import ROBOTS, load_robot, parse_tip_axis
+from .robot.urdf_check import URDFSummary, validate_urdf
+from .sim.rollout import Rollout
+from .sim.simulate import DEFAULT_DT, INTEGRATORS, simulate, zero_torque
 
 __version__ = "0.1.0"
+
+_compat.install()  # the 0.1 module paths (softtip_pin.contact, ...) still import, with a DeprecationWarning
 
 __all__ = [
     "__version__",

@@ -1,5 +1,5 @@
 """``python -m softtip_pin`` runs the ``softtip`` command."""
 
-from .cli import main
+from .cli.main import main
 
 raise SystemExit(main())

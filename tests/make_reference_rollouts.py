@@ -23,8 +23,8 @@ OUT = Path(__file__).parent / "data" / "reference_rollouts.json"
 def rollout_bits(controller: str, backend: str) -> dict:
     """SHA-256 of every logged array of the paper scenario's first DURATION seconds, and the last sample."""
     import softtip_pin as st  # noqa: F401 - the package must import
-    from softtip_pin.sim.scenario import PAPER, run_scenario
     from softtip_pin.sim.rollout import ARRAY_FIELDS
+    from softtip_pin.sim.scenario import PAPER, run_scenario
 
     r = run_scenario(PAPER, controller, duration=DURATION, backend=backend, raise_on_error=True)
     fields = {f: np.ascontiguousarray(getattr(r, f)) for f in ARRAY_FIELDS}

@@ -5,8 +5,9 @@ import pytest
 from plant_helpers import material_point_velocity
 
 import softtip_pin as st
-from softtip_pin.controllers import ForceGains, NominalContact, Setpoints, make_controller
-from softtip_pin.metrics import summarize
+from softtip_pin.control.controllers import ForceGains, NominalContact, Setpoints
+from softtip_pin.control.factory import make_controller
+from softtip_pin.studies.metrics import summarize
 
 Q0 = np.array([0.3, -1.7, 1.9, -1.77, -1.5708, 0.0])  # tool0's z axis points down
 

@@ -6,11 +6,12 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.adaptive import AdaptiveController, MiFRENNController
-from softtip_pin.contact_id import MiFRENNSettings, plane_from_angle, rolling_residual
-from softtip_pin.controllers import CONTROLLERS, NominalContact, make_controller
-from softtip_pin.metrics import summarize
-from softtip_pin.scenario import PAPER, run_scenario
+from softtip_pin.control.adaptive import AdaptiveController, MiFRENNController
+from softtip_pin.control.contact_id import MiFRENNSettings, plane_from_angle, rolling_residual
+from softtip_pin.control.controllers import NominalContact
+from softtip_pin.control.factory import CONTROLLERS, make_controller
+from softtip_pin.sim.scenario import PAPER, run_scenario
+from softtip_pin.studies.metrics import summarize
 
 PFF = {"gains.ki_n": 0.0, "gains.ki_t": 0.0}
 N0, T10 = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])

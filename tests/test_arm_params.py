@@ -75,7 +75,7 @@ def test_shipped_urdf_from_wheel(tmp_path):
         import softtip_pin, softtip_viz
         arm = softtip_pin.load_arm()
         # built without the kernel: it says so, and simulate runs on the Python backend
-        from softtip_pin import kernel
+        from softtip_pin.sim import kernel
         assert not kernel.available() and "not installed" in kernel.unavailable_reason()
         r = softtip_pin.simulate(arm, softtip_pin.SoftTip(), softtip_pin.Surface(), softtip_pin.zero_torque,
                                  softtip_pin.planar_ik(0.55, 0.1, -1.9), duration=0.01)

@@ -6,8 +6,8 @@ import sys
 
 import pytest
 
-from softtip_pin import kernel
-from softtip_pin.bench import KEYS, CheapController, mjcf
+from softtip_pin.sim import kernel
+from softtip_pin.studies.bench import KEYS, CheapController, mjcf
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="compiled kernel unavailable")
 

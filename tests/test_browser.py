@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.scenario import PAPER, SCENARIOS, run_scenario
+from softtip_pin.sim.scenario import PAPER, SCENARIOS, run_scenario
 
 pytestmark = pytest.mark.browser
 

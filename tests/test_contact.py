@@ -8,9 +8,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 import softtip_pin as st
-from softtip_pin.contact import COS_THETA_MIN, SoftTip, Surface, penetration_for_force, restitution_force
-from softtip_pin.kinematics import planar_ik
-from softtip_pin.plant import Plant
+from softtip_pin.physics.contact import COS_THETA_MIN, SoftTip, Surface, penetration_for_force, restitution_force
+from softtip_pin.physics.plant import Plant
+from softtip_pin.robot.kinematics import planar_ik
 
 L = (0.4, 0.3, 0.2)
 
@@ -108,7 +108,7 @@ def _generalized_contact_force(plant, q):
     p = plant.r - n @ (o4 - plant.s0)
     c = -u @ n
     F, T = np.zeros(3), np.zeros(3)
-    from softtip_pin.contact import contact_wrench
+    from softtip_pin.physics.contact import contact_wrench
 
     contact_wrench(plant.law, plant.E, 0.0, p, c, 0.0, u, n, F, T)
     return J[:3].T @ F + J[3:].T @ T
@@ -153,7 +153,7 @@ def test_seed_law_has_curl_energy_law_does_not(arm):
 
 
 def test_cross3_is_np_cross_to_the_bit():
-    from softtip_pin.contact import cross3
+    from softtip_pin._linalg import cross3
 
     rng = np.random.default_rng(7)
     for _ in range(2000):

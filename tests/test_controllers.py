@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.controllers import ForceGains, NominalController, Setpoints, make_controller
-from softtip_pin.metrics import summarize
-from softtip_pin.scenario import PAPER, run_scenario
+from softtip_pin.control.controllers import ForceGains, NominalController, Setpoints
+from softtip_pin.control.factory import make_controller
+from softtip_pin.sim.scenario import PAPER, run_scenario
+from softtip_pin.studies.metrics import summarize
 
 SETTLE_BY = 1.5  # [s] the paper scenario settles both forces inside 2 % of f_d by then (docs/results.md)
 

@@ -12,7 +12,7 @@ from plant_helpers import PushController as Push
 from plant_helpers import material_point_velocity
 
 import softtip_pin as st
-from softtip_pin.kinematics import planar_ik
+from softtip_pin.robot.kinematics import planar_ik
 
 L = np.array([0.4, 0.3, 0.2])
 R = 0.015

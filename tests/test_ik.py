@@ -8,12 +8,12 @@ import pytest
 from planar_urdf import planar_urdf
 
 import softtip_pin as st
-from softtip_pin.contact import signed_angle
-from softtip_pin.gains import model_gains
-from softtip_pin.ik import IKError, place_tip, solve_contact_pose
-from softtip_pin.kinematics import planar_ik
-from softtip_pin.robots import load_robot, parse_tip_axis
-from softtip_pin.scenario import PAPER
+from softtip_pin.control.gains import model_gains
+from softtip_pin.physics.contact import signed_angle
+from softtip_pin.robot.ik import IKError, place_tip, solve_contact_pose
+from softtip_pin.robot.kinematics import planar_ik
+from softtip_pin.robot.robots import load_robot, parse_tip_axis
+from softtip_pin.sim.scenario import PAPER
 
 N0, B = np.array([0.0, 0.0, 1.0]), np.array([0.0, 1.0, 0.0])
 

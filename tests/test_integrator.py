@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.simulate import zero_torque
+from softtip_pin.sim.simulate import zero_torque
 
 
 def _bounce(arm, **kw):

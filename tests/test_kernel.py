@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin import kernel
-from softtip_pin.controllers import ForceGains, NominalContact, Setpoints, make_controller
+from softtip_pin.control.controllers import ForceGains, NominalContact, Setpoints
+from softtip_pin.control.factory import make_controller
 from softtip_pin.exceptions import ParameterError, SimulationError
-from softtip_pin.rollout import ARRAY_FIELDS
-from softtip_pin.scenario import PAPER, SCENARIOS, run_scenario
+from softtip_pin.sim import kernel
+from softtip_pin.sim.rollout import ARRAY_FIELDS
+from softtip_pin.sim.scenario import PAPER, SCENARIOS, run_scenario
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason=f"compiled kernel unavailable: "
                                 f"{kernel.unavailable_reason()} (pip install . with a C++ compiler)")
@@ -312,7 +313,7 @@ def test_built_in_controllers_run_compiled(arm, controller):
 
 @pytest.mark.parametrize("controller", ["mifrenn", "nominal"])
 def test_per_joint_damping_runs_compiled_and_agrees(monkeypatch, controller):
-    # UR5's model gains give one Kv a joint (the damping floor of softtip_pin.gains): still compiled
+    # UR5's model gains give one Kv a joint (the damping floor of softtip_pin.control.gains): still compiled
     sc = PAPER.with_(robot="ur5")
     a, b = both(monkeypatch, sc, controller, duration=0.5)
     assert not np.isscalar(b.meta["scenario"]["gains"]["kv"])
@@ -329,8 +330,8 @@ def test_lean_dynamics_pass_is_computeAllTerms_to_the_bit(robot):
     """
     import pinocchio as pin
 
-    from softtip_pin.plant import Plant
-    from softtip_pin.robots import load_robot
+    from softtip_pin.physics.plant import Plant
+    from softtip_pin.robot.robots import load_robot
 
     if robot == "continuous":
         arm = st.load_arm(st.example_robot_urdf("double_pendulum_description", "double_pendulum_continuous.urdf"),

@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 from softtip_pin import ParameterError
-from softtip_pin.mifrenn import MiFRENN
+from softtip_pin.control.mifrenn import MiFRENN
 
 
 def _net(**kw):

@@ -9,10 +9,10 @@ from plant_helpers import PushController, material_point_velocity
 from scipy.optimize import fsolve
 
 import softtip_pin as st
-from softtip_pin.contact import SoftTip, Surface
-from softtip_pin.kinematics import planar_ik
-from softtip_pin.plant import Plant
-from softtip_pin.simulate import simulate, zero_torque
+from softtip_pin.physics.contact import SoftTip, Surface
+from softtip_pin.physics.plant import Plant
+from softtip_pin.robot.kinematics import planar_ik
+from softtip_pin.sim.simulate import simulate, zero_torque
 
 L = np.array([0.4, 0.3, 0.2])
 R = 0.015

@@ -15,7 +15,7 @@ import pytest
 
 import softtip_pin as st
 from softtip_pin.cli import main
-from softtip_pin.scenario import PAPER, run_scenario
+from softtip_pin.sim.scenario import PAPER, run_scenario
 
 
 def _one_line_error(err: str) -> None:
@@ -145,7 +145,7 @@ def _bomb(path: Path, unpacked: int) -> None:
 
 
 def test_rollout_that_unpacks_over_the_cap_is_refused_fast(tmp_path, monkeypatch):
-    import softtip_pin.rollout as ro
+    import softtip_pin.sim.rollout as ro
 
     monkeypatch.setattr(ro, "MAX_UNPACKED_BYTES", 64 << 20)
     _bomb(tmp_path / "rollout.npz", 256 << 20)
@@ -195,7 +195,7 @@ def test_no_html_run_leaves_nothing_of_the_previous_run(tmp_path):
 
 
 def test_second_run_into_the_same_folder_is_refused(tmp_path):
-    from softtip_pin import kernel
+    from softtip_pin.sim import kernel
 
     # a rollout that runs for about a minute (thinned on the kernel), ended by the SIGINT below
     long = ["--duration", "20000", "--log-every", "100"] if kernel.available() else ["--duration", "60"]
@@ -241,9 +241,9 @@ def test_non_utf8_terminal(encoding):
 
 
 def test_memory_estimate_counts_only_the_kept_samples():
-    from softtip_pin import kernel
-    from softtip_pin.cli_run import check_rollout_fits
+    from softtip_pin.cli.flags import check_rollout_fits
     from softtip_pin.exceptions import ParameterError
+    from softtip_pin.sim import kernel
 
     with pytest.raises(ParameterError, match="or --log-every"):
         check_rollout_fits(20000.0, 1e-3, log_every=1)  # 2e7 samples: about 20 GB
@@ -256,8 +256,8 @@ def test_memory_estimate_counts_only_the_kept_samples():
     if kernel.available():  # the kernel allocates the 2e5 kept rows only
         assert check_rollout_fits(20000.0, 1e-3, log_every=100, backend="kernel") == 200001
         # ... but draws a noisy sensor's noise for the whole rollout up front: 1e8 samples, 4.8 GB
-        from softtip_pin.model import _available_memory
-        from softtip_pin.sensors import WristSensor
+        from softtip_pin.physics.sensors import WristSensor
+        from softtip_pin.robot.model import _available_memory
 
         with pytest.raises(ParameterError):
             check_rollout_fits(1e5, 1e-3, log_every=100, backend="kernel", sensor=WristSensor(noise=0.01))

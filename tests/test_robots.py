@@ -9,9 +9,9 @@ from planar_urdf import planar_urdf
 
 import softtip_pin as st
 from softtip_pin.cli import main
-from softtip_pin.metrics import summarize
-from softtip_pin.robots import robot_table
-from softtip_pin.scenario import PAPER, run_scenario
+from softtip_pin.robot.robots import robot_table
+from softtip_pin.sim.scenario import PAPER, run_scenario
+from softtip_pin.studies.metrics import summarize
 
 OUTPUTS = ("rollout.npz", "summary.json", "rollout.html", "forces.png", "errors.png", "contact.png", "joints.png",
            "mifrenn.png")

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.controllers import NominalController
-from softtip_pin.kinematics import planar_ik
-from softtip_pin.scenario import PAPER, run_scenario
-from softtip_pin.sensors import Sensors, SensorState, WristSensor
+from softtip_pin.control.controllers import NominalController
+from softtip_pin.physics.sensors import Sensors, SensorState, WristSensor
+from softtip_pin.robot.kinematics import planar_ik
+from softtip_pin.sim.scenario import PAPER, run_scenario
 
 R = 0.015
 

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.controllers import ForceGains, make_controller
-from softtip_pin.scenario import PAPER
-from softtip_pin.stability import _Map, _neutral_basis, basin_radius, fd_jacobian, period_map, spectral_radius
+from softtip_pin.control.controllers import ForceGains
+from softtip_pin.control.factory import make_controller
+from softtip_pin.sim.scenario import PAPER
+from softtip_pin.studies.stability import _Map, _neutral_basis, basin_radius, fd_jacobian, period_map, spectral_radius
 
 
 def test_free_space_map_matches_heun_on_damped_dynamics(arm):

@@ -6,8 +6,8 @@ import time
 import pytest
 
 from softtip_pin.exceptions import SofttipError
-from softtip_pin.scenario import PAPER
-from softtip_pin.sweep import Job, grid_values, read_results, run_jobs, stability_map_jobs
+from softtip_pin.sim.scenario import PAPER
+from softtip_pin.studies.sweep import Job, grid_values, read_results, run_jobs, stability_map_jobs
 
 psutil = pytest.importorskip("psutil")
 
@@ -59,7 +59,7 @@ def test_dask_backend(tmp_path):
 
 # --- issue 12: a cell is all of its parameters; one sweep per file; damaged lines; workers die with us -----
 def test_folder_made_with_other_parameters_is_refused(tmp_path):
-    from softtip_pin.sweep import StaleResultsError
+    from softtip_pin.studies.sweep import StaleResultsError
 
     path = tmp_path / "results.jsonl"
     run_jobs(_jobs(), path, processes=1)
@@ -76,7 +76,7 @@ def test_folder_made_with_other_parameters_is_refused(tmp_path):
 
 
 def test_results_of_an_older_softtip_are_refused_not_rewritten(tmp_path):
-    from softtip_pin.sweep import StaleResultsError
+    from softtip_pin.studies.sweep import StaleResultsError
 
     path = tmp_path / "results.jsonl"
     run_jobs(_jobs(), path, processes=1)
@@ -103,7 +103,7 @@ def test_cli_sweep_with_another_duration_is_one_line(tmp_path, capsys):
 def test_concurrent_sweep_on_the_same_file_is_refused(tmp_path):
     import fcntl
 
-    from softtip_pin.sweep import SweepBusyError
+    from softtip_pin.studies.sweep import SweepBusyError
 
     path = tmp_path / "results.jsonl"
     with open(tmp_path / "results.jsonl.lock", "w") as other:  # what a running sweep holds

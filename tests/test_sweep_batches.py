@@ -2,8 +2,8 @@
 
 import pytest
 
-from softtip_pin.scenario import PAPER
-from softtip_pin.sweep import batches, run_batch, stability_map_jobs
+from softtip_pin.sim.scenario import PAPER
+from softtip_pin.studies.sweep import batches, run_batch, stability_map_jobs
 
 
 @pytest.mark.parametrize("n_jobs, workers", [(42, 2), (5, 2), (1, 4), (168, 2), (7, 1)])

@@ -109,7 +109,7 @@ def test_missing_tip_frame_lists_frames(tmp_path):
 
 
 def test_too_large_is_refused(tmp_path, monkeypatch):
-    import softtip_pin.urdf_check as uc
+    import softtip_pin.robot.urdf_check as uc
 
     monkeypatch.setattr(uc, "MAX_URDF_BYTES", 1000)
     with pytest.raises(st.URDFError, match="byte limit"):
@@ -160,7 +160,7 @@ def test_inertia_urdfdom_reads_differently_is_refused(tmp_path):
 
 def test_loaded_mass_is_compared_with_the_validated_one(tmp_path, monkeypatch):
     """The second line: should the validator ever read a number as urdfdom does not, the load is refused."""
-    import softtip_pin.urdf_check as uc
+    import softtip_pin.robot.urdf_check as uc
 
     monkeypatch.setattr(uc, "_number", float)  # a validator that reads numbers as Python does
     with pytest.raises(st.URDFError, match="Pinocchio loaded joint 'joint2' with mass 0 kg where the file reads 60 kg"):

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 import softtip_pin as st
-from softtip_pin.scenario import PAPER, run_scenario
+from softtip_pin.sim.scenario import PAPER, run_scenario
 
 psutil = pytest.importorskip("psutil")
 pytestmark = pytest.mark.viz

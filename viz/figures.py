@@ -187,7 +187,7 @@ def _rule_labels(r: Rollout, n_beta: int) -> tuple[list[str], int]:
     sc = m.get("scenario", {}) if isinstance(m.get("scenario"), dict) else {}
     mf = sc.get("mifrenn", {})
     try:  # the geometry-learning network: inputs (theta_hat, |F|), outputs (psi, delta)
-        from softtip_pin.contact_id import MiFRENNSettings
+        from softtip_pin.control.contact_id import MiFRENNSettings
 
         net = MiFRENNSettings(**mf).build(float(sc.get("nominal", {}).get("radius", 0.015)),
                                           float(sc.get("setpoints", {}).get("f_n", 1.0)))

@@ -18,7 +18,7 @@ import numpy as np
 
 from softtip_pin import Rollout, load_arm
 from softtip_pin._io import atomic_write_text
-from softtip_pin.contact import skew
+from softtip_pin._linalg import skew
 from softtip_pin.exceptions import SofttipError
 
 __all__ = ["Viewer", "export_html", "FPS"]
@@ -94,7 +94,7 @@ class Viewer:
         import contextlib
         import io
 
-        from softtip_pin.mesh_paths import viewer_urdf_text
+        from softtip_pin.robot.mesh_paths import viewer_urdf_text
 
         from .server import live_visualizer, offline_visualizer
 

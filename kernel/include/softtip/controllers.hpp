@@ -55,7 +55,7 @@ struct ControllerModel {
   ControllerKind kind = ControllerKind::damping;
   const PlantModel *plant = nullptr;  // the arm model, frame; the oracle also reads the true geometry
   double kv = 1.0, kp_n = 0.5, ki_n = 4.0, kp_t = 0.5, ki_t = 4.0;
-  Eigen::VectorXd kv_joint;  // per-joint Kv (softtip_pin.gains' damping floor); empty: the scalar kv
+  Eigen::VectorXd kv_joint;  // per-joint Kv (softtip_pin.control.gains' damping floor); empty: the scalar kv
   double contact_threshold = 0.02, approach_gain = 20.0, slide_gain = 20.0, slide_integral = 200.0, hold_gain = 0.2;
   Setpoints sp;
   Vec3 n_hat, t1_hat, b_hat, axis_local, t1_nskew;  // the assumed plane, tip axis, t1^T [n]x

@@ -1,0 +1,61 @@
+"""``softtip bench``: the kernel's speed against the Python backend, MuJoCo and its Pinocchio floor."""
+
+from __future__ import annotations
+
+import json
+import sys
+
+from .flags import positive_int
+from .output import print_table
+
+
+def _cmd_bench(args) -> int:
+    from ..studies.bench import KEYS, run_bench
+
+    def progress(i, n):
+        if not args.json:
+            print(f"  repetition {i}/{n} done", file=sys.stderr, flush=True)
+
+    res, notes = run_bench(args.duration, args.repeat, progress=progress)
+    if args.json:
+        if notes["mujoco_reason"]:
+            print(f"softtip bench: ratio_to_mujoco is null: {notes['mujoco_reason']}", file=sys.stderr)
+        print(json.dumps({k: res[k] for k in KEYS}))
+        return 0
+    mj = notes["mujoco_us_per_step"]
+
+    def us(x):
+        return f"{x:.2f} µs/step"
+
+    rows = [
+        ("(a) kernel, paper scenario, built-in MiFRENN", us(res["us_per_step"]),
+         f"realtime_factor {res['realtime_factor']:.0f}x"),
+        ("    of which the compiled loop", us(notes["loop_us_per_step"]),
+         f"{notes['loop_us_per_step'] / res['floor_us_per_step']:.2f}x the floor"),
+        ("(b) Python backend, the same", us(res["python_us_per_step"]),
+         f"{res['python_us_per_step'] / res['us_per_step']:.0f}x slower than (a)"),
+        ("(c) kernel + a cheap Python controller", us(notes["cheap_us_per_step"]),
+         f"ratio_to_mujoco {res['ratio_to_mujoco']:.2f}" if mj else "ratio_to_mujoco n/a"),
+        ("    MuJoCo + the same Python controller", us(mj) if mj else "n/a",
+         notes["mujoco_reason"] or "mj_step, Euler"),
+        ("(d) floor: the Pinocchio calls of a step", us(res["floor_us_per_step"]),
+         f"ratio_to_floor {res['ratio_to_floor']:.2f}"),
+    ]
+    print(f"softtip bench: {notes['integrator']} at dt = {notes['dt']:g} s, {notes['duration']:g} s rollouts "
+          f"(Python backend: {notes['python_duration']:g} s), best of {notes['repeat']}, interleaved")
+    print_table(rows, ("case", "cost", "ratio"))
+    print("targets: realtime_factor >= 250, ratio_to_mujoco <= 1.0, ratio_to_floor <= 1.5")
+    return 0
+
+
+def add_command(sub) -> None:
+    """Register ``softtip bench``."""
+    p = sub.add_parser("bench", help="time the compiled kernel against the Python backend, MuJoCo and its floor",
+                       description="Time (a) the paper scenario on the kernel, (b) on the Python backend, (c) a cheap "
+                       "Python controller on the kernel and on MuJoCo, (d) the Pinocchio calls of one step; "
+                       "interleaved, best of N.")
+    p.add_argument("--json", action="store_true", help="print one JSON object (us_per_step, realtime_factor, "
+                   "python_us_per_step, ratio_to_mujoco, floor_us_per_step, ratio_to_floor)")
+    p.add_argument("--repeat", type=positive_int, default=5, metavar="N", help="repetitions, best kept (default 5)")
+    p.add_argument("--duration", type=float, default=5.0, metavar="S", help="simulated time per rollout (default 5)")
+    p.set_defaults(func=_cmd_bench)

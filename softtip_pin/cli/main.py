@@ -1,0 +1,125 @@
+"""The ``softtip`` command: one entry point, one sub-command per job.
+
+Errors the user can fix print one line, ``softtip: error: …``, and exit with 2;
+an interrupted run exits with 130 (Ctrl-C) or 143 (SIGTERM). No traceback reaches the
+terminal unless ``SOFTTIP_DEBUG=1`` is set.
+
+Everything printed that came from a file (link, joint and robot names, paths, messages) goes
+through :func:`shown`: control characters escaped, at most :data:`MAX_NAME` characters, so a
+name cannot forge lines or flood the terminal. A terminal that cannot encode a character
+(``LANG=C`` with ASCII, Latin-1) gets a backslash escape instead of a UnicodeEncodeError.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+
+from ..exceptions import SofttipError
+from . import bench, check_urdf, compare, info, plot, robots, run, stability, sweep, urdf, view
+from ._signals import Terminated, _on_sigterm
+from ._table import MAX_MESSAGE, shown
+
+COMMANDS = (info, check_urdf, urdf, bench, run, robots, plot, view, compare, sweep, stability)
+"""The command modules, in the order of ``softtip --help``; each has ``add_command(sub)``."""
+
+EPILOG = """\
+examples:
+  softtip run                           the paper scenario, MiFRENN controller -> results/paper_mifrenn
+  softtip run --controller oracle       the known-Jacobian best case -> results/paper_oracle
+  softtip compare results/paper_mifrenn results/paper_oracle
+  softtip view results/paper_mifrenn    replay in the browser (Ctrl-C to stop)
+  softtip info                          the shipped arm's model summary
+  softtip robots                        the robots known by name (softtip run --robot ur5)
+  softtip check-urdf my_robot.urdf --tip-frame tool0
+  softtip urdf --l1 0.5 --tip-radius 0.02 --out my_arm.urdf
+"""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, with where to look for help."""
+
+    def error(self, message: str):  # noqa: D102
+        self.exit(2, f"softtip: error: {message} (see '{self.prog} --help')\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``softtip`` command."""
+    from .. import __version__
+
+    parser = _Parser(
+        prog="softtip",
+        description="Simulate and control a robot whose end-effector is a soft hemispherical fingertip "
+        "pressing on a rigid surface (Pinocchio dynamics, MiFRENN force control, Meshcat replay).",
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"softtip-pin {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    for command in COMMANDS:
+        command.add_command(sub)
+    return parser
+
+
+def _tolerant_streams() -> None:
+    """A terminal that cannot encode a character gets a backslash escape instead of a UnicodeEncodeError."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
+
+
+def _error_line(message: object) -> str:
+    return f"softtip: error: {shown(message, MAX_MESSAGE)}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``softtip`` command; return its exit status."""
+    import threading
+
+    _tolerant_streams()
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        return int(args.func(args) or 0)
+    except SofttipError as e:
+        if os.environ.get("SOFTTIP_DEBUG"):
+            raise
+        print(_error_line(e), file=sys.stderr)
+        return 2
+    except Terminated:
+        print("softtip: terminated", file=sys.stderr)
+        return 143
+    except KeyboardInterrupt:
+        print("softtip: interrupted", file=sys.stderr)
+        return 130
+    except OSError as e:
+        if os.environ.get("SOFTTIP_DEBUG"):
+            raise
+        print(_error_line(f"{e.strerror or e}: {e.filename or ''}".rstrip(": ")), file=sys.stderr)
+        return 2
+    except MemoryError:
+        if os.environ.get("SOFTTIP_DEBUG"):
+            raise
+        print(_error_line("out of memory; choose a shorter --duration, a larger --dt or a smaller model"),
+              file=sys.stderr)
+        return 2
+    except Exception as e:  # noqa: BLE001 - the last net: a bug still ends in one line, not a traceback
+        if os.environ.get("SOFTTIP_DEBUG"):
+            raise
+        print(_error_line(f"internal error ({type(e).__name__}: {e}); run with SOFTTIP_DEBUG=1 for the traceback "
+                          "and report it"), file=sys.stderr)
+        return 1
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)

@@ -1,0 +1,34 @@
+"""``softtip plot``: redraw the figures of a run."""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+
+from .output import folder_lock, load_rollout, prepare_out
+
+
+def _cmd_plot(args) -> int:
+    import softtip_viz as sv
+
+    r, p = load_rollout(args.path)
+    out = prepare_out(args.out) if args.out else p.parent
+    with folder_lock(out):
+        written = sv.plot_rollout(r, out)
+        for path in written:
+            print(f"wrote {path}")
+        for name in set(sv.FIGURES) - {Path(w).name for w in written}:  # another rollout's figure
+            with contextlib.suppress(FileNotFoundError):
+                (out / name).unlink()
+        if args.html:
+            print(f"wrote {sv.export_html(r, out / 'rollout.html')}")
+    return 0
+
+
+def add_command(sub) -> None:
+    """Register ``softtip plot``."""
+    p = sub.add_parser("plot", help="redraw the figures of a run", description="Redraw the figures of a run.")
+    p.add_argument("path", help="a folder written by softtip run, or a rollout.npz")
+    p.add_argument("--out", metavar="DIR", help="where to write (default: beside the rollout)")
+    p.add_argument("--html", action="store_true", help="also re-export rollout.html")
+    p.set_defaults(func=_cmd_plot)

@@ -1,0 +1,206 @@
+"""``softtip run``: simulate a scenario and write the rollout, its summary, figures and the Meshcat animation."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import SimulationError, SimulationInterrupted
+from .flags import (
+    add_robot_flags,
+    add_scenario_flags,
+    check_run_flags,
+    positive_int,
+    scenario_from_args,
+    scenario_listing,
+)
+from .output import clear_previous_run, folder_lock, prepare_out, print_table, progress_printer
+
+RUN_EPILOG = """\
+what it writes to --out DIR:
+  rollout.npz     t, q, v, tau, f_n, f_t, f_n_des, f_t_des, p, theta_p, contact, slip, ... (softtip_pin.Rollout.load)
+  summary.json    controller, duration, settling times, overshoot, final errors, real-time factor, parameters
+  rollout.html    the Meshcat animation, self-contained and offline (open it in a browser)
+  forces.png errors.png contact.png joints.png mifrenn.png
+
+examples:
+  softtip run                                   paper scenario, MiFRENN controller -> results/paper_mifrenn
+  softtip run --controller oracle               the known-Jacobian best case
+  softtip run --young-modulus 5e4 --surface-tilt 0.3 --out results/robust   a plant the controller is not told about
+  softtip run --robot ur5                       on example-robot-data's UR5 -> results/paper_ur5_mifrenn
+  softtip run --urdf my_arm.urdf --tip-frame tool --tip-axis z   your own robot (docs/robots.md)
+  softtip run --view                            and replay it in the browser until Ctrl-C
+
+the start pose comes from inverse kinematics (the tip touching the plane at --theta0), the plane goes
+under the tip, and the gains not given come from the model (Kv from the wrist inertia, ki from the
+contact stiffness); the run prints what it chose.
+"""
+
+
+def _summary_rows(s: dict) -> list[tuple[str, str]]:
+    touched = s.get("touched", True)
+
+    def f(x, unit="", fmt="{:.3g}"):
+        if not touched and unit != "x real time" and x is None:
+            return "n/a"
+        if x is None or (isinstance(x, float) and not math.isfinite(x)):
+            return "never" if unit == "s" else "-"
+        return fmt.format(x) + (f" {unit}" if unit else "")
+
+    def pct(x):
+        return "n/a" if x is None else f(100 * x, "%")
+
+    rows = [
+        ("robot", str(s.get("robot_line", s.get("robot", "")))),
+        ("controller", str(s.get("controller"))),
+    ]
+    if s.get("changed"):
+        rows.append(("changed parameters", ", ".join(s["changed"])))
+    if not touched:
+        return rows + [
+            ("converged (both errors < 2 % of f_d)", "n/a: never touched the surface"),
+            ("settling / overshoot / final errors", "n/a (no contact)"),
+            ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')}"),
+        ]
+    return rows + [
+        ("converged (both errors < 2 % of f_d)", "yes" if s.get("converged") else "NO"),
+        ("settling time normal / tangent", f"{f(s.get('settling_n'), 's')} / {f(s.get('settling_t'), 's')}"),
+        ("overshoot normal / tangent", f"{f(s.get('overshoot_n_pct'), '%')} / {f(s.get('overshoot_t_pct'), '%')}"),
+        ("final |e_n| / |e_t| (mean, last 0.5 s)", f"{f(s.get('final_e_n'), 'N')} / {f(s.get('final_e_t'), 'N')}"),
+        ("in contact / slipping", f"{pct(s.get('contact_fraction'))} / {pct(s.get('slip_fraction'))} of the time"),
+        ("Coulomb cone |T| <= mu N (whole force)", ("held" if s.get("cone_held") else "VIOLATED") +
+         f", max |T|/(mu N) rolling {f(s.get('max_cone_ratio_rolling'))}"),
+        ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')} "
+                                  f"({f(s.get('real_time_factor'), 'x real time')})"),
+    ]
+
+
+def _robot_line(sc, arm) -> str:
+    from ..sim.prepare import robot_label
+
+    axis = " ".join(f"{c:g}" for c in (sc.tip_axis or (1.0, 0.0, 0.0)))
+    from ._table import shown
+
+    return f"{shown(robot_label(sc), 200)} ({arm.nv} joints), tip frame '{shown(arm.tip_frame)}', tip axis ({axis})"
+
+
+def _not_converged_hint(r, s) -> str | None:
+    """A hint when the errors were still shrinking at the end: the duration was too short."""
+    if s.get("converged") or not s.get("touched", True) or not r.success or len(r) < 20:
+        return None
+    ramp = float(r.meta.get("scenario", {}).get("setpoints", {}).get("ramp", 0.0))
+    if r.duration < ramp + 1.0:
+        return (f"not converged in {r.duration:g} s, which is short: the set-points ramp in over {ramp:g} s and the "
+                f"force loops need a few seconds more; try --duration 5")
+    err = np.maximum(np.abs(r.f_n_des - r.f_n), np.abs(r.f_t_des - r.f_t))
+    n = len(err)
+    late, mid = np.nanmean(err[int(0.9 * n):]), np.nanmean(err[int(0.4 * n):int(0.5 * n)])
+    if late < 0.7 * mid:
+        return (f"not converged in {r.duration:g} s, but the force errors were still falling ({mid:.2g} N at "
+                f"mid-run, {late:.2g} N at the end): try --duration {max(2 * r.duration, 5):g}")
+    return None
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from ..sim.prepare import changed_parameters, robot_label
+    from ..sim.scenario import SCENARIOS, run_scenario
+    from ..studies.metrics import summarize
+
+    check_run_flags(args)
+    sc = scenario_from_args(args)  # bad flags end here, before any folder is made
+    changed = changed_parameters(SCENARIOS[args.scenario], sc)
+    sc, arm, notes = sc.prepared()  # robot, IK start pose, gains: these can fail too
+    robot = robot_label(sc)
+    default_out = f"results/{args.scenario}_{args.controller}" if robot == "arm3" else \
+        f"results/{args.scenario}_{robot}_{args.controller}"
+    out = prepare_out(args.out or default_out)
+    with folder_lock(out):
+        clear_previous_run(out)
+        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize)
+
+
+def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize) -> int:
+    from ._signals import was_terminated
+
+    print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
+          f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
+          flush=True)
+    for note in notes:
+        print(f"  {note}", flush=True)
+    failed = None
+    try:
+        r = run_scenario(sc, args.controller, arm=arm, progress=progress_printer("simulating"),
+                         raise_on_error=True, integrator=args.integrator, backend=args.backend,
+                         log_every=args.log_every)
+    except SimulationError as e:  # a diverged or interrupted rollout: save what there is
+        failed = e
+        r = e.rollout
+    r.meta["changed"] = changed
+    r.meta["notes"] = notes
+    s = summarize(r)
+    s.update(controller=args.controller, scenario=sc.name, wall_time=r.meta.get("wall_time"),
+             parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator, robot=robot,
+             tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes)
+    if failed is not None:
+        s["real_time_factor"] = None
+    paths = [r.save(out / "rollout.npz")]
+    from .._io import atomic_write_text
+    from ..sim.rollout import _jsonable
+
+    paths.append(atomic_write_text(out / "summary.json", json.dumps(
+        {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()},
+        indent=2, default=_jsonable) + "\n"))
+    import softtip_viz as sv
+
+    paths += sv.plot_rollout(r, out)
+    if not args.no_html:
+        paths.append(sv.export_html(r, out / "rollout.html"))
+    print()
+    print_table(_summary_rows(s))
+    print("\nwrote:")
+    for p in paths:
+        print(f"  {p}")
+    if failed is not None:
+        print(f"softtip: error: the rollout stopped early: {failed} (the partial rollout and its figures "
+              "were written)", file=sys.stderr)
+        if isinstance(failed, SimulationInterrupted):
+            return 143 if was_terminated() else 130
+        return 1
+    if not s.get("touched", True):
+        gap = max(float(np.nanmin(-r.p)) * 1e3, 0.0) if len(r) else float("nan")  # [mm]
+        where = "it rested on it without pressing" if gap < 1e-6 else f"it came no closer than {gap:.3g} mm"
+        why = ("the damping controller applies no force" if args.controller == "damping"
+               else "the force loop kept it off")
+        print(f"softtip: error: the tip never touched the surface ({where}; {why}): the metrics are n/a; try another "
+              "--controller, a smaller --z0, or a --surface-height nearer the tip", file=sys.stderr)
+        return 1
+    hint = _not_converged_hint(r, s)
+    if hint:
+        print(f"hint: {hint}")
+    if args.view:
+        sv.serve(r)
+    return 0
+
+
+def add_command(sub) -> None:
+    """Register ``softtip run``."""
+    p = sub.add_parser("run", help="simulate a scenario and write rollout, summary, figures, animation",
+                       description="Simulate the paper scenario (or another) under a force controller, then "
+                       "write the rollout, a summary, figures and a Meshcat animation. Never blocks unless --view.",
+                       epilog=scenario_listing() + RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_scenario_flags(p)
+    add_robot_flags(p)
+    p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>, "
+                   "results/<scenario>_<robot>_<controller> for another robot)")
+    p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")
+    p.add_argument("--no-html", action="store_true", help="skip the Meshcat animation (faster)")
+    p.add_argument("--backend", choices=("kernel", "python"), default=None,
+                   help="the compiled kernel (default when installed) or the pure-Python reference loop")
+    p.add_argument("--log-every", type=positive_int, default=1, metavar="N",
+                   help="keep every N-th sample in the rollout (long runs: less memory; default 1)")
+    p.set_defaults(func=_cmd_run)

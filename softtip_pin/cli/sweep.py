@@ -1,0 +1,104 @@
+"""``softtip sweep``: the stability map over MiFRENN knowledge and damping, on all cores, resumable."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+from ..exceptions import ParameterError
+from .flags import add_robot_flags, check_rollout_fits, float_flag, robot_changes
+from .output import prepare_out
+
+
+def _cmd_sweep(args) -> int:
+    from ..sim.prepare import robot_label
+    from ..sim.scenario import SCENARIOS
+    from ..studies.sweep import grid_values, run_jobs, stability_map_jobs
+
+    if args.scenario not in SCENARIOS:
+        raise ParameterError("--scenario", args.scenario, f"one of {sorted(SCENARIOS)}")
+    float_flag(args, "duration", 0.0, 1e5, "s", low_open=True)
+    for flag in ("kp", "ki"):
+        float_flag(args, flag, 0.0, 1e6)
+    if args.processes is not None and not 1 <= args.processes <= 1024:
+        raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
+    base = SCENARIOS[args.scenario].with_(**robot_changes(args))
+    check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
+    knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
+    out = prepare_out(args.out)
+    if args.duration is not None:
+        base = base.with_(duration=args.duration)
+    if args.ki is not None:
+        base = base.with_(**{"gains.ki_n": args.ki, "gains.ki_t": args.ki})
+    if args.kp is not None:
+        base = base.with_(**{"gains.kp_n": args.kp, "gains.kp_t": args.kp})
+    jobs = stability_map_jobs(base, knowledge, kvs, integrator=args.integrator)
+    t0 = time.monotonic()
+
+    def progress(done, total, row):
+        el = time.monotonic() - t0
+        state = f"settled in {row['settling']:.2f} s" if row.get("converged") else "not converged"
+        print(f"  [{done:3d}/{total}] {row['label']:24s} {state}   ({el:.0f} s)", file=sys.stderr, flush=True)
+
+    print(f"softtip sweep: {len(jobs)} rollouts of {base.duration:g} s on "
+          f"{args.processes or os.cpu_count()} {'Dask workers' if args.backend == 'dask' else 'processes'}; "
+          f"results append to {out / 'results.jsonl'} (re-run to resume)", flush=True)
+    rows = run_jobs(jobs, out / "results.jsonl", processes=args.processes, backend=args.backend, progress=progress)
+    import csv
+
+    from .._io import atomic_write
+
+    def write_csv(tmp):
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["knowledge", "kv", "converged", "settling_s", "overshoot_n_pct", "final_e_n", "final_e_t"])
+            for r in rows:
+                w.writerow([r["knowledge"], r["kv"], int(bool(r["converged"])), r.get("settling"),
+                            r.get("overshoot_n_pct"), r.get("final_e_n"), r.get("final_e_t")])
+
+    csv_path = atomic_write(out / "stability_map.csv", write_csv)
+    import softtip_viz as sv
+
+    png = sv.plot_stability_map(rows, out / "stability_map.png",
+                                title=f"MiFRENN stability domain ({base.name} on {robot_label(base)}, "
+                                      f"{base.duration:g} s, kp={_gain(base.gains.kp_n)}, ki={_gain(base.gains.ki_n)})")
+    n_ok = sum(bool(r["converged"]) for r in rows)
+    print(f"\n{n_ok} of {len(rows)} cells converged\nwrote:\n  {csv_path}\n  {png}\n  {out / 'results.jsonl'}")
+    return 0
+
+
+def _gain(x) -> str:
+    return "model" if x is None else f"{x:g}"
+
+
+def add_command(sub) -> None:
+    """Register ``softtip sweep``."""
+    p = sub.add_parser("sweep", help="the stability map: MiFRENN knowledge × damping Kv, on all cores",
+                       description="Run the MiFRENN controller over a grid of knowledge w and damping Kv and write "
+                       "stability_map.png / .csv. Finished cells are kept in results.jsonl: re-run to resume.",
+                       epilog="grids: 'a:b:n' is n values from a to b, 'log:a:b:n' n values spaced evenly in log, "
+                       "'x,y,z' a list.\nexample: softtip sweep --knowledge 0,1 --kv log:0.1:10:5 --duration 3 "
+                       "--out results/map_small", formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", default="paper", help="named scenario of every cell (default: paper)")
+    p.add_argument("--knowledge", default="-1:1.5:6", metavar="GRID",
+                   help="MiFRENN knowledge w (1: force along link 3, 0: rigid tip, < 0: a wrong belief); "
+                   "'a:b:n' or 'x,y,z' (default: -1:1.5:6)")
+    p.add_argument("--kv", default="log:0.01:10:7", metavar="GRID",
+                   help="damping injection Kv [N·m·s/rad]: 'log:a:b:n', 'a:b:n' or 'x,y,z' (default: log:0.01:10:7)")
+    p.add_argument("--duration", type=float, metavar="S", help="each rollout [s] (default: the scenario's, 5)")
+    p.add_argument("--kp", type=float, metavar="K", help="proportional force gain, both loops (default 0.5)")
+    p.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s], both loops (default: from the "
+                   "contact stiffness, at most 4)")
+    p.add_argument("--integrator", default="heun", choices=("euler", "heun", "rk4"),
+                   help="default: heun (within 2e-4 of f_d of rk4 at 1 ms: docs/integrator.md)")
+    p.add_argument("--processes", type=int, metavar="N", help="worker processes (default: all cores, "
+                   f"{os.cpu_count()} here)")
+    p.add_argument("--backend", default="processes", choices=("processes", "dask"),
+                   help="processes: a local pool (default); dask: a dask.distributed cluster "
+                   "(pip install 'softtip-pin[dask]')")
+    p.add_argument("--out", default="results/stability_map", metavar="DIR",
+                   help="folder of results.jsonl, stability_map.csv and .png (default: results/stability_map)")
+    add_robot_flags(p)
+    p.set_defaults(func=_cmd_sweep)

@@ -1,0 +1,214 @@
+r"""The two controllers that learn the contact geometry: ``adaptive`` (two parameters) and ``mifrenn``.
+
+Both are the shared law of :mod:`softtip_pin.control.controllers` with the *learned* plane and lever:
+
+.. math::
+
+    \hat j_n = J_{O_4}^\top \hat n,\qquad
+    \hat a = \hat t_1^\top\big(J_{O_4} + \hat d\,[\hat n]_\times J_\omega\big),\qquad
+    (\hat f_n, \hat f_t) = (\hat n\cdot F,\ \hat t_1\cdot F),\ F = R\,f_{\text{wrist}},
+
+so with the right plane they regulate the true N and T, and the rolling row they push with is
+the one whose residual :math:`\hat a\dot q` the learning drives to zero
+(:mod:`softtip_pin.control.contact_id`). Why this is enough: at a static equilibrium with gravity
+compensated, :math:`J^\top W_c = \hat j_n F + \hat a\Lambda` and the planar :math:`J` is square, so
+the contact wrench :math:`W_c` *equals* the commanded one. Its force part is then
+:math:`F\hat n + \Lambda\hat t_1`, i.e. N = F and T = Λ when :math:`\hat n = n`, whatever the law;
+the torque row (:math:`-\hat d\Lambda`) only selects the rolling posture the tip settles in
+(docs/mifrenn.md derives it for both laws). The unknowns that matter are the plane's normal and,
+for the posture, the lever; the law, E and the tip axis do not enter.
+
+``adaptive``: :math:`\theta = (\hat\psi, \hat\delta)` constant, the descent of the rolling residual.
+``mifrenn``: the same two quantities as the outputs of a MISO MiFRENN pair over
+:math:`(\hat\theta, \|F\|)`, knowledge-initialised, with the same residual, rate and bound.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._linalg import cross3, skew
+from ..physics.contact import signed_angle
+from ..robot.model import Arm
+from .contact_id import MiFRENNSettings, nominal_lever, plane_from_angle, rolling_residual
+from .controllers import ForceController
+from .mifrenn import MiFRENN
+
+__all__ = ["GeometryLearningController", "AdaptiveController", "MiFRENNController"]
+
+
+class GeometryLearningController(ForceController):
+    """The shared part: the learned plane and lever, the residual, the directions; subclasses store θ."""
+
+    name = "geometry"
+
+    def __init__(self, arm: Arm, settings: MiFRENNSettings | None = None, **kw) -> None:
+        self.settings = settings if settings is not None else MiFRENNSettings()
+        super().__init__(arm, **kw)
+
+    def reset(self, arm, q0, v0) -> None:
+        """Clear the integrators and set the geometry estimate to the knowledge."""
+        super().reset(arm, q0, v0)
+        if not hasattr(self, "_n0"):  # the assumed plane, kept: n_hat / t1_hat become the learned one
+            self._n0, self._t10 = self.n_hat.copy(), self.t1_hat.copy()
+        self._v4 = np.zeros(3)
+        self._w_b = 0.0
+        self._eps = 0.0
+        self._eta = 0.0
+        self._hold: float | None = None
+        self._m_hold = 0.0
+        self.reset_estimate()
+        self._apply(*self.estimate(np.zeros(2)))
+
+    # --- what a subclass provides --------------------------------------------------------
+    def reset_estimate(self) -> None:
+        """Set θ to the knowledge."""
+        raise NotImplementedError
+
+    def estimate(self, x: np.ndarray) -> tuple[float, float]:
+        """``(psi_hat, delta_hat)`` at the input x."""
+        raise NotImplementedError
+
+    def step_estimate(self, x: np.ndarray, eps: float, s: tuple[float, float]) -> float:
+        """One bounded descent step on ½ε²; returns the rate used."""
+        raise NotImplementedError
+
+    # --- the shared part -----------------------------------------------------------------------
+    def _apply(self, psi: float, delta: float) -> None:
+        self._psi, self._delta = psi, delta
+        self.n_hat, self.t1_hat = plane_from_angle(self._n0, self._t10, psi)
+        self.t2_hat = cross3(self.n_hat, self.t1_hat)
+        self._t1_nskew = self.t1_hat @ skew(self.n_hat)
+        self._d_hat = self.nominal.radius * (1.0 + delta)
+
+    def inputs(self, u: np.ndarray, sensors) -> np.ndarray:
+        """The network's inputs: the contact angle against the assumed normal, the measured force [N]."""
+        f = sensors.force
+        return np.array([signed_angle(u, self._n0, self.b_hat), math.sqrt(float(f @ f))])
+
+    def directions(self, t, q, v, sensors, J, u):
+        """The learned plane and lever (module docstring); keeps the velocities the residual needs."""
+        x = self._x = self.inputs(u, sensors)
+        self._apply(*self.estimate(x))
+        # the rigid-model velocities the residual needs (encoders only)
+        self._v4 = J[:3] @ v
+        self._jw_b = J[3:].T @ self.b_hat  # the generalized direction of a moment about b
+        self._w_b = float(self._jw_b @ v)
+        a = self.t1_hat @ J[:3] + self._d_hat * (self._t1_nskew @ J[3:])
+        return J[:3].T @ self.n_hat, a
+
+    def __call__(self, t, q, v, sensors):
+        """The shared law plus the posture hold about the bend axis."""
+        tau = super().__call__(t, q, v, sensors)
+        self._m_hold = 0.0
+        established = self.in_contact and self.f_n_meas >= self.settings.learn_force * self.setpoints.f_n
+        if not established:
+            self._hold = None  # re-armed at every (re)touchdown: a bounce does not leave a stale posture
+        elif not math.isnan(self.targets[1]):  # not while the base class explores
+            # the rolling posture is free in the force task (the contact's force part does not depend
+            # on it) and the law's rolling moment drifts it: hold the tip's orientation from the moment
+            # the contact is established
+            theta = self._x[0]
+            if self._hold is None:
+                self._hold = theta
+            self._m_hold = self.settings.posture_gain * (self._hold - theta)
+            tau = tau + self._m_hold * self._jw_b
+        return tau
+
+    def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
+        """One bounded descent step on the rolling residual, on the samples where the tip rolls."""
+        eps, s_psi, s_delta = rolling_residual(self.n_hat, self.t1_hat, self.nominal.radius, self._delta,
+                                               self._v4, self._w_b)
+        self._eps = eps
+        st = self.settings
+        self._eta = 0.0
+        speed = math.hypot(s_psi, s_delta)
+        # learn only from samples where the tip rolls: contact established, well inside a nominal
+        # friction cone, and a residual that a geometry error could explain (else it is a slip)
+        if (not st.learn or speed < st.min_speed or abs(eps) > st.consistency * speed
+                or self.f_n_meas < st.learn_force * self.setpoints.f_n
+                or abs(self.f_t_meas) > st.friction * self.f_n_meas):
+            return
+        self._eta = self.step_estimate(self._x, eps, (s_psi, s_delta))
+
+    def record(self) -> dict:
+        """The base signals plus the geometry estimate, the residual and the rate used."""
+        out = super().record()
+        out.update(psi_hat=self._psi, d_hat=self._d_hat, rolling_residual=self._eps, rate_used=self._eta,
+                   posture_moment=self._m_hold)
+        return out
+
+
+class AdaptiveController(GeometryLearningController):
+    r"""The two-parameter adaptive baseline: constant :math:`(\hat\psi, \hat\delta)`, the same law and bound.
+
+    :math:`\theta \leftarrow \Pi(\theta - \eta\,\varepsilon\,s)`, :math:`\eta = \min(\eta_{req},\
+    \text{safety}\cdot 2/\|s\|^2)`, Π the box :math:`|\theta_i| \le` ``psi_max``.
+    """
+
+    name = "adaptive"
+
+    def reset_estimate(self) -> None:
+        """Set the estimate to the knowledge."""
+        st = self.settings
+        f_d = self.setpoints.f_n
+        self._theta = np.array([0.0, -st.knowledge * nominal_lever(f_d, 0.0, st.young_modulus) / self.nominal.radius])
+        np.clip(self._theta, -st.psi_max, st.psi_max, out=self._theta)
+
+    def estimate(self, x):
+        """The current estimate at input x."""
+        return float(self._theta[0]), float(self._theta[1])
+
+    def step_estimate(self, x, eps, s) -> float:
+        """One bounded descent step; returns the rate used."""
+        st = self.settings
+        ss = s[0] * s[0] + s[1] * s[1]
+        eta = min(st.rate, st.rate_safety * 2.0 / ss) if st.clip else st.rate
+        self._theta[0] -= eta * eps * s[0]
+        self._theta[1] -= eta * eps * s[1]
+        np.clip(self._theta, -st.psi_max, st.psi_max, out=self._theta)
+        return eta
+
+
+class MiFRENNController(GeometryLearningController):
+    r"""The paper's scheme, rebuilt: a MISO MiFRENN pair estimates the plane angle and the lever.
+
+    :math:`(\hat\psi, \hat\delta) = \beta\,\bar\phi(\hat\theta, \|F\|)`; knowledge-initialised
+    consequents (:meth:`MiFRENNSettings.build`); self-tuned by :meth:`MiFRENN.descend` on the
+    rolling residual with the bound :math:`2/(\|s\|^2\|\bar\phi\|^2)`.
+    """
+
+    name = "mifrenn"
+
+    def __init__(self, arm: Arm, settings: MiFRENNSettings | None = None, network: MiFRENN | None = None,
+                 **kw) -> None:
+        self._network0 = network.copy() if network is not None else None
+        super().__init__(arm, settings, **kw)
+
+    def reset_estimate(self) -> None:
+        """Set the estimate to the knowledge."""
+        if self._network0 is None:
+            self._network0 = self.settings.build(self.nominal.radius, self.setpoints.f_n)
+        self.network = self._network0.copy()
+
+    @property
+    def network0(self) -> MiFRENN:
+        """The knowledge-initialised network (a copy is tuned in each rollout)."""
+        return self._network0
+
+    def estimate(self, x):
+        """The current estimate at input x."""
+        y = self.network(x)
+        return float(y[0]), float(y[1])
+
+    def step_estimate(self, x, eps, s) -> float:
+        """One bounded descent step; returns the rate used."""
+        return self.network.descend(x, eps, s, self.settings.rate, clip=self.settings.clip)
+
+    def record(self) -> dict:
+        """The base signals plus the geometry estimate, the residual and the rate used."""
+        out = super().record()
+        out["beta"] = self.network.beta.reshape(-1).copy()
+        return out

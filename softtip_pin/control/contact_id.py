@@ -1,0 +1,148 @@
+r"""Identifying the contact geometry from what a controller really has: encoders and rigid kinematics.
+
+What a force controller needs and does not know (MODEL.md §3) is the plane's normal
+:math:`n` (for the split of the wrist reading into N and T, and for the direction it pushes)
+and the contact point's offset from the tip centre, :math:`O_5 - O_4 = -d\,n` with the rolling
+lever :math:`d = r - p` (for the rolling row). Both are in one kinematic fact that holds for
+every contact law: **while the tip rolls, its material point at O5 is still**,
+
+.. math::
+
+    v_{O_5} = v_{O_4} + \omega\times(O_5 - O_4) = v_{O_4} - d\,\omega\times n, \qquad
+    t_1\cdot v_{O_5} = t_1\cdot v_{O_4} - d\,(b\cdot\omega) = 0,
+
+(:math:`t_1 = b\times n`, so :math:`t_1\cdot(\omega\times n) = b\cdot\omega`): O4's velocity and the
+tip's angular velocity, both from the encoders and the rigid model, constrain the tangent. The
+estimate is a rotation :math:`\hat\psi` of the assumed plane about the bend axis :math:`b` and a
+relative lever correction :math:`\hat\delta`:
+
+.. math::
+
+    \hat n = \cos\hat\psi\,n_0 + \sin\hat\psi\,t_{1,0},\quad
+    \hat t_1 = \cos\hat\psi\,t_{1,0} - \sin\hat\psi\,n_0,\quad
+    \hat d = \hat r\,(1+\hat\delta),
+
+and the **rolling residual** is the estimated rolling row applied to the measured joint velocity,
+
+.. math::
+
+    \varepsilon = \hat a\,\dot q = \hat t_1\cdot v_{O_4} - \hat d\,(b\cdot\omega)
+    \quad [\mathrm{m/s}],\qquad
+    s = \Big(\frac{\partial\varepsilon}{\partial\hat\psi}, \frac{\partial\varepsilon}{\partial\hat\delta}\Big)
+      = \big(-\hat n\cdot v_{O_4},\ -\hat r\,(b\cdot\omega)\big).
+
+The data identify both: pressing in (:math:`v_{O_4} = -\dot p\,n`, ω = 0) gives the normal;
+rolling at constant depth (:math:`v_{O_4} = d\,(b\cdot\omega)\,t_1`) gives :math:`d\cos(\hat\psi-\psi)`.
+The normal part :math:`n\cdot v_{O_4} = -\dot p` never enters ε, so the law, E and the depth do not
+bias it; a slip (the material point moves) does, which is why learning pauses while the
+controller explores by sliding.
+
+**Learning law** (gradient descent on :math:`\tfrac12\varepsilon^2`, one step per control period):
+:math:`\theta \leftarrow \Pi(\theta - \eta\,\varepsilon\,s)` with the rate clipped to
+``rate_safety`` × :math:`2/\|s\|^2` (for the network, :math:`2/(\|s\|^2\|\bar\phi\|^2)`): the
+first-order residual after the step is :math:`(1-\eta\|s\|^2)\varepsilon`, which shrinks iff the
+rate is under that bound. :math:`\|s\|` is a speed, so the bound binds in the fast transients.
+
+**Knowledge** (a prior from nominal geometry, never the simulated law): the assumed plane
+(:math:`\hat\psi_0 = 0`) and the lever of a nominal soft tip, :math:`\hat d_0 = \hat r - w\,\hat p(f,\theta)`
+with :math:`\hat p = \sqrt{f\cos\theta/(\pi\hat E)}` from the nominal modulus (the inverse of eq. 2;
+w = 0 the rigid tip, w = 1 the nominal soft tip, w < 0 a wrong belief).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import check_range
+from ..exceptions import ParameterError
+from .mifrenn import MiFRENN
+
+__all__ = ["MiFRENNSettings", "plane_from_angle", "rolling_residual", "nominal_lever"]
+
+
+@dataclass(frozen=True)
+class MiFRENNSettings:
+    r"""How the ``adaptive`` and ``mifrenn`` controllers learn the contact geometry (the same gains for both).
+
+    The network: inputs the contact angle of the tip axis against the assumed normal
+    :math:`\\hat\\theta` [rad] and the measured force magnitude :math:`\\|F\\|` [N]; outputs
+    :math:`(\\hat\\psi, \\hat\\delta)` (docs/mifrenn.md gives each input's reason).
+    """
+
+    knowledge: float = 1.0  # [-] w: the lever prior r_hat - w p_hat (0: rigid tip, 1: nominal soft tip)
+    young_modulus: float = 1.0e5  # [Pa] the nominal modulus behind the prior's p_hat (not the plant's)
+    rate: float = 2.0e4  # [s²/m²] requested learning rate per control period (clipped to the bound)
+    rate_safety: float = 0.5  # [-] fraction of the decrease bound an update may use
+    clip: bool = True  # clip the rate to the bound (False only to show what the bound prevents)
+    angle_sets: int = 3  # linguistic sets on theta_hat over [-angle_range, angle_range]
+    angle_range: float = 0.6  # [rad]
+    force_sets: int = 3  # linguistic sets on |F| over [0, 2 f_d]
+    psi_max: float = 1.0  # [rad] box on the plane angle (and on delta, [-])
+    min_speed: float = 1e-5  # [m/s] no learning while |s| is below it (nothing moves: no information)
+    learn_force: float = 0.5  # [-] learn only while the measured normal force exceeds this fraction of f_d
+    friction: float = 0.6  # [-] nominal friction coefficient: learn only while |T_hat| <= friction * N_hat
+    consistency: float = 1.0  # [-] skip a sample whose |eps| / |s| exceeds it (no geometry in the box explains it)
+    posture_gain: float = 3.0  # [N·m/rad] holds the tip's orientation from touchdown (the free rolling posture)
+    learn: bool = True
+
+    def __post_init__(self) -> None:
+        check_range("knowledge", self.knowledge, -3.0, 3.0)
+        check_range("young_modulus", self.young_modulus, 1e2, 1e10, unit="Pa")
+        check_range("rate", self.rate, 0.0, 1e12, unit="s²/m²")
+        check_range("rate_safety", self.rate_safety, 0.0, 1.0, low_open=True)
+        check_range("angle_range", self.angle_range, 0.05, 1.3, unit="rad")
+        check_range("psi_max", self.psi_max, 0.0, 1.4, low_open=True, unit="rad")
+        check_range("min_speed", self.min_speed, 0.0, 1.0, unit="m/s")
+        check_range("posture_gain", self.posture_gain, 0.0, 1e3, unit="N·m/rad")
+        check_range("learn_force", self.learn_force, 0.0, 10.0)
+        check_range("friction", self.friction, 0.0, 100.0)
+        check_range("consistency", self.consistency, 0.0, 100.0, low_open=True)
+        if self.rate_safety >= 1.0:
+            raise ParameterError("rate_safety", self.rate_safety, "a value in (0, 1)")
+        for name in ("angle_sets", "force_sets"):
+            if int(getattr(self, name)) < 2:
+                raise ParameterError(name, getattr(self, name), "an integer >= 2")
+
+    def build(self, radius: float, f_d: float) -> MiFRENN:
+        """The network, its consequents set from the knowledge at each rule's centre."""
+        net = MiFRENN([np.linspace(-self.angle_range, self.angle_range, self.angle_sets),
+                       np.linspace(0.0, 2.0 * f_d, self.force_sets)], n_outputs=2,
+                      beta_bounds=(-self.psi_max, self.psi_max), rate_safety=self.rate_safety,
+                      labels=[[f"theta{k}" for k in range(self.angle_sets)],
+                              [f"force{k}" for k in range(self.force_sets)]])
+        w, E = self.knowledge, self.young_modulus
+        return net.init_from_function(lambda c: [0.0, -w * nominal_lever(c[1], c[0], E) / radius])
+
+
+def nominal_lever(f: float, theta: float, young_modulus: float) -> float:
+    r"""The nominal soft tip's penetration :math:`\hat p = \sqrt{\max(f,0)\cos\theta/(\pi\hat E)}` [m]."""
+    c = max(math.cos(theta), 0.0)
+    return math.sqrt(max(f, 0.0) * c / (math.pi * young_modulus))
+
+
+def plane_from_angle(n0: np.ndarray, t10: np.ndarray, psi: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""``(n_hat, t1_hat)``: the assumed plane turned by ψ about the bend axis (module docstring)."""
+    c, s = math.cos(psi), math.sin(psi)
+    return c * n0 + s * t10, c * t10 - s * n0
+
+
+def rolling_residual(n_hat: np.ndarray, t1_hat: np.ndarray, radius: float, delta: float,
+                     v_o4: np.ndarray, omega_b: float) -> tuple[float, float, float]:
+    r"""``(eps, s_psi, s_delta)``: the rolling residual [m/s] and its derivatives (module docstring).
+
+    Args:
+        n_hat: The estimated normal.
+        t1_hat: The estimated tangent.
+        radius: The nominal radius r̂ [m].
+        delta: The lever correction δ̂ [-].
+        v_o4: O4's velocity (world) [m/s].
+        omega_b: The tip's angular velocity about the bend axis [rad/s].
+
+    """
+    d_hat = radius * (1.0 + delta)
+    eps = t1_hat[0] * v_o4[0] + t1_hat[1] * v_o4[1] + t1_hat[2] * v_o4[2] - d_hat * omega_b
+    s_psi = -(n_hat[0] * v_o4[0] + n_hat[1] * v_o4[1] + n_hat[2] * v_o4[2])
+    return eps, s_psi, -radius * omega_b

@@ -1,0 +1,287 @@
+r"""The soft hemispherical tip on a rigid plane: geometry, restitution force and contact laws.
+
+Geometry (MODEL.md §1, generalised to 3-D). The plane passes through ``point`` with unit
+normal :math:`n` pointing into free space. The tip is a hemisphere of radius *r* centred
+at the tip frame's origin :math:`O_4`; the unit vector :math:`u` along the tip axis (the
+tip frame's x axis, link 3's role) points from the link into the tip. With the signed
+distance :math:`d = n\cdot(O_4 - s_0)`:
+
+* penetration, eq. (1): :math:`p = r - d` (planar case: :math:`p = r - D_z`); contact iff p > 0;
+* contact angle: :math:`\cos\theta_p = -u\cdot n`; planar case :math:`\theta_p = -\pi/2 - q_{123}`,
+  signed about the plane's bend axis :math:`b` (world +y for the x–z arm);
+* :math:`O_5 = O_4 - d\,n`, the point of maximum penetration depth (projection of O4);
+* :math:`O_p = O_4 + (d/\cos\theta_p)\,u`, where the line of link 3 meets the plane
+  (planar: :math:`(D_x - D_z\tan\theta_p, 0)`).
+
+Restitution force, eq. (2) (Inoue & Hirai, lossless elastic regime):
+:math:`f_c = E\pi p^2/\cos\theta_p` for p > 0, else 0. Its inverse
+:math:`p = \sqrt{f\cos\theta_p/(E\pi)}` (the paper's worked example prints 6 µm for
+1 N, 50 kPa, 10°; the equation gives 2.5 mm — the equation is the contract).
+
+Contact laws (one interface, :func:`contact_wrench`):
+
+``seed`` (default)
+    :math:`f_c` (plus :math:`\xi\dot p`) along :math:`-u` through O4: the paper's law.
+    Not conservative (its generalized force has a curl).
+``energy``
+    The Inoue–Hirai potential :math:`P = \pi E p^3/(3\cos^2\theta_p)`; the wrench is
+    :math:`-\nabla P`: a force :math:`\pi E p^2/\cos^2\theta_p` along :math:`n` at O4 and a
+    torque :math:`\tfrac{2\pi E p^3}{3\cos^3\theta_p}\,(n\times u)`. Conservative.
+
+The optional viscous term :math:`\xi\dot p` (Arimoto's soft tip) adds along the law's
+force direction; the total is clamped at zero so the tip never pulls on the surface.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._linalg import skew
+from .._validate import check_range
+from ..exceptions import ParameterError
+
+__all__ = [
+    "CONTACT_LAWS",
+    "COS_THETA_MIN",
+    "SoftTip",
+    "Surface",
+    "ContactGeometry",
+    "restitution_force",
+    "skew",
+    "penetration_for_force",
+    "elastic_energy",
+    "contact_geometry",
+    "contact_wrench",
+]
+
+CONTACT_LAWS = ("seed", "energy")
+COS_THETA_MIN = math.cos(math.radians(75.0))
+r"""Smallest :math:`\cos\theta_p` accepted (|θp| < 75°). Past it the hemisphere's side, not its
+face, would touch and eq. (2) grows without bound; the functions refuse instead of returning inf."""
+
+
+def _check_cos(cos_theta: float, where: str) -> None:
+    if not cos_theta > COS_THETA_MIN:
+        ang = math.degrees(math.acos(max(-1.0, min(1.0, cos_theta))))
+        raise ParameterError(
+            f"{where}: contact angle |theta_p|", f"{ang:.1f} deg",
+            f"|theta_p| < 75 deg (cos theta_p > {COS_THETA_MIN:.3f}); the hemispherical tip model does not hold "
+            "beyond it",
+        )
+
+
+def restitution_force(p: float, theta_p: float, young_modulus: float) -> float:
+    r"""Eq. (2): :math:`f_c = E\pi p^2/\cos\theta_p` for p > 0, else 0 [N].
+
+    Args:
+        p: Penetration [m].
+        theta_p: Contact relative angle [rad], |θp| < 75°.
+        young_modulus: E [Pa], > 0.
+
+    """
+    E = check_range("young_modulus", young_modulus, 0.0, low_open=True, unit="Pa")
+    c = math.cos(theta_p)
+    _check_cos(c, "restitution_force")
+    if not math.isfinite(p):
+        raise ParameterError("p", p, "a finite penetration [m]")
+    return E * math.pi * p * p / c if p > 0.0 else 0.0
+
+
+def penetration_for_force(f: float, theta_p: float, young_modulus: float) -> float:
+    r"""Inverse of eq. (2): :math:`p = \sqrt{f\cos\theta_p/(E\pi)}` [m] for a force f ≥ 0 [N]."""
+    E = check_range("young_modulus", young_modulus, 0.0, low_open=True, unit="Pa")
+    f = check_range("f", f, 0.0, unit="N")
+    c = math.cos(theta_p)
+    _check_cos(c, "penetration_for_force")
+    return math.sqrt(f * c / (E * math.pi))
+
+
+def elastic_energy(p: float, theta_p: float, young_modulus: float) -> float:
+    r"""The ``energy`` law's potential :math:`\pi E p^3/(3\cos^2\theta_p)` [J] (0 for p ≤ 0)."""
+    c = math.cos(theta_p)
+    _check_cos(c, "elastic_energy")
+    return math.pi * young_modulus * p**3 / (3 * c * c) if p > 0.0 else 0.0
+
+
+@dataclass(frozen=True)
+class SoftTip:
+    """The soft hemispherical fingertip.
+
+    The tip axis is the tip frame's x axis (link 3's direction for the shipped arm).
+    """
+
+    radius: float = 0.015  # [m] hemisphere radius r
+    young_modulus: float = 2.0e5  # [Pa] E of the silicone
+    damping: float = 0.0  # [N·s/m] viscous coefficient xi of the optional term xi * pdot
+    friction: float = 1.0  # [-] Coulomb coefficient mu between tip and surface (math.inf: never slips)
+    law: str = "seed"  # "seed" (eq. 2 along link 3) or "energy" (Inoue-Hirai potential)
+    axis: tuple[float, float, float] = (1.0, 0.0, 0.0)  # [-] tip axis in the tip frame
+
+    def __post_init__(self) -> None:
+        check_range("radius", self.radius, 1e-4, 0.5, unit="m")
+        check_range("young_modulus", self.young_modulus, 1e2, 1e10, unit="Pa")
+        check_range("damping", self.damping, 0.0, 1e4, unit="N·s/m")
+        if self.friction != math.inf:  # inf: a perfectly rough surface, the tip never slips
+            check_range("friction", self.friction, 0.0, 100.0)
+        if self.law not in CONTACT_LAWS:
+            raise ParameterError("law", self.law, f"one of {CONTACT_LAWS}")
+        a = np.asarray(self.axis, float)
+        if a.shape != (3,) or not np.all(np.isfinite(a)) or np.linalg.norm(a) < 1e-9:
+            raise ParameterError("axis", self.axis, "a non-zero 3-vector in the tip frame")
+        object.__setattr__(self, "axis", tuple(float(x) for x in a / np.linalg.norm(a)))
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A rigid plane through ``point`` with unit ``normal`` pointing into free space.
+
+    ``bend_axis`` signs θp (world +y for the planar x–z arm) and fixes the tangent basis:
+    ``t1 = bend_axis × normal`` (+x for the flat plane) and ``t2 = normal × t1``.
+    """
+
+    point: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # [-]
+    bend_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # [-]
+    t1: np.ndarray = field(init=False, repr=False, compare=False)
+    t2: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        s0 = np.asarray(self.point, float)
+        n = np.asarray(self.normal, float)
+        b = np.asarray(self.bend_axis, float)
+        for name, vec in (("point", s0), ("normal", n), ("bend_axis", b)):
+            if vec.shape != (3,) or not np.all(np.isfinite(vec)):
+                raise ParameterError(name, getattr(self, name), "a finite 3-vector")
+        if np.linalg.norm(n) < 1e-9:
+            raise ParameterError("normal", self.normal, "a non-zero 3-vector")
+        n = n / np.linalg.norm(n)
+        t1 = np.cross(b, n)
+        if np.linalg.norm(t1) < 1e-6:
+            raise ParameterError("bend_axis", self.bend_axis, "a vector not parallel to the normal")
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(n, t1)
+        object.__setattr__(self, "point", tuple(float(x) for x in s0))
+        object.__setattr__(self, "normal", tuple(float(x) for x in n))
+        object.__setattr__(self, "t1", t1)
+        object.__setattr__(self, "t2", t2)
+        t1.setflags(write=False)
+        t2.setflags(write=False)
+
+    @classmethod
+    def planar(cls, height: float = 0.0, tilt: float = 0.0, pivot_x: float = 0.0) -> Surface:
+        r"""The plane of the x–z arm through (``pivot_x``, 0, ``height``), rising along +x by ``tilt`` [rad].
+
+        The normal is :math:`(-\\sin\\alpha, 0, \\cos\\alpha)`; |tilt| ≤ 1.2 rad. Heights [m].
+        """
+        h = check_range("height", height, -10.0, 10.0, unit="m")
+        a = check_range("tilt", tilt, -1.2, 1.2, unit="rad")
+        x = check_range("pivot_x", pivot_x, -10.0, 10.0, unit="m")
+        return cls(point=(x, 0.0, h), normal=(-math.sin(a), 0.0, math.cos(a)))
+
+    @property
+    def n(self) -> np.ndarray:
+        """The unit normal as an array."""
+        return np.array(self.normal)
+
+    @property
+    def s0(self) -> np.ndarray:
+        """A point of the plane as an array [m]."""
+        return np.array(self.point)
+
+    @property
+    def tilt(self) -> float:
+        """Angle of the normal from +z about the bend axis [rad] (the planar tilt)."""
+        n = self.n
+        return float(math.atan2(-n[0], n[2]))
+
+    def height_at(self, x: float) -> float:
+        """Height of the plane along +z at (x, 0) [m]."""
+        n, s0 = self.n, self.s0
+        return float(s0[2] - n[0] * (x - s0[0]) / n[2]) if abs(n[2]) > 1e-12 else float("nan")
+
+
+@dataclass(frozen=True)
+class ContactGeometry:
+    """The contact quantities of one state (world frame)."""
+
+    p: float  # [m] penetration r - d
+    theta_p: float  # [rad] signed contact angle
+    cos_theta: float  # [-]
+    distance: float  # [m] signed distance d of O4 from the plane
+    o4: np.ndarray  # [m] tip centre
+    o5: np.ndarray  # [m] point of maximum penetration depth
+    op: np.ndarray  # [m] where the tip axis meets the plane (nan if parallel)
+    u: np.ndarray  # [-] tip axis
+
+    @property
+    def in_contact(self) -> bool:
+        """True when the tip penetrates the plane."""
+        return self.p > 0.0
+
+
+def signed_angle(u: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
+    r"""θp: the angle from :math:`-n` to :math:`u`, signed by :math:`((-n)\times u)\cdot b`."""
+    # (-n) x u, written out: np.cross costs ~100 us a call
+    cx = -(n[1] * u[2] - n[2] * u[1])
+    cy = -(n[2] * u[0] - n[0] * u[2])
+    cz = -(n[0] * u[1] - n[1] * u[0])
+    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), -float(n @ u))
+    return -ang if cx * b[0] + cy * b[1] + cz * b[2] < 0.0 else ang
+
+
+def contact_points(o4: np.ndarray, u: np.ndarray, n: np.ndarray, d: float,
+                   cos_theta: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""``(O5, Op)``: :math:`O_5 = O_4 - d\,n` and :math:`O_p = O_4 + (d/\cos\theta_p)\,u` (nan if parallel)."""
+    o5 = o4 - d * n
+    op = o4 + (d / cos_theta) * u if abs(cos_theta) > 1e-12 else np.full(3, np.nan)
+    return o5, op
+
+
+def contact_geometry(o4: np.ndarray, u: np.ndarray, tip: SoftTip, surface: Surface) -> ContactGeometry:
+    """Penetration, angle, O5 and Op for a tip centre ``o4`` and tip axis ``u`` (world)."""
+    n = surface.n
+    d = float(n @ (o4 - surface.s0))
+    c = float(-(u @ n))
+    o5, op = contact_points(o4, u, n, d, c)
+    theta = signed_angle(u, n, np.asarray(surface.bend_axis, float))
+    return ContactGeometry(tip.radius - d, theta, c, d, o4.copy(), o5, op, u.copy())
+
+
+def contact_wrench(law: str, E: float, xi: float, p: float, cos_theta: float, pdot: float,
+                   u: np.ndarray, n: np.ndarray, force_out: np.ndarray, torque_out: np.ndarray) -> tuple[float, float]:
+    r"""Contact force and torque on the tip at O4 (world), written into ``force_out``/``torque_out``.
+
+    Args:
+        law: ``"seed"`` or ``"energy"``.
+        E: Young modulus [Pa]. xi: viscous coefficient [N·s/m].
+        p: penetration [m] (> 0 in contact). cos_theta: :math:`\cos\theta_p` (> COS_THETA_MIN).
+        pdot: penetration rate [m/s]. u: tip axis. n: surface normal.
+
+    Returns:
+        ``(f_n, normal_component)``: the law's force magnitude [N] (the measured normal
+        force) and its component along the surface normal [N] (for the friction cone).
+
+    """
+    if p <= 0.0:
+        force_out[:] = 0.0
+        torque_out[:] = 0.0
+        return 0.0, 0.0
+    if law == "seed":
+        f = E * math.pi * p * p / cos_theta + xi * pdot
+        f = f if f > 0.0 else 0.0
+        force_out[:] = u
+        force_out *= -f
+        return f, f * cos_theta
+    # energy law: force along n, plus the torque from d(cos theta)/dq
+    c2 = cos_theta * cos_theta
+    f = E * math.pi * p * p / c2 + xi * pdot
+    f = f if f > 0.0 else 0.0
+    np.multiply(n, f, out=force_out)
+    k = 2.0 * math.pi * E * p**3 / (3.0 * c2 * cos_theta)
+    torque_out[0] = k * (n[1] * u[2] - n[2] * u[1])
+    torque_out[1] = k * (n[2] * u[0] - n[0] * u[2])
+    torque_out[2] = k * (n[0] * u[1] - n[1] * u[0])
+    return f, f

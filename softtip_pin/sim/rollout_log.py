@@ -1,0 +1,97 @@
+"""The log of one rollout: arrays allocated once, one row a sample, and the Rollout built from them.
+
+The kernel's twin is ``Log`` and ``log_sample`` in ``kernel/include/softtip/loop.hpp``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..physics.contact import signed_angle
+from ..physics.events import cone_ratio
+from ..physics.plant import SLIP
+from .rollout import Rollout, init_fields
+
+__all__ = ["RolloutLog", "build_rollout", "thinned"]
+
+SCALARS = ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio", "f_n_des", "f_t_des", "kinetic",
+           "potential", "elastic")
+
+
+class RolloutLog:
+    """The logged arrays of a rollout of ``rows`` samples (``rec``) and the controller's signals (``internals``)."""
+
+    def __init__(self, rows: int, nq: int, nv: int) -> None:
+        self.rows = rows
+        rec = {k: np.full(rows, np.nan) for k in SCALARS}
+        rec.update(q=np.zeros((rows, nq)), v=np.zeros((rows, nv)), tau=np.zeros((rows, nv)), lam=np.zeros((rows, 2)),
+                   wrench=np.zeros((rows, 6)), o4=np.zeros((rows, 3)), o5=np.zeros((rows, 3)),
+                   op=np.zeros((rows, 3)), contact=np.zeros(rows, bool), slip=np.zeros(rows, bool))
+        self.rec = rec
+        self.internals: dict[str, np.ndarray] = {}
+
+    def record(self, k: int, t: float, q, v, tau, ev, mode: int, plant, o5, op, wrench, set_fn: float,
+               set_ft: float, controls: dict | None) -> None:
+        """Row ``k``: the state, the true split of the whole contact force, the sensor's reading, energies."""
+        rec = self.rec
+        rec["t"][k] = t
+        rec["q"][k] = q
+        rec["v"][k] = v
+        rec["tau"][k] = tau
+        rec["p"][k] = ev.p
+        in_contact = ev.p > 0.0
+        # the true split of the whole contact force along the true surface (evaluation only)
+        rec["f_n"][k] = ev.normal
+        rec["f_t"][k] = ev.tangent[0]
+        rec["f_t2"][k] = ev.tangent[1]
+        rec["f_c"][k] = ev.f_c
+        rec["lam"][k] = ev.lam
+        rec["contact"][k] = in_contact
+        rec["slip"][k] = in_contact and mode == SLIP
+        rec["cone_ratio"][k] = cone_ratio(ev, plant.mu) if in_contact else np.nan
+        rec["o4"][k] = ev.o4
+        rec["op"][k] = op
+        rec["o5"][k] = o5
+        rec["wrench"][k] = wrench
+        rec["theta_p"][k] = signed_angle(ev.u, plant.n, plant.bend)
+        rec["kinetic"][k] = plant.data.kinetic_energy  # computeAllTerms of this very evaluation
+        rec["potential"][k] = plant.data.potential_energy
+        rec["elastic"][k] = plant.elastic_energy()
+        rec["f_n_des"][k], rec["f_t_des"][k] = set_fn, set_ft
+        if controls is not None:
+            for key, val in controls.items():
+                arr = self.internals.get(key)
+                if arr is None:
+                    arr = self.internals[key] = np.full((self.rows,) + np.shape(val), np.nan)
+                arr[k] = val
+
+    def rollout(self, n: int, success: bool, message: str, *args) -> Rollout:
+        """The first ``n`` rows as a :class:`~softtip_pin.Rollout` (``args``: :func:`build_rollout`'s)."""
+        return build_rollout(self.rec, self.internals, n, success, message, *args)
+
+
+def build_rollout(rec, internals, n, success, message, arm, tip, surface, dt, integrator, meta, controller,
+                  every, sensor) -> Rollout:
+    """A :class:`~softtip_pin.Rollout` of the first ``n`` rows of the arrays, with the run's parameters in meta."""
+    kw = {k: val[:n] for k, val in rec.items()}
+    info = {
+        "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
+        "tip": init_fields(tip), "surface": {"point": surface.point, "normal": surface.normal,
+                                        "bend_axis": surface.bend_axis},
+        "dt": dt, "integrator": integrator, "control_period": dt * every, "sensor": init_fields(sensor),
+        "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
+    }
+    info.update(meta or {})
+    return Rollout(**kw, internals={k: v[:n] for k, v in internals.items()}, success=success,
+                   message=message, meta=info)
+
+
+def thinned(r: Rollout, every: int) -> Rollout:
+    """Every ``every``-th sample of a rollout."""
+    from .rollout import ARRAY_FIELDS
+
+    kw = {f: getattr(r, f)[::every] for f in ARRAY_FIELDS}
+    return Rollout(**kw, internals={k: v[::every] for k, v in r.internals.items()}, success=r.success,
+                   message=r.message, meta=r.meta)
+
+

@@ -1,0 +1,168 @@
+"""Named scenarios: every value of the paper scenario in one place.
+
+The excerpt gives no numbers for its simulations, so MODEL.md §5 asks for physically sensible
+ones, stated once and kept. They are here, and docs/scenario.md explains each choice.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from ..control.controllers import ForceGains, MiFRENNSettings, NominalContact, Setpoints
+from ..control.factory import make_controller
+from ..exceptions import ParameterError
+from ..physics.contact import SoftTip, Surface
+from ..physics.plant import Plant
+from ..physics.sensors import WristSensor
+from ..robot.model import Arm
+from .rollout import Rollout
+from .simulate import DEFAULT_DT, simulate
+
+__all__ = ["Scenario", "PAPER", "SCENARIOS", "run_scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete experiment: plant truth, what the controllers assume, set-points, initial state."""
+
+    name: str = "paper"
+    description: str = "the paper scenario: regulate 1 N normal and 0.3 N tangent force from touching at rest"
+    # the robot (docs/robots.md): a name of softtip_pin.robot.robots.ROBOTS, or a URDF of your own
+    robot: str = "arm3"
+    urdf: str | None = None  # [path] a URDF file (then robot is ignored)
+    tip_frame: str | None = None  # None: the robot's (a URDF's: "tip")
+    tip_axis: tuple[float, float, float] | None = None  # [-] in the tip frame; None: the robot's
+    # the plant's truth
+    tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
+    surface_height: float = 0.0  # [m]
+    surface_tilt: float = 0.0  # [rad] unknown to the controllers
+    # initial state: the tip centre at (x0, z0) with link 3 at theta_p0 from the normal, at rest
+    x0: float = 0.55  # [m] contact point's distance from the first joint along the robot's forward direction
+    z0: float = 0.015  # [m] = r: touching the plane (p = 0)
+    theta_p0: float = 0.3  # [rad] so that the force line (link 3) is not the surface normal
+    contact_point: tuple[float, float, float] | None = None  # [m] nominal contact; None: by IK (prepare)
+    q0: tuple[float, ...] | None = None  # [rad] start pose; None: by IK (softtip_pin.sim.prepare)
+    # what the controllers know and want
+    nominal: NominalContact = NominalContact(radius=0.015)
+    gains: ForceGains = ForceGains(kv=None, ki_n=None, ki_t=None)  # None: from the model (softtip_pin.control.gains)
+    setpoints: Setpoints = Setpoints(f_n=1.0, f_t=0.3, ramp=0.5)
+    mifrenn: MiFRENNSettings = MiFRENNSettings()
+    duration: float = 5.0  # [s]
+    dt: float = DEFAULT_DT  # [s] integration step (divides control_period)
+    control_period: float = 1e-3  # [s] the force controller runs at 1 kHz
+    sensor: WristSensor = WristSensor()  # the wrist force/torque sensor (ideal, 1 kHz)
+    extras: dict = field(default_factory=dict)
+
+    def surface(self) -> Surface:
+        """The true plane: ``surface_height`` above the nominal contact point, tilted about it.
+
+        The contact point is ``contact_point`` once :func:`softtip_pin.sim.prepare.prepare` has placed
+        the robot, (x0, 0, 0) before (the shipped arm's, whatever the IK finds).
+        """
+        c = self.contact_point if self.contact_point is not None else (self.x0, 0.0, 0.0)
+        flat = Surface.planar(self.surface_height, self.surface_tilt, pivot_x=c[0])
+        return replace(flat, point=(c[0], c[1], c[2] + self.surface_height))
+
+    def initial_state(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
+        """(q0, v0) at rest, by inverse kinematics of ``arm`` (:mod:`softtip_pin.robot.ik`).
+
+        The tip axis is at theta_p0 from the vertical, the tip centre O4 above the contact point at
+        distance z0 from the true plane along its normal (z0 = r: touching); no link length is assumed.
+        """
+        if self.q0 is None:
+            from .prepare import prepare
+
+            return prepare(self, arm)[0].initial_state(arm)
+        return np.array(self.q0, float), np.zeros(arm.nv)
+
+    def prepared(self, arm: Arm | None = None) -> tuple[Scenario, Arm, list[str]]:
+        """The scenario fitted to its robot (or ``arm``): see :func:`softtip_pin.sim.prepare.prepare`."""
+        from .prepare import prepare
+
+        return prepare(self, arm)
+
+    def with_(self, **changes) -> Scenario:
+        """A copy with fields replaced (``tip=``, ``gains=`` … or dotted ``"tip.young_modulus"``)."""
+        direct = {k: v for k, v in changes.items() if "." not in k}
+        out = replace(self, **direct)
+        for key, val in changes.items():
+            if "." in key:
+                head, attr = key.split(".", 1)
+                if not hasattr(out, head):
+                    raise ParameterError(key, val, f"a field of Scenario: {list(asdict(self))}")
+                out = replace(out, **{head: replace(getattr(out, head), **{attr: val})})
+        return out
+
+    def as_dict(self) -> dict:
+        """JSON-serialisable parameters."""
+        return asdict(self)
+
+
+PAPER = Scenario()
+"""The paper scenario: f_d = 1 N, lambda_d = 0.3 N (mu = 1), r = 15 mm, E = 100 kPa, theta_p0 = 0.3 rad."""
+
+TOUCHDOWN = PAPER.with_(
+    name="touchdown", z0=0.035, duration=3.0,
+    description="the tip starts 2 cm above the plane, moves down at 5 cm/s, touches and regulates",
+    **{"setpoints.approach_speed": 0.05})
+"""Touchdown: O4 2 cm higher than touching; the approach ends at the first measured contact."""
+
+STEPS = PAPER.with_(
+    name="steps", duration=5.0,
+    description="set-point steps: (1 N, 0.3 N), then (1.5 N, 0.45 N) at 2 s, then (0.8 N, -0.2 N) at 3.5 s",
+    **{"setpoints.steps": ((2.0, 1.5, 0.45), (3.5, 0.8, -0.2))})
+
+TILT = PAPER.with_(name="tilt", surface_tilt=0.3,
+                   description="the plane is tilted by 0.3 rad about the nominal contact point; the controllers "
+                               "assume it flat")
+
+ENERGY = PAPER.with_(name="energy", description="the Inoue-Hirai energy law: a normal force plus a torque",
+                     **{"tip.law": "energy"})
+
+EXPLORE = PAPER.with_(
+    name="explore", duration=4.0,
+    description="tactile exploration: from 1.5 s the contact travels along the plane at 2 cm/s (it rolls, then "
+                "slides) while the normal force stays regulated",
+    **{"setpoints.slide_speed": 0.02, "setpoints.slide_start": 1.5})
+
+NOISY = PAPER.with_(
+    name="noisy", sensor=WristSensor(noise=0.01, bias=0.01, cutoff=100.0, seed=1),
+    description="the wrist sensor with 10 mN noise, a 10 mN bias and a 100 Hz low-pass",
+    **{"gains.contact_threshold": 0.1})
+
+SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLORE, NOISY)}
+"""The scenario library: ``softtip run --scenario NAME`` (docs/scenario.md gives every value's reason)."""
+
+
+def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
+                 duration: float | None = None, dt: float | None = None, progress=None,
+                 raise_on_error: bool = False, integrator: str = "heun", substep_tol: float | None = None,
+                 backend: str | None = None, log_every: int = 1, **controller_kw) -> Rollout:
+    """Simulate ``scenario`` under the named controller and return the rollout.
+
+    The scenario is first fitted to its robot (or to ``arm``): tip axis, contact point, start
+    pose by IK and the gains it leaves ``None`` (:func:`softtip_pin.sim.prepare.prepare`);
+    ``meta["scenario"]`` records the fitted scenario and ``meta["notes"]`` what was chosen.
+    ``backend`` and ``log_every`` are :func:`~softtip_pin.simulate`'s (the kernel by default).
+    """
+    from .prepare import changed_parameters, robot_label
+
+    changed = changed_parameters(SCENARIOS[scenario.name], scenario) if scenario.name in SCENARIOS else []
+    scenario, arm, notes = scenario.prepared(arm)
+    plant = Plant(arm, scenario.tip, scenario.surface())
+    kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
+    if controller in ("mifrenn", "adaptive"):  # the same learning gains for both
+        kw["settings"] = scenario.mifrenn
+    kw.update(controller_kw)
+    ctrl = make_controller(controller, arm, plant, **kw)
+    q0, v0 = scenario.initial_state(arm)
+    return simulate(arm, scenario.tip, scenario.surface(), ctrl, q0, v0,
+                    duration if duration is not None else scenario.duration,
+                    dt if dt is not None else scenario.dt, plant=plant, progress=progress,
+                    raise_on_error=raise_on_error, integrator=integrator,
+                    control_period=scenario.control_period, sensor=scenario.sensor,
+                    **({} if substep_tol is None else {"substep_tol": substep_tol}), backend=backend,
+                    log_every=log_every, meta={"scenario": scenario.as_dict(), "controller": controller,
+                                               "notes": notes, "robot": robot_label(scenario), "changed": changed})

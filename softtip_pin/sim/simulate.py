@@ -1,0 +1,231 @@
+r"""Fixed-step simulation of the soft-tip plant under a controller.
+
+**The controller callback** (one signature everywhere)::
+
+    tau = controller(t, q, v, sensors)
+
+with ``t`` [s], ``q`` (nq,) and ``v`` (nv,) the encoders (read-only copies) and ``sensors``
+a :class:`~softtip_pin.physics.sensors.Sensors`: the wrist force/torque sensor's latest reading
+(``sensors.wrench``, 6 values in the tip frame, sampled before ``t``: one step of delay).
+Nothing else of the plant reaches the controller: it splits the reading into normal and
+tangent forces with its own assumed surface. It returns the joint torque (nv,) [N·m], held
+constant until its next instant.
+A controller may also define ``reset(arm, q0, v0)``, ``targets`` (the ``(f_n_des, f_t_des)``
+set-points of its last call, or a method ``setpoints(t)`` returning them) and ``record() -> dict``
+(signals logged every sample into ``Rollout.internals``).
+
+**The integrator** is explicit and fixed-step; the tangential contact mode (free, stick,
+slip) is decided at the start of each step and frozen over it, the normal force follows
+the state within the step. ``heun`` (RK2) is the default: the cheapest integrator that meets the
+1 % force criterion at 1 ms with a wide (50×) margin; ``rk4`` for conservation-sensitive work.
+docs/integrator.md has the measured error-versus-step curves that chose them and the step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from .._validate import as_vector, check_range
+from ..exceptions import ParameterError, SimulationError, SimulationInterrupted
+from ..physics.contact import COS_THETA_MIN, SoftTip, Surface, contact_points
+from ..physics.events import MAX_PIECES, SUBSTEP_TOL, SUBSTEPS, start_of_step, step_with_events
+from ..physics.integrators import INTEGRATORS
+from ..physics.plant import FREE, Plant
+from ..physics.sensors import Sensors, SensorState, WristSensor, true_wrench
+from ..robot.model import Arm
+from .messages import V_MAX, angle_message, divergence_message
+from .rollout import Rollout
+from .rollout_log import RolloutLog, thinned
+
+__all__ = ["Sensors", "simulate", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend",
+           "SUBSTEPS", "SUBSTEP_TOL", "MAX_PIECES", "V_MAX"]
+
+BACKENDS = ("kernel", "python")
+"""``simulate(..., backend=)``: the compiled loop (:mod:`softtip_pin.sim.kernel`) or this module's."""
+
+DEFAULT_DT = 1e-3
+"""Default step [s]: keeps the paper scenario's force trajectory within 1 % of a 10× finer
+reference with every integrator (heun: 1.8e-4 of f_d; docs/integrator.md)."""
+
+
+
+def zero_torque(t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
+    """The passive controller: no torque at all."""
+    return np.zeros_like(v)
+
+
+def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0, v0=None,
+             duration: float = 1.0, dt: float = DEFAULT_DT, *, integrator: str = "heun",
+             raise_on_error: bool = True, progress: Callable[[float], None] | None = None,
+             meta: dict | None = None, plant: Plant | None = None,
+             control_period: float | None = None, sensor: WristSensor | None = None,
+             substep_tol: float = SUBSTEP_TOL, backend: str | None = None, log_every: int = 1) -> Rollout:
+    """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
+
+    Args:
+        arm, tip, surface: The plant.
+        controller: The callback ``tau = controller(t, q, v, sensors)``.
+        q0, v0: Initial state (v0 defaults to zero).
+        duration: [s] > 0. dt: [s] step, in (0, 0.05].
+        integrator: ``"heun"`` (default), ``"rk4"`` or ``"euler"``.
+        raise_on_error: Raise :class:`SimulationError` (carrying the partial rollout) when the
+            state turns non-finite or diverges; otherwise return the partial rollout with
+            ``success=False``.
+        progress: Called with the fraction done, about 100 times in a rollout.
+        meta: Extra JSON-serialisable entries for ``Rollout.meta``.
+        plant: A prebuilt :class:`Plant` (its tip and surface are used).
+        control_period: [s] the controller's period, a whole multiple of dt (default: dt).
+        sensor: The wrist :class:`~softtip_pin.physics.sensors.WristSensor` (default: ideal, at 1 kHz or
+            1/dt if slower).
+        substep_tol: [rad/s] a step in contact whose error estimate exceeds it is redone in pieces
+            (``math.inf``: never; docs/integrator.md).
+        backend: ``"kernel"`` (the compiled loop, :mod:`softtip_pin.sim.kernel`; the default when it is
+            installed) or ``"python"`` (this module's loop, the readable reference).
+        log_every: Keep every N-th sample in the rollout (long runs). The kernel allocates only the
+            kept samples; the Python path thins at the end.
+
+    """
+    duration = check_range("duration", duration, 0.0, 1e5, low_open=True, unit="s")
+    if not substep_tol > 0.0:
+        raise ParameterError("substep_tol", substep_tol, "a tolerance > 0 [rad/s] (math.inf: no pieces)")
+    dt = check_range("dt", dt, 0.0, 0.05, low_open=True, unit="s")
+    if integrator not in INTEGRATORS:
+        raise ParameterError("integrator", integrator, f"one of {tuple(INTEGRATORS)}")
+    if control_period is None:
+        every = 1
+    else:
+        control_period = check_range("control_period", control_period, dt, 1.0, unit="s")
+        every = int(round(control_period / dt))
+        if abs(every * dt - control_period) > 1e-9 * control_period:
+            raise ParameterError("control_period", control_period, f"a whole multiple of dt = {dt:g} s")
+    q = as_vector("q0", q0, arm.nq)
+    v = np.zeros(arm.nv) if v0 is None else as_vector("v0", v0, arm.nv)
+    plant = plant or Plant(arm, tip, surface)
+    tip, surface = plant.tip, plant.surface
+    if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
+        raise ParameterError("log_every", log_every, "an integer >= 1")
+    if resolve_backend(backend) == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
+        from .kernel import simulate_kernel
+
+        sensor_k = sensor if sensor is not None else WristSensor(rate=min(1000.0, 1.0 / dt))
+        return simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress,
+                               meta, every, int(log_every), sensor_k, SensorState(sensor_k, dt), substep_tol)
+    n_steps = int(round(duration / dt))
+    N = n_steps + 1
+    nq, nv = arm.nq, arm.nv
+    log = RolloutLog(N, nq, nv)
+    record = getattr(controller, "record", None)
+    setpoints = getattr(controller, "setpoints", None)
+    if hasattr(controller, "reset"):
+        controller.reset(arm, q.copy(), v.copy())
+    if sensor is None:
+        sensor = WristSensor(rate=min(1000.0, 1.0 / dt))
+    sensor_state = SensorState(sensor, dt)
+    sensors = Sensors()
+    w_true = np.zeros(6)
+    q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
+    mode, slip_dir = FREE, np.zeros(2)
+    build_args = (arm, tip, surface, dt, integrator, meta, controller, every, sensor)
+
+    def fail(k, why):
+        part = log.rollout(k, False, why, *build_args)
+        if raise_on_error:
+            raise SimulationError(why, float(log.rec["t"][k - 1]) if k else 0.0, part)
+        return part
+
+    t = 0.0
+    n_pieces = 0  # extra pieces the impacts asked for (logged in meta)
+    wall = time.perf_counter()
+    next_report = 0
+    k = 0
+    try:
+        for k in range(N):
+            t = k * dt
+            # --- the controller, at its instants ----------------------------------------------
+            if k % every == 0:
+                q_ro.setflags(write=True)
+                v_ro.setflags(write=True)
+                q_ro[:], v_ro[:] = q, v
+                q_ro.setflags(write=False)
+                v_ro.setflags(write=False)
+                tau = np.array(controller(t, q_ro, v_ro, sensors), dtype=float)
+                if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
+                    return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; "
+                                   f"expected {nv} finite torques")
+                controls = record() if record is not None else None
+                if hasattr(controller, "targets"):
+                    set_fn, set_ft = controller.targets
+                else:
+                    set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+            # --- tangential mode at the start of the step (events.py) -------------------------
+            ev, v, mode, slip_dir = start_of_step(plant, q, v, tau, mode, slip_dir)
+            if not math.isfinite(float(ev.qdd @ ev.qdd)):
+                rec = log.rec
+                jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
+                why = (divergence_message(t, q, v, dt, tip) if jumped else
+                       angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
+                       f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
+                return fail(k, why)
+            # --- the wrist sensor samples the true wrench; the controller reads it next --------
+            in_contact = ev.p > 0.0
+            o4 = ev.o4
+            o5, op = contact_points(o4, ev.u, plant.n, plant.r - ev.p, ev.cos_theta)
+            if sensor_state.due(t):
+                if in_contact:
+                    true_wrench(plant.data.oMf[plant.fid].rotation, ev.force, ev.torque, plant.T, ev.lam,
+                                o5 - o4, w_true)
+                else:
+                    w_true.fill(0.0)
+                sensors._set(sensor_state.sample(t, w_true), t)
+            # --- the sample (rollout_log.py) --------------------------------------------------
+            log.record(k, t, q, v, tau, ev, mode, plant, o5, op, sensors.wrench, set_fn, set_ft, controls)
+            if ev.p > plant.r:
+                return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {ev.p * 1e3:.2f} mm "
+                            f"> r); likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
+            if k == n_steps:
+                break
+            # --- one step with the mode frozen, its events located (events.py) -----------------
+            q_new, v_new, mode, slip_dir, extra = step_with_events(plant, integrator, q, v, tau, ev, mode, slip_dir,
+                                                                   dt, in_contact, substep_tol)
+            n_pieces += extra
+            # one dot product each: NaN and inf propagate, and NaN fails the comparison
+            if not (math.isfinite(float(q_new @ q_new)) and float(v_new @ v_new) <= V_MAX * V_MAX):
+                last = plant.state
+                if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN and not in_contact:
+                    return fail(k + 1, angle_message(t + dt, last.cos_theta))
+                return fail(k + 1, divergence_message(t + dt, q, v, dt, tip))
+            q, v = q_new, v_new
+            if progress is not None and k >= next_report:
+                progress(k / n_steps)
+                next_report += max(1, n_steps // 100)
+    except KeyboardInterrupt:
+        # Ctrl-C: keep what was simulated; the caller decides whether to save it
+        part = log.rollout(k, False, f"interrupted at t = {k * dt:.3f} s", *build_args)
+        raise SimulationInterrupted(f"interrupted by the user at t = {k * dt:.3f} s", k * dt, part) from None
+    if progress is not None:
+        progress(1.0)
+    out = log.rollout(N, True, "ok", *build_args)
+    if log_every > 1:
+        out = thinned(out, int(log_every))
+    out.meta["backend"] = "python"
+    out.meta["wall_time"] = time.perf_counter() - wall
+    out.meta["extra_pieces"] = n_pieces
+    out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
+    return out
+
+
+def resolve_backend(backend: str | None) -> str:
+    """``"kernel"`` or ``"python"``: None picks the kernel when it is installed and usable."""
+    from . import kernel
+
+    if backend is None:
+        return "kernel" if kernel.available() else "python"
+    if backend not in BACKENDS:
+        raise ParameterError("backend", backend, f"one of {BACKENDS}")
+    if backend == "kernel" and not kernel.available():
+        raise ParameterError("backend", "kernel", f"'python' here: {kernel.unavailable_reason()}")
+    return backend

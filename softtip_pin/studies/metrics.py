@@ -1,0 +1,93 @@
+"""Numbers a paper needs from a rollout: settling times, overshoot, final errors, friction cone."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..sim.rollout import Rollout
+
+__all__ = ["settling_time", "summarize", "BAND", "TOUCH"]
+
+BAND = 0.02
+"""Settling band: both force errors within 2 % of the desired normal force f_d."""
+
+TOUCH = 1e-9
+"""[m] The penetration that counts as having touched: a start placed exactly at p = 0 by the IK rounds
+to ±1e-17 m, which is contact in name only (a force of 1e-29 N)."""
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
+    """First time after which |err| stays within ``band`` to the end; ``inf`` if it never settles."""
+    outside = np.flatnonzero(~(np.abs(err) <= band))  # nan counts as outside
+    if outside.size == 0:
+        return float(t[0])
+    if outside[-1] == len(t) - 1:
+        return math.inf
+    return float(t[outside[-1] + 1])
+
+
+def summarize(r: Rollout, band: float = BAND) -> dict:
+    """Settling times, overshoot and final errors of a force-control rollout.
+
+    The band is ``band`` × the final desired normal force, for both forces; overshoot is the
+    largest excess over the set-point after the ramp, in % of f_d. A rollout that never touched the
+    surface (never deeper than :data:`TOUCH`) has ``touched = False`` and ``None`` (not applicable) for
+    every force metric.
+    """
+    f_d = float(np.nanmax(r.f_n_des)) if np.any(np.isfinite(r.f_n_des)) else float("nan")
+    touched = bool(np.any(r.contact & (r.p > TOUCH)))
+    out: dict = {"duration": r.duration, "success": bool(r.success), "message": r.message, "f_d": f_d,
+                 "touched": touched}
+    if not math.isfinite(f_d) or len(r) < 2:
+        out.update(converged=False, settling_n=math.inf, settling_t=math.inf, settling=math.inf)
+        return out
+    if not touched:
+        # nothing to measure: the force metrics are not applicable (None), not "never" or 0 %
+        out.update(converged=False, settling_n=None, settling_t=None, settling=None, overshoot_n_pct=None,
+                   overshoot_t_pct=None, final_e_n=None, final_e_t=None, contact_fraction=0.0, slip_fraction=None,
+                   cone_held=None, real_time_factor=float(r.meta.get("real_time_factor", float("nan"))))
+        return out
+    e_n = r.f_n_des - r.f_n
+    # no tangent target while exploring (the tangent loop regulates a speed): no tangent error there
+    e_t = np.where(np.isnan(r.f_t_des) & np.isfinite(r.f_n_des), 0.0, r.f_t_des - r.f_t)
+    b = band * f_d
+    ts_n = settling_time(r.t, e_n, b)
+    ts_t = settling_time(r.t, e_t, b)
+    ramp = float(r.meta.get("scenario", {}).get("setpoints", {}).get("ramp", 0.0)) if isinstance(r.meta, dict) else 0.0
+    after = r.t >= ramp
+    over_n = float(np.nanmax(r.f_n[after] - r.f_n_des[after])) / f_d * 100 if after.any() else float("nan")
+    ft_des = r.f_t_des[after]
+    sign = np.sign(np.nanmean(ft_des)) if after.any() and np.nanmean(ft_des) != 0 else 1.0
+    over_t = float(np.nanmax(sign * (r.f_t[after] - ft_des))) / f_d * 100 if after.any() else float("nan")
+    tail = r.t >= r.t[-1] - min(0.5, 0.1 * r.duration)
+    contact = r.contact & ~r.slip
+    out.update(
+        settling_n=ts_n, settling_t=ts_t, settling=max(ts_n, ts_t),
+        overshoot_n_pct=max(over_n, 0.0), overshoot_t_pct=max(over_t, 0.0),
+        final_e_n=float(np.nanmean(np.abs(e_n[tail]))), final_e_t=float(np.nanmean(np.abs(e_t[tail]))),
+        max_e_n_tail=float(np.nanmax(np.abs(e_n[tail]))), max_e_t_tail=float(np.nanmax(np.abs(e_t[tail]))),
+        contact_fraction=float(np.mean(r.contact)), slip_fraction=float(np.mean(r.slip)),
+        cone_held=bool(np.all(r.cone_ratio[r.contact] <= 1.0 + 1e-9)) if r.contact.any() else False,
+        max_cone_ratio_rolling=float(np.nanmax(r.cone_ratio[contact])) if contact.any() else float("nan"),
+        real_time_factor=float(r.meta.get("real_time_factor", float("nan"))),
+    )
+    out["converged"] = bool(r.success and math.isfinite(out["settling"]))
+    exploring = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des)
+    if exploring.any() and len(r) > 2:
+        # tactile exploration: the contact point's speed along the surface over the tail
+        v_o5 = np.gradient(r.o5, r.t, axis=0)
+        out["slide_speed"] = float(np.mean(np.linalg.norm(v_o5[tail], axis=1)))
+    # set-point steps: time to re-enter the band after each step (inf if it never does before the next)
+    steps = r.meta.get("scenario", {}).get("setpoints", {}).get("steps", ()) if isinstance(r.meta, dict) else ()
+    if steps:
+        bounds = [float(st[0]) for st in steps] + [float(r.t[-1]) + 1e-9]
+        worst = np.maximum(np.abs(e_n), np.abs(e_t))
+        after_steps = []
+        for a, b in zip(bounds[:-1], bounds[1:], strict=False):
+            m = (r.t >= a) & (r.t < b)
+            ts = settling_time(r.t[m], worst[m], b_) if (b_ := band * f_d) and m.any() else math.inf
+            after_steps.append(ts - a if math.isfinite(ts) else math.inf)
+        out["settling_after_steps"] = after_steps
+    return out

@@ -1,0 +1,417 @@
+"""Many rollouts on all cores (or on Dask), resumable: every finished cell is on disk at once.
+
+A sweep is a list of :class:`Job` (a scenario, a controller and a label). :func:`run_jobs`
+runs them in worker processes (each loads the arm once) and appends one JSON line per
+finished job to ``results.jsonl``; a re-run skips the labels already there, so an
+interrupted sweep resumes where it stopped. ``backend="dask"`` sends the jobs to a
+``dask.distributed`` cluster instead (``pip install 'softtip-pin[dask]'``).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..exceptions import BackendNotFoundError, ParameterError, SofttipError
+from ..sim.scenario import Scenario
+from .metrics import summarize
+
+__all__ = ["Job", "run_job", "run_batch", "batches", "run_jobs", "stability_map_jobs", "read_results", "job_setup",
+           "cell_id", "SweepBusyError", "StaleResultsError"]
+
+MAX_GRID = 10000
+"""Most values in one axis of a grid."""
+MAX_RESULTS_BYTES = 256 * 1024 * 1024
+"""Largest ``results.jsonl`` read back [bytes]."""
+
+
+class SweepBusyError(SofttipError):
+    """Another sweep holds the results file's lock."""
+
+
+class StaleResultsError(SofttipError, ValueError):
+    """The results file holds cells made with other parameters than this sweep's."""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One rollout of a sweep; ``label`` identifies it in the results file."""
+
+    label: str
+    scenario: Scenario
+    controller: str = "mifrenn"
+    integrator: str = "heun"
+    params: tuple[tuple[str, float], ...] = ()  # what varies, for the table: (("knowledge", 0.5), ...)
+
+
+_ARMS: dict = {}
+
+
+def _arm(scenario: Scenario):
+    """The scenario's robot, loaded once per worker process."""
+    key = (scenario.robot, scenario.urdf, scenario.tip_frame)
+    if key not in _ARMS:
+        from ..robot.robots import load_robot
+
+        _ARMS[key] = load_robot(scenario.robot, urdf=scenario.urdf, tip_frame=scenario.tip_frame)[0]
+    return _ARMS[key]
+
+
+def run_job(job: Job) -> dict:
+    """Run one job and return its summary (a JSON-serialisable dict)."""
+    from ..sim.scenario import run_scenario
+
+    try:
+        r = run_scenario(job.scenario, job.controller, arm=_arm(job.scenario), integrator=job.integrator)
+    except SofttipError as e:  # a cell that cannot run is a result too, not the end of the sweep
+        s = {"converged": False, "success": False, "message": str(e), "settling": math.inf}
+    else:
+        s = summarize(r)
+    s.update(label=job.label, controller=job.controller, **dict(job.params))
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()}
+
+
+def job_setup(job: Job) -> dict:
+    """Every parameter of a job's rollout, flattened (``"tip.radius"``…): its identity in a results file."""
+    flat: dict = {"controller": job.controller, "integrator": job.integrator}
+
+    def walk(prefix: str, value) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        else:
+            flat[prefix] = value
+
+    walk("", job.scenario.as_dict())
+    from ..sim.rollout import _jsonable
+
+    return json.loads(json.dumps(flat, sort_keys=True, default=_jsonable))
+
+
+def cell_id(setup: dict) -> str:
+    """A short hash of a job's setup (see :func:`job_setup`)."""
+    text = json.dumps(setup, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()[:16]
+
+
+def _valid_row(row, params: Iterable[str] = ()) -> bool:
+    """A results line that can be trusted: the keys a summary has, with their types, and its own hash."""
+    if not isinstance(row, dict):
+        return False
+    if not (isinstance(row.get("label"), str) and isinstance(row.get("cell"), str)
+            and isinstance(row.get("setup"), dict) and isinstance(row.get("converged"), bool)
+            and isinstance(row.get("success"), bool)):
+        return False
+    for key in ("settling", *params):
+        v = row.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            return False
+    return cell_id(row["setup"]) == row["cell"]
+
+
+def _read_lines(path: Path) -> tuple[list[dict], int]:
+    """The parsed lines of a results file and the number that could not be trusted."""
+    from .._io import read_regular_file
+
+    if not path.exists():
+        return [], 0
+    data = read_regular_file(path, MAX_RESULTS_BYTES, lambda fault: SofttipError(f"{path}: {fault}"),
+                             "a results.jsonl file written by a sweep", " for a sweep's results")
+    rows, damaged = [], 0
+    for raw in data.split(b"\n"):
+        if not raw.strip():
+            continue
+        try:
+            row = json.loads(raw.decode("utf-8"))
+        except (UnicodeDecodeError, ValueError, RecursionError):
+            damaged += 1
+            continue
+        if _valid_row(row):
+            rows.append(row)
+        elif _legacy_row(row):
+            raise StaleResultsError(
+                f"{path} was written by an older softtip, whose lines do not record their parameters (cell "
+                f"'{str(row['label'])[:60]}'); give this sweep another --out, or delete that file to start afresh")
+        else:
+            damaged += 1
+    return rows, damaged
+
+
+def _legacy_row(row) -> bool:
+    """A complete summary from before cells carried their parameters: not damage, but of unknown identity."""
+    return (isinstance(row, dict) and "cell" not in row and isinstance(row.get("label"), str)
+            and isinstance(row.get("converged"), bool) and isinstance(row.get("success"), bool))
+
+
+def run_batch(jobs: Sequence[Job]) -> list[dict]:
+    """Run several jobs in this process (one worker's share of a sweep) and return their summaries."""
+    return [run_job(job) for job in jobs]
+
+
+def batches(jobs: Sequence[Job], workers: int, per_worker: int = 4) -> list[list[Job]]:
+    """Split ``jobs`` into about ``per_worker`` batches a worker (contiguous, sizes differing by at most one).
+
+    A batch is the unit a worker process receives: the process, its imports and its arm serve
+    every rollout of the batch, and its results are appended when the batch ends (several batches a
+    worker keep both cores busy to the end and the results file current).
+    """
+    n = max(1, min(len(jobs), workers * per_worker))
+    size, extra = divmod(len(jobs), n)
+    out, i = [], 0
+    for b in range(n):
+        k = size + (1 if b < extra else 0)
+        out.append(list(jobs[i:i + k]))
+        i += k
+    return [b for b in out if b]
+
+
+def read_results(path: str | Path) -> list[dict]:
+    """The trusted summaries in a ``results.jsonl``: damaged lines (torn, wrong types, not UTF-8) are skipped."""
+    return _read_lines(Path(path))[0]
+
+
+def _append(path: Path, row: dict) -> None:
+    line = json.dumps(row) + "\n"
+    if path.is_file() and path.stat().st_size:
+        with open(path, "rb") as fh:  # a torn last line from an interruption: start on a fresh line
+            fh.seek(-1, os.SEEK_END)
+            if fh.read(1) != b"\n":
+                line = "\n" + line
+    with open(path, "a", encoding="utf-8") as fh:  # one write per line, then fsync: a crash loses at most it
+        fh.write(line)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+@contextlib.contextmanager
+def _locked(results: Path):
+    """Hold ``<results>.lock`` exclusively; a second sweep on the same file is refused, not interleaved."""
+    from .._io import exclusive_lock
+
+    def busy(owner: str) -> SofttipError:
+        return SweepBusyError(f"{results} is being written by another sweep (pid {owner}); wait for it to finish, "
+                              "or give this one another --out")
+
+    with exclusive_lock(results.with_name(results.name + ".lock"), busy):
+        yield
+
+
+def _varying_keys(setups: list[dict]) -> set[str]:
+    keys = set().union(*setups) if setups else set()
+    return {k for k in keys if len({json.dumps(s.get(k), sort_keys=True) for s in setups}) > 1}
+
+
+def _refuse_other_parameters(results: Path, rows: list[dict], jobs: Sequence[Job], setups: list[dict]) -> None:
+    """Refuse a results file holding rows made with other parameters than this sweep's."""
+    by_label = dict(zip((j.label for j in jobs), setups, strict=True))
+    varying = _varying_keys(setups)
+    for row in rows:
+        mine = by_label.get(row["label"])
+        if mine is not None:
+            if row["cell"] == cell_id(mine):
+                continue
+            diff = sorted(k for k in set(mine) | set(row["setup"]) if mine.get(k) != row["setup"].get(k))
+        else:  # another cell of the grid: it must share every parameter this grid does not vary
+            ref = setups[0]
+            diff = sorted(k for k in set(ref) | set(row["setup"])
+                          if k not in varying and ref.get(k) != row["setup"].get(k))
+            if not diff:
+                continue
+        shown = "; ".join(f"{k} {row['setup'].get(k)!r} -> {(mine or setups[0]).get(k)!r}" for k in diff[:4])
+        more = f" and {len(diff) - 4} more" if len(diff) > 4 else ""
+        raise StaleResultsError(
+            f"{results} holds results made with other parameters (cell '{row['label']}': {shown}{more}); "
+            "give this sweep another --out, or delete that file to start afresh")
+
+
+def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None = None, backend: str = "processes",
+             progress: Callable[[int, int, dict], None] | None = None, scheduler: str | None = None) -> list[dict]:
+    """Run ``jobs`` (skipping those already in ``results``) and return all summaries.
+
+    A job is done when ``results`` holds a trusted line with its label *and* the hash of all its
+    parameters (:func:`job_setup`); a file with lines made with other parameters is refused
+    (:class:`StaleResultsError`), damaged lines are re-run, duplicates resolved (the last wins) and
+    the file rewritten without them. ``<results>.lock`` keeps a second sweep on the same file out
+    (:class:`SweepBusyError`). Worker processes die with this one, even on SIGKILL.
+
+    Args:
+        jobs: The jobs (labels unique).
+        results: The ``results.jsonl`` file, appended to as jobs finish.
+        processes: Worker processes (default: all cores); 1 runs in this process.
+        backend: ``"processes"`` or ``"dask"``.
+        progress: Called as ``progress(done, total, summary)`` after each job.
+        scheduler: Address of a Dask scheduler (default: a local cluster).
+
+    """
+    if backend not in ("processes", "dask"):
+        raise ParameterError("backend", backend, "'processes' or 'dask'")
+    labels = [j.label for j in jobs]
+    if len(set(labels)) != len(labels):
+        raise ParameterError("jobs", sorted({x for x in labels if labels.count(x) > 1})[:5], "unique labels")
+    results = Path(results)
+    try:
+        results.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise SofttipError(f"cannot create the folder {results.parent}: {e.strerror}; choose another --out") from None
+    with _locked(results):
+        return _run_locked(jobs, results, processes, backend, progress, scheduler)
+
+
+def _run_locked(jobs, results: Path, processes, backend, progress, scheduler) -> list[dict]:
+    setups = [job_setup(j) for j in jobs]
+    cells = {j.label: cell_id(su) for j, su in zip(jobs, setups, strict=True)}
+    rows, damaged = _read_lines(results)
+    _refuse_other_parameters(results, rows, jobs, setups)
+    latest: dict[tuple[str, str], dict] = {}
+    for row in rows:  # duplicates: the last line of a cell wins
+        latest[(row["label"], row["cell"])] = row
+    if damaged or len(latest) != len(rows):  # rewrite without damaged lines and duplicates, atomically
+        from .._io import atomic_write_text
+
+        atomic_write_text(results, "".join(json.dumps(r) + "\n" for r in latest.values()))
+    todo = [(j, su) for j, su in zip(jobs, setups, strict=True) if (j.label, cells[j.label]) not in latest]
+    total, finished = len(jobs), len(jobs) - len(todo)
+
+    def collect(rows) -> None:  # every backend: append each summary as it arrives, then report
+        nonlocal finished
+        for row in rows:
+            _append(results, row)
+            latest[(row["label"], row["cell"])] = row
+            finished += 1
+            if progress:
+                progress(finished, total, row)
+
+    tasks = [(j, su) for j, su in todo]
+    if backend == "processes":
+        n = processes or os.cpu_count() or 1
+        if n <= 1 or len(todo) <= 1:
+            collect(_run_cell(t) for t in tasks)
+        else:
+            _run_pool(tasks, n, collect)
+    elif backend == "dask":
+        try:
+            from dask.distributed import Client
+            from dask.distributed import as_completed as dask_completed
+        except ImportError:
+            raise BackendNotFoundError("the dask backend", "dask[distributed]", "dask") from None
+        client = Client(scheduler) if scheduler else Client(processes=True, n_workers=processes or os.cpu_count())
+        with client:
+            collect(fut.result() for fut in dask_completed(client.map(_run_cell, tasks, pure=False)))
+    return [latest[(j.label, cells[j.label])] for j in jobs]
+
+
+def _run_cells(tasks: list[tuple[Job, dict]]) -> list[dict]:
+    return [_run_cell(t) for t in tasks]
+
+
+def _run_cell(task: tuple[Job, dict]) -> dict:
+    job, setup = task
+    row = run_job(job)
+    row.update(cell=cell_id(setup), setup=setup)
+    return row
+
+
+def _worker_init(parent_pid: int) -> None:
+    """In each worker: die with the parent (even on SIGKILL), and leave Ctrl-C to the parent."""
+    import signal
+
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _run_pool(tasks, n: int, collect) -> None:
+    """Run ``tasks`` on ``n`` workers; on any interruption the workers are killed, never waited for."""
+    pool = ProcessPoolExecutor(max_workers=n, initializer=_worker_init, initargs=(os.getpid(),))
+    futures = []
+    try:
+        # batched: a worker process, its imports and its arm serve several cells (no start per rollout)
+        futures = [pool.submit(_run_cells, batch) for batch in batches(tasks, n)]
+        collect(row for fut in as_completed(futures) for row in fut.result())
+    except BaseException:
+        _kill_pool(pool, futures)
+        raise
+    pool.shutdown(wait=True)
+
+
+def _kill_pool(pool: ProcessPoolExecutor, futures) -> None:
+    """Kill the workers and wait until the executor's manager thread has closed its wake-up pipe.
+
+    At most 5 s, a second Ctrl-C included: Python 3.11's exit hook writes to that pipe without a
+    lock, and a close racing it printed an OSError traceback at exit.
+    """
+    import time
+
+    deadline = time.monotonic() + 5.0
+    steps = [lambda: [f.cancel() for f in futures]]
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # the executor's own worker table
+    steps += [lambda p=p: p.kill() for p in procs]
+    steps.append(lambda: pool.shutdown(wait=False, cancel_futures=True))
+    steps += [lambda p=p: p.join(timeout=2) for p in procs]
+    manager = getattr(pool, "_executor_manager_thread", None)
+    if manager is not None:
+        steps.append(lambda: manager.join(timeout=max(0.0, deadline - time.monotonic())))
+    for step in steps:
+        while True:
+            try:
+                step()
+                break
+            except KeyboardInterrupt:  # a second Ctrl-C while cleaning up: finish the cleanup first
+                if time.monotonic() > deadline:
+                    break
+            except Exception:  # noqa: BLE001 - a worker already gone
+                break
+
+
+def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[float],
+                       integrator: str = "heun") -> list[Job]:
+    """The grid knowledge w × damping Kv for the ``mifrenn`` controller.
+
+    The base is fitted to its robot once, here (start pose by IK, the gains it leaves to the model):
+    every cell then starts from the same pose with the same other gains, and varies w and Kv only.
+    """
+    base = base.prepared(_arm(base))[0]
+    jobs = []
+    for w in knowledge:
+        for k in kv:
+            sc = base.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(k)})
+            jobs.append(Job(f"w={w:+.3f},kv={k:.4g}", sc, "mifrenn", integrator,
+                            (("knowledge", float(w)), ("kv", float(k)))))
+    return jobs
+
+
+def grid_values(spec: str, name: str) -> list[float]:
+    """Parse ``"a:b:n"`` (n values from a to b) or ``"x,y,z"``; log spacing with ``"log:a:b:n"``."""
+    allowed = f"'a:b:n', 'log:a:b:n' or 'x,y,z' of finite numbers, 1 <= n <= {MAX_GRID}"
+    try:
+        if spec.startswith("log:") or ":" in spec:
+            log = spec.startswith("log:")
+            a, b, n = (spec[4:] if log else spec).split(":")
+            a, b, n = float(a), float(b), int(n)
+            if not (1 <= n <= MAX_GRID and math.isfinite(a) and math.isfinite(b)) or (log and (a <= 0 or b <= 0)):
+                raise ValueError(spec)
+            values = np.geomspace(a, b, n) if log else np.linspace(a, b, n)
+        else:
+            values = [float(x) for x in spec.split(",")]
+        values = [float(x) for x in values]
+        if not values or len(values) > MAX_GRID or not all(math.isfinite(x) for x in values):
+            raise ValueError(spec)
+        return values
+    except ValueError:
+        raise ParameterError(name, spec, allowed) from None
