@@ -77,7 +77,8 @@ class _Finder(importlib.abc.MetaPathFinder):
 
 class _Package(types.ModuleType):
     """The root package: importing an old path never replaces a public name (``softtip_pin.simulate``,
-    the function, outlives ``import softtip_pin.simulate``, which the import system would bind over it)."""
+    the function, outlives ``import softtip_pin.simulate``, which the import system would bind over it).
+    """
 
     def __setattr__(self, name: str, value) -> None:
         if isinstance(value, _Alias) and not isinstance(self.__dict__.get(name, value), types.ModuleType):

@@ -86,7 +86,8 @@ class GeometryLearningController(ForceController):
     def inputs(self, u: np.ndarray, sensors) -> np.ndarray:
         """The network's inputs: the contact angle against the assumed normal, the measured force [N]."""
         f = sensors.force
-        return np.array([signed_angle(u, self._n0, self.b_hat), math.sqrt(float(f @ f))])
+        # |f| written out: numpy's 3-vector dot goes through OpenBLAS, whose rounding depends on the CPU
+        return np.array([signed_angle(u, self._n0, self.b_hat), math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])])
 
     def directions(self, t, q, v, sensors, J, u):
         """The learned plane and lever (module docstring); keeps the velocities the residual needs."""

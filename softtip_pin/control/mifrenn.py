@@ -40,6 +40,26 @@ from ..exceptions import ParameterError, SofttipError
 __all__ = ["MiFRENN"]
 
 
+
+def _sum(a: list[float]) -> float:
+    """``a[0] + a[1] + ...`` in index order (the kernel's ``seq_sum``)."""
+    acc = 0.0
+    for v in a:
+        acc += v
+    return acc
+
+
+def _dot(a: list[float], b: list[float]) -> float:
+    """``a · b`` summed in index order without fused multiply-adds (the kernel's ``seq_dot``).
+
+    Not numpy's ``@``: OpenBLAS picks its dot and gemv kernels by CPU, so their rounding, and with it
+    a learning gate's decision, would differ between machines and from the compiled kernel.
+    """
+    acc = a[0] * b[0]
+    for i in range(1, len(a)):
+        acc += a[i] * b[i]
+    return acc
+
 class MiFRENN:
     """A multi-input fuzzy-rules-emulated network with ``n_outputs`` MISO outputs.
 
@@ -93,6 +113,7 @@ class MiFRENN:
         bounds = np.concatenate([[0], np.cumsum(self.sizes)])
         self._slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=False)]
         self._ends = [(a, b - 1) for a, b in self._slices]
+        self._inner = [j for a, b in self._slices for j in range(a + 1, b - 1)]  # the Gaussian (not end) sets
         self._cache_phi = np.zeros(0)
         for a in (*self.centers, self.widths, self.rule_index, self.rule_centers, self._c_all, self._inv_s_all):
             a.setflags(write=False)  # fixed antecedents (copies share them); only beta is tuned
@@ -111,7 +132,8 @@ class MiFRENN:
     @staticmethod
     def _mu(xi: float, c: np.ndarray, s: float) -> np.ndarray:
         d = (xi - c) / s
-        mu = np.exp(-0.5 * d * d)
+        z = -0.5 * d * d
+        mu = np.array([math.exp(v) for v in z])  # libm's exp, as firing() and the kernel
         mu[0] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, 2.0 * d[0]))))
         mu[-1] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, -2.0 * d[-1]))))
         return mu
@@ -127,7 +149,12 @@ class MiFRENN:
             return self._cache_phi
         # all sets of all inputs in one vectorised pass, then the sigmoid ends and the product
         d = (np.repeat(xs, self.sizes) - self._c_all) * self._inv_s_all
-        mu_all = np.exp(-0.5 * d * d)
+        # the inner sets' Gaussians with libm's exp (math.exp), as the kernel's std::exp: numpy's SIMD
+        # exp differs in the last bit on some CPUs, and a learning gate can turn that into a different run
+        z = -0.5 * d * d
+        mu_all = np.empty_like(d)
+        for j in self._inner:
+            mu_all[j] = math.exp(z[j])
         for i0, i1 in self._ends:
             mu_all[i0] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, 2.0 * float(d[i0])))))
             mu_all[i1] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, -2.0 * float(d[i1])))))
@@ -136,7 +163,7 @@ class MiFRENN:
             mu = mu_all[a:b]
             phi = mu if phi is None else np.multiply.outer(phi, mu).reshape(-1)
         if self.normalize:
-            total = float(phi.sum())
+            total = _sum(phi.tolist())  # in index order, as the kernel (numpy's pairwise order changes between versions)
             phi = phi / total if total > 1e-300 else np.full(self.n_rules, 1.0 / self.n_rules)
         phi.setflags(write=False)
         self._cache_key, self._cache_phi = xs.copy(), phi
@@ -144,7 +171,8 @@ class MiFRENN:
 
     def __call__(self, x: Sequence[float]) -> np.ndarray:
         """The outputs y (n_outputs,) at input x."""
-        return self.beta @ self.firing(x)
+        phi = self.firing(x).tolist()
+        return np.array([_dot(row, phi) for row in self.beta.tolist()])
 
     def grad_beta(self, x: Sequence[float]) -> np.ndarray:
         r""":math:`\partial y_j/\partial\beta_{jk} = \bar\phi_k`, the same for every output row."""
@@ -229,7 +257,8 @@ class MiFRENN:
         """
         phi = self.firing(x)
         s = np.asarray(sensitivity, float).reshape(self.n_outputs)
-        return 2.0 / max(float(s @ s) * float(phi @ phi), 1e-300)
+        p = phi.tolist()
+        return 2.0 / max(_dot(s.tolist(), s.tolist()) * _dot(p, p), 1e-300)
 
     def descend(self, x: Sequence[float], residual: float, sensitivity: Sequence[float], rate: float,
                 clip: bool = True) -> float:
@@ -245,7 +274,8 @@ class MiFRENN:
         s = np.asarray(sensitivity, float).reshape(self.n_outputs)
         eta = float(rate)
         if clip:
-            eta = min(eta, self.rate_safety * 2.0 / max(float(s @ s) * float(phi @ phi), 1e-300))
+            p = phi.tolist()
+            eta = min(eta, self.rate_safety * 2.0 / max(_dot(s.tolist(), s.tolist()) * _dot(p, p), 1e-300))
         r = float(residual)
         if math.isfinite(r) and np.all(np.isfinite(s)):
             self.beta -= eta * r * np.outer(s, phi)

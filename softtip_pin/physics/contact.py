@@ -228,7 +228,8 @@ def signed_angle(u: np.ndarray, n: np.ndarray, b: np.ndarray) -> float:
     cx = -(n[1] * u[2] - n[2] * u[1])
     cy = -(n[2] * u[0] - n[0] * u[2])
     cz = -(n[0] * u[1] - n[1] * u[0])
-    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), -float(n @ u))
+    # n . u written out: numpy's 3-vector dot goes through OpenBLAS, whose rounding depends on the CPU
+    ang = math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), -(n[0] * u[0] + n[1] * u[1] + n[2] * u[2]))
     return -ang if cx * b[0] + cy * b[1] + cz * b[2] < 0.0 else ang
 
 

@@ -42,7 +42,7 @@ inline double signed_angle(const Vec3 &u, const Vec3 &n, const Vec3 &b) {
   const double cx = -(n[1] * u[2] - n[2] * u[1]);
   const double cy = -(n[2] * u[0] - n[0] * u[2]);
   const double cz = -(n[0] * u[1] - n[1] * u[0]);
-  const double nu = dot3(n.data(), u.data());
+  const double nu = n[0] * u[0] + n[1] * u[1] + n[2] * u[2];  // written out (no FMA), as contact.py
   const double ang = std::atan2(std::sqrt(cx * cx + cy * cy + cz * cz), -nu);
   return (cx * b[0] + cy * b[1] + cz * b[2] < 0.0) ? -ang : ang;
 }

@@ -307,7 +307,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
     case ControllerKind::adaptive: {  // GeometryLearningController.directions, then learn
       const Vec3 f(sensors.wrench[0], sensors.wrench[1], sensors.wrench[2]);
       cd.x[0] = signed_angle(u, cm.n_hat, cm.b_hat);  // against the assumed normal n0
-      cd.x[1] = std::sqrt(dot3(f.data(), f.data()));
+      cd.x[1] = std::sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);  // written out (no FMA), as adaptive.py
       double psi, delta;
       geometry_estimate(cm, cd, psi, delta);
       geometry_apply(cm, cd, psi, delta);

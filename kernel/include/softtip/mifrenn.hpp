@@ -33,27 +33,12 @@ struct MiFRENNData {
 };
 
 // numpy's float64 add.reduce: the first element, plus the pairwise sum of the rest (8 accumulators).
-inline double numpy_pairwise(const double *a, long n) {
-  if (n < 8) {
-    double res = 0.0;
-    for (long i = 0; i < n; ++i) res += a[i];
-    return res;
-  }
-  if (n <= 128) {
-    double r[8];
-    for (int j = 0; j < 8; ++j) r[j] = a[j];
-    long i = 8;
-    for (; i < n - (n % 8); i += 8)
-      for (int j = 0; j < 8; ++j) r[j] += a[i + j];
-    double res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]));
-    for (; i < n; ++i) res += a[i];
-    return res;
-  }
-  long n2 = n / 2;
-  n2 -= n2 % 8;
-  return numpy_pairwise(a, n2) + numpy_pairwise(a + n2, n - n2);
+// a[0] + a[1] + ... in index order (mifrenn.py's _sum; numpy's pairwise order differs between versions)
+inline double seq_sum(const double *a, long n) {
+  double s = 0.0;
+  for (long i = 0; i < n; ++i) s += a[i];
+  return s;
 }
-inline double numpy_sum(const double *a, long n) { return n ? a[0] + numpy_pairwise(a + 1, n - 1) : 0.0; }
 
 inline double end_set(double z) { return std::min(1.0, 2.0 / (1.0 + std::exp(std::min(700.0, z)))); }
 
@@ -92,7 +77,7 @@ inline const Eigen::VectorXd &mifrenn_firing(const MiFRENNModel &m, MiFRENNData 
     off += K;
   }
   if (m.normalize) {
-    const double total = numpy_sum(d.phi.data(), m.n_rules);
+    const double total = seq_sum(d.phi.data(), m.n_rules);
     if (total > 1e-300)
       for (int j = 0; j < m.n_rules; ++j) d.phi[j] = d.phi[j] / total;
     else
@@ -103,22 +88,18 @@ inline const Eigen::VectorXd &mifrenn_firing(const MiFRENNModel &m, MiFRENNData 
   return d.phi;
 }
 
-inline double fma_dot(const Eigen::VectorXd &a, const Eigen::VectorXd &b) {
+// a . b in index order without fused multiply-adds (mifrenn.py's _dot): the network's sums do not
+// go through numpy's BLAS, whose kernels (and rounding) depend on the CPU
+inline double seq_dot(const double *a, const double *b, long n) {
   double s = a[0] * b[0];
-  for (long i = 1; i < a.size(); ++i) s = fmadd(a[i], b[i], s);
-  return s;
-}
-
-inline double fma_dot(const double *a, const double *b, long n) {
-  double s = a[0] * b[0];
-  for (long i = 1; i < n; ++i) s = fmadd(a[i], b[i], s);
+  for (long i = 1; i < n; ++i) s += a[i] * b[i];
   return s;
 }
 
 // y = beta phi(x) (MiFRENN.__call__): one dot product per output
 inline void mifrenn_outputs(const MiFRENNModel &m, MiFRENNData &d, const double *x, double *y) {
   const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
-  for (int j = 0; j < m.n_outputs; ++j) y[j] = fma_dot(d.beta.data() + j * m.n_rules, phi.data(), m.n_rules);
+  for (int j = 0; j < m.n_outputs; ++j) y[j] = seq_dot(d.beta.data() + j * m.n_rules, phi.data(), m.n_rules);
 }
 
 // MiFRENN.descend: beta_j <- clip(beta_j - eta r s_j phi), eta = min(rate, safety 2 / (|s|^2 |phi|^2)).
@@ -127,7 +108,7 @@ inline double mifrenn_descend(const MiFRENNModel &m, MiFRENNData &d, const doubl
   const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
   double eta = rate;
   if (clip) {
-    const double ss = fma_dot(s, s, m.n_outputs), pp = fma_dot(phi.data(), phi.data(), m.n_rules);
+    const double ss = seq_dot(s, s, m.n_outputs), pp = seq_dot(phi.data(), phi.data(), m.n_rules);
     eta = std::min(eta, m.rate_safety * 2.0 / std::max(ss * pp, 1e-300));
   }
   bool finite = std::isfinite(residual);
