@@ -76,8 +76,10 @@ class _Finder(importlib.abc.MetaPathFinder):
 
 
 class _Package(types.ModuleType):
-    """The root package: importing an old path never replaces a public name (``softtip_pin.simulate``,
-    the function, outlives ``import softtip_pin.simulate``, which the import system would bind over it).
+    """The root package: importing an old path never replaces a public name.
+
+    ``softtip_pin.simulate``, the function, outlives ``import softtip_pin.simulate``, which the import
+    system would otherwise bind over it.
     """
 
     def __setattr__(self, name: str, value) -> None:

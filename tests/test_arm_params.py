@@ -51,7 +51,8 @@ def test_info_cli(capsys):
 
 
 def test_import_does_not_load_viz():
-    code = "import sys, softtip_pin; print(any(m.startswith(('softtip_viz','meshcat','matplotlib')) for m in sys.modules))"
+    code = ("import sys, softtip_pin; "
+            "print(any(m.startswith(('softtip_viz','meshcat','matplotlib')) for m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "False"
 

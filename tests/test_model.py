@@ -191,7 +191,7 @@ def test_energy_rate_matches_pinocchio_energies(arm, rng):
         a = arm.forward_dynamics(q, v, tau)
         h = 1e-5
 
-        def energy(s):
+        def energy(s, q=q, v=v, a=a):
             qs = q + v * s + 0.5 * a * s * s
             vs = v + a * s
             return arm.kinetic_energy(qs, vs) + arm.potential_energy(qs)

@@ -117,6 +117,7 @@ class Setpoints:
                 raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])")
 
     def __call__(self, t: float) -> tuple[float, float]:
+        """``(f_n, f_t)`` at time ``t`` [s] (since touchdown with an approach) [N]; f_t is NaN while exploring."""
         fn, ft = self.f_n, self.f_t
         for t0, fn_k, ft_k in self.steps:
             if t >= t0:
@@ -232,6 +233,7 @@ class ForceController:
 
     # --- the control law ----------------------------------------------------------------
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
+        """The torque ``tau`` [N·m] at time ``t`` from the encoders and the wrist sensor (module docstring)."""
         g = self._pin.computeGeneralizedGravity(self.arm.model, self.data, q)
         kv = self.gains.kv  # read each call: the stability study swaps the gains of a built controller
         tau = g - (kv * v if isinstance(kv, float) else np.asarray(kv, float) * v)
@@ -313,6 +315,7 @@ class OracleController(ForceController):
         self.n_hat, self.t1_hat, self.t2_hat = plant.n, plant.surface.t1, plant.surface.t2
 
     def directions(self, t, q, v, sensors, J, u):
+        """The plant's true normal direction and first rolling row."""
         j_n, A = self.plant.contact_directions(q)
         return j_n, A[0]
 
@@ -323,4 +326,5 @@ class NominalController(ForceController):
     name = "nominal"
 
     def directions(self, t, q, v, sensors, J, u):
+        """The assumed normal and the rigid nominal tip's rolling row."""
         return J[:3].T @ self.n_hat, self.nominal_rolling_row(J)

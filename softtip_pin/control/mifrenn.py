@@ -163,7 +163,7 @@ class MiFRENN:
             mu = mu_all[a:b]
             phi = mu if phi is None else np.multiply.outer(phi, mu).reshape(-1)
         if self.normalize:
-            total = _sum(phi.tolist())  # in index order, as the kernel (numpy's pairwise order changes between versions)
+            total = _sum(phi.tolist())  # in index order, as the kernel (numpy's pairwise order varies)
             phi = phi / total if total > 1e-300 else np.full(self.n_rules, 1.0 / self.n_rules)
         phi.setflags(write=False)
         self._cache_key, self._cache_phi = xs.copy(), phi

@@ -257,9 +257,15 @@ def contact_wrench(law: str, E: float, xi: float, p: float, cos_theta: float, pd
 
     Args:
         law: ``"seed"`` or ``"energy"``.
-        E: Young modulus [Pa]. xi: viscous coefficient [N·s/m].
-        p: penetration [m] (> 0 in contact). cos_theta: :math:`\cos\theta_p` (> COS_THETA_MIN).
-        pdot: penetration rate [m/s]. u: tip axis. n: surface normal.
+        E: Young modulus [Pa].
+        xi: Viscous coefficient [N·s/m].
+        p: Penetration [m] (> 0 in contact).
+        cos_theta: :math:`\cos\theta_p` (> COS_THETA_MIN).
+        pdot: Penetration rate [m/s].
+        u: Tip axis (world).
+        n: Surface normal (world).
+        force_out: (3,) receives the force at O4 [N].
+        torque_out: (3,) receives the torque [N·m].
 
     Returns:
         ``(f_n, normal_component)``: the law's force magnitude [N] (the measured normal

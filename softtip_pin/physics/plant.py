@@ -282,8 +282,9 @@ class Plant:
         return per_n * (j - A.T @ s), A
 
     def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        r"""Remove the slip velocity with the M-orthogonal projection
-        :math:`v^+ = v - M^{-1}A^\top (A M^{-1} A^\top)^{-1} A v`, which never adds kinetic energy.
+        r"""Remove the slip velocity with the M-orthogonal projection, which never adds kinetic energy.
+
+        :math:`v^+ = v - M^{-1}A^\top (A M^{-1} A^\top)^{-1} A v`.
         """
         pin, d = self._pin, self.data
         pin.computeAllTerms(self.model, d, q, v)

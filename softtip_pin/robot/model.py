@@ -221,8 +221,10 @@ class Arm:
             self.model, self.data, self._q(q), self.tip_frame_id, pin.LOCAL_WORLD_ALIGNED))
 
     def tip_jacobian_dot_times_v(self, q, v) -> np.ndarray:
-        r"""Drift :math:`\dot J(q,\dot q)\,\dot q` of the tip (6,): classical linear acceleration
-        [m/s²] and angular acceleration [rad/s²] at zero joint acceleration, world-aligned.
+        r"""Drift :math:`\dot J(q,\dot q)\,\dot q` of the tip (6,), world-aligned.
+
+        The classical linear acceleration [m/s²] and the angular acceleration [rad/s²] at zero joint
+        acceleration.
         """
         pin = self._pin
         q, v = self._q(q), self._v(v)

@@ -27,7 +27,8 @@ def shipped_urdf_path() -> Path:
     if checkout.is_file():
         return checkout
     raise SofttipError(
-        f"the shipped {SHIPPED_URDF} is missing from this installation; reinstall: pip install --force-reinstall softtip-pin"
+        f"the shipped {SHIPPED_URDF} is missing from this installation; reinstall: "
+        "pip install --force-reinstall softtip-pin"
     )
 
 
@@ -45,7 +46,7 @@ def example_robot_data_share() -> Path:
 
 
 def example_robot_urdf(robot: str, urdf: str) -> Path:
-    """Path of ``robots/<robot>/urdf/<urdf>`` inside example-robot-data, e.g. ``("ur_description", "ur5_robot.urdf")``."""
+    """Path of ``robots/<robot>/urdf/<urdf>`` in example-robot-data (``"ur_description", "ur5_robot.urdf"``)."""
     path = example_robot_data_share() / "example-robot-data" / "robots" / robot / "urdf" / urdf
     if not path.is_file():
         raise SofttipError(f"example-robot-data has no {robot}/urdf/{urdf}")

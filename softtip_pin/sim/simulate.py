@@ -67,10 +67,14 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     """Simulate ``duration`` seconds from (q0, v0) and return a :class:`~softtip_pin.Rollout`.
 
     Args:
-        arm, tip, surface: The plant.
+        arm: The robot model.
+        tip: The soft tip.
+        surface: The rigid surface.
         controller: The callback ``tau = controller(t, q, v, sensors)``.
-        q0, v0: Initial state (v0 defaults to zero).
-        duration: [s] > 0. dt: [s] step, in (0, 0.05].
+        q0: Initial configuration (nq,).
+        v0: Initial velocity (nv,), zero by default.
+        duration: [s] > 0.
+        dt: [s] step, in (0, 0.05].
         integrator: ``"heun"`` (default), ``"rk4"`` or ``"euler"``.
         raise_on_error: Raise :class:`SimulationError` (carrying the partial rollout) when the
             state turns non-finite or diverges; otherwise return the partial rollout with
