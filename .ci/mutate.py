@@ -62,6 +62,7 @@ class Mutant:
 
     @property
     def tests(self) -> tuple[str, ...]:
+        """The test files this mutant runs (its area's list)."""
         return CONTROL_TESTS if self.path.startswith("softtip_pin/control/") else PHYSICS_TESTS
 
 
@@ -144,7 +145,8 @@ MUTANTS = (
            "gamma = -drift - self.drift_gain * vs - A @ a_free", "gamma = -drift + self.drift_gain * vs - A @ a_free",
            "the drift stabilisation feeding the slip back with the wrong sign"),
     Mutant("plant-energy-torque-seed", P,
-           'if self.law != "seed":\n            rhs += Jw.T @ self._Tq', 'if self.law == "seed":\n            rhs += Jw.T @ self._Tq',
+           'if self.law != "seed":\n            rhs += Jw.T @ self._Tq',
+           'if self.law == "seed":\n            rhs += Jw.T @ self._Tq',
            "the energy law's torque left out of the dynamics"),
     Mutant("plant-kkt-offdiagonal-sign", P,
            "l1 = (s00 * g1 - s01 * g0) / det", "l1 = (s00 * g1 + s01 * g0) / det",
@@ -253,6 +255,7 @@ sys.exit(pytest.main(sys.argv[2:]))
 
 
 def git(*args: str, cwd: Path = REPO) -> str:
+    """The output of a git command in the repository."""
     return subprocess.run(["git", *args], cwd=cwd, check=True, capture_output=True, text=True).stdout
 
 
@@ -303,6 +306,7 @@ def run_tests(root: Path, tests: list[str], timeout: float) -> tuple[str, float,
 
 
 def select(args) -> list[Mutant]:
+    """The mutants ``-k`` picks (all by default)."""
     chosen = [m for m in MUTANTS if not args.k or any(k in m.name for k in args.k)]
     if not chosen:
         raise SystemExit(f"mutate: no mutant matches {args.k}; --list shows them")
@@ -310,6 +314,7 @@ def select(args) -> list[Mutant]:
 
 
 def main(argv=None) -> int:
+    """Run the mutants (module docstring); returns the exit status."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="\n\n".join(__doc__.split("\n\n")[2:3]))
@@ -378,7 +383,8 @@ def main(argv=None) -> int:
         status_after = git("status", "--porcelain")
         if status_after != status_before:
             print("mutate: the worktree's git status changed during the run:\n" + status_after, file=sys.stderr)
-            return 2
+    if status_after != status_before:
+        return 2
     total = time.perf_counter() - t_start
     killed = [r for r in results if r["killed"]]
     survivors = [r for r in results if not r["killed"]]

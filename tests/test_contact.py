@@ -8,8 +8,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as hs
 
 import softtip_pin as st
-from softtip_pin.physics.contact import COS_THETA_MIN, SoftTip, Surface, penetration_for_force, restitution_force
-from softtip_pin.physics.plant import Plant
+from softtip_pin.physics.contact import (
+    COS_THETA_MIN,
+    SoftTip,
+    Surface,
+    contact_wrench,
+    penetration_for_force,
+    restitution_force,
+)
+from softtip_pin.physics.plant import STICK, Plant
 from softtip_pin.robot.kinematics import planar_ik
 
 L = (0.4, 0.3, 0.2)
@@ -108,8 +115,6 @@ def _generalized_contact_force(plant, q):
     p = plant.r - n @ (o4 - plant.s0)
     c = -u @ n
     F, T = np.zeros(3), np.zeros(3)
-    from softtip_pin.physics.contact import contact_wrench
-
     contact_wrench(plant.law, plant.E, 0.0, p, c, 0.0, u, n, F, T)
     return J[:3].T @ F + J[3:].T @ T
 
@@ -161,3 +166,73 @@ def test_cross3_is_np_cross_to_the_bit():
         b = rng.standard_normal(3) * 10.0 ** rng.uniform(-8, 8)
         assert np.array_equal(cross3(a, b), np.cross(a, b))
     assert np.array_equal(cross3([1, 0, 0], [0, 1, 0]), [0.0, 0.0, 1.0])
+
+
+def _rotated(u, axis, angle):
+    """u turned by ``angle`` about the unit ``axis`` (Rodrigues)."""
+    return u * math.cos(angle) + np.cross(axis, u) * math.sin(angle) + axis * (axis @ u) * (1 - math.cos(angle))
+
+
+def _potential_3d(o4, u, n, r, E):
+    """P = pi E p^3 / (3 cos^2 theta) of a tip centre o4 and axis u on the plane through 0 with normal n."""
+    p, c = r - n @ o4, -(u @ n)
+    return math.pi * E * p**3 / (3 * c * c) if p > 0 else 0.0
+
+
+def test_energy_wrench_is_minus_the_spatial_gradient_of_the_potential(rng):
+    # the force is -dP/dO4 and the torque -dP/dphi for a small turn phi of the tip about O4 (u -> u + phi x u),
+    # by central differences of the potential written out above, on random planes, depths and angles
+    r, E, h = 0.015, 2e5, 1e-7
+    for _ in range(30):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        th = rng.uniform(-1.0, 1.0)
+        side = np.cross(n, rng.normal(size=3))
+        side /= np.linalg.norm(side)
+        u = -n * math.cos(th) + side * math.sin(th)
+        o4 = n * (r - rng.uniform(1e-4, 3e-3))
+        p, c = r - n @ o4, -(u @ n)
+        F, Tq = np.zeros(3), np.zeros(3)
+        contact_wrench("energy", E, 0.0, p, c, 0.0, u, n, F, Tq)
+        grad_x = [(_potential_3d(o4 + h * e, u, n, r, E) - _potential_3d(o4 - h * e, u, n, r, E)) / (2 * h)
+                  for e in np.eye(3)]
+        grad_phi = [(_potential_3d(o4, _rotated(u, e, h), n, r, E) - _potential_3d(o4, _rotated(u, e, -h), n, r, E))
+                    / (2 * h) for e in np.eye(3)]
+        np.testing.assert_allclose(F, -np.array(grad_x), rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(Tq, -np.array(grad_phi), rtol=1e-6, atol=1e-12)
+
+
+@pytest.mark.parametrize("law", ["seed", "energy"])
+def test_viscous_term_adds_along_the_law_and_the_tip_never_pulls(law):
+    E, xi, p, th = 1e5, 20.0, 1e-3, 0.3
+    c = math.cos(th)
+    n = np.array([0.0, 0.0, 1.0])
+    u = np.array([math.sin(th), 0.0, -c])  # link 3 pointing down, 0.3 rad from -n
+    elastic = E * math.pi * p * p / (c if law == "seed" else c * c)
+    direction = -u if law == "seed" else n
+    normal_share = c if law == "seed" else 1.0  # the force's component along n, per newton
+    torque_free = np.zeros(3)
+    contact_wrench(law, E, 0.0, p, c, 0.0, u, n, np.zeros(3), torque_free)
+    for pdot, f_ref in [(0.01, elastic + xi * 0.01),  # pressing in: the damper adds
+                        (-0.5 * elastic / xi, 0.5 * elastic),  # leaving slowly: it takes half off
+                        (-2.0 * elastic / xi, 0.0),  # leaving fast: the sum would pull; the tip lets go
+                        (-1e3, 0.0)]:
+        F, Tq = np.zeros(3), np.zeros(3)
+        f, normal = contact_wrench(law, E, xi, p, c, pdot, u, n, F, Tq)
+        assert f == pytest.approx(f_ref, rel=1e-12, abs=0.0) and f >= 0.0
+        assert normal == pytest.approx(f_ref * normal_share, rel=1e-12, abs=0.0)
+        np.testing.assert_allclose(F, f_ref * direction, rtol=1e-12, atol=0.0)
+        np.testing.assert_array_equal(Tq, torque_free)  # the damper acts along the force only
+
+
+@pytest.mark.parametrize("law", ["seed", "energy"])
+def test_a_tip_leaving_fast_feels_no_force_in_the_plant(arm, law):
+    # 0.5 mm deep, O4 moving up at 0.1 m/s: E pi p^2 / cos^k = 0.08 N against xi pdot = -2 N
+    q = planar_ik(0.55, 0.015 - 5e-4, -math.pi / 2 - 0.3)
+    J = arm.tip_jacobian(q)
+    v = np.linalg.solve(J[[0, 2, 4]], [0.0, 0.1, 0.0])  # O4 straight up, the tip not turning
+    plant = Plant(arm, SoftTip(law=law, young_modulus=1e5, damping=20.0), Surface())
+    s = plant.evaluate(q, v, arm.gravity(q), STICK)
+    assert s.p == pytest.approx(5e-4, rel=1e-9)
+    assert s.f_c == 0.0 and s.normal == 0.0
+    np.testing.assert_array_equal(s.force, 0.0)

@@ -4,10 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from plant_helpers import material_point_velocity
 
 import softtip_pin as st
-from softtip_pin.control.controllers import ForceGains, NominalController, Setpoints
+from softtip_pin.control.controllers import ForceGains, NominalContact, NominalController, Setpoints
 from softtip_pin.control.factory import make_controller
+from softtip_pin.robot.kinematics import planar_ik
 from softtip_pin.sim.scenario import PAPER, run_scenario
 from softtip_pin.studies.metrics import summarize
 
@@ -85,3 +87,66 @@ def test_setpoints_and_gains_validation(arm):
     assert s(0.5)[0] == pytest.approx(1.0)
     assert isinstance(make_controller("nominal", arm), NominalController)
     assert math.isfinite(make_controller("nominal", arm)(0.0, np.zeros(3), np.zeros(3), st.Sensors())[0])
+
+
+def _ur5():
+    return st.load_arm(st.example_robot_urdf("ur_description", "ur5_robot.urdf"), tip_frame="tool0")
+
+
+@pytest.mark.parametrize("robot", ["arm3", "ur5"])
+@pytest.mark.parametrize("tilt", [0.0, 0.4])
+def test_nominal_rolling_row_is_the_rigid_contact_points_velocity(arm, robot, tilt):
+    # the rigid nominal tip touches the assumed plane at P = O4 - r_hat n_hat, a point of the tip link;
+    # its velocity along t1_hat (by finite differences of its position along v) is the row times v
+    a = arm if robot == "arm3" else _ur5()
+    n_hat = np.array([-math.sin(tilt), 0.0, math.cos(tilt)])
+    t1_hat = np.cross([0.0, 1.0, 0.0], n_hat)
+    t1_hat /= np.linalg.norm(t1_hat)
+    r_hat = 0.02
+    ctrl = NominalController(a, nominal=NominalContact(radius=r_hat, normal=tuple(n_hat)))
+    rng = np.random.default_rng(3)
+    lever = []
+    for _ in range(10):
+        q = a.random_configuration(rng)
+        v = rng.normal(size=a.nv)
+        row = ctrl.nominal_rolling_row(a.tip_jacobian(q))
+        v_p = material_point_velocity(a, q, v, a.tip_position(q) - r_hat * n_hat)
+        assert row @ v == pytest.approx(t1_hat @ v_p, rel=1e-7, abs=1e-10)
+        lever.append(abs(t1_hat @ (v_p - a.tip_jacobian(q)[:3] @ v)))  # P's velocity minus O4's
+    assert max(lever) > 0.01  # the tip turns in these samples: the row is not O4's velocity
+
+
+def _torque_after_one_period(arm, q, force_world, **gains):
+    """The nominal law's torque at its second call (dt = 10 ms after the first) under a constant wrist reading."""
+    g = ForceGains(kv=0.0, **{"kp_n": 0.5, "ki_n": 1.0, "kp_t": 0.5, "ki_t": 1.0, **gains})
+    ctrl = NominalController(arm, gains=g, setpoints=Setpoints(f_n=1.0, f_t=0.3, ramp=0.0))
+    sensors = st.Sensors()
+    sensors._set(np.r_[arm.tip_rotation(q).T @ force_world, np.zeros(3)], 0.0)  # the reading in the tip frame
+    v = np.zeros(arm.nv)
+    ctrl(0.0, q, v, sensors)  # the first call: dt = 0, the integrals stay 0
+    return ctrl(0.01, q, v, sensors)
+
+
+def test_each_loop_uses_its_own_gains(arm):
+    # tau = g - j_n F - a Lam with F = f_d + kp_n e_n + ki_n e_n dt and Lam = lam_d + kp_t e_t + ki_t e_t dt
+    # (docs/controllers.md): changing one gain moves tau along its own loop's direction by exactly that much.
+    # Measured (flat assumed plane): f_n = 0.8 N, f_t = 0.1 N, so e_n = 0.2 N and e_t = 0.2 N; dt = 0.01 s
+    q = planar_ik(0.55, 0.013, -math.pi / 2 - 0.3)
+    Fw = np.array([0.1, 0.0, 0.8])
+    J = arm.tip_jacobian(q)
+    j_n = J[:3].T @ np.array([0.0, 0.0, 1.0])
+    a = NominalController(arm).nominal_rolling_row(J)  # checked against the contact point's velocity above
+    e_n = e_t = 0.2
+    dt = 0.01
+
+    def diff(**change):
+        return _torque_after_one_period(arm, q, Fw, **change) - _torque_after_one_period(arm, q, Fw)
+
+    np.testing.assert_allclose(diff(ki_t=7.0), -a * (6.0 * e_t * dt), rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(diff(ki_n=7.0), -j_n * (6.0 * e_n * dt), rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(diff(kp_t=2.0), -a * (1.5 * e_t), rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(diff(kp_n=2.0), -j_n * (1.5 * e_n), rtol=1e-9, atol=1e-14)
+    tau = _torque_after_one_period(arm, q, Fw)
+    F = 1.0 + 0.5 * e_n + 1.0 * e_n * dt
+    Lam = 0.3 + 0.5 * e_t + 1.0 * e_t * dt
+    np.testing.assert_allclose(tau, arm.gravity(q) - j_n * F - a * Lam, rtol=1e-9, atol=1e-12)
