@@ -150,3 +150,15 @@ def test_each_loop_uses_its_own_gains(arm):
     F = 1.0 + 0.5 * e_n + 1.0 * e_n * dt
     Lam = 0.3 + 0.5 * e_t + 1.0 * e_t * dt
     np.testing.assert_allclose(tau, arm.gravity(q) - j_n * F - a * Lam, rtol=1e-9, atol=1e-12)
+
+
+def test_integrators_run_only_in_contact(arm):
+    # anti-windup: a reading below the contact threshold (here none at all) leaves both integrals at zero,
+    # so the integral gains change nothing; the errors e_n = f_d and e_t = lam_d are as large as they get
+    q = planar_ik(0.55, 0.013, -math.pi / 2 - 0.3)
+    free = np.zeros(3)
+    tau = _torque_after_one_period(arm, q, free)
+    np.testing.assert_array_equal(_torque_after_one_period(arm, q, free, ki_n=9.0, ki_t=9.0), tau)
+    in_contact = np.array([0.0, 0.0, 0.05])  # 50 mN: above the 20 mN threshold
+    assert np.abs(_torque_after_one_period(arm, q, in_contact, ki_n=9.0) -
+                  _torque_after_one_period(arm, q, in_contact)).max() > 1e-4

@@ -10,7 +10,7 @@ from scipy.optimize import fsolve
 
 import softtip_pin as st
 from softtip_pin.physics.contact import SoftTip, Surface
-from softtip_pin.physics.plant import Plant
+from softtip_pin.physics.plant import STICK, Plant
 from softtip_pin.robot.kinematics import planar_ik
 from softtip_pin.sim.simulate import simulate, zero_torque
 
@@ -314,3 +314,42 @@ def test_controller_returning_nan_stops_cleanly(arm):
     r = simulate(arm, SoftTip(), Surface(), lambda t, q, v, s: np.full(3, np.nan), [0, 0, 0], duration=0.1,
                  raise_on_error=False)
     assert not r.success and "controller" in r.message
+
+
+def _ur5_tilted(law):
+    """UR5 pressing 2 mm into a plane tilted 0.3 rad (tool0's z axis down: theta_p = 0.3)."""
+    arm = st.load_arm(st.example_robot_urdf("ur_description", "ur5_robot.urdf"), tip_frame="tool0")
+    q = np.array([0.3, -1.7, 1.9, -1.77, -1.5708, 0.0])
+    n = np.array([math.sin(0.3), 0.0, math.cos(0.3)])
+    u = arm.tip_rotation(q)[:, 2]
+    assert -u @ n == pytest.approx(math.cos(0.3), abs=1e-3)
+    surface = Surface(point=tuple(arm.tip_position(q) - (R - 0.002) * n), normal=tuple(n))
+    return arm, q, Plant(arm, SoftTip(law=law, young_modulus=1e5, axis=(0, 0, 1)), surface)
+
+
+@pytest.mark.parametrize("law", ["seed", "energy"])
+@pytest.mark.parametrize("robot", ["arm3", "ur5"])
+def test_contact_directions_split_the_generalized_contact_force(arm, law, robot):
+    # what the oracle pushes along: Q = g_n N + A^T T (Plant.contact_directions). Q is measured from the
+    # dynamics, M qdd + nle - tau with M and nle from the rigid model; A from the finite-difference velocity
+    # of the material point at O5 along the true tangents; N and T the plant's split of the contact force
+    if robot == "arm3":
+        q = planar_ik(0.55, R - 0.002, -math.pi / 2 - 0.3)
+        plant = Plant(arm, SoftTip(law=law, young_modulus=1e5), Surface())
+    else:
+        arm, q, plant = _ur5_tilted(law)
+    tau = arm.gravity(q) + 0.1 * np.arange(1, arm.nv + 1) / arm.nv  # any torque: the tip rolls under it
+    v = np.zeros(arm.nv)
+    s = plant.evaluate(q, v, tau, STICK)
+    assert s.mode == STICK and s.p == pytest.approx(0.002, rel=1e-6)
+    Q = arm.mass_matrix(q) @ s.qdd + arm.nonlinear_effects(q, v) - tau
+    o5 = s.o4 - (R - s.p) * plant.n
+    rows = plant.rows
+    V = np.column_stack([material_point_velocity(arm, q, e, o5) for e in np.eye(arm.nv)])  # d v_O5 / d qdot
+    A = plant.T[rows] @ V
+    g_n, A_plant = plant.contact_directions(q)
+    np.testing.assert_allclose(A_plant, A, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(g_n * s.normal + A.T @ s.tangent[rows], Q, rtol=1e-7, atol=1e-9)
+    # the law's own torque (energy: a lever 2p / 3cos = 1.4 mm) or its line off the normal (seed) is in g_n
+    J = arm.tip_jacobian(q)
+    assert np.abs(g_n - J[:3].T @ plant.n).max() > 5e-4 * np.abs(g_n).max()

@@ -5,9 +5,11 @@ import math
 
 import numpy as np
 import pytest
+from plant_helpers import PushController
 
 import softtip_pin as st
 from softtip_pin.control.controllers import NominalController
+from softtip_pin.physics.plant import STICK, Plant
 from softtip_pin.physics.sensors import Sensors, SensorState, WristSensor
 from softtip_pin.robot.kinematics import planar_ik
 from softtip_pin.sim.scenario import PAPER, run_scenario
@@ -127,3 +129,27 @@ def test_noisy_scenario_still_regulates(arm):
     # the reading is noisy; the true force it regulates settles within the 2 % band (bias included)
     assert np.std(r.wrench[tail, 0]) > 0.002
     assert np.abs(r.f_n[tail] - 1.0).max() < 0.02
+
+
+def test_the_reading_is_the_wrench_that_moves_the_arm_in_3d():
+    # UR5 rolling under a push along both tangents: the reading in world axes, (R f, R tau) about O4, is the
+    # contact's generalized force through the tip Jacobian, J_O4^T f + J_w^T tau = M qdd + nle - tau_applied
+    # (M and nle from the rigid model); the multiplier's moment about O4 has all three components here
+    arm = st.load_arm(st.example_robot_urdf("ur_description", "ur5_robot.urdf"), tip_frame="tool0")
+    q0 = np.array([0.3, -1.7, 1.9, -1.77, -1.5708, 0.0])
+    tip = st.SoftTip(radius=R, young_modulus=1e5, axis=(0, 0, 1), friction=5.0)
+    surface = st.Surface(point=(0, 0, arm.tip_position(q0)[2] - R + 0.002), normal=(0, 0, 1))
+    J = arm.tip_jacobian(q0)
+    r = st.simulate(arm, tip, surface, PushController(arm, J[:3].T @ np.array([0.3, 0.2, -1.0]), kv=6.0), q0,
+                    duration=0.02, integrator="rk4")
+    assert r.contact.all() and not r.slip.any()
+    assert np.abs(r.lam).min() > 0.05  # the multiplier pushes along both tangents
+    plant = Plant(arm, tip, surface)
+    for k in range(1, len(r), 4):
+        q, v, tau = r.q[k], r.v[k], r.tau[k]
+        s = plant.evaluate(q, v, tau, STICK)
+        Q = arm.mass_matrix(q) @ s.qdd + arm.nonlinear_effects(q, v) - tau
+        Rt = arm.tip_rotation(q)
+        Jk = arm.tip_jacobian(q)
+        np.testing.assert_allclose(Jk[:3].T @ (Rt @ r.wrench[k, :3]) + Jk[3:].T @ (Rt @ r.wrench[k, 3:]), Q,
+                                   rtol=1e-8, atol=1e-10)
