@@ -15,6 +15,13 @@ that ``git status`` is the same before and after.
     python .ci/mutate.py --list                 # the mutants and the tests each one runs
     python .ci/mutate.py --tests-ref 7e4f176    # the tests of another commit (the "before" score)
     python .ci/mutate.py --with-reference       # also run tests/test_reference_rollouts.py
+    python .ci/mutate.py --cxx                  # the C++ mutants too, each on a kernel built in the copy
+
+``--cxx`` mutates the kernel's headers: the copy's kernel is built once unmutated and once a mutant
+(``pip wheel`` of the copy, an incremental CMake build, 1-3 min each; it needs the build tools in the
+venv: ``pip install scikit-build-core nanobind cmeel-eigen libpinocchio==<pin's version>``), and the
+rollout tests run on that kernel alone: ``tests/test_kernel.py``, which compares it with Python, is not
+among them.
 
 ``tests/test_reference_rollouts.py`` (the bits of one rollout a controller) is left out by default:
 it fails for any mutant that touches the paper rollout, so it would hide which physics check
@@ -48,6 +55,10 @@ PHYSICS_TESTS = ("tests/test_contact.py", "tests/test_events.py", "tests/test_fr
 CONTROL_TESTS = ("tests/test_gains.py", "tests/test_controllers.py", "tests/test_adaptive.py", "tests/test_mifrenn.py",
                  "tests/test_3d.py", "tests/test_sensors.py", "tests/test_stability.py", "tests/test_ik.py")
 REFERENCE_TEST = "tests/test_reference_rollouts.py"
+# a C++ mutant: the tests whose rollouts run on the kernel by default (the copy has a kernel then), none
+# that compares the kernel with the Python backend
+KERNEL_TESTS = ("tests/test_events.py", "tests/test_contact.py", "tests/test_friction.py", "tests/test_plant.py",
+                "tests/test_3d.py")
 
 
 @dataclass(frozen=True)
@@ -61,8 +72,15 @@ class Mutant:
     what: str
 
     @property
+    def cxx(self) -> bool:
+        """True for a mutant of the compiled kernel's sources."""
+        return self.path.startswith("kernel/")
+
+    @property
     def tests(self) -> tuple[str, ...]:
         """The test files this mutant runs (its area's list)."""
+        if self.cxx:
+            return KERNEL_TESTS
         return CONTROL_TESTS if self.path.startswith("softtip_pin/control/") else PHYSICS_TESTS
 
 
@@ -232,6 +250,21 @@ MUTANTS = (
            "the network's consequents climbing the residual"),
 )
 
+KE, KC = "kernel/include/softtip/events.hpp", "kernel/include/softtip/contact.hpp"
+CXX_MUTANTS = (
+    Mutant("kernel-cone-tolerance-1e-6", KE,
+           "pm.mu * s.normal * (1.0 + 1e-9)", "pm.mu * s.normal * (1.0 + 1e-6)",
+           "the kernel's friction-cone tolerance widened from 1e-9 to 1e-6"),
+    Mutant("kernel-slip-stop-minus-vs-end", KE,
+           "const double h1 = dt * vs_start / (vs_start - vs_end);",
+           "const double h1 = dt * -vs_end / (vs_start - vs_end);",
+           "the kernel's slip-stop instant interpolated from the wrong end"),
+    Mutant("kernel-energy-clamp-dropped", KC,
+           "double f = E * M_PI * p * p / c2 + xi * pdot;\n  f = f > 0.0 ? f : 0.0;\n",
+           "double f = E * M_PI * p * p / c2 + xi * pdot;\n",
+           "the kernel's energy law may pull"),
+)
+
 # survivors docs/mutation.md explains (equivalent, or not worth a test); any other survivor fails the run
 EXPECTED_SURVIVORS = {
     "events-slip-end-strict",
@@ -239,7 +272,7 @@ EXPECTED_SURVIVORS = {
 
 BOOT = r"""
 import sys
-root = sys.argv[1]
+root, want_kernel = sys.argv[1], sys.argv[2] == "kernel"
 # the editable install's finder maps softtip_pin to the worktree ahead of sys.path: drop it, so the copy is imported
 sys.meta_path[:] = [f for f in sys.meta_path if not type(f).__module__.startswith("_editable")]
 sys.path.insert(0, root)
@@ -247,10 +280,13 @@ import softtip_pin
 from softtip_pin.sim import kernel
 if not softtip_pin.__file__.startswith(root):
     sys.exit(f"mutate: imported softtip_pin from {softtip_pin.__file__}, not from the copy {root}")
-if kernel.available():
-    sys.exit("mutate: the compiled kernel is importable in the copy; the run must be pure Python")
+if kernel.available() != want_kernel:
+    sys.exit(f"mutate: the compiled kernel is {'not ' if want_kernel else ''}importable in the copy "
+             f"({kernel.unavailable_reason() or 'it is'}); this run needs it {'' if want_kernel else 'absent'}")
+if want_kernel and not kernel._load().__file__.startswith(root):
+    sys.exit(f"mutate: the kernel came from {kernel._load().__file__}, not from the copy {root}")
 import pytest
-sys.exit(pytest.main(sys.argv[2:]))
+sys.exit(pytest.main(sys.argv[3:]))
 """
 
 
@@ -281,9 +317,10 @@ def make_copy(dest: Path, ref: str | None, tests_ref: str | None) -> None:
     (dest / "softtip_viz").symlink_to("viz")
 
 
-def run_tests(root: Path, tests: list[str], timeout: float) -> tuple[str, float, str]:
+def run_tests(root: Path, tests: list[str], timeout: float, with_kernel: bool = False) -> tuple[str, float, str]:
     """``(outcome, seconds, first failure)``: outcome passed, failed, error or timeout."""
-    args = [sys.executable, "-c", BOOT, str(root), "-x", "-q", "-p", "no:cacheprovider", "-m", "not slow",
+    args = [sys.executable, "-c", BOOT, str(root), "kernel" if with_kernel else "python",
+            "-x", "-q", "-p", "no:cacheprovider", "-m", "not slow",
             "-rfE", "--no-header", "-W", "ignore::DeprecationWarning", *tests]
     t0 = time.perf_counter()
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONDONTWRITEBYTECODE": "1"}
@@ -305,9 +342,65 @@ def run_tests(root: Path, tests: list[str], timeout: float) -> tuple[str, float,
     return "error", dt, first or f"pytest exit {proc.returncode}: {tail}"
 
 
+def build_kernel(root: Path) -> float:
+    """Build the copy's kernel (``pip wheel``, incremental after the first) and put it into the copy; seconds."""
+    t0 = time.perf_counter()
+    wheels = root / "build" / "mutate-wheels"
+    shutil.rmtree(wheels, ignore_errors=True)
+    proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-build-isolation", "--no-deps", "-q",
+                           "-w", str(wheels), str(root)], cwd=root, capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError("the kernel did not build: " + " | ".join(proc.stderr.strip().splitlines()[-5:]))
+    import zipfile
+
+    (wheel,) = wheels.glob("*.whl")
+    with zipfile.ZipFile(wheel) as z:
+        (name,) = [n for n in z.namelist() if re.fullmatch(r"softtip_pin/sim/_kernel\..*\.so", n)]
+        (root / name).write_bytes(z.read(name))
+    return time.perf_counter() - t0
+
+
+def baseline(root: Path, tests: tuple[str, ...], timeout: float, with_kernel: bool = False) -> bool:
+    """Run the unmutated tests; False (with a message) when they do not pass."""
+    outcome, secs, first = run_tests(root, list(tests), timeout, with_kernel)
+    where = "kernel" if with_kernel else "python"
+    print(f"baseline  {outcome:7s} {secs:6.1f} s  {where}, {len(tests)} files: {' '.join(Path(t).stem for t in tests)}")
+    if outcome != "passed":
+        print(f"mutate: the unmutated suite does not pass ({first}); fix it first", file=sys.stderr)
+    return outcome == "passed"
+
+
+def run_mutant(root: Path, m: Mutant, extra: list[str], timeout: float, i: int, n: int) -> dict:
+    """Apply ``m`` in the copy, run its tests (rebuilding the kernel for a C++ mutant), restore the file."""
+    path = root / m.path
+    original = path.read_text()
+    tests = [t for t in m.tests + tuple(extra) if (root / t).is_file()]
+    build = 0.0
+    try:
+        path.write_text(original.replace(m.old, m.new))
+        if m.cxx:
+            try:
+                build = build_kernel(root)
+            except RuntimeError as e:
+                outcome, secs, first = "error", 0.0, str(e)
+            else:
+                outcome, secs, first = run_tests(root, tests, timeout, with_kernel=True)
+        else:
+            outcome, secs, first = run_tests(root, tests, timeout)
+    finally:
+        path.write_text(original)
+    killed = outcome != "passed"
+    verdict = "KILLED " if killed else "SURVIVED"
+    built = f" (+{build:.0f} s build)" if m.cxx else ""
+    print(f"[{i:2d}/{n}] {verdict} {secs:6.1f} s  {m.name:40s} {first if killed else m.what}{built}", flush=True)
+    return {"name": m.name, "path": m.path, "what": m.what, "outcome": outcome, "killed": killed, "by": first,
+            "seconds": round(secs + build, 1)}
+
+
 def select(args) -> list[Mutant]:
     """The mutants ``-k`` picks (all by default)."""
-    chosen = [m for m in MUTANTS if not args.k or any(k in m.name for k in args.k)]
+    pool = MUTANTS + (CXX_MUTANTS if args.cxx else ())
+    chosen = [m for m in pool if not args.k or any(k in m.name for k in args.k)]
     if not chosen:
         raise SystemExit(f"mutate: no mutant matches {args.k}; --list shows them")
     return chosen
@@ -323,6 +416,7 @@ def main(argv=None) -> int:
     ap.add_argument("--ref", help="mutate the files of this commit (default: the working tree as it is)")
     ap.add_argument("--tests-ref", help="take tests/ from this commit (the score of an older suite)")
     ap.add_argument("--with-reference", action="store_true", help=f"also run {REFERENCE_TEST}")
+    ap.add_argument("--cxx", action="store_true", help="also the C++ mutants (builds the kernel in the copy)")
     ap.add_argument("--timeout", type=float, default=300.0, help="seconds a mutant's tests may take (default 300)")
     ap.add_argument("--json", type=Path, help="write the results here")
     ap.add_argument("--keep", action="store_true", help="keep the copy (its path is printed)")
@@ -334,6 +428,8 @@ def main(argv=None) -> int:
             print(f"{m.name:42s} {m.path}: {m.what}")
         print(f"\nphysics mutants run: {' '.join(PHYSICS_TESTS + tuple(extra))}")
         print(f"control mutants run: {' '.join(CONTROL_TESTS + tuple(extra))}")
+        if args.cxx:
+            print(f"C++ mutants run (on the copy's kernel): {' '.join(KERNEL_TESTS + tuple(extra))}")
         return 0
 
     status_before = git("status", "--porcelain")
@@ -349,55 +445,50 @@ def main(argv=None) -> int:
                   file=sys.stderr)
         if stale:
             return 2
+        py_mutants = [m for m in mutants if not m.cxx]
+        cxx_mutants = [m for m in mutants if m.cxx]
         suites = {}
-        for m in mutants:
+        for m in py_mutants:
             tests = [t for t in m.tests + tuple(extra) if (tmp / t).is_file()]
             suites.setdefault(tuple(tests), []).append(m)
         print(f"clean copy: {tmp} (pure Python: no compiled kernel)")
         for tests in suites:
-            outcome, secs, first = run_tests(tmp, list(tests), args.timeout * 2)
-            print(f"baseline  {outcome:7s} {secs:6.1f} s  {len(tests)} files: {' '.join(Path(t).stem for t in tests)}")
-            if outcome != "passed":
-                print(f"mutate: the unmutated suite does not pass ({first}); fix it first", file=sys.stderr)
+            if not baseline(tmp, tests, args.timeout * 2):
                 return 2
-        for i, m in enumerate(mutants, 1):
-            path = tmp / m.path
-            original = path.read_text()
-            try:
-                path.write_text(original.replace(m.old, m.new))
-                tests = [t for t in m.tests + tuple(extra) if (tmp / t).is_file()]
-                outcome, secs, first = run_tests(tmp, tests, args.timeout)
-            finally:
-                path.write_text(original)
-            killed = outcome != "passed"
-            verdict = "KILLED " if killed else "SURVIVED"
-            print(f"[{i:2d}/{len(mutants)}] {verdict} {secs:6.1f} s  {m.name:40s} {first if killed else m.what}",
-                  flush=True)
-            results.append({"name": m.name, "path": m.path, "what": m.what, "outcome": outcome, "killed": killed,
-                            "by": first, "seconds": round(secs, 1)})
+        for m in py_mutants:
+            results.append(run_mutant(tmp, m, extra, args.timeout, len(results) + 1, len(mutants)))
+        if cxx_mutants:
+            secs = build_kernel(tmp)
+            print(f"built the copy's kernel in {secs:.0f} s; the C++ mutants run on it alone")
+            if not baseline(tmp, KERNEL_TESTS, args.timeout * 2, with_kernel=True):
+                return 2
+            for m in cxx_mutants:
+                results.append(run_mutant(tmp, m, extra, args.timeout, len(results) + 1, len(mutants)))
     finally:
         if args.keep:
             print(f"kept the copy: {tmp}")
         else:
             shutil.rmtree(tmp, ignore_errors=True)
         status_after = git("status", "--porcelain")
-        if status_after != status_before:
-            print("mutate: the worktree's git status changed during the run:\n" + status_after, file=sys.stderr)
-    if status_after != status_before:
-        return 2
     total = time.perf_counter() - t_start
     killed = [r for r in results if r["killed"]]
     survivors = [r for r in results if not r["killed"]]
     print(f"\nkill rate: {len(killed)}/{len(results)} = {len(killed) / len(results):.0%} "
-          f"in {total / 60:.1f} min (pure-Python backend{', reference rollouts included' if extra else ''})")
+          f"in {total / 60:.1f} min (Python mutants on the pure-Python backend"
+          f"{', C++ on the kernel' if args.cxx else ''}{', reference rollouts included' if extra else ''})")
     if survivors:
         print("survivors:")
         for r in survivors:
             note = "expected (docs/mutation.md)" if r["name"] in EXPECTED_SURVIVORS else "NOT EXPECTED"
             print(f"  {r['name']:40s} {r['path']}: {r['what']}  [{note}]")
-    print(f"worktree untouched: git status is as before ({len(status_before.splitlines())} entries)")
     if args.json:
         args.json.write_text(json.dumps({"minutes": round(total / 60, 1), "results": results}, indent=1) + "\n")
+    if status_after != status_before:
+        # the copy was mutated, never the worktree; a change here was made by someone else during the run
+        print("mutate: the worktree's git status changed during the run (edited meanwhile?):\n" + status_after,
+              file=sys.stderr)
+        return 2
+    print(f"worktree untouched: git status is as before ({len(status_before.splitlines())} entries)")
     return 1 if any(r["name"] not in EXPECTED_SURVIVORS for r in survivors) else 0
 
 

@@ -18,6 +18,7 @@ from softtip_pin.physics.contact import (
 )
 from softtip_pin.physics.plant import STICK, Plant
 from softtip_pin.robot.kinematics import planar_ik
+from softtip_pin.sim import kernel
 
 L = (0.4, 0.3, 0.2)
 
@@ -225,14 +226,22 @@ def test_viscous_term_adds_along_the_law_and_the_tip_never_pulls(law):
         np.testing.assert_array_equal(Tq, torque_free)  # the damper acts along the force only
 
 
+@pytest.mark.parametrize("backend", ["python", "kernel"])
 @pytest.mark.parametrize("law", ["seed", "energy"])
-def test_a_tip_leaving_fast_feels_no_force_in_the_plant(arm, law):
+def test_a_tip_leaving_fast_feels_no_force_in_the_plant(arm, law, backend):
     # 0.5 mm deep, O4 moving up at 0.1 m/s: E pi p^2 / cos^k = 0.08 N against xi pdot = -2 N
     q = planar_ik(0.55, 0.015 - 5e-4, -math.pi / 2 - 0.3)
     J = arm.tip_jacobian(q)
     v = np.linalg.solve(J[[0, 2, 4]], [0.0, 0.1, 0.0])  # O4 straight up, the tip not turning
     plant = Plant(arm, SoftTip(law=law, young_modulus=1e5, damping=20.0), Surface())
-    s = plant.evaluate(q, v, arm.gravity(q), STICK)
-    assert s.p == pytest.approx(5e-4, rel=1e-9)
-    assert s.f_c == 0.0 and s.normal == 0.0
-    np.testing.assert_array_equal(s.force, 0.0)
+    if backend == "python":
+        s = plant.evaluate(q, v, arm.gravity(q), STICK)
+        p, f_c, normal = s.p, s.f_c, s.normal
+        np.testing.assert_array_equal(s.force, 0.0)
+    elif not kernel.available():
+        pytest.skip(f"compiled kernel unavailable: {kernel.unavailable_reason()}")
+    else:
+        s = kernel.kernel_plant(plant).evaluate(q, v, arm.gravity(q), STICK, np.zeros(2))
+        p, f_c, normal = s["p"], s["f_c"], s["normal"]
+    assert p == pytest.approx(5e-4, rel=1e-9)
+    assert f_c == 0.0 and normal == 0.0

@@ -134,16 +134,19 @@ def test_noisy_scenario_still_regulates(arm):
 def test_the_reading_is_the_wrench_that_moves_the_arm_in_3d():
     # UR5 rolling under a push along both tangents: the reading in world axes, (R f, R tau) about O4, is the
     # contact's generalized force through the tip Jacobian, J_O4^T f + J_w^T tau = M qdd + nle - tau_applied
-    # (M and nle from the rigid model); the multiplier's moment about O4 has all three components here
+    # (M and nle from the rigid model). The plane is tilted about x and y, so O5 - O4 = -d n has all three
+    # components and so has the multiplier's moment about O4
     arm = st.load_arm(st.example_robot_urdf("ur_description", "ur5_robot.urdf"), tip_frame="tool0")
     q0 = np.array([0.3, -1.7, 1.9, -1.77, -1.5708, 0.0])
     tip = st.SoftTip(radius=R, young_modulus=1e5, axis=(0, 0, 1), friction=5.0)
-    surface = st.Surface(point=(0, 0, arm.tip_position(q0)[2] - R + 0.002), normal=(0, 0, 1))
+    n = np.array([0.2, 0.15, 1.0]) / np.linalg.norm([0.2, 0.15, 1.0])
+    surface = st.Surface(point=tuple(arm.tip_position(q0) - (R - 0.002) * n), normal=tuple(n))
     J = arm.tip_jacobian(q0)
-    r = st.simulate(arm, tip, surface, PushController(arm, J[:3].T @ np.array([0.3, 0.2, -1.0]), kv=6.0), q0,
-                    duration=0.02, integrator="rk4")
+    push = -1.0 * n + 0.3 * surface.t1 + 0.2 * surface.t2
+    r = st.simulate(arm, tip, surface, PushController(arm, J[:3].T @ push, kv=6.0), q0, duration=0.02,
+                    integrator="rk4")
     assert r.contact.all() and not r.slip.any()
-    assert np.abs(r.lam).min() > 0.05  # the multiplier pushes along both tangents
+    assert np.abs(r.lam).min() > 0.01  # the multiplier pushes along both tangents
     plant = Plant(arm, tip, surface)
     for k in range(1, len(r), 4):
         q, v, tau = r.q[k], r.v[k], r.tau[k]
