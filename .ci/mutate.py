@@ -451,7 +451,7 @@ def main(argv=None) -> int:
         for m in py_mutants:
             tests = [t for t in m.tests + tuple(extra) if (tmp / t).is_file()]
             suites.setdefault(tuple(tests), []).append(m)
-        print(f"clean copy: {tmp} (pure Python: no compiled kernel)")
+        print(f"clean copy: {tmp} (no compiled kernel: the Python mutants run on the pure-Python backend)")
         for tests in suites:
             if not baseline(tmp, tests, args.timeout * 2):
                 return 2
