@@ -143,5 +143,5 @@ def test_rollout_finishes_the_step_rolling_from_the_slip_stop(arm, backend, frac
                     substep_tol=math.inf, backend=backend)
     assert r.slip[0] and not r.slip[1]
     np.testing.assert_allclose(r.q[1], q_ref, rtol=0, atol=1e-7)
-    # (the step that stops at the right instant is 2e-9 rad from the reference; one that rolls from
-    # dt - t_stop on instead, the bug of interpolating from the wrong end, ends 2e-6 to 1e-5 rad away)
+    # (stopping at the right instant ends 1e-9 to 2e-8 rad from the reference; rolling from dt - t_stop on
+    # instead, the bug of interpolating from the wrong end, ends 4e-6 to 1e-5 rad away)
