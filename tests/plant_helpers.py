@@ -1,7 +1,11 @@
 """Shared by the plant tests: a push controller, and velocities by finite differences of positions."""
 
+import math
+
 import numpy as np
 import pinocchio as pin
+
+from softtip_pin.robot.kinematics import planar_ik
 
 
 def material_point_velocity(arm, q, v, point_world, eps=1e-6):
@@ -33,3 +37,15 @@ class PushController:
 
     def __call__(self, t, q, v, sensors):
         return self.arm.gravity(q) - self.kv * v + self.tau_c
+
+
+def push_along_link3(arm, theta, young_modulus, f=1.0, radius=0.015, x=0.55):
+    """``(q0, tau_c)``: the planar arm at theta_p = ``theta`` where eq. (2) balances a push ``f`` along link 3.
+
+    The depth is eq. (2)'s inverse, sqrt(f cos(theta) / (E pi)); ``tau_c`` pushes the tip along link 3 into
+    the plane z = 0 (gravity not included), so the rolling multiplier starts near zero.
+    """
+    depth = math.sqrt(f * math.cos(theta) / (young_modulus * math.pi))
+    q0 = planar_ik(x, radius - depth, -math.pi / 2 - theta)
+    J = arm.tip_jacobian(q0)
+    return q0, J[:3].T @ (f * arm.tip_rotation(q0)[:, 0])

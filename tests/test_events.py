@@ -13,12 +13,12 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from plant_helpers import push_along_link3
 
 import softtip_pin as st
 from softtip_pin.physics import events
 from softtip_pin.physics.integrators import step
 from softtip_pin.physics.plant import SLIP, STICK, Plant
-from softtip_pin.robot.kinematics import planar_ik
 from softtip_pin.sim import kernel
 
 E, R, THETA = 1e5, 0.015, 0.3
@@ -29,11 +29,8 @@ BACKENDS = ["python", pytest.param("kernel", marks=pytest.mark.skipif(
 
 def _pressed(arm):
     """A tip at theta_p = 0.3 pressed by 1 N along link 3 at the depth where eq. (2) balances it (at rest)."""
-    depth = math.sqrt(1.0 * math.cos(THETA) / (E * math.pi))
-    q0 = planar_ik(0.55, R - depth, -math.pi / 2 - THETA)
-    J = arm.tip_jacobian(q0)
-    tau = arm.gravity(q0) + J[:3].T @ arm.tip_rotation(q0)[:, 0]
-    return q0, tau
+    q0, tau_c = push_along_link3(arm, THETA, E, 1.0, R)
+    return q0, arm.gravity(q0) + tau_c
 
 
 def _constant(tau):

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 from plant_helpers import PushController as Push
-from plant_helpers import material_point_velocity
+from plant_helpers import material_point_velocity, push_along_link3
 
 import softtip_pin as st
 from softtip_pin.robot.kinematics import planar_ik
@@ -28,20 +28,12 @@ def _material_point_velocity(arm, r, k):
     return material_point_velocity(arm, r.q[k], r.v[k], r.o5[k])
 
 
-def _push_along_link3(arm, theta, f=1.0):
-    # start where eq. (2) balances the push along link 3, so the rolling multiplier starts near zero
-    depth = math.sqrt(f * math.cos(theta) / (E * math.pi))
-    q0 = planar_ik(0.55, R - depth, -math.pi / 2 - theta)
-    J = arm.tip_jacobian(q0)
-    return q0, J[:3].T @ (f * arm.tip_rotation(q0)[:, 0])  # pushes the tip along link 3, into the plane
-
-
 @pytest.mark.parametrize("theta", [0.3, 0.6])
 def test_seed_law_slips_when_the_whole_force_leaves_the_cone(arm, theta):
     # pushed along link 3, the seed force balances the push and the rolling multiplier is small: the old
     # rule (|lam| <= mu N) would roll. But the surface also carries f_c sin(theta): |T|/N = tan(theta) > mu.
     mu = 0.8 * math.tan(theta)
-    q0, tau_c = _push_along_link3(arm, theta)
+    q0, tau_c = push_along_link3(arm, theta, E, radius=R)
     r = st.simulate(arm, st.SoftTip(young_modulus=E, friction=mu), st.Surface(), Push(arm, tau_c), q0,
                     duration=0.05, integrator="rk4")
     assert r.success and r.contact.all()
@@ -62,7 +54,7 @@ def test_seed_law_slips_when_the_whole_force_leaves_the_cone(arm, theta):
 @pytest.mark.parametrize("theta", [0.3, 0.6])
 def test_seed_law_rolls_inside_the_cone(arm, theta):
     mu = 1.25 * math.tan(theta)
-    q0, tau_c = _push_along_link3(arm, theta)
+    q0, tau_c = push_along_link3(arm, theta, E, radius=R)
     r = st.simulate(arm, st.SoftTip(young_modulus=E, friction=mu), st.Surface(), Push(arm, tau_c), q0,
                     duration=0.05, integrator="rk4")
     assert r.success and r.contact.all() and not r.slip.any()
@@ -74,7 +66,7 @@ def test_seed_law_rolls_inside_the_cone(arm, theta):
 
 
 def test_frictionless_plane_transmits_no_tangential_force(arm):
-    q0, tau_c = _push_along_link3(arm, 0.4)
+    q0, tau_c = push_along_link3(arm, 0.4, E, radius=R)
     r = st.simulate(arm, st.SoftTip(young_modulus=E, friction=0.0), st.Surface(), Push(arm, tau_c), q0,
                     duration=0.05, integrator="rk4")
     assert r.success and r.contact.all()
