@@ -113,12 +113,15 @@ def test_solver_reports_unconverged(arm):
 
 
 @pytest.mark.parametrize("text,vec", [("x", (1, 0, 0)), ("-z", (0, 0, -1)), ("0 0 2", (0, 0, 1)),
-                                      ("1,1,0", (2**-0.5, 2**-0.5, 0))])
+                                      ("1,1,0", (2**-0.5, 2**-0.5, 0)),
+                                      # huge and tiny components: the direction, not (0, 0, 0) or a refusal
+                                      ("1e308 1e308 0", (2**-0.5, 2**-0.5, 0)), ("-1e-300 0 0", (-1, 0, 0)),
+                                      ("-y", (0, -1, 0)), (" +Z ", (0, 0, 1))])
 def test_parse_tip_axis(text, vec):
     assert np.allclose(parse_tip_axis(text), vec)
 
 
-@pytest.mark.parametrize("text", ["w", "0 0 0", "1 2", "nan 0 1"])
+@pytest.mark.parametrize("text", ["w", "0 0 0", "1 2", "nan 0 1", "inf 0 0", "1e999 0 0", "--z", "-w"])
 def test_parse_tip_axis_rejects(text):
     with pytest.raises(st.ParameterError, match="tip-axis"):
         parse_tip_axis(text)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import sys
 
@@ -38,8 +39,25 @@ examples:
 """
 
 
+VALUE_LIKE = re.compile(r"^-(\.?\d|[xyzXYZ]$)")
+"""Arguments that start with a minus sign but are values, not options: ``-z`` (``--tip-axis -z``),
+``-1:1.5:6`` (a grid), ``-1e-3``, ``-.5`` and ``"-1 0 0"``. argparse's own rule takes only ``-1`` and
+``-1.5`` for values, so ``--tip-axis -z`` was "expected one argument". No option of softtip looks like
+this (they are ``-h`` and long options)."""
+
+
 class _Parser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line, with where to look for help."""
+    """An argument parser whose errors are one line, with where to look for help.
+
+    A value that starts with a minus sign (:data:`VALUE_LIKE`) is a value: ``--tip-axis -z`` and
+    ``--knowledge -1:1.5:6`` parse as written in ``--help``.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        # argparse reads this pattern to tell a value beginning with "-" from an option (3.10 to 3.14);
+        # tests/test_cli.py checks every spelling, so a Python that stops reading it fails there
+        self._negative_number_matcher = VALUE_LIKE
 
     def error(self, message: str):  # noqa: D102
         self.exit(2, f"softtip: error: {message} (see '{self.prog} --help')\n")

@@ -73,6 +73,9 @@ _AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 def parse_tip_axis(text) -> tuple[float, float, float]:
     """``x``, ``y``, ``z``, ``-x`` … or three numbers ``"ax ay az"`` (commas allowed) as a unit 3-vector.
 
+    Any direction is accepted, whatever the size of its components (``"1e308 1e308 0"`` is
+    (0.7071, 0.7071, 0)); a zero, infinite or NaN component list is refused.
+
     Raises:
         ParameterError: Anything else, or a zero vector.
 
@@ -89,9 +92,13 @@ def parse_tip_axis(text) -> tuple[float, float, float]:
                 vec = np.array([float(c) for c in t.replace(",", " ").split()])
             except ValueError:
                 vec = np.zeros(0)
-    if vec.shape != (3,) or not np.all(np.isfinite(vec)) or np.linalg.norm(vec) < 1e-9:
-        raise ParameterError("--tip-axis", text, "x, y, z, -x, -y, -z or three numbers 'ax ay az' (not all zero)")
-    vec = vec / np.linalg.norm(vec)
+    if vec.shape != (3,) or not np.all(np.isfinite(vec)) or not np.any(vec):
+        raise ParameterError("--tip-axis", text, "x, y, z, -x, -y, -z or three finite numbers 'ax ay az' "
+                             "(not all zero)")
+    # scaled by the largest component first: |(1e308, 1e308, 0)| overflows to inf (the axis would be 0),
+    # and |(1e-200, 0, 0)| underflows to 0
+    vec = vec / np.max(np.abs(vec))
+    vec = vec / np.linalg.norm(vec) + 0.0  # + 0.0: no -0 components ("-z" is (0, 0, -1), printed so)
     return (float(vec[0]), float(vec[1]), float(vec[2]))
 
 

@@ -3,9 +3,10 @@ r"""Fit a scenario to a robot: tip axis, contact point, start pose (IK) and gain
 A :class:`~softtip_pin.sim.scenario.Scenario` is written for a tip axis along the tip frame's x
 (the shipped arm's link 3) and leaves four things open that depend on the robot:
 
-* **the tip axis** — the robot's (``Scenario.tip_axis`` or the robot's default). The scenario's
-  ``tip.axis`` and ``nominal.axis`` are turned by the rotation that takes x onto it, so an axis
-  offset written for the planar arm (true against nominal) keeps its meaning;
+* **the tip axis** — ``Scenario.tip_axis`` when given (``--tip-axis``), else the robot's default.
+  The scenario's ``tip.axis`` and ``nominal.axis`` are turned by the rotation that takes x onto it,
+  so an axis offset written for the planar arm (true against nominal) keeps its meaning
+  (:func:`fit_tip_axis`; ``Scenario.axes_turned_to`` records the turn, so fitting twice is harmless);
 * **the contact point** — where the nominal plane (normal +z) touches: ``x0`` along the robot's
   forward direction from its first joint, at height 0, or under the tip wherever a robot with too
   few joints has to put it (:func:`softtip_pin.robot.ik.place_tip`);
@@ -29,7 +30,7 @@ from ..exceptions import SofttipError
 from ..robot.ik import IKError, place_tip, solve_contact_pose
 from ..robot.model import Arm
 
-__all__ = ["prepare", "rotation_x_to"]
+__all__ = ["prepare", "rotation_x_to", "fit_tip_axis"]
 
 
 def rotation_x_to(a) -> np.ndarray:
@@ -47,6 +48,26 @@ def rotation_x_to(a) -> np.ndarray:
 def _turned(axis, R) -> tuple[float, float, float]:
     out = R @ np.asarray(axis, float)
     return tuple(float(c) for c in out)
+
+
+def fit_tip_axis(sc, default_axis=(1.0, 0.0, 0.0)):
+    """``sc`` with its tip and nominal axes turned onto its tip axis (``sc.tip_axis``, else ``default_axis``).
+
+    ``tip.axis`` and ``nominal.axis`` are written for a tip axis along x; they are turned by
+    :func:`rotation_x_to` of the chosen axis. ``Scenario.axes_turned_to`` records the axis they were
+    last turned onto, so fitting twice changes nothing, and fitting a fitted scenario to another axis
+    undoes the first turn (a user's ``tip_axis=`` is honoured whenever it is given).
+    """
+    from ..robot.robots import parse_tip_axis
+
+    axis = parse_tip_axis(sc.tip_axis if sc.tip_axis is not None else default_axis)
+    done = sc.axes_turned_to
+    if done is not None and np.allclose(done, axis, rtol=0.0, atol=1e-15):
+        return replace(sc, tip_axis=axis)
+    R = rotation_x_to(axis) @ (rotation_x_to(done).T if done is not None else np.eye(3))
+    return replace(sc, tip_axis=axis, axes_turned_to=axis,
+                   tip=replace(sc.tip, axis=_turned(sc.tip.axis, R)),
+                   nominal=replace(sc.nominal, axis=_turned(sc.nominal.axis, R)))
 
 
 def _is_robot(spec, path) -> bool:
@@ -94,12 +115,7 @@ def prepare(scenario, arm: Arm | None = None):
             sc = replace(sc, urdf=arm.urdf_path)
     if sc.tip_frame is None:
         sc = replace(sc, tip_frame=arm.tip_frame)
-    if sc.tip_axis is None:
-        axis = spec.tip_axis if spec is not None else (1.0, 0.0, 0.0)
-        R = rotation_x_to(axis)
-        sc = replace(sc, tip_axis=tuple(float(c) for c in axis),
-                     tip=replace(sc.tip, axis=_turned(sc.tip.axis, R)),
-                     nominal=replace(sc.nominal, axis=_turned(sc.nominal.axis, R)))
+    sc = fit_tip_axis(sc, spec.tip_axis if spec is not None else (1.0, 0.0, 0.0))
     home = spec.home if spec is not None else None
     n0 = np.array([0.0, 0.0, 1.0])
     bend = np.asarray(sc.nominal.bend_axis, float)
@@ -144,7 +160,7 @@ def prepare(scenario, arm: Arm | None = None):
     return sc, arm, notes
 
 
-_ROBOT_FIELDS = ("robot", "urdf", "tip_frame", "tip_axis", "contact_point", "q0")
+_ROBOT_FIELDS = ("robot", "urdf", "tip_frame", "tip_axis", "axes_turned_to", "contact_point", "q0")
 
 
 def _flat(d: dict, head: str = "") -> dict:

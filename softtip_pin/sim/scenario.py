@@ -34,6 +34,8 @@ class Scenario:
     urdf: str | None = None  # [path] a URDF file (then robot is ignored)
     tip_frame: str | None = None  # None: the robot's (a URDF's: "tip")
     tip_axis: tuple[float, float, float] | None = None  # [-] in the tip frame; None: the robot's
+    # [-] the axis tip.axis and nominal.axis have been turned onto (by prepare); None: still written for x
+    axes_turned_to: tuple[float, float, float] | None = None
     # the plant's truth
     tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
     surface_height: float = 0.0  # [m]
