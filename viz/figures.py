@@ -39,8 +39,13 @@ def _title(r: Rollout, what: str = "") -> str:
     c = m.get("controller", "?")
     sc = m.get("scenario", {}).get("name", "") if isinstance(m.get("scenario"), dict) else ""
     robot = m.get("robot") or (Path(m["urdf"]).stem if m.get("urdf") else "robot")
+    # a built-in by name ("mifrenn controller"); one of your own by its name ("controller: my_fn", never
+    # "controller controller" for a function called controller)
+    from softtip_pin.control.factory import CONTROLLERS
+
+    who = f"{c} controller" if c in CONTROLLERS else f"controller: {c}"
     head = f"{what + ': ' if what else ''}{robot} (tip frame {m.get('tip_frame', 'tip')}), " \
-           f"{sc + ' scenario, ' if sc else ''}{c} controller"
+           f"{sc + ' scenario, ' if sc else ''}{who}"
     changed = m.get("changed") or []
     return head + ("\nchanged: " + ", ".join(map(str, changed)) if changed else "")
 
@@ -92,9 +97,21 @@ def _envelope(t, y):
 
 
 def _line(ax, t, y, *args, log: bool = False, **kw):
-    """``ax.plot`` (``ax.semilogy`` with ``log``) of a time series, thinned by :func:`_envelope`."""
+    """``ax.plot`` (``ax.semilogy`` with ``log``) of a time series, thinned by :func:`_envelope`.
+
+    A series with no finite value (the set-points of a controller that logs none) is not drawn, so
+    its legend entry does not appear without a line.
+    """
+    if not np.any(np.isfinite(np.asarray(y, float))):
+        return None
     te, ye = _envelope(t, y)
     return (ax.semilogy if log else ax.plot)(te, ye, *args, **kw)
+
+
+def _legend(ax, **kw) -> None:
+    """A legend when something on ``ax`` has a label (matplotlib warns on an empty one)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(**kw)
 
 
 def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
@@ -129,7 +146,7 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     ax[-1].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
-        a.legend(loc="best", fontsize=8)
+        _legend(a, loc="best", fontsize=8)
     fig.suptitle(_title(r), fontsize=10)
     fig.tight_layout()
     paths.append(_save(fig, out / "forces.png"))
@@ -138,12 +155,16 @@ def plot_rollout(r: Rollout, out_dir: str | Path) -> list[Path]:
     f_d = float(np.nanmax(r.f_n_des)) if np.any(np.isfinite(r.f_n_des)) else 1.0
     _line(ax, t, np.abs(r.f_n_des - r.f_n) + 1e-12, log=True, label="$|e_n|$")
     _line(ax, t, np.abs(r.f_t_des - r.f_t) + 1e-12, log=True, label="$|e_t|$")
-    ax.axhline(0.02 * f_d, color="k", ls="--", lw=0.8, label="2 % of $f_d$")
+    if np.any(np.isfinite(r.f_n_des)):
+        ax.axhline(0.02 * f_d, color="k", ls="--", lw=0.8, label="2 % of $f_d$")
+    else:
+        ax.text(0.5, 0.5, "no set-points in this rollout: no force errors\n(run_scenario(PAPER, your_controller) "
+                "logs the scenario's)", transform=ax.transAxes, ha="center", va="center", fontsize=9)
     ax.set_ylim(1e-7, None)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("force error [N]")
     ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=8)
+    _legend(ax, fontsize=8)
     ax.set_title(_title(r), fontsize=10)
     fig.tight_layout()
     paths.append(_save(fig, out / "errors.png"))

@@ -4,13 +4,38 @@ from __future__ import annotations
 
 import math
 
+from ._table import shown
 from .output import load_rollout, print_table
+
+
+def _fmt(x, spec="{:.3f}") -> str:
+    """A metric: '-' when not applicable (None, NaN), 'never' for an infinite settling time."""
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "-"
+    if isinstance(x, float) and math.isinf(x):
+        return "never"
+    return spec.format(x)
+
+
+def _row(label: str, s: dict) -> tuple[str, ...]:
+    """One run's row: what can be measured is, whatever the rollout logged."""
+    if not s.get("setpoints", True):
+        conv = "n/a (no set-points)"
+    elif not s.get("touched", True):
+        conv = "n/a (never touched)"
+    else:
+        conv = "yes" if s.get("converged") else "no"
+    frac = s.get("contact_fraction")
+    return (label, conv, _fmt(s.get("settling_n")), _fmt(s.get("settling_t")), _fmt(s.get("overshoot_n_pct"), "{:.1f}"),
+            _fmt(s.get("overshoot_t_pct"), "{:.1f}"), _fmt(s.get("final_e_n"), "{:.1e}"),
+            _fmt(s.get("final_e_t"), "{:.1e}"), _fmt(s.get("final_f_n"), "{:.3g}"), _fmt(s.get("final_f_t"), "{:.3g}"),
+            _fmt(100 * frac if frac is not None else None, "{:.0f}"))
 
 
 def _cmd_compare(args) -> int:
     from ..studies.metrics import summarize
 
-    rolls, labels, rows = [], [], []
+    rolls, labels, rows, summaries = [], [], [], []
     for path in args.paths:
         r, p = load_rollout(path)
         s = summarize(r)
@@ -19,15 +44,16 @@ def _cmd_compare(args) -> int:
             lab = f"{lab} ({p.parent.name})"
         rolls.append(r)
         labels.append(lab)
-
-        def fmt(x, spec="{:.3f}"):
-            return "never" if x is None or (isinstance(x, float) and not math.isfinite(x)) else spec.format(x)
-
-        rows.append((lab, "yes" if s["converged"] else "no", fmt(s.get("settling_n")), fmt(s.get("settling_t")),
-                     fmt(s.get("overshoot_n_pct"), "{:.1f}"), fmt(s.get("overshoot_t_pct"), "{:.1f}"),
-                     fmt(s.get("final_e_n"), "{:.1e}"), fmt(s.get("final_e_t"), "{:.1e}")))
+        summaries.append(s)
+        rows.append(_row(lab, s))
     print_table(rows, ("controller", "converged", "t_s normal [s]", "t_s tangent [s]", "overshoot n [%]",
-                        "overshoot t [%]", "final |e_n| [N]", "final |e_t| [N]"))
+                        "overshoot t [%]", "final |e_n| [N]", "final |e_t| [N]", "final N [N]", "final T [N]",
+                        "in contact [%]"))
+    notes = [lab for lab, s in zip(labels, summaries, strict=True) if not s.get("setpoints", True)]
+    if notes:
+        print(f"\n{shown(', '.join(notes), 400)}: no set-points in the rollout (a controller of your own passed to simulate): "
+              "the forces and contact are measured, the set-point metrics are '-' (run_scenario(PAPER, "
+              "your_controller) logs the scenario's set-points)")
     if args.out:
         import softtip_viz as sv
 

@@ -67,16 +67,34 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
             ("settling / overshoot / final errors", "n/a (no contact)"),
             ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')}"),
         ]
+    cone = ("n/a (never in contact)" if s.get("cone_held") is None else
+            ("held" if s.get("cone_held") else "VIOLATED") + f", max |T|/(mu N) rolling "
+            f"{f(s.get('max_cone_ratio_rolling'))}")
+    wall = (f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')} "
+            f"({f(s.get('real_time_factor'), 'x real time')})")
+    contact = f"{pct(s.get('contact_fraction'))} / {pct(s.get('slip_fraction'))} of the time"
+    if s.get("slide_speed") is not None:  # tactile exploration: the tangent loop regulates a speed
+        cmd = s.get("slide_speed_command")
+        rel = f" ({100 * (s['slide_speed'] - cmd) / cmd:+.1f} %)" if cmd else ""
+        return rows + [
+            ("converged (|e_n| < 2 % of f_d, speed within 5 %)", "yes" if s.get("converged") else "NO"),
+            ("settling time normal", f(s.get("settling_n"), "s")),
+            ("overshoot normal", f(s.get("overshoot_n_pct"), "%")),
+            ("final |e_n| (mean, last 0.5 s)", f(s.get("final_e_n"), "N")),
+            ("sliding speed (last 0.5 s) / commanded",
+             f"{f(s['slide_speed'] * 1e3, 'mm/s')} / {f(cmd * 1e3 if cmd else None, 'mm/s')}{rel}"),
+            ("in contact / slipping", contact),
+            ("Coulomb cone |T| <= mu N (whole force)", cone),
+            ("simulated / wall time", wall),
+        ]
     return rows + [
         ("converged (both errors < 2 % of f_d)", "yes" if s.get("converged") else "NO"),
         ("settling time normal / tangent", f"{f(s.get('settling_n'), 's')} / {f(s.get('settling_t'), 's')}"),
         ("overshoot normal / tangent", f"{f(s.get('overshoot_n_pct'), '%')} / {f(s.get('overshoot_t_pct'), '%')}"),
         ("final |e_n| / |e_t| (mean, last 0.5 s)", f"{f(s.get('final_e_n'), 'N')} / {f(s.get('final_e_t'), 'N')}"),
-        ("in contact / slipping", f"{pct(s.get('contact_fraction'))} / {pct(s.get('slip_fraction'))} of the time"),
-        ("Coulomb cone |T| <= mu N (whole force)", ("held" if s.get("cone_held") else "VIOLATED") +
-         f", max |T|/(mu N) rolling {f(s.get('max_cone_ratio_rolling'))}"),
-        ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')} "
-                                  f"({f(s.get('real_time_factor'), 'x real time')})"),
+        ("in contact / slipping", contact),
+        ("Coulomb cone |T| <= mu N (whole force)", cone),
+        ("simulated / wall time", wall),
     ]
 
 
@@ -172,13 +190,17 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
             return 143 if was_terminated() else 130
         return 1
     if not s.get("touched", True):
-        gap = max(float(np.nanmin(-r.p)) * 1e3, 0.0) if len(r) else float("nan")  # [mm]
-        where = "it rested on it without pressing" if gap < 1e-6 else f"it came no closer than {gap:.3g} mm"
-        why = ("the damping controller applies no force" if args.controller == "damping"
+        gap = float(np.nanmin(-r.p)) * 1e3 if len(r) else float("nan")  # [mm]
+        why = ("the damping controller applies no force to reach it" if args.controller == "damping"
                else "the force loop kept it off")
-        print(f"softtip: error: the tip never touched the surface ({where}; {why}): the metrics are n/a; try another "
-              "--controller, a smaller --z0, or a --surface-height nearer the tip", file=sys.stderr)
+        print(f"softtip: error: the tip never touched the surface (it came no closer than {gap:.3g} mm; {why}): "
+              "the metrics are n/a; try another --controller, a smaller --z0, or a --surface-height nearer the tip",
+              file=sys.stderr)
         return 1
+    if not s.get("pressed", True):
+        why = "the damping controller applies no force" if args.controller == "damping" else "nothing pushed it in"
+        print(f"note: the tip rested on the surface without pressing into it (N = 0 throughout; {why}): the force "
+              f"errors are the set-points themselves")
     hint = _not_converged_hint(r, s)
     if hint:
         print(f"hint: {hint}")

@@ -111,10 +111,17 @@ class SoftTip:
     """The soft hemispherical fingertip.
 
     The tip axis is the tip frame's x axis (link 3's direction for the shipped arm).
+
+    The defaults are the paper scenario's tip (``PAPER.tip``, docs/scenario.md): r = 15 mm and
+    E = 100 kPa, a soft silicone (MODEL.md's range is 50 kPa – 1 MPa) that sinks p ≈ 1.7 mm at the
+    1 N set-point, deep enough for the soft-contact geometry to matter and well inside the hemisphere.
+    (Before 0.2 the class default was 200 kPa while the scenario used 100 kPa: ``st.SoftTip()`` was not
+    the paper's tip.) The nominal modulus the controllers assume is ``NominalContact.young_modulus``,
+    also 100 kPa.
     """
 
     radius: float = 0.015  # [m] hemisphere radius r
-    young_modulus: float = 2.0e5  # [Pa] E of the silicone
+    young_modulus: float = 1.0e5  # [Pa] E of the silicone (the paper scenario's)
     damping: float = 0.0  # [N·s/m] viscous coefficient xi of the optional term xi * pdot
     friction: float = 1.0  # [-] Coulomb coefficient mu between tip and surface (math.inf: never slips)
     law: str = "seed"  # "seed" (eq. 2 along link 3) or "energy" (Inoue-Hirai potential)

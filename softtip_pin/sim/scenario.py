@@ -20,7 +20,7 @@ from ..robot.model import Arm
 from .rollout import Rollout
 from .simulate import DEFAULT_DT, simulate
 
-__all__ = ["Scenario", "PAPER", "SCENARIOS", "run_scenario"]
+__all__ = ["Scenario", "PAPER", "SCENARIOS", "run_scenario", "ScenarioTask", "controller_name"]
 
 
 @dataclass(frozen=True)
@@ -138,27 +138,93 @@ SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLO
 """The scenario library: ``softtip run --scenario NAME`` (docs/scenario.md gives every value's reason)."""
 
 
-def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | None = None,
+class ScenarioTask:
+    """A controller of your own, with the scenario's set-points logged beside it.
+
+    ``run_scenario(PAPER, my_fn)`` measures ``my_fn`` against what the scenario asks for: the rollout's
+    ``f_n_des`` / ``f_t_des`` are ``scenario.setpoints(t)`` (the 1 N / 0.3 N ramp of the paper), so its
+    summary says whether your controller reached them. A controller that reports its own set-points
+    (``targets`` or ``setpoints(t)``) is passed to the loop as it is. ``reset``, ``record`` and ``name``
+    are forwarded.
+    """
+
+    def __init__(self, controller, setpoints) -> None:
+        self.controller = controller
+        self._setpoints = setpoints
+
+    def __call__(self, t, q, v, sensors):  # noqa: D102
+        return self.controller(t, q, v, sensors)
+
+    def setpoints(self, t: float) -> tuple[float, float]:
+        """The scenario's ``(f_n_des, f_t_des)`` at time ``t`` [N]."""
+        return self._setpoints(t)
+
+    def __getattr__(self, name):
+        if name.startswith("__") or name in ("controller", "_setpoints"):
+            raise AttributeError(name)
+        return getattr(self.controller, name)
+
+
+def controller_name(controller) -> str:
+    """The name a rollout records for a controller: a built-in's name, else its ``name``, ``__name__`` or class."""
+    if isinstance(controller, str):
+        return controller
+    return str(getattr(controller, "name", None) or getattr(controller, "__name__", None) or type(controller).__name__)
+
+
+def run_scenario(scenario: Scenario, controller="mifrenn", *, arm: Arm | None = None,
                  duration: float | None = None, dt: float | None = None, progress=None,
                  raise_on_error: bool = False, integrator: str = "heun", substep_tol: float | None = None,
                  backend: str | None = None, log_every: int = 1, **controller_kw) -> Rollout:
-    """Simulate ``scenario`` under the named controller and return the rollout.
+    """Simulate ``scenario`` under a controller and return the rollout.
+
+    Args:
+        scenario: The :class:`Scenario`.
+        controller: A built-in's name (``"mifrenn"``, ``"adaptive"``, ``"oracle"``, ``"nominal"``,
+            ``"damping"``; ``controller_kw`` go to it), or your own callable
+            ``tau = controller(t, q, v, sensors)`` (then no ``controller_kw``). Your own is measured
+            against the scenario's set-points (:class:`ScenarioTask`) unless it reports its own.
+        arm: The robot (default: the scenario's).
+        duration: [s] (default: the scenario's).
+        dt: [s] (default: the scenario's).
+        progress: Called with the fraction done.
+        raise_on_error: Raise :class:`~softtip_pin.SimulationError` on divergence.
+        integrator: ``"heun"``, ``"rk4"`` or ``"euler"``.
+        substep_tol: See :func:`~softtip_pin.simulate`.
+        backend: ``"kernel"`` (default when installed) or ``"python"``.
+        log_every: Keep every N-th sample.
+        **controller_kw: Overrides for a built-in controller (``gains=``, ``network=``, ...).
 
     The scenario is first fitted to its robot (or to ``arm``): tip axis, contact point, start
     pose by IK and the gains it leaves ``None`` (:func:`softtip_pin.sim.prepare.prepare`);
-    ``meta["scenario"]`` records the fitted scenario and ``meta["notes"]`` what was chosen.
-    ``backend`` and ``log_every`` are :func:`~softtip_pin.simulate`'s (the kernel by default).
+    ``meta["scenario"]`` records the fitted scenario and ``meta["notes"]`` what was chosen. Your
+    controller gets the same start: ``scenario.prepared()[0]`` holds ``q0`` and the gains, and
+    ``scenario.initial_state(arm)`` returns ``(q0, v0)``.
     """
     from .prepare import changed_parameters, robot_label
 
+    if not isinstance(controller, str) and not callable(controller):
+        raise ParameterError("controller", controller, "a name (one of mifrenn, adaptive, oracle, nominal, damping) "
+                             "or a callable tau = controller(t, q, v, sensors)")
     changed = changed_parameters(SCENARIOS[scenario.name], scenario) if scenario.name in SCENARIOS else []
     scenario, arm, notes = scenario.prepared(arm)
     plant = Plant(arm, scenario.tip, scenario.surface())
-    kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
-    if controller in ("mifrenn", "adaptive"):  # the same learning gains for both
-        kw["settings"] = scenario.mifrenn
-    kw.update(controller_kw)
-    ctrl = make_controller(controller, arm, plant, **kw)
+    if isinstance(controller, str):
+        kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
+        if controller in ("mifrenn", "adaptive"):  # the same learning gains for both
+            kw["settings"] = scenario.mifrenn
+        kw.update(controller_kw)
+        ctrl = make_controller(controller, arm, plant, **kw)
+    else:
+        if controller_kw:
+            raise ParameterError(", ".join(controller_kw), "...", "no keyword arguments with a controller of "
+                                 "your own (configure it before passing it)")
+        ctrl = controller
+        if not (hasattr(controller, "targets") or hasattr(controller, "setpoints")) \
+                and scenario.setpoints.approach_speed == 0.0:
+            ctrl = ScenarioTask(controller, scenario.setpoints)
+        elif scenario.setpoints.approach_speed != 0.0:
+            notes = [*notes, "set-points not logged: with an approach, only the controller knows when it touched"]
     q0, v0 = scenario.initial_state(arm)
     return simulate(arm, scenario.tip, scenario.surface(), ctrl, q0, v0,
                     duration if duration is not None else scenario.duration,
@@ -166,5 +232,5 @@ def run_scenario(scenario: Scenario, controller: str = "mifrenn", *, arm: Arm | 
                     raise_on_error=raise_on_error, integrator=integrator,
                     control_period=scenario.control_period, sensor=scenario.sensor,
                     **({} if substep_tol is None else {"substep_tol": substep_tol}), backend=backend,
-                    log_every=log_every, meta={"scenario": scenario.as_dict(), "controller": controller,
+                    log_every=log_every, meta={"scenario": scenario.as_dict(), "controller": controller_name(controller),
                                                "notes": notes, "robot": robot_label(scenario), "changed": changed})

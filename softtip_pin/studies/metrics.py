@@ -8,7 +8,7 @@ import numpy as np
 
 from ..sim.rollout import Rollout
 
-__all__ = ["settling_time", "summarize", "BAND", "TOUCH"]
+__all__ = ["settling_time", "summarize", "BAND", "TOUCH", "SPEED_BAND"]
 
 BAND = 0.02
 """Settling band: both force errors within 2 % of the desired normal force f_d."""
@@ -28,57 +28,102 @@ def settling_time(t: np.ndarray, err: np.ndarray, band: float) -> float:
     return float(t[outside[-1] + 1])
 
 
+SPEED_BAND = 0.05
+"""Exploration holds its sliding speed when the tail's mean speed is within 5 % of the command."""
+
+
+def _tail(r: Rollout) -> np.ndarray:
+    """The samples of the last 0.5 s (or the last tenth of a shorter rollout)."""
+    return r.t >= r.t[-1] - min(0.5, 0.1 * r.duration)
+
+
 def summarize(r: Rollout, band: float = BAND) -> dict:
     """Settling times, overshoot and final errors of a force-control rollout.
 
     The band is ``band`` × the final desired normal force, for both forces; overshoot is the
-    largest excess over the set-point after the ramp, in % of f_d. A rollout that never touched the
-    surface (never deeper than :data:`TOUCH`) has ``touched = False`` and ``None`` (not applicable) for
-    every force metric.
+    largest excess over the set-point after the ramp, in % of f_d.
+
+    * ``touched``: the tip reached the surface (within :data:`TOUCH` of it) at some sample;
+      ``pressed``: it pressed into it (penetration > :data:`TOUCH`). A rollout that never touched
+      has ``None`` (not applicable) for every force metric. One that touched without pressing (the
+      damping baseline resting on the plane) is measured like any other: N = 0, so its errors are
+      f_d and λ_d and it does not converge.
+    * Without set-points (a controller of your own passed to :func:`~softtip_pin.simulate`, which
+      logs none) the set-point metrics are ``None`` and ``setpoints`` is ``False``; the final forces
+      ``final_f_n``/``final_f_t``, the contact and slip fractions and the cone are still given.
+    * Tactile exploration (the tangent set-point is NaN while a speed is commanded): the tangent
+      force is not regulated there, so ``settling_t`` and the tangent errors cover the force phase only
+      (``None`` when there is none); ``slide_speed`` is the contact point's mean speed over the
+      tail against ``slide_speed_command``, and ``converged`` asks the normal force to settle and the
+      speed to be within :data:`SPEED_BAND` of the command.
     """
-    f_d = float(np.nanmax(r.f_n_des)) if np.any(np.isfinite(r.f_n_des)) else float("nan")
-    touched = bool(np.any(r.contact & (r.p > TOUCH)))
+    has_sp = bool(np.any(np.isfinite(r.f_n_des)))
+    f_d = float(np.nanmax(r.f_n_des)) if has_sp else float("nan")
+    pressed = bool(np.any(r.contact & (r.p > TOUCH)))
+    touched = pressed or bool(len(r) and np.nanmax(np.where(np.isfinite(r.p), r.p, -np.inf)) >= -TOUCH)
     out: dict = {"duration": r.duration, "success": bool(r.success), "message": r.message, "f_d": f_d,
-                 "touched": touched}
-    if not math.isfinite(f_d) or len(r) < 2:
+                 "setpoints": has_sp, "touched": touched, "pressed": pressed,
+                 "real_time_factor": float(r.meta.get("real_time_factor", float("nan")))}
+    if len(r) < 2:
         out.update(converged=False, settling_n=math.inf, settling_t=math.inf, settling=math.inf)
+        return out
+    tail = _tail(r)
+    contact = r.contact & ~r.slip
+    out.update(
+        final_f_n=float(np.nanmean(np.where(r.contact, r.f_n, 0.0)[tail])),
+        final_f_t=float(np.nanmean(np.where(r.contact, r.f_t, 0.0)[tail])),
+        contact_fraction=float(np.mean(r.contact)), slip_fraction=float(np.mean(r.slip)) if touched else None,
+        cone_held=bool(np.all(r.cone_ratio[r.contact] <= 1.0 + 1e-9)) if r.contact.any() else None,
+        max_cone_ratio_rolling=float(np.nanmax(r.cone_ratio[contact])) if contact.any() else float("nan"),
+    )
+    if not has_sp:
+        out.update(converged=False, settling_n=None, settling_t=None, settling=None, overshoot_n_pct=None,
+                   overshoot_t_pct=None, final_e_n=None, final_e_t=None)
         return out
     if not touched:
         # nothing to measure: the force metrics are not applicable (None), not "never" or 0 %
         out.update(converged=False, settling_n=None, settling_t=None, settling=None, overshoot_n_pct=None,
-                   overshoot_t_pct=None, final_e_n=None, final_e_t=None, contact_fraction=0.0, slip_fraction=None,
-                   cone_held=None, real_time_factor=float(r.meta.get("real_time_factor", float("nan"))))
+                   overshoot_t_pct=None, final_e_n=None, final_e_t=None, slip_fraction=None, cone_held=None)
         return out
     e_n = r.f_n_des - r.f_n
     # no tangent target while exploring (the tangent loop regulates a speed): no tangent error there
-    e_t = np.where(np.isnan(r.f_t_des) & np.isfinite(r.f_n_des), 0.0, r.f_t_des - r.f_t)
+    exploring = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des)
+    e_t = np.where(exploring, 0.0, r.f_t_des - r.f_t)
     b = band * f_d
     ts_n = settling_time(r.t, e_n, b)
-    ts_t = settling_time(r.t, e_t, b)
+    if exploring.any():  # the force phase before the slide
+        force = ~exploring
+        ts_t = settling_time(r.t[force], e_t[force], b) if force.sum() > 1 else None
+    else:
+        ts_t = settling_time(r.t, e_t, b)
     ramp = float(r.meta.get("scenario", {}).get("setpoints", {}).get("ramp", 0.0)) if isinstance(r.meta, dict) else 0.0
     after = r.t >= ramp
     over_n = float(np.nanmax(r.f_n[after] - r.f_n_des[after])) / f_d * 100 if after.any() else float("nan")
     ft_des = r.f_t_des[after]
     sign = np.sign(np.nanmean(ft_des)) if after.any() and np.nanmean(ft_des) != 0 else 1.0
     over_t = float(np.nanmax(sign * (r.f_t[after] - ft_des))) / f_d * 100 if after.any() else float("nan")
-    tail = r.t >= r.t[-1] - min(0.5, 0.1 * r.duration)
-    contact = r.contact & ~r.slip
+    tail_t = tail & ~exploring
     out.update(
-        settling_n=ts_n, settling_t=ts_t, settling=max(ts_n, ts_t),
+        # exploring: only the normal loop regulates a force at the end, so only it must settle
+        settling_n=ts_n, settling_t=ts_t, settling=ts_n if exploring.any() else max(ts_n, ts_t),
         overshoot_n_pct=max(over_n, 0.0), overshoot_t_pct=max(over_t, 0.0),
-        final_e_n=float(np.nanmean(np.abs(e_n[tail]))), final_e_t=float(np.nanmean(np.abs(e_t[tail]))),
-        max_e_n_tail=float(np.nanmax(np.abs(e_n[tail]))), max_e_t_tail=float(np.nanmax(np.abs(e_t[tail]))),
-        contact_fraction=float(np.mean(r.contact)), slip_fraction=float(np.mean(r.slip)),
-        cone_held=bool(np.all(r.cone_ratio[r.contact] <= 1.0 + 1e-9)) if r.contact.any() else False,
-        max_cone_ratio_rolling=float(np.nanmax(r.cone_ratio[contact])) if contact.any() else float("nan"),
-        real_time_factor=float(r.meta.get("real_time_factor", float("nan"))),
+        final_e_n=float(np.nanmean(np.abs(e_n[tail]))),
+        final_e_t=float(np.nanmean(np.abs(e_t[tail_t]))) if tail_t.any() else None,
+        max_e_n_tail=float(np.nanmax(np.abs(e_n[tail]))),
+        max_e_t_tail=float(np.nanmax(np.abs(e_t[tail_t]))) if tail_t.any() else None,
     )
     out["converged"] = bool(r.success and math.isfinite(out["settling"]))
-    exploring = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des)
     if exploring.any() and len(r) > 2:
-        # tactile exploration: the contact point's speed along the surface over the tail
+        # tactile exploration: the contact point's speed along the surface over the tail, against the command
         v_o5 = np.gradient(r.o5, r.t, axis=0)
-        out["slide_speed"] = float(np.mean(np.linalg.norm(v_o5[tail], axis=1)))
+        speed = float(np.mean(np.linalg.norm(v_o5[tail], axis=1)))
+        sp = r.meta.get("scenario", {}).get("setpoints", {}) if isinstance(r.meta, dict) else {}
+        cmd = abs(float(sp.get("slide_speed", math.nan)))
+        out["slide_speed"] = speed
+        out["slide_speed_command"] = cmd if math.isfinite(cmd) else None
+        held = bool(math.isfinite(cmd) and cmd > 0 and abs(speed - cmd) <= SPEED_BAND * cmd and exploring[tail].all())
+        out["slide_speed_held"] = held
+        out["converged"] = bool(out["converged"] and held)
     # set-point steps: time to re-enter the band after each step (inf if it never does before the next)
     steps = r.meta.get("scenario", {}).get("setpoints", {}).get("steps", ()) if isinstance(r.meta, dict) else ()
     if steps:
