@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 from pathlib import Path
 
@@ -124,6 +125,100 @@ def _not_converged_hint(r, s) -> str | None:
     return None
 
 
+MAX_FOLDER_NAME = 120
+"""Longest default folder name [characters]; a longer list of changes is cut and ends in a hash of it all."""
+
+
+def _token(text: str) -> str:
+    """``key=value`` as a folder-name part: no spaces, brackets or path separators."""
+    return re.sub(r"[^A-Za-z0-9._=+,-]", "", text.replace(", ", ","))
+
+
+def run_identity(args, sc, changed: list[str]) -> dict:
+    """What makes a run the run it is: scenario, robot, controller, every changed parameter and option.
+
+    Two runs with the same identity may replace each other's folder; a run with another identity never
+    replaces one silently (:func:`check_folder_run`). Written to ``summary.json`` as ``"run"``.
+    """
+    from ..robot.robots import ROBOTS
+    from ..sim.prepare import robot_label
+
+    spec = ROBOTS.get(sc.robot) if sc.urdf is None else None
+    frame = getattr(args, "tip_frame", None)
+    if frame is not None and (spec.tip_frame if spec is not None else "tip") == frame:
+        frame = None  # the robot's own: the same run as without the flag
+    axis = None if getattr(args, "tip_axis", None) is None else list(sc.tip_axis)
+    if axis is not None and np.allclose(axis, spec.tip_axis if spec is not None else (1.0, 0.0, 0.0)):
+        axis = None
+    return {"scenario": sc.name, "robot": robot_label(sc), "controller": args.controller,
+            "changed": list(changed), "tip_frame": frame, "tip_axis": axis,
+            "integrator": args.integrator, "seed": args.seed, "backend": args.backend,
+            "log_every": args.log_every}
+
+
+def default_folder(identity: dict, unseeded_changes: list[str]) -> str:
+    """``results/<scenario>[_<robot>]_<controller>[_<change>...]``: a changed run gets a folder of its own.
+
+    ``softtip run`` writes ``results/paper_mifrenn``; ``softtip run --sensor-noise 0.01`` writes
+    ``results/paper_mifrenn_sensor.noise=0.01``, so it never replaces the main job's results. Names
+    longer than :data:`MAX_FOLDER_NAME` are cut and end in a hash of every change.
+    """
+    import hashlib
+
+    head = f"{identity['scenario']}_{identity['controller']}" if identity["robot"] == "arm3" else \
+        f"{identity['scenario']}_{identity['robot']}_{identity['controller']}"
+    parts = [_token(c) for c in unseeded_changes]
+    if identity["tip_frame"] is not None:
+        parts.append(_token(f"tip_frame={identity['tip_frame']}"))
+    if identity["tip_axis"] is not None:
+        parts.append(_token("tip_axis=" + ",".join(f"{c:.4g}" for c in identity["tip_axis"])))
+    for key, default in (("integrator", "heun"), ("seed", None), ("backend", None), ("log_every", 1)):
+        if identity[key] != default:
+            parts.append(_token(f"{key}={identity[key]}"))
+    name = "_".join([_token(head), *parts])
+    if len(name) > MAX_FOLDER_NAME:
+        digest = hashlib.sha256(name.encode()).hexdigest()[:10]
+        name = name[: MAX_FOLDER_NAME - 11].rstrip("_") + "_" + digest
+    return f"results/{name}"
+
+
+def _describe(identity: dict) -> str:
+    changed = ", ".join(identity.get("changed") or []) or "none"
+    return f"{identity.get('scenario')} scenario, {identity.get('robot')}, {identity.get('controller')} controller, " \
+           f"changed: {changed}"
+
+
+def _stored_identity(summary: dict) -> dict:
+    """The identity of the run a summary.json describes (older summaries: from the fields they have)."""
+    if isinstance(summary.get("run"), dict):
+        return summary["run"]
+    # (their tip axis and frame are the fitted ones, whether asked for or not: not compared)
+    return {"scenario": summary.get("scenario"), "robot": summary.get("robot"), "controller": summary.get("controller"),
+            "changed": summary.get("changed") or [], "tip_frame": None, "tip_axis": None,
+            "integrator": summary.get("integrator"), "seed": summary.get("seed"), "backend": None, "log_every": 1}
+
+
+def check_folder_run(out: Path, identity: dict, force: bool) -> None:
+    """Refuse to replace a run made with other parameters in ``out`` unless ``--force``.
+
+    The same run again (same identity) replaces its own results: that is how a result is refreshed.
+    """
+    from ..exceptions import SofttipError
+
+    summary_path = out / "summary.json"
+    if force or not summary_path.is_file():
+        return
+    try:
+        stored = _stored_identity(json.loads(summary_path.read_text()))
+    except (OSError, ValueError, AttributeError):
+        return  # no summary softtip can read: nothing identifies a run to protect (clear_previous_run decides)
+    if all(stored.get(k) == identity.get(k) for k in set(identity) | set(stored)):
+        return
+    raise SofttipError(f"{out} holds a run with other parameters ({_describe(stored)}); this run is "
+                       f"{_describe(identity)}. Choose another --out, leave --out out to get a folder named after "
+                       "what changed, or add --force to replace it")
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from ..sim.prepare import changed_parameters, robot_label
     from ..sim.scenario import SCENARIOS, run_scenario
@@ -131,18 +226,22 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     check_run_flags(args)
     sc = scenario_from_args(args)  # bad flags end here, before any folder is made
-    changed = changed_parameters(SCENARIOS[args.scenario], sc)
+    base = SCENARIOS[args.scenario]
+    changed = changed_parameters(base, sc)
+    # the folder names the seed, not the start it perturbed
+    unseeded = changed if args.seed is None else changed_parameters(base, scenario_from_args(
+        argparse.Namespace(**{**vars(args), "seed": None})))
     sc, arm, notes = sc.prepared()  # robot, IK start pose, gains: these can fail too
     robot = robot_label(sc)
-    default_out = f"results/{args.scenario}_{args.controller}" if robot == "arm3" else \
-        f"results/{args.scenario}_{robot}_{args.controller}"
-    out = prepare_out(args.out or default_out)
+    identity = run_identity(args, sc, changed)
+    out = prepare_out(args.out or default_folder(identity, unseeded))
     with folder_lock(out):
+        check_folder_run(out, identity, args.force)
         clear_previous_run(out)
-        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize)
+        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity)
 
 
-def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize) -> int:
+def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity) -> int:
     from ._signals import was_terminated
 
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
@@ -163,7 +262,7 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     s = summarize(r)
     s.update(controller=args.controller, scenario=sc.name, wall_time=r.meta.get("wall_time"),
              parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator, robot=robot,
-             tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes)
+             tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes, run=identity)
     if failed is not None:
         s["real_time_factor"] = None
     paths = [r.save(out / "rollout.npz")]
@@ -218,7 +317,10 @@ def add_command(sub) -> None:
     add_scenario_flags(p)
     add_robot_flags(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>, "
-                   "results/<scenario>_<robot>_<controller> for another robot)")
+                   "results/<scenario>_<robot>_<controller> for another robot, followed by what changed: "
+                   "results/paper_mifrenn_sensor.noise=0.01)")
+    p.add_argument("--force", action="store_true", help="replace a run made with other parameters in --out "
+                   "(without it, such a folder is refused; the same run again always replaces its own)")
     p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")
     p.add_argument("--no-html", action="store_true", help="skip the Meshcat animation (faster)")
     p.add_argument("--backend", choices=("kernel", "python"), default=None,
