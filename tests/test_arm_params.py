@@ -57,19 +57,42 @@ def test_import_does_not_load_viz():
     assert out.strip() == "False"
 
 
+def _pip(*args, env=None) -> None:
+    """Run pip; on failure the test fails with pip's own message (its last 3000 characters), not a bare exit code."""
+    res = subprocess.run([sys.executable, "-m", "pip", *args], capture_output=True, text=True, env=env)
+    if res.returncode != 0:
+        pytest.fail(f"pip {' '.join(args)} failed ({res.returncode}):\n{(res.stdout + res.stderr)[-3000:]}",
+                    pytrace=False)
+
+
+def wheel_build_args() -> list[str]:
+    """How this test builds its wheel: without build isolation when the build tools are here, else with it.
+
+    The ``test`` extra installs scikit-build-core, the build backend; CMake (and make or ninja) come from the
+    system (``apt-get install cmake``) or from PyPI's ``cmake`` package. Missing them, pip builds in an isolated
+    environment and fetches them itself, as ``pip install .`` did (slower: it installs libpinocchio there too).
+    """
+    import importlib.util
+    import shutil
+
+    tools = importlib.util.find_spec("scikit_build_core") is not None
+    cmake = shutil.which("cmake") or importlib.util.find_spec("cmake") is not None
+    generator = shutil.which("make") or shutil.which("ninja") or importlib.util.find_spec("ninja") is not None
+    return ["--no-build-isolation"] if tools and cmake and generator else []
+
+
 @pytest.mark.slow
 def test_shipped_urdf_from_wheel(tmp_path):
     """Build a wheel, install it (not editable) into a folder, find the URDF from outside the checkout."""
     repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     wheels = tmp_path / "wheels"
-    # the pure-Python wheel: this test is about the URDF resource, not the compiled kernel (test_build.py)
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                    "-w", str(wheels), repo], check=True, capture_output=True,
-                   env={**os.environ, "SOFTTIP_PURE_PYTHON": "1"})
+    # the pure-Python wheel: this test is about the URDF resource, not the compiled kernel (test_build.py);
+    # built in a folder of its own, so the checkout's build/ (reused by pip install .) is left alone
+    _pip("wheel", "--no-deps", *wheel_build_args(), "-q", "-C", f"build-dir={tmp_path / 'build'}",
+         "-w", str(wheels), repo, env={**os.environ, "SOFTTIP_PURE_PYTHON": "1"})
     whl = next(wheels.glob("softtip_pin-*.whl"))
     site = tmp_path / "site"
-    subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(site), str(whl)],
-                   check=True, capture_output=True)
+    _pip("install", "--no-deps", "-q", "--target", str(site), str(whl))
     code = textwrap.dedent("""
         import sys  # an editable checkout's import hook (scikit-build-core) would shadow the installed copy
         sys.meta_path[:] = [f for f in sys.meta_path if type(f).__name__ != "ScikitBuildRedirectingFinder"]
