@@ -120,7 +120,6 @@ def test_user_rollout_figures(user_rollout, tmp_path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
     import softtip_viz as sv
     import softtip_viz.figures as figs
 

@@ -227,8 +227,13 @@ def _plot_mifrenn(r: Rollout, path: Path) -> Path:
     beta = beta.reshape(len(t), -1)
     labels, n_out = _rule_labels(r, beta.shape[1])
     n_rules = beta.shape[1] // n_out
-    fig, ax = plt.subplots(1 + n_out, 1, figsize=(7.5, 3.2 + 2.6 * n_out), sharex=True,
-                           gridspec_kw={"height_ratios": [1] + [1.2] * n_out})
+    # one column for the panels and one for the colour bars, so every panel has the same width and the
+    # time axes line up (a colour bar stolen from a panel made the heat maps narrower than the top one)
+    fig = plt.figure(figsize=(7.5, 3.2 + 2.8 * n_out), layout="constrained")
+    gs = fig.add_gridspec(1 + n_out, 2, width_ratios=[1.0, 0.025], height_ratios=[1] + [1.2] * n_out)
+    ax = [fig.add_subplot(gs[0, 0])]
+    ax += [fig.add_subplot(gs[1 + j, 0], sharex=ax[0]) for j in range(n_out)]
+    cax = [fig.add_subplot(gs[1 + j, 1]) for j in range(n_out)]
     psi = r.internals.get("psi_hat", np.full(len(t), np.nan))
     true = _true_normal_angle(r)
     _line(ax[0], t, psi * 1e3, label=r"$\hat\psi$: the estimated normal-force direction")
@@ -249,13 +254,15 @@ def _plot_mifrenn(r: Rollout, path: Path) -> Path:
         lim = float(np.nanmax(np.abs(block))) or 1.0
         im = ax[1 + j].imshow(block.T, aspect="auto", origin="lower", cmap="RdBu_r", vmin=-lim, vmax=lim,
                               extent=(float(t[0]), float(t[-1]), -0.5, n_rules - 0.5), interpolation="nearest")
-        step = max(1, n_rules // 18)
-        ax[1 + j].set_yticks(range(0, n_rules, step), labels[:n_rules:step], fontsize=6)
-        ax[1 + j].set_ylabel("rule", fontsize=8)
-        fig.colorbar(im, ax=ax[1 + j], label=names[min(j, 1)][0] if n_out > 1 else r"consequent $\beta_k$ [mrad]")
+        step = max(1, n_rules // 12)
+        ax[1 + j].set_yticks(range(0, n_rules, step), labels[:n_rules:step], fontsize=8)
+        ax[1 + j].set_ylabel("rule (centres of its input sets)", fontsize=8)
+        fig.colorbar(im, cax=cax[j], label=names[min(j, 1)][0] if n_out > 1 else r"consequent $\beta_k$ [mrad]")
+    for a in ax[:-1]:
+        a.tick_params(labelbottom=False)
     ax[-1].set_xlabel("time [s]")
+    ax[0].set_xlim(float(t[0]), float(t[-1]))
     fig.suptitle(_title(r, "MiFRENN"), fontsize=10)
-    fig.tight_layout()
     return _save(fig, path)
 
 

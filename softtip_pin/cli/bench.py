@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import sys
 
-from .flags import positive_int
+from .flags import HelpFormatter, positive_int
 from .output import print_table
 
 
@@ -53,7 +53,12 @@ def add_command(sub) -> None:
     p = sub.add_parser("bench", help="time the compiled kernel against the Python backend, MuJoCo and its floor",
                        description="Time (a) the paper scenario on the kernel, (b) on the Python backend, (c) a cheap "
                        "Python controller on the kernel and on MuJoCo, (d) the Pinocchio calls of one step; "
-                       "interleaved, best of N.")
+                       "interleaved, best of N.",
+                       epilog="""examples:
+  softtip bench                          the table (about a minute; run nothing else meanwhile)
+  softtip bench --json                   one JSON object, for scripts and CI
+  softtip bench --repeat 3 --duration 2  quicker, noisier
+""", formatter_class=HelpFormatter)
     p.add_argument("--json", action="store_true", help="print one JSON object (us_per_step, realtime_factor, "
                    "python_us_per_step, ratio_to_mujoco, floor_us_per_step, ratio_to_floor)")
     p.add_argument("--repeat", type=positive_int, default=5, metavar="N", help="repetitions, best kept (default 5)")

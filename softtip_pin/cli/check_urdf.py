@@ -6,6 +6,7 @@ import argparse
 
 from ._table import shown
 from ._table import table as _table
+from .flags import HelpFormatter
 
 
 def _cmd_check_urdf(args: argparse.Namespace) -> int:
@@ -32,7 +33,11 @@ def add_command(sub) -> None:
     """Register ``softtip check-urdf``."""
     p = sub.add_parser("check-urdf", help="validate a URDF and summarise it",
                        description="Validate a URDF (hostile content, structure, masses, inertias, tip frame) "
-                       "and print its summary; exits 2 with one line naming the fault otherwise.")
+                       "and print its summary; exits 2 with one line naming the fault otherwise.",
+                       epilog="""examples:
+  softtip check-urdf my_robot.urdf --tip-frame tool0   before softtip run --urdf my_robot.urdf --tip-frame tool0
+  softtip check-urdf my_arm.urdf                       a file written by softtip urdf (its tip frame is 'tip')
+""", formatter_class=HelpFormatter)
     p.add_argument("path", help="the URDF file to check")
     p.add_argument("--tip-frame", default="tip", metavar="NAME", help="frame that must exist (default: tip)")
     p.set_defaults(func=_cmd_check_urdf)

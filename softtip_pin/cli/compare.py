@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 from ._table import shown
+from .flags import HelpFormatter
 from .output import load_rollout, print_table
 
 
@@ -51,8 +52,8 @@ def _cmd_compare(args) -> int:
                         "in contact [%]"))
     notes = [lab for lab, s in zip(labels, summaries, strict=True) if not s.get("setpoints", True)]
     if notes:
-        print(f"\n{shown(', '.join(notes), 400)}: no set-points in the rollout (a controller of your own passed to simulate): "
-              "the forces and contact are measured, the set-point metrics are '-' (run_scenario(PAPER, "
+        print(f"\n{shown(', '.join(notes), 400)}: no set-points in the rollout (a controller of your own passed "
+              "to simulate): the forces and contact are measured, the set-point metrics are '-' (run_scenario(PAPER, "
               "your_controller) logs the scenario's set-points)")
     if args.out:
         import softtip_viz as sv
@@ -64,7 +65,13 @@ def _cmd_compare(args) -> int:
 def add_command(sub) -> None:
     """Register ``softtip compare``."""
     p = sub.add_parser("compare", help="compare runs side by side (table and figure)",
-                       description="Print settling times, overshoot and final errors of several runs side by side.")
+                       description="Print settling times, overshoot, final errors and final forces of several runs "
+                       "side by side (a rollout without set-points gets its forces and contact only).",
+                       epilog="""examples:
+  softtip compare results/paper_mifrenn results/paper_oracle
+  softtip compare results/paper_* --out compare.png      and a figure of the forces
+  softtip compare results/paper_mifrenn mine.npz         against a rollout saved from Python
+""", formatter_class=HelpFormatter)
     p.add_argument("paths", nargs="+", help="folders written by softtip run (or rollout.npz files)")
     p.add_argument("--out", metavar="PNG", help="also write a figure of the forces")
     p.set_defaults(func=_cmd_compare)

@@ -15,6 +15,18 @@ from .._validate import check_range
 from ..exceptions import ParameterError, SofttipError
 
 
+class HelpFormatter(argparse.HelpFormatter):
+    """``--help`` text: a one-paragraph description wrapped to the terminal, an epilog of examples kept as written.
+
+    (argparse's RawDescriptionHelpFormatter keeps both raw, so a long description ran off the screen.)
+    """
+
+    def _fill_text(self, text, width, indent):
+        if "\n" in text.strip("\n"):  # several lines: examples, tables
+            return "".join(indent + line for line in text.splitlines(keepends=True))
+        return super()._fill_text(text, width, indent)
+
+
 def float_flag(args, flag: str, low: float, high: float, unit: str = "", **kw) -> None:
     """Refuse ``args.<flag>`` outside [low, high] with one line naming ``--flag`` (None: not given)."""
     val = getattr(args, flag, None)

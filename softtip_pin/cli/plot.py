@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 from pathlib import Path
 
+from .flags import HelpFormatter
 from .output import folder_lock, load_rollout, prepare_out
 
 
@@ -27,7 +28,12 @@ def _cmd_plot(args) -> int:
 
 def add_command(sub) -> None:
     """Register ``softtip plot``."""
-    p = sub.add_parser("plot", help="redraw the figures of a run", description="Redraw the figures of a run.")
+    p = sub.add_parser("plot", help="redraw the figures of a run", description="Redraw the figures of a run.",
+                       epilog="""examples:
+  softtip plot results/paper_mifrenn          redraw forces.png, errors.png, ... beside the rollout
+  softtip plot run.npz --out figures/         a rollout saved from Python, figures elsewhere
+  softtip plot results/paper_mifrenn --html   and re-export rollout.html
+""", formatter_class=HelpFormatter)
     p.add_argument("path", help="a folder written by softtip run, or a rollout.npz")
     p.add_argument("--out", metavar="DIR", help="where to write (default: beside the rollout)")
     p.add_argument("--html", action="store_true", help="also re-export rollout.html")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from .flags import HelpFormatter
 from .output import print_table
 
 
@@ -24,5 +25,10 @@ def add_command(sub) -> None:
     """Register ``softtip robots``."""
     p = sub.add_parser("robots", help="list the robots softtip run --robot knows, with tip frame and axis",
                        description="List the robots known by name (the shipped arm and example-robot-data's arms) "
-                       "that load here, each with its default tip frame and tip axis.")
+                       "that load here, each with its default tip frame and tip axis.",
+                       epilog="""examples:
+  softtip robots                           the list
+  softtip run --robot panda                the paper scenario on one of them
+  softtip run --robot ur5 --tip-axis -z    with another tip axis than the listed one
+""", formatter_class=HelpFormatter)
     p.set_defaults(func=_cmd_robots)

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..exceptions import SimulationError, SimulationInterrupted
 from .flags import (
+    HelpFormatter,
     add_robot_flags,
     add_scenario_flags,
     check_run_flags,
@@ -31,11 +32,16 @@ what it writes to --out DIR:
 
 examples:
   softtip run                                   paper scenario, MiFRENN controller -> results/paper_mifrenn
-  softtip run --controller oracle               the known-Jacobian best case
+  softtip run --controller oracle               the known-Jacobian best case -> results/paper_oracle
+  softtip run --sensor-noise 0.01               -> results/paper_mifrenn_sensor.noise=0.01 (never over the main run)
   softtip run --young-modulus 5e4 --surface-tilt 0.3 --out results/robust   a plant the controller is not told about
   softtip run --robot ur5                       on example-robot-data's UR5 -> results/paper_ur5_mifrenn
+  softtip run --robot ur5 --tip-axis -z         another tip axis (x, y, z, -x, -y, -z or "ax ay az")
   softtip run --urdf my_arm.urdf --tip-frame tool --tip-axis z   your own robot (docs/robots.md)
   softtip run --view                            and replay it in the browser until Ctrl-C
+
+the default folder is named after the scenario, the robot, the controller and every parameter changed;
+a folder that holds a run made with other parameters is refused unless --force.
 
 the start pose comes from inverse kinematics (the tip touching the plane at --theta0), the plane goes
 under the tip, and the gains not given come from the model (Kv from the wrist inertia, ki from the
@@ -313,7 +319,7 @@ def add_command(sub) -> None:
     p = sub.add_parser("run", help="simulate a scenario and write rollout, summary, figures, animation",
                        description="Simulate the paper scenario (or another) under a force controller, then "
                        "write the rollout, a summary, figures and a Meshcat animation. Never blocks unless --view.",
-                       epilog=scenario_listing() + RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog=scenario_listing() + RUN_EPILOG, formatter_class=HelpFormatter)
     add_scenario_flags(p)
     add_robot_flags(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>, "

@@ -11,15 +11,31 @@ import time
 from pathlib import Path
 
 from ..studies.stability import MEASURES, run_grid
+from .flags import HelpFormatter
 
 
-def plot_map(rows: list[dict], measure: str, path: Path, title: str) -> Path:
-    """ρ (spectral) or the basin radius over knowledge × Kv; a cross where there is no equilibrium."""
+def time_constants(rho, period: float):
+    """The slowest mode's time constant ``-T / ln ρ`` [s] where ρ < 1, NaN elsewhere (ρ per period ``T`` [s])."""
+    import numpy as np
+
+    rho = np.asarray(rho, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where((rho > 0) & (rho < 1), -period / np.log(np.where(rho > 0, rho, 1.0)), np.nan)
+
+
+def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: float = 1e-3) -> Path:
+    """ρ (spectral) or the basin radius over knowledge × Kv; a cross where there is no equilibrium.
+
+    The spectral map is coloured by what ρ means: a stable cell (ρ < 1) by its slowest mode's time
+    constant −T/ln ρ on a log scale (ρ = 0.9993 at 1 ms is 1.4 s: slow, and stable), an unstable one
+    (ρ ≥ 1) in red; a linear scale around 1 made 0.9993 look like the boundary.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.colors import ListedColormap, LogNorm
 
     ws = sorted({r["knowledge"] for r in rows})
     kvs = sorted({r["kv"] for r in rows})
@@ -28,25 +44,39 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str) -> Path:
     for r in rows:
         if r.get(key) is not None:
             grid[ws.index(r["knowledge"]), kvs.index(r["kv"])] = r[key]
-    fig, ax = plt.subplots(figsize=(7, 4.4))
+    fig, ax = plt.subplots(figsize=(7.6, 4.6))
     if measure == "spectral":
-        # log10 of the distance to the unit circle's inside, signed: stable below 0
-        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="coolwarm", vmin=0.99, vmax=1.01)
-        label = "spectral radius ρ of the one-period map (> 1: unstable)"
+        tau = time_constants(grid, period)
+        finite = tau[np.isfinite(tau)]
+        lo, hi = (float(finite.min()), float(finite.max())) if finite.size else (0.1, 10.0)
+        if hi <= lo * 1.01:
+            lo, hi = lo / 2, hi * 2
+        im = ax.imshow(tau, origin="lower", aspect="auto", cmap="viridis_r", norm=LogNorm(vmin=lo, vmax=hi))
+        unstable = np.where(np.isfinite(grid) & (grid >= 1.0), 1.0, np.nan)
+        ax.imshow(unstable, origin="lower", aspect="auto", cmap=ListedColormap(["#d62728"]), vmin=0, vmax=1)
+        label = f"stable (ρ < 1): slowest time constant −T/ln ρ [s], T = {period * 1e3:g} ms"
     else:
         im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", vmin=0.0, vmax=1.0)
         label = "basin radius s (start: s·(0.5 rad, 2 mm) off the equilibrium)"
     for i in range(len(ws)):
         for j in range(len(kvs)):
             v = grid[i, j]
-            ax.text(j, i, "x" if not math.isfinite(v) else (f"{v:.4f}" if measure == "spectral" else f"{v:.2f}"),
-                    ha="center", va="center", fontsize=7, color="k")
+            if not math.isfinite(v):
+                text = "x"
+            elif measure == "spectral":
+                text = f"{v:.5f}\n" + (f"τ {-period / math.log(v):.2g} s" if 0 < v < 1 else "unstable")
+            else:
+                text = f"{v:.2f}"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="k",
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
     ax.set_xticks(range(len(kvs)), [f"{k:.3g}" for k in kvs])
     ax.set_yticks(range(len(ws)), [f"{w:+.2f}" for w in ws])
     ax.set_xlabel("damping injection $K_v$ [N·m·s/rad]")
     ax.set_ylabel("knowledge w (lever prior: 0 rigid, 1 nominal soft)")
     fig.colorbar(im, ax=ax, label=label)
-    ax.set_title(title)
+    if measure == "spectral":
+        title += "\nstability domain: ρ < 1 (coloured by the slowest time constant); red: ρ ≥ 1, unstable"
+    ax.set_title(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -89,16 +119,17 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     def progress(done, total, row):
         key = "rho" if args.measure == "spectral" else "basin"
         val = row.get(key)
-        shown = f"{val:.4g}" if isinstance(val, float) else str(val)
+        shown = f"{val:.6g}" if isinstance(val, float) else ("no equilibrium" if val is None else str(val))
         print(f"  [{done:3d}/{total}] w={row['knowledge']:+.2f} kv={row['kv']:.3g}: {key} = {shown}"
-              f"   ({time.monotonic() - t0:.0f} s)", file=sys.stderr, flush=True)
+              f"   (wall clock {time.monotonic() - t0:.0f} s since the start)", file=sys.stderr, flush=True)
 
     rows = run_grid(base, args.controller, args.measure, ws, kvs, settle=args.settle, processes=procs,
                     progress=progress)
     csv_path = write_csv(rows, args.measure, out / f"{args.measure}.csv")
     ki = "from the model" if base.gains.ki_n is None else f"{base.gains.ki_n:g}"
     png = plot_map(rows, args.measure, out / f"{args.measure}.png",
-                   f"{args.controller}: {args.measure} ({base.name}, kp={base.gains.kp_n:g}, ki={ki})")
+                   f"{args.controller}: {args.measure} ({base.name}, kp={base.gains.kp_n:g}, ki={ki})",
+                   period=base.control_period)
     print(f"wrote:\n  {csv_path}\n  {png}")
     return 0
 
@@ -110,18 +141,39 @@ def add_command(sub) -> None:
     p = sub.add_parser("stability", help="the stability domain: spectral radius or basin over knowledge × Kv",
                        description="Measure the closed loop's stability domain over MiFRENN knowledge × damping Kv: "
                        "the spectral radius of the linearised one-control-period map at the equilibrium (finite "
-                       "differences), or the basin of attraction (largest start perturbation that converges).")
-    p.add_argument("--measure", default="spectral", choices=MEASURES)
-    p.add_argument("--scenario", default="paper")
-    p.add_argument("--controller", default="mifrenn", choices=CONTROLLERS)
-    p.add_argument("--knowledge", default="-1,0,1,2", metavar="GRID", help="'a:b:n' or 'x,y,z' (default -1,0,1,2)")
-    p.add_argument("--kv", default="0.01,0.03,0.1,1,10,15,20", metavar="GRID", help="'log:a:b:n' or 'x,y,z'")
+                       "differences), or the basin of attraction (largest start perturbation that converges).",
+                       epilog="""grids: 'a:b:n' is n values from a to b, 'log:a:b:n' n values spaced evenly in log,
+'x,y,z' a list.
+
+examples:
+  softtip stability                                  spectral radius on the default grid -> results/stability
+  softtip stability --measure basin --knowledge 0,1 --kv 0.1,1,10 --out results/basin
+  softtip stability --knowledge -1:2:4 --kv log:0.01:20:8 --ki 0 --out results/stability_pff
+  softtip stability --scenario tilt --surface-tilt 0.3 --law energy --out results/stability_hard
+
+rho < 1 is stable; rho is per control period T (1 ms), so the slowest mode decays with the time
+constant -T / ln(rho): rho = 0.9993 is 1.4 s, slow but stable. The figure colours stable cells by it.
+""", formatter_class=HelpFormatter)
+    p.add_argument("--measure", default="spectral", choices=MEASURES,
+                   help="spectral: rho of the linearised one-period map at the equilibrium (default); basin: the "
+                   "largest start perturbation s in [0, 1] that still converges (slower: a bisection per cell)")
+    from ..sim.scenario import SCENARIOS
+
+    p.add_argument("--scenario", default="paper", choices=tuple(SCENARIOS), metavar="NAME",
+                   help=f"the scenario whose equilibrium is measured, one of {', '.join(SCENARIOS)} (default: paper)")
+    p.add_argument("--controller", default="mifrenn", choices=CONTROLLERS, help="default: mifrenn (the paper's)")
+    p.add_argument("--knowledge", default="-1,0,1,2", metavar="GRID", help="MiFRENN knowledge w: 'a:b:n' or "
+                   "'x,y,z' (default -1,0,1,2)")
+    p.add_argument("--kv", default="0.01,0.03,0.1,1,10,15,20", metavar="GRID", help="damping injection Kv "
+                   "[N·m·s/rad]: 'log:a:b:n', 'a:b:n' or 'x,y,z' (default 0.01,0.03,0.1,1,10,15,20)")
     p.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s] (0: P+FF)")
     p.add_argument("--kp", type=float, metavar="K", help="proportional force gain")
     p.add_argument("--surface-tilt", type=float, metavar="RAD", help="true plane tilt [rad]")
     p.add_argument("--radius", type=float, metavar="M", help="true tip radius [m]")
-    p.add_argument("--law", choices=("seed", "energy"))
-    p.add_argument("--settle", type=float, default=5.0, metavar="S", help="rollout to the equilibrium [s]")
+    p.add_argument("--law", choices=("seed", "energy"), help="true contact law (default: the scenario's, seed)")
+    p.add_argument("--settle", type=float, default=5.0, metavar="S", help="simulated time [s] of the rollout that "
+                   "finds the equilibrium (with Kv = 1) before each cell is measured (default 5)")
     p.add_argument("--processes", type=int, metavar="N", help="worker processes (default 2)")
-    p.add_argument("--out", default="results/stability", metavar="DIR")
+    p.add_argument("--out", default="results/stability", metavar="DIR", help="folder of <measure>.csv and "
+                   "<measure>.png (default: results/stability)")
     p.set_defaults(func=_cmd_stability)

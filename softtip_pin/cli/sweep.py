@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
 
 from ..exceptions import ParameterError
-from .flags import add_robot_flags, check_rollout_fits, float_flag, robot_changes
+from .flags import HelpFormatter, add_robot_flags, check_rollout_fits, float_flag, robot_changes
 from .output import prepare_out
 
 
@@ -39,13 +38,23 @@ def _cmd_sweep(args) -> int:
 
     def progress(done, total, row):
         el = time.monotonic() - t0
-        state = f"settled in {row['settling']:.2f} s" if row.get("converged") else "not converged"
-        print(f"  [{done:3d}/{total}] {row['label']:24s} {state}   ({el:.0f} s)", file=sys.stderr, flush=True)
+        state = (f"settled at t = {row['settling']:.2f} s" if row.get("converged") else
+                 f"not settled in {base.duration:g} s")
+        print(f"  [{done:3d}/{total}] {row['label']:24s} {state:24s} (wall clock {el:.0f} s since the start)",
+              file=sys.stderr, flush=True)
 
-    print(f"softtip sweep: {len(jobs)} rollouts of {base.duration:g} s on "
-          f"{args.processes or os.cpu_count()} {'Dask workers' if args.backend == 'dask' else 'processes'}; "
-          f"results append to {out / 'results.jsonl'} (re-run to resume)", flush=True)
-    rows = run_jobs(jobs, out / "results.jsonl", processes=args.processes, backend=args.backend, progress=progress)
+    workers = f"{args.processes or os.cpu_count()} {'Dask workers' if args.backend == 'dask' else 'processes'}"
+
+    def announce(to_run, total):
+        done = total - to_run
+        kept = f", {done} already in {out / 'results.jsonl'}" if done else ""
+        what = f"{to_run} rollout{'s' if to_run != 1 else ''} of {base.duration:g} s to run on {workers}" if to_run \
+            else "nothing to run"
+        print(f"softtip sweep: {total} cells{kept}: {what}; results append to {out / 'results.jsonl'} (re-run "
+              "to resume)", flush=True)
+
+    rows = run_jobs(jobs, out / "results.jsonl", processes=args.processes, backend=args.backend, progress=progress,
+                    announce=announce)
     import csv
 
     from .._io import atomic_write
@@ -62,10 +71,11 @@ def _cmd_sweep(args) -> int:
     import softtip_viz as sv
 
     png = sv.plot_stability_map(rows, out / "stability_map.png",
-                                title=f"MiFRENN stability domain ({base.name} on {robot_label(base)}, "
-                                      f"{base.duration:g} s, kp={_gain(base.gains.kp_n)}, ki={_gain(base.gains.ki_n)})")
+                                title=f"where the MiFRENN settles within {base.duration:g} s ({base.name} on "
+                                      f"{robot_label(base)}, kp={_gain(base.gains.kp_n)}, ki={_gain(base.gains.ki_n)})")
     n_ok = sum(bool(r["converged"]) for r in rows)
-    print(f"\n{n_ok} of {len(rows)} cells converged\nwrote:\n  {csv_path}\n  {png}\n  {out / 'results.jsonl'}")
+    print(f"\n{n_ok} of {len(rows)} cells settled within {base.duration:g} s (a convergence map, not a stability "
+          f"test: softtip stability)\nwrote:\n  {csv_path}\n  {png}\n  {out / 'results.jsonl'}")
     return 0
 
 
@@ -78,9 +88,19 @@ def add_command(sub) -> None:
     p = sub.add_parser("sweep", help="the stability map: MiFRENN knowledge × damping Kv, on all cores",
                        description="Run the MiFRENN controller over a grid of knowledge w and damping Kv and write "
                        "stability_map.png / .csv. Finished cells are kept in results.jsonl: re-run to resume.",
-                       epilog="grids: 'a:b:n' is n values from a to b, 'log:a:b:n' n values spaced evenly in log, "
-                       "'x,y,z' a list.\nexample: softtip sweep --knowledge 0,1 --kv log:0.1:10:5 --duration 3 "
-                       "--out results/map_small", formatter_class=argparse.RawDescriptionHelpFormatter)
+                       epilog="""grids: 'a:b:n' is n values from a to b, 'log:a:b:n' n values spaced evenly in log,
+'x,y,z' a list.
+
+examples:
+  softtip sweep                                      the default map (6 x 7 cells) -> results/stability_map
+  softtip sweep --knowledge 0,1 --kv log:0.1:10:5 --duration 3 --out results/map_small
+  softtip sweep --knowledge -1:1.5:6 --robot ur5 --out results/map_ur5
+  softtip sweep --out results/map_small              again: resumes, running only the missing cells
+
+a cell is 'settled' when both force errors stay inside 2 % of f_d until the end of its rollout: a
+convergence map of that duration, not a stability test (slow but stable cells show as not settled;
+softtip stability measures the spectral radius).
+""", formatter_class=HelpFormatter)
     p.add_argument("--scenario", default="paper", help="named scenario of every cell (default: paper)")
     p.add_argument("--knowledge", default="-1:1.5:6", metavar="GRID",
                    help="MiFRENN knowledge w (1: force along link 3, 0: rigid tip, < 0: a wrong belief); "

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from ..exceptions import ParameterError, SofttipError
-from .flags import add_robot_flags, robot_changes
+from .flags import HelpFormatter, add_robot_flags, robot_changes
 from .output import load_rollout
 
 
@@ -33,7 +33,12 @@ def add_command(sub) -> None:
     """Register ``softtip view``."""
     p = sub.add_parser("view", help="replay a run in the browser (live Meshcat server on 127.0.0.1)",
                        description="Serve a Meshcat replay of a run on 127.0.0.1, print its URL, and run until "
-                       "Ctrl-C (or --seconds); the server process is stopped on exit.")
+                       "Ctrl-C (or --seconds); the server process is stopped on exit.",
+                       epilog="""examples:
+  softtip view results/paper_mifrenn        replay a run; open the printed URL (Ctrl-C stops it)
+  softtip view --robot panda --seconds 60   a robot's start pose on the plane, for a minute
+  softtip run --view                        simulate, then replay at once
+""", formatter_class=HelpFormatter)
     p.add_argument("path", nargs="?", help="a folder written by softtip run, or a rollout.npz (its robot is "
                    "in it); without one, --robot/--urdf shows that robot's start pose on the plane")
     p.add_argument("--seconds", type=float, metavar="S", help="stop after S seconds (default: until Ctrl-C)")

@@ -41,7 +41,7 @@ class ArmParams:
     m2: float = 0.6  # [kg] link 2 mass
     m3: float = 0.3  # [kg] link 3 mass (the tip's mass included)
     link_radius: float = 0.02  # [m] radius of the cylinders (inertia and drawing)
-    tip_radius: float = 0.015  # [m] radius r of the soft hemispherical tip (drawing)
+    tip_radius: float = 0.015  # [m] radius r of the soft hemispherical tip (drawn, and simulated: prepare)
     joint_limit: float = math.pi  # [rad] symmetric joint limit |q_i| <= joint_limit
     effort_limit: float = 50.0  # [N·m] declared actuator limit (not enforced by the plant)
     name: str = "softtip_arm3"

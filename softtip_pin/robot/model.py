@@ -115,6 +115,16 @@ class Arm:
         self.tip_frame = tip_frame
         self.tip_frame_id = model.getFrameId(tip_frame)
 
+    @property
+    def tip_sphere_radius(self) -> float | None:
+        """[m] The radius of the sphere the URDF draws at the tip frame, if the tip frame is a link with one.
+
+        ``softtip urdf --tip-radius`` writes it; :func:`softtip_pin.sim.prepare.fit_tip_radius` makes it the
+        simulated tip's radius (nominal, and true unless the scenario asks for a mismatch).
+        """
+        info = next((k for k in self.summary.links if k.name == self.tip_frame), None)
+        return None if info is None else info.sphere_radius
+
     # --- sizes and names -------------------------------------------------
     @property
     def nq(self) -> int:

@@ -87,6 +87,9 @@ class LinkInfo:
     mass: float  # [kg]
     com: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m] in the link frame
     inertia: tuple[float, ...] = (0.0,) * 9  # [kg·m²] about the centre of mass, link-frame axes
+    # [m] radius of a <sphere> visual centred at the link's origin (on the tip link: the soft tip's radius,
+    # which softtip_pin.sim.prepare carries to the simulation); None: there is none
+    sphere_radius: float | None = None
 
 
 @dataclass(frozen=True)
@@ -237,6 +240,7 @@ def validate_urdf(text: str, where: str = "<string>") -> URDFSummary:
 
     links: dict[str, float] = {}
     inertials: dict[str, tuple] = {}
+    spheres: dict[str, float | None] = {}
     for le in root.findall("link"):
         name = le.get("name")
         if not name:
@@ -244,6 +248,7 @@ def validate_urdf(text: str, where: str = "<string>") -> URDFSummary:
         if name in links:
             raise URDFError(where, f"link '{name}' is defined twice (line {le.sourceline}).")
         links[name], inertials[name] = _check_inertial(where, name, le)
+        spheres[name] = _centred_sphere(where, le)
     if not links:
         raise URDFError(where, "has no <link>; a robot needs at least one link.")
 
@@ -329,7 +334,7 @@ def validate_urdf(text: str, where: str = "<string>") -> URDFSummary:
         path=where,
         robot_name=robot_name,
         root_link=roots[0],
-        links=tuple(LinkInfo(n, m, *inertials[n]) for n, m in links.items()),
+        links=tuple(LinkInfo(n, m, *inertials[n], sphere_radius=spheres[n]) for n, m in links.items()),
         joints=tuple(joints),
     )
 
@@ -373,6 +378,20 @@ def _rpy_matrix(rpy: np.ndarray) -> np.ndarray:
 
 
 _NO_INERTIA = ((0.0, 0.0, 0.0), (0.0,) * 9)
+
+
+def _centred_sphere(where: str, le) -> float | None:
+    """The radius [m] of the link's first ``<visual>`` sphere centred at the link's origin, if any."""
+    for ve in le.findall("visual"):
+        sphere = ve.find("geometry/sphere")
+        if sphere is None:
+            continue
+        origin = ve.find("origin")
+        xyz = _floats(where, origin, "xyz", 3, "0 0 0") if origin is not None else np.zeros(3)
+        radius = _float(where, sphere, "radius")
+        if np.all(np.abs(xyz) <= 1e-9) and math.isfinite(radius) and radius > 0.0:
+            return float(radius)
+    return None
 
 
 def _check_inertial(where: str, link: str, le) -> tuple[float, tuple]:

@@ -1,7 +1,7 @@
 r"""Fit a scenario to a robot: tip axis, contact point, start pose (IK) and gains (from the model).
 
 A :class:`~softtip_pin.sim.scenario.Scenario` is written for a tip axis along the tip frame's x
-(the shipped arm's link 3) and leaves four things open that depend on the robot:
+(the shipped arm's link 3) and leaves open what depends on the robot:
 
 * **the tip axis** — ``Scenario.tip_axis`` when given (``--tip-axis``), else the robot's default.
   The scenario's ``tip.axis`` and ``nominal.axis`` are turned by the rotation that takes x onto it,
@@ -13,9 +13,10 @@ A :class:`~softtip_pin.sim.scenario.Scenario` is written for a tip axis along th
 * **the start pose** — the tip centre at distance ``z0`` from the *true* plane along its normal,
   vertically above the contact point, with the tip axis at ``theta_p0`` from the nominal normal
   (the convention the paper scenario always had);
-* **the gains** left ``None`` — :func:`softtip_pin.control.gains.model_gains` at that pose.
+* **the gains** left ``None`` — :func:`softtip_pin.control.gains.model_gains` at that pose;
+* **the tip radius** — the sphere a URDF draws at its tip frame, when it has one (:func:`fit_tip_radius`).
 
-:func:`prepare` returns a scenario with all four filled in, which is what a rollout's
+:func:`prepare` returns a scenario with all of it filled in, which is what a rollout's
 ``meta["scenario"]`` records.
 """
 
@@ -30,7 +31,7 @@ from ..exceptions import SofttipError
 from ..robot.ik import IKError, place_tip, solve_contact_pose
 from ..robot.model import Arm
 
-__all__ = ["prepare", "rotation_x_to", "fit_tip_axis"]
+__all__ = ["prepare", "rotation_x_to", "fit_tip_axis", "fit_tip_radius"]
 
 
 def rotation_x_to(a) -> np.ndarray:
@@ -68,6 +69,28 @@ def fit_tip_axis(sc, default_axis=(1.0, 0.0, 0.0)):
     return replace(sc, tip_axis=axis, axes_turned_to=axis,
                    tip=replace(sc.tip, axis=_turned(sc.tip.axis, R)),
                    nominal=replace(sc.nominal, axis=_turned(sc.nominal.axis, R)))
+
+
+def fit_tip_radius(sc, arm: Arm):
+    """``(scenario, note)``: the tip radius the URDF draws at the tip frame, carried to the simulation.
+
+    A URDF whose tip frame is a link with a ``<sphere>`` visual at its origin (``softtip urdf
+    --tip-radius 0.02`` writes one) declares the tip it was designed with. That radius becomes the
+    controllers' ``nominal.radius`` and, unless the scenario asks for another true tip (``--radius``,
+    a mismatch study), the true ``tip.radius``; ``z0`` moves by the change of the nominal radius
+    (z0 = r still starts touching). Fitting twice changes nothing. ``note`` says what was done
+    (``""``: nothing).
+    """
+    r_urdf = arm.tip_sphere_radius
+    r_nom = sc.nominal.radius
+    if r_urdf is None or r_urdf == r_nom:
+        return sc, ""
+    mismatch = sc.tip.radius != r_nom
+    sc = replace(sc, tip=sc.tip if mismatch else replace(sc.tip, radius=r_urdf),
+                 nominal=replace(sc.nominal, radius=r_urdf), z0=sc.z0 + (r_urdf - r_nom))
+    true = f"the true tip stays {sc.tip.radius * 1e3:.4g} mm (--radius)" if mismatch else "true and nominal"
+    return sc, (f"tip radius {r_urdf * 1e3:.4g} mm from the sphere the URDF draws at '{arm.tip_frame}' ({true}; "
+                f"z0 = {sc.z0:.4g} m)")
 
 
 def _is_robot(spec, path) -> bool:
@@ -115,11 +138,12 @@ def prepare(scenario, arm: Arm | None = None):
             sc = replace(sc, urdf=arm.urdf_path)
     if sc.tip_frame is None:
         sc = replace(sc, tip_frame=arm.tip_frame)
+    sc, note = fit_tip_radius(sc, arm)
+    notes = [note] if note else []
     sc = fit_tip_axis(sc, spec.tip_axis if spec is not None else (1.0, 0.0, 0.0))
     home = spec.home if spec is not None else None
     n0 = np.array([0.0, 0.0, 1.0])
     bend = np.asarray(sc.nominal.bend_axis, float)
-    notes = []
     if sc.contact_point is None:
         place = place_tip(arm, sc.tip.axis, theta_p=sc.theta_p0, distance=sc.z0, reach_x=sc.x0, normal=n0,
                           bend_axis=bend, q_seed=home)

@@ -200,6 +200,7 @@ def run_scenario(scenario: Scenario, controller="mifrenn", *, arm: Arm | None = 
     ``meta["scenario"]`` records the fitted scenario and ``meta["notes"]`` what was chosen. Your
     controller gets the same start: ``scenario.prepared()[0]`` holds ``q0`` and the gains, and
     ``scenario.initial_state(arm)`` returns ``(q0, v0)``.
+
     """
     from .prepare import changed_parameters, robot_label
 
@@ -232,5 +233,6 @@ def run_scenario(scenario: Scenario, controller="mifrenn", *, arm: Arm | None = 
                     raise_on_error=raise_on_error, integrator=integrator,
                     control_period=scenario.control_period, sensor=scenario.sensor,
                     **({} if substep_tol is None else {"substep_tol": substep_tol}), backend=backend,
-                    log_every=log_every, meta={"scenario": scenario.as_dict(), "controller": controller_name(controller),
-                                               "notes": notes, "robot": robot_label(scenario), "changed": changed})
+                    log_every=log_every, meta={"scenario": scenario.as_dict(),
+                                               "controller": controller_name(controller), "notes": notes,
+                                               "robot": robot_label(scenario), "changed": changed})

@@ -234,7 +234,8 @@ def _refuse_other_parameters(results: Path, rows: list[dict], jobs: Sequence[Job
 
 
 def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None = None, backend: str = "processes",
-             progress: Callable[[int, int, dict], None] | None = None, scheduler: str | None = None) -> list[dict]:
+             progress: Callable[[int, int, dict], None] | None = None, scheduler: str | None = None,
+             announce: Callable[[int, int], None] | None = None) -> list[dict]:
     """Run ``jobs`` (skipping those already in ``results``) and return all summaries.
 
     A job is done when ``results`` holds a trusted line with its label *and* the hash of all its
@@ -250,6 +251,8 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
         backend: ``"processes"`` or ``"dask"``.
         progress: Called as ``progress(done, total, summary)`` after each job.
         scheduler: Address of a Dask scheduler (default: a local cluster).
+        announce: Called once as ``announce(to_run, total)`` before any job runs (a resumed sweep runs
+            only the jobs not yet in ``results``).
 
     """
     if backend not in ("processes", "dask"):
@@ -263,10 +266,10 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
     except OSError as e:
         raise SofttipError(f"cannot create the folder {results.parent}: {e.strerror}; choose another --out") from None
     with _locked(results):
-        return _run_locked(jobs, results, processes, backend, progress, scheduler)
+        return _run_locked(jobs, results, processes, backend, progress, scheduler, announce)
 
 
-def _run_locked(jobs, results: Path, processes, backend, progress, scheduler) -> list[dict]:
+def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, announce=None) -> list[dict]:
     setups = [job_setup(j) for j in jobs]
     cells = {j.label: cell_id(su) for j, su in zip(jobs, setups, strict=True)}
     rows, damaged = _read_lines(results)
@@ -280,6 +283,8 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler) ->
         atomic_write_text(results, "".join(json.dumps(r) + "\n" for r in latest.values()))
     todo = [(j, su) for j, su in zip(jobs, setups, strict=True) if (j.label, cells[j.label]) not in latest]
     total, finished = len(jobs), len(jobs) - len(todo)
+    if announce:
+        announce(len(todo), total)
 
     def collect(rows) -> None:  # every backend: append each summary as it arrives, then report
         nonlocal finished
