@@ -175,3 +175,34 @@ def test_ur5_touchdown_replay_shows_arm_surface_arrows_and_moves(pages, ur5_touc
     assert sy.min() <= foot[0] <= sy.max() and sx.min() <= foot[1] <= sx.max(), (foot, sy.min(), sy.max())
     # and it moves: the tip comes down, bounces and settles, the arrows follow the forces
     assert (np.abs(early - late).sum(axis=2) > 30).sum() > 500
+
+
+@pytest.fixture(scope="module", params=["ur5", "panda"])
+def robot_page(request, tmp_path_factory):
+    d = tmp_path_factory.mktemp(request.param)
+    r = run_scenario(PAPER.with_(robot=request.param, duration=1.0), "mifrenn")
+    return d, r, _page(r, d / "full.html")
+
+
+def test_real_robot_replay_shows_the_tip_and_the_whole_robot(robot_page):
+    d, r, full = robot_page
+    img = _shot(full.as_uri(), d / "full.png", 2500)
+    no_tip = _shot(_page(r, d / "no_tip.html", drop=("tip",)).as_uri(), d / "no_tip.png", 2500)
+    no_robot = _shot(_page(r, d / "no_robot.html", drop=("softtip",)).as_uri(), d / "no_robot.png", 2500)
+    no_arrows = _shot(_page(r, d / "no_arrows.html", drop=("arrows",)).as_uri(), d / "no_arrows.png", 2500)
+    # the soft tip (drawn with the depth test, like the robot) is seen: not hidden in the wrist or gripper
+    tip = np.abs(img - no_tip).sum(axis=2) > 60
+    assert tip.sum() >= 12, f"only {tip.sum()} pixels of the tip are visible"
+    # the normal arrow is seen whole (drawn over the robot), and it stands on the tip
+    arrows = np.abs(img - no_arrows).sum(axis=2) > 60
+    assert arrows.sum() > 100, f"only {arrows.sum()} arrow pixels"
+    ty, tx = np.nonzero(tip)
+    ay, ax = np.nonzero(arrows)
+    assert np.hypot(ay.max() - ty.mean(), ax[ay.argmax()] - tx.mean()) < 40
+    # the robot is in the picture whole: none of it on the left, right or top edge (the caption at the bottom
+    # and meshcat's controls bar at the top right aside)
+    robot = np.abs(img - no_robot).sum(axis=2) > 60
+    h, w = robot.shape
+    edges = np.concatenate([robot[: int(0.8 * h), 0], robot[: int(0.8 * h), -1], robot[0, : int(0.6 * w)]])
+    assert not edges.any(), "the robot is cut off by the frame"
+    assert robot.mean() > 0.03, f"the robot covers only {robot.mean():.3f} of the frame"

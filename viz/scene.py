@@ -61,6 +61,162 @@ def _hemisphere(radius: float, n_lat: int = 8, n_lon: int = 24):
     return g.TriangularMeshGeometry(np.array(verts, np.float32), np.array(faces, np.uint32))
 
 
+CAMERA_FOV = 75.0
+"""meshcat 0.3.2's camera: a three.js PerspectiveCamera with a 75° vertical field of view."""
+
+
+def robot_boxes(model, geom_model, qs) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """The robot's visual geometry as oriented boxes over the configurations ``qs``.
+
+    Each visual's local bounding box (coal's ``aabb_local``, times its mesh scale), placed by Pinocchio:
+    ``(centre (3,), rotation (3, 3), half extents (3,))`` in the world frame [m]. A joint without a visual
+    still counts as a 2 cm box, so a robot drawn from primitives only is framed too.
+    """
+    import pinocchio as pin
+
+    data = model.createData()
+    gdata = geom_model.createData() if geom_model is not None else None
+    local = []
+    for obj in geom_model.geometryObjects if geom_model is not None else ():
+        try:
+            obj.geometry.computeLocalAABB()
+            lo, hi = np.asarray(obj.geometry.aabb_local.min_), np.asarray(obj.geometry.aabb_local.max_)
+        except (AttributeError, RuntimeError):
+            continue
+        scale = np.asarray(obj.meshScale, float)
+        local.append((0.5 * (lo + hi) * scale, 0.5 * np.abs(hi - lo) * scale))
+    boxes = []
+    for q in qs:
+        pin.forwardKinematics(model, data, np.asarray(q, float))
+        for i in range(1, model.njoints):
+            boxes.append((np.array(data.oMi[i].translation), np.eye(3), np.full(3, 0.01)))
+        if gdata is not None and local:
+            pin.updateGeometryPlacements(model, data, geom_model, gdata)
+            for k, (c, half) in enumerate(local):
+                M = gdata.oMg[k]
+                R = np.asarray(M.rotation)
+                boxes.append((R @ c + np.asarray(M.translation), R, half))
+    return boxes
+
+
+def box_corners(boxes) -> np.ndarray:
+    """The 8 corners of every box, (8 k, 3) [m]."""
+    signs = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    if not boxes:
+        return np.zeros((0, 3))
+    return np.vstack([c + (signs * half) @ R.T for c, R, half in boxes])
+
+
+def _segment_hits_box(a: np.ndarray, b: np.ndarray, box, shrink: float = 1.0) -> bool:
+    """Whether the segment a-b crosses the box (slab test in the box's frame)."""
+    c, R, half = box
+    pa, pb = R.T @ (a - c), R.T @ (b - c)
+    d = pb - pa
+    h = shrink * half
+    t0, t1 = 0.0, 1.0
+    for k in range(3):
+        if abs(d[k]) < 1e-12:
+            if abs(pa[k]) > h[k]:
+                return False
+            continue
+        u, v = (-h[k] - pa[k]) / d[k], (h[k] - pa[k]) / d[k]
+        t0, t1 = max(t0, min(u, v)), min(t1, max(u, v))
+        if t0 > t1:
+            return False
+    return True
+
+
+def _occlusion(cam: np.ndarray, looks: np.ndarray, boxes) -> int:
+    """How many (box, point looked at) pairs hide the point: the sight line from ``cam`` crosses the box."""
+    hits = 0
+    for p in looks:
+        d = p - cam
+        end = p - 0.002 * d / np.linalg.norm(d)  # stop 2 mm short: the point's own surface does not count
+        hits += sum(_segment_hits_box(cam, end, box) for box in boxes)
+    return hits
+
+
+def tip_look_points(o5: np.ndarray, o4: np.ndarray, axis: np.ndarray, radius: float) -> np.ndarray:
+    """What must be seen of the tip: the contact O5, and the soft dome's middle and its two sides (4, 3) [m].
+
+    ``axis`` is the tip axis in the world (from the robot into the tip); the dome is the half of the
+    sphere of centre O4 on that side. The sides are taken across the axis and the normal-free direction.
+    """
+    u = axis / np.linalg.norm(axis)
+    side = np.cross(u, np.array([0.0, 0.0, 1.0]))
+    if np.linalg.norm(side) < 1e-6:
+        side = np.cross(u, np.array([1.0, 0.0, 0.0]))
+    side = side / np.linalg.norm(side)
+    mid = o4 + 0.5 * radius * u
+    return np.array([o5, mid, mid + 0.6 * radius * side, mid - 0.6 * radius * side])
+
+
+def frame_view(fit: np.ndarray, looks: np.ndarray, obstacles, base: np.ndarray, n: np.ndarray,
+               t1: np.ndarray, aspect: float = 4 / 3, fov: float = CAMERA_FOV, margin: float = 0.9):
+    """Where a camera sees the contact from the side where nothing hides it, with the whole robot in view.
+
+    Args:
+        fit: Points that must all be in the picture (the robot over the rollout, the contact, the arrows).
+        looks: Points that must be visible (the contact O5 and the tip centre O4).
+        obstacles: Boxes of the robot that can hide them (:func:`robot_boxes`, the tip's own left out).
+        base: The robot's base [m].
+        n: The surface normal (up in the picture).
+        t1: The surface's tangent t1 (the tangent force's direction).
+        aspect: Width / height of the picture.
+        fov: Vertical field of view [deg].
+        margin: The share of the half-width and half-height the points may use.
+
+    Returns:
+        ``(target, offset)``: the point the camera looks at (halfway between the contact and the middle
+        of ``fit``'s bounding box), and the camera's position relative to it (world frame) [m]. Of 16
+        directions around the normal at 20°, 10°, 35° and 5° above the plane, the one whose sight lines to
+        ``looks`` cross the fewest boxes wins; ties go to the view that sees the arm in profile (across
+        the base-to-contact direction), then to 20°, then to −y (the shipped arm's front).
+
+    """
+    n = n / np.linalg.norm(n)
+    t1 = t1 - float(t1 @ n) * n
+    t1 = t1 / np.linalg.norm(t1)
+    t2 = np.cross(n, t1)
+    contact = looks[0]
+    middle = 0.5 * (fit.min(axis=0) + fit.max(axis=0))
+    target = 0.5 * (contact + middle)
+    fwd = contact - base
+    fwd = fwd - float(fwd @ n) * n
+    fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 1e-6 else t1
+    half_h = np.tan(np.radians(fov) / 2.0) * margin
+    half_w = half_h * aspect
+    span = float(np.max(np.linalg.norm(fit - target, axis=1))) + 0.05
+    best = None
+    for elevation in (20.0, 10.0, 35.0, 5.0):
+        for k in range(16):
+            phi = 2 * np.pi * k / 16
+            horiz = np.cos(phi) * t1 + np.sin(phi) * t2
+            e = np.radians(elevation)
+            d = np.cos(e) * horiz + np.sin(e) * n
+            occl = _occlusion(target + 2.0 * span * d, looks, obstacles)
+            cost = (occl, round(abs(float(horiz @ fwd)), 2), abs(elevation - 20.0),
+                    round(float(horiz @ np.array([0.0, 1.0, 0.0])), 2))
+            if best is None or cost < best[0]:
+                best = (cost, d)
+    d = best[1]
+    # the distance that fits every point: in camera axes (right, up, towards the camera)
+    right = np.cross(n, d)
+    right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-9 else t1
+    up = np.cross(d, right)
+    rel = fit - target
+    depth, x, y = rel @ d, rel @ right, rel @ up
+    dist = float(np.max(np.concatenate([depth + np.abs(x) / half_w, depth + np.abs(y) / half_h, [0.3]])))
+    return target, dist * d
+
+
+def _overlay(color: int):
+    """A material drawn over everything (no depth test): force arrows and contact markers stay visible."""
+    import meshcat.geometry as g
+
+    return g.MeshLambertMaterial(color=color, transparent=True, opacity=1.0, depthTest=False)
+
+
 def _tf(R=None, p=(0.0, 0.0, 0.0)) -> np.ndarray:
     T = np.eye(4)
     if R is not None:
@@ -112,6 +268,7 @@ class Viewer:
 
         # the visual model only (it used to be loaded a second time as the collision model), with
         # compact decimated meshes: viz/meshes.py says what made UR5's page 18.9 MB
+        self.geom = geom
         self.pviz = CompactMeshcatVisualizer(self.arm.model, geom)
         self.pviz.initViewer(viewer=self.vis)
         self.pviz.loadViewerModel(rootNodeName=ROOT)
@@ -149,6 +306,16 @@ class Viewer:
         sel = r.contact if np.any(r.contact) else np.ones(len(r), bool)
         return np.nanmean(r.o5[sel], axis=0)
 
+    @property
+    def three_d(self) -> bool:
+        """Whether the rollout has a tangent force along t2 (a planar arm's is always 0: no t2 arrow then)."""
+        f_t2 = self.rollout.f_t2
+        return bool(f_t2 is not None and len(f_t2) and np.nanmax(np.abs(f_t2)) > 0.0)
+
+    def _arrow_colours(self) -> tuple[tuple[str, int], ...]:
+        arrows = (("normal", 0xD62728), ("tangent", 0x2CA02C))
+        return (*arrows, ("tangent2", 0xFF7F0E)) if self.three_d else arrows
+
     def _static_objects(self) -> None:
         import meshcat.geometry as g
 
@@ -168,50 +335,75 @@ class Viewer:
         vis["surface"].set_transform(_tf(R, centre - 0.002 * n))
         # unit arrows along +y that START at their node's origin: placed at the contact, pointing
         # along the force the surface exerts on the tip, i.e. into the free side above the plane
-        for name, color in (("normal", 0xD62728), ("tangent", 0x2CA02C), ("tangent2", 0xFF7F0E)):
-            vis[f"arrows/{name}/shaft"].set_object(g.Cylinder(0.8, 0.004), g.MeshLambertMaterial(color=color))
+        # meshcat's grid and axes: the grid lies in the XY plane only through its own rotation, which a
+        # transform replaced (a grey streak across the sky), and the axes are long lines from the base;
+        # the surface box is the ground here
+        for path in ("/Grid", "/Axes"):
+            vis[path].set_property("visible", False)
+        for name, color in self._arrow_colours():
+            # drawn over the robot (no depth test, in the transparent pass after the opaque links): a force
+            # along the normal runs up through the tip and the wrist, which hid it on UR5 and Panda
+            vis[f"arrows/{name}/shaft"].set_object(g.Cylinder(0.8, 0.004), _overlay(color))
             vis[f"arrows/{name}/shaft"].set_transform(_tf(p=(0, 0.4, 0)))
-            vis[f"arrows/{name}/head"].set_object(g.Cylinder(0.2, radiusTop=0.0, radiusBottom=0.012),
-                                                  g.MeshLambertMaterial(color=color))
+            vis[f"arrows/{name}/head"].set_object(g.Cylinder(0.2, radiusTop=0.0, radiusBottom=0.012), _overlay(color))
             vis[f"arrows/{name}/head"].set_transform(_tf(p=(0, 0.9, 0)))
-        vis["markers/O5"].set_object(g.Sphere(0.004), g.MeshLambertMaterial(color=0xD62728))
-        vis["markers/Op"].set_object(g.Sphere(0.004), g.MeshLambertMaterial(color=0x2CA02C))
+        vis["markers/O5"].set_object(g.Sphere(0.004), _overlay(0xD62728))
+        vis["markers/Op"].set_object(g.Sphere(0.004), _overlay(0x2CA02C))
         # the soft hemisphere at the tip frame of any URDF, dome towards the tip axis
         radius = float(r.meta.get("tip", {}).get("radius", 0.015))
-        vis["tip"].set_object(_hemisphere(radius), g.MeshPhongMaterial(color=0xF2C14E, opacity=0.85, transparent=True))
+        vis["tip"].set_object(_hemisphere(radius), g.MeshPhongMaterial(color=0xFFC107))
         pts = np.asarray(r.o4[:: max(1, len(r) // 2000)], float).T
         if pts.shape[1] >= 2:  # magenta: no world axis (red, green, blue) and no force arrow has it
             vis["trail"].set_object(g.Line(g.PointsGeometry(pts), g.LineBasicMaterial(color=0xC2185B, linewidth=2)))
-        # the camera frames the contact, or the tip's path when there was none (a plane far below)
+        # the camera frames the robot and looks at the contact from where nothing hides it (the tip's
+        # path when there was no contact: a plane far below)
         look_at = centre if np.any(r.contact) or not len(r) else np.nanmean(r.o4, axis=0)
-        self._set_camera(look_at, n)
+        self._set_camera(look_at, n, t1)
 
-    def _set_camera(self, centre: np.ndarray, n: np.ndarray) -> None:
-        """Frame the contact: the camera in front of it (−y), outside the robot and above the plane.
+    def _set_camera(self, centre: np.ndarray, n: np.ndarray, t1: np.ndarray) -> None:
+        """Frame the robot from its own geometry (:func:`frame_view`), the contact near the centre.
 
         meshcat 0.3.2's orbit controls always look at the three.js origin, whatever
-        ``/Cameras/default`` is moved to; so the scene (``/meshcat``, the grid and the axes) is shifted
-        by −target instead, which puts the contact at the centre of the view. The camera's offset is
-        set on ``/Cameras/default/rotated/<object>`` (three.js is Y-up: a world offset (x, y, z) is
-        written [x, z, −y]; ECOSYSTEM.md).
+        ``/Cameras/default`` is moved to; so the scene (``/meshcat``) is shifted by −target instead,
+        which puts the target at the centre of the view. The camera's offset is set on
+        ``/Cameras/default/rotated/<object>`` (three.js is Y-up: a world offset (x, y, z) is written
+        [x, z, −y]; ECOSYSTEM.md).
         """
         r = self.rollout
-        base = np.zeros(3)
-        reach = float(np.linalg.norm(centre - base))
+        radius = float(r.meta.get("tip", {}).get("radius", 0.015))
+        idx = np.unique(np.linspace(0, len(r) - 1, min(len(r), 12)).astype(int)) if len(r) else np.zeros(0, int)
+        qs = [r.q[k] for k in idx] if len(r) else [self.arm.neutral()]
+        o4 = r.o4[idx] if len(r) else np.zeros((0, 3))
+        boxes = robot_boxes(self.arm.model, self.geom, qs)
+        fit = box_corners(boxes)
+        f_max = float(np.nanmax(np.abs(r.f_n))) if len(r) and np.any(np.isfinite(r.f_n)) else 0.0
+        arrow_tip = centre + n * f_max * self.force_scale
+        fit = np.vstack([fit, centre[None], arrow_tip[None], o4.reshape(-1, 3)])
         if len(r):
-            reach = max(reach, float(np.nanmax(np.linalg.norm(r.o4 - centre, axis=1))))
-        dist = 0.8 * max(reach, 0.25) + 0.15  # [m]
-        # from the front (-y: the planar arm's x-z plane faces it) and from outside the robot (along
-        # the base-to-contact direction, so that the wrist does not hide the contact), above the plane
-        fwd = centre - base
-        fwd = fwd - float(fwd @ n) * n
-        fwd = fwd / np.linalg.norm(fwd) if np.linalg.norm(fwd) > 1e-6 else np.array([1.0, 0.0, 0.0])
-        direction = np.array([0.0, -0.85, 0.0]) + 0.5 * fwd + 0.45 * n
-        offset = dist * direction / np.linalg.norm(direction)
-        target = centre + 0.2 * (base - centre)  # the contact, drawn a little towards the base
-        shift = _tf(p=-target)
-        for path in ("/meshcat", "/Grid", "/Axes"):
-            self.vis[path].set_transform(shift)
+            k = len(r) - 1
+            looks = tip_look_points(centre, r.o4[k], self._tip_axis(r.q[k]), radius)
+            # obstacles: the robot at the end (the pose it is seen in most), without the tip's own visuals (a
+            # URDF's tip sphere, at most the tip's size around O4): what must be seen, not what hides it
+            last = robot_boxes(self.arm.model, self.geom, [r.q[k]])
+            obstacles = [b for b in last if not (np.linalg.norm(b[0] - r.o4[k]) < radius and
+                                                 np.max(b[2]) <= 1.5 * radius)]
+        else:
+            looks, obstacles = centre[None], []
+        target, offset = frame_view(fit, looks, obstacles, np.zeros(3), n, t1)
+        self.camera_target, self.camera_offset = target, offset
+        # a ring around the tip, facing the camera and drawn over everything: a 15 mm tip is small in a
+        # view of the whole robot, and a link as wide as the tip (the shipped arm's link 3) covers half of it
+        import meshcat.geometry as g
+
+        d = offset / np.linalg.norm(offset)
+        right = np.cross(n, d)
+        right = right / np.linalg.norm(right) if np.linalg.norm(right) > 1e-9 else t1
+        self._ring_rotation = np.column_stack([right, np.cross(d, right), d])
+        a = np.linspace(0.0, 2 * np.pi, 65)
+        ring = 2.2 * radius * np.vstack([np.cos(a), np.sin(a), np.zeros_like(a)])
+        self.vis["tip_ring"].set_object(g.Line(g.PointsGeometry(ring.astype(np.float32)), g.LineBasicMaterial(
+            color=0xFF8F00, linewidth=2, transparent=True, opacity=1.0, depthTest=False)))
+        self.vis["/meshcat"].set_transform(_tf(p=-target))
         self.vis["/Cameras/default/rotated/<object>"].set_property(
             "position", [float(offset[0]), float(offset[2]), float(-offset[1])])
 
@@ -230,9 +422,11 @@ class Viewer:
         f_t2 = float(r.f_t2[k]) if on and r.f_t2 is not None else 0.0
         lift = 0.002 * n  # tangent arrows just above the (semi-transparent) surface
         scale_n = self.force_scale
-        for name, d, f, at in (("normal", n * np.sign(f_n or 1.0), abs(f_n), o5),
-                               ("tangent", t1 * np.sign(f_t or 1.0), abs(f_t), o5 + lift),
-                               ("tangent2", t2 * np.sign(f_t2 or 1.0), abs(f_t2), o5 + lift)):
+        arrows = [("normal", n * np.sign(f_n or 1.0), abs(f_n), o5),
+                  ("tangent", t1 * np.sign(f_t or 1.0), abs(f_t), o5 + lift)]
+        if self.three_d:
+            arrows.append(("tangent2", t2 * np.sign(f_t2 or 1.0), abs(f_t2), o5 + lift))
+        for name, d, f, at in arrows:
             target[f"arrows/{name}"].set_transform(_tf(_rot_y_to(d), at))
             scale = [1.0, max(f * scale_n, 1e-4), 1.0]
             node = target[f"arrows/{name}"]
@@ -243,6 +437,7 @@ class Viewer:
         target["markers/O5"].set_transform(_tf(p=o5))
         target["markers/Op"].set_transform(_tf(p=op if np.all(np.isfinite(op)) else o5))
         target["tip"].set_transform(_tf(_rot_y_to(self._tip_axis(r.q[k])), o4))
+        target["tip_ring"].set_transform(_tf(self._ring_rotation, o4))
 
     def show(self, k: int = -1) -> None:
         """Draw sample k (default: the last) without animation."""
@@ -285,17 +480,20 @@ class Viewer:
                f'font:13px sans-serif;background:rgba(255,255,255,.85);padding:4px 8px;border-radius:4px">'
                f"softtip-pin · <b>{robot}</b> (tip frame {frame}) · {html.escape(str(sc.get('name', '')))} scenario · "
                f"{c} controller · {r.duration:.2f} s simulated{' · ' + changed if changed else ''}<br>"
-               f"arrows from the contact O5: red normal force, green tangent t1, orange tangent t2 "
-               f"({self.force_scale * 100:.3g} cm/N) · dots: O5 (red), Op (green) · yellow: the soft tip · "
+               f"arrows from the contact O5: red normal force, green tangent t1"
+               f"{', orange tangent t2' if self.three_d else ''} "
+               f"({self.force_scale * 100:.3g} cm/N), drawn over the robot · dots: O5 (red), Op (green) · yellow, "
+               f"ringed: the soft tip · "
                f"magenta: tip trail · Animations ▸ play, pause, scrub</div>"
                f'<div id="softtip-clock" style="position:fixed;left:8px;top:8px;z-index:10;'
                f'font:bold 16px monospace;background:rgba(255,255,255,.85);padding:4px 8px;border-radius:4px">'
                f"{robot} · t = 0.00 s</div>"
-               # the clip's time is the simulation time (frame k at k/fps); at the end meshcat stops and
-               # resets every clip to 0 while the last pose stays, so the clock then keeps its last time
-               "<script>(function(){var el=null,last=0;function tick(){el=el||document.getElementById('softtip-clock');"
-               "try{var a=viewer.animator,act=a.actions[0],t=act?act.time:a.time;"
-               "if(!a.playing&&t===0&&last>0){t=last;}last=t;"
+               # the clock shows the animator's own time, which is what its time slider shows: the clip's
+               # time while playing (frame k at k/fps: the simulation time), the scrubbed time when the
+               # slider moves (back to 0 too), and the last time when the clip has ended (meshcat then resets
+               # the clips to 0 but leaves the last pose and the slider's value)
+               "<script>(function(){var el=null;function tick(){el=el||document.getElementById('softtip-clock');"
+               "try{var t=Number(viewer.animator.time)||0;"
                f"el.textContent='{robot} · t = '+t.toFixed(2)+' s';}}catch(e){{}}"
                "requestAnimationFrame(tick);}requestAnimationFrame(tick);})();</script>")
         return page.replace("</body>", cap + "</body>", 1) if "</body>" in page else page + cap
