@@ -38,6 +38,7 @@ def screenshot(html: Path, png: Path, budget_ms: int = 4000, size=(900, 560)) ->
 
 def main() -> None:
     import softtip_viz as sv
+
     from softtip_pin.sim.scenario import PAPER, run_scenario
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])

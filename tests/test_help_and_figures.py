@@ -103,6 +103,7 @@ def test_spectral_map_colours_by_time_constant(tmp_path, monkeypatch):
 
 def test_mifrenn_panels_share_the_time_axis(tmp_path):
     import softtip_viz.figures as figs
+
     from softtip_pin.sim.scenario import PAPER, run_scenario
 
     r = run_scenario(PAPER, "mifrenn", duration=0.6)
