@@ -32,7 +32,8 @@ def bounce(arm, integrator, dt, duration=2.0, **kw):
     """The passive arm swings down onto a frictionless plane 4 mm above its lowest reach (energy law)."""
     q0 = np.array([-math.pi / 2 + 0.35, -0.1, -0.1])
     h = arm.tip_position(q0)[2] - 0.015 + 0.004
-    return st.simulate(arm, st.SoftTip(law="energy", friction=0.0), st.Surface.planar(height=h), zero_torque, q0,
+    tip = st.SoftTip(law="energy", friction=0.0, young_modulus=2e5)  # [Pa] the hard case docs/integrator.md measured
+    return st.simulate(arm, tip, st.Surface.planar(height=h), zero_torque, q0,
                        duration=duration, dt=dt, integrator=integrator, raise_on_error=False, control_period=1e-3,
                        **kw)
 

@@ -10,10 +10,12 @@ from softtip_pin.sim.simulate import zero_torque
 
 
 def _bounce(arm, **kw):
-    # the passive arm swings onto a frictionless plane 4 mm above its lowest reach: hard impacts (~50 N)
+    # the passive arm swings onto a frictionless plane 4 mm above its lowest reach: hard impacts (~50 N) on a
+    # 200 kPa tip (docs/integrator.md; the class default is the paper's softer 100 kPa)
     q0 = np.array([-math.pi / 2 + 0.35, -0.1, -0.1])
     h = arm.tip_position(q0)[2] - 0.015 + 0.004
-    return st.simulate(arm, st.SoftTip(law="energy", friction=0.0), st.Surface.planar(height=h), zero_torque, q0,
+    tip = st.SoftTip(law="energy", friction=0.0, young_modulus=2e5)  # [Pa] the hard case docs/integrator.md measured
+    return st.simulate(arm, tip, st.Surface.planar(height=h), zero_torque, q0,
                        duration=2.0, control_period=1e-3, **kw)
 
 
