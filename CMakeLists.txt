@@ -61,9 +61,13 @@ find_library(_pin_lib NAMES pinocchio_default HINTS ${_libdirs} NO_DEFAULT_PATH 
 find_library(_boost_ser_lib NAMES boost_serialization HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
 message(STATUS "softtip: Pinocchio ${SOFTTIP_PINOCCHIO_VERSION} at ${_pin_lib}; Eigen at ${_eigen_inc}")
 
+# kernel/src: one binding file per concept (kernel/README.md), assembled by kernel.cpp's NB_MODULE
 nanobind_add_module(_kernel NB_STATIC
-  kernel/src/bindings.cpp
-  kernel/src/model_io.cpp)
+  kernel/src/kernel.cpp
+  kernel/src/model.cpp
+  kernel/src/plant.cpp
+  kernel/src/controllers.cpp
+  kernel/src/simulate.cpp)
 target_include_directories(_kernel PRIVATE kernel/include)
 target_include_directories(_kernel SYSTEM PRIVATE "${_pin_inc}" "${_eigen_inc}")
 target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_ser_lib}")

@@ -1,108 +1,21 @@
-// Python bindings of the kernel (softtip_pin._kernel). The Python side (softtip_pin/kernel.py) builds
-// the models from the project's objects, allocates the log arrays and turns statuses into the
-// project's exceptions with the Python path's messages.
+// The loop's binding (softtip_pin/simulate.py): run, the whole rollout in C++ (softtip/loop.hpp) with a
+// compiled controller or a Python one called back, into log arrays allocated by softtip_pin/kernel.py;
+// and the floor of softtip bench, Plant.floor_us_per_step (the Pinocchio calls of one step, timed).
 #include <chrono>
 #include <string>
 
 #include <nanobind/eigen/dense.h>
-#include <nanobind/nanobind.h>
-#include <nanobind/ndarray.h>
-#include <nanobind/stl/array.h>
-#include <nanobind/stl/string.h>
-#include <nanobind/stl/unique_ptr.h>
-#include <nanobind/stl/vector.h>
 
-#include "softtip/contact.hpp"
-#include "softtip/controllers.hpp"
-#include "softtip/events.hpp"
-#include "softtip/integrators.hpp"
 #include "softtip/loop.hpp"
-#include "softtip/mifrenn.hpp"
-#include "softtip/model_io.hpp"
-#include "softtip/plant.hpp"
-#include "softtip/sensor.hpp"
 
-namespace nb = nanobind;
+#include "expose.hpp"
+#include "objects.hpp"
+
+namespace softtip::python {
+
 using namespace nb::literals;
-using namespace softtip;
 
 namespace {
-
-using Arr1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
-using Arr2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
-
-Vec3 vec3(const Arr1 &a) {
-  if (a.shape(0) != 3) throw nb::value_error("expected a 3-vector");
-  return Vec3(a(0), a(1), a(2));
-}
-
-struct Plant {
-  PlantModel m;
-  std::unique_ptr<PlantData> d;
-};
-
-struct Controller {
-  ControllerModel m;
-  std::unique_ptr<ControllerData> d;
-  nb::object plant_ref;  // keeps the plant (its model) alive
-};
-
-std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend,
-                                  Arr2 T, Arr2 TNx, std::vector<int> rows, double c0, double E, double xi,
-                                  double mu, double r, double drift_gain, double stick_velocity, int law) {
-  auto p = std::make_unique<Plant>();
-  PlantModel &m = p->m;
-  try {
-    m.model = model_from_string(model_text);
-  } catch (const std::exception &e) {
-    throw nb::value_error((std::string("the kernel could not read the Pinocchio model: ") + e.what()).c_str());
-  }
-  if (fid < 0 || fid >= static_cast<long>(m.model.nframes)) throw nb::value_error("tip frame index out of range");
-  m.fid = static_cast<pinocchio::FrameIndex>(fid);
-  m.nq = m.model.nq;
-  m.nv = m.model.nv;
-  m.vector_space = m.nq == m.nv;
-  m.axis_local = vec3(axis);
-  m.n = vec3(n);
-  m.s0 = vec3(s0);
-  m.bend = vec3(bend);
-  if (T.shape(0) != 2 || T.shape(1) != 3 || TNx.shape(0) != 2 || TNx.shape(1) != 3)
-    throw nb::value_error("T and TNx must be 2x3");
-  for (int i = 0; i < 2; ++i)
-    for (int j = 0; j < 3; ++j) {
-      m.T(i, j) = T(i, j);
-      m.TNx(i, j) = TNx(i, j);
-    }
-  if (rows.empty() || rows.size() > 2) throw nb::value_error("one or two rolling rows");
-  m.rows = rows;
-  m.c0 = c0;
-  m.E = E;
-  m.xi = xi;
-  m.mu = mu;
-  m.r = r;
-  m.drift_gain = drift_gain;
-  m.stick_velocity = stick_velocity;
-  m.law = law == 0 ? Law::seed : Law::energy;
-  p->d = std::make_unique<PlantData>(m);
-  return p;
-}
-
-nb::dict state_dict(const PlantState &s) {
-  nb::dict out;
-  out["qdd"] = VecX(s.qdd);
-  out["lam"] = Eigen::Vector2d(s.lam);
-  out["v_slip"] = Eigen::Vector2d(s.v_slip);
-  out["t_law"] = Eigen::Vector2d(s.t_law);
-  out["t_total"] = Eigen::Vector2d(s.t_total);
-  out["o4"] = Eigen::Vector3d(s.o4);
-  out["u"] = Eigen::Vector3d(s.u);
-  out["p"] = s.p;
-  out["cos_theta"] = s.cos_theta;
-  out["f_c"] = s.f_c;
-  out["normal"] = s.normal;
-  out["mode"] = s.mode;
-  return out;
-}
 
 double *ptr(const nb::dict &logs, const char *key, long rows, long cols) {
   if (!logs.contains(key)) return nullptr;
@@ -325,95 +238,6 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   return out;
 }
 
-Vec3 vec3_of(nb::handle h) {
-  const VecX v = nb::cast<VecX>(h);
-  if (v.size() != 3) throw nb::value_error("expected a 3-vector");
-  return Vec3(v[0], v[1], v[2]);
-}
-
-// geo: the geometry-learning controllers' settings and their state after reset (softtip_pin/kernel.py)
-std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std::array<double, 10> gains,
-                                            std::array<double, 6> setpoints, std::vector<std::array<double, 3>> steps,
-                                            Arr1 n_hat, Arr1 t1_hat, Arr1 b_hat, Arr1 axis, Arr1 t1_nskew,
-                                            double radius, nb::dict geo, std::vector<int> sizes, Arr1 c_all,
-                                            Arr1 inv_s, bool normalize, double beta_lo, double beta_hi,
-                                            double rate_safety, const VecX &beta0, int n_outputs) {
-  Plant &plant = nb::cast<Plant &>(plant_obj);
-  auto c = std::make_unique<Controller>();
-  c->plant_ref = plant_obj;
-  ControllerModel &m = c->m;
-  m.kind = static_cast<ControllerKind>(kind);
-  m.plant = &plant.m;
-  m.kv = gains[0];
-  m.kp_n = gains[1];
-  m.ki_n = gains[2];
-  m.kp_t = gains[3];
-  m.ki_t = gains[4];
-  m.contact_threshold = gains[5];
-  m.approach_gain = gains[6];
-  m.slide_gain = gains[7];
-  m.slide_integral = gains[8];
-  m.hold_gain = gains[9];
-  if (geo.contains("kv_joint")) m.kv_joint = nb::cast<Eigen::VectorXd>(geo["kv_joint"]);
-  m.sp.f_n = setpoints[0];
-  m.sp.f_t = setpoints[1];
-  m.sp.ramp = setpoints[2];
-  m.sp.approach_speed = setpoints[3];
-  m.sp.slide_speed = setpoints[4];
-  m.sp.slide_start = setpoints[5];
-  m.sp.steps = steps;
-  m.n_hat = vec3(n_hat);
-  m.t1_hat = vec3(t1_hat);
-  m.b_hat = vec3(b_hat);
-  m.axis_local = vec3(axis);
-  m.t1_nskew = vec3(t1_nskew);
-  m.radius = radius;
-  if (learns_geometry(m)) {
-    auto num = [&geo](const char *k) { return nb::cast<double>(geo[k]); };
-    GeometrySettings &g = m.geo;
-    g.rate = num("rate");
-    g.rate_safety = num("rate_safety");
-    g.psi_max = num("psi_max");
-    g.min_speed = num("min_speed");
-    g.learn_force = num("learn_force");
-    g.friction = num("friction");
-    g.consistency = num("consistency");
-    g.posture_gain = num("posture_gain");
-    g.clip = nb::cast<bool>(geo["clip"]);
-    g.learn = nb::cast<bool>(geo["learn"]);
-    m.n_l0 = vec3_of(geo["n_hat"]);
-    m.t1_l0 = vec3_of(geo["t1_hat"]);
-    m.t1_nskew_l0 = vec3_of(geo["t1_nskew"]);
-    m.psi0 = num("psi");
-    m.delta0 = num("delta");
-    m.d_hat0 = num("d_hat");
-    m.theta0[0] = num("theta0");
-    m.theta0[1] = num("theta1");
-  }
-  if (m.kind == ControllerKind::mifrenn) {
-    m.net.sizes = sizes;
-    m.net.c_all = Eigen::Map<const VecX>(c_all.data(), c_all.shape(0));
-    m.net.inv_s = Eigen::Map<const VecX>(inv_s.data(), inv_s.shape(0));
-    m.net.normalize = normalize;
-    m.net.beta_lo = beta_lo;
-    m.net.beta_hi = beta_hi;
-    m.net.rate_safety = rate_safety;
-    m.net.n_outputs = n_outputs;
-    long n = 1;
-    long total = 0;
-    for (int s : sizes) {
-      n *= s;
-      total += s;
-    }
-    if (total != m.net.c_all.size() || total != m.net.inv_s.size() || n * n_outputs != beta0.size())
-      throw nb::value_error("MiFRENN sizes do not match its centres and beta");
-    m.net.n_rules = static_cast<int>(n);
-    m.beta0 = beta0;
-  }
-  c->d = std::make_unique<ControllerData>(m);
-  return c;
-}
-
 // The floor: the Pinocchio calls one closed-loop step makes, timed here. Per step: `stages` plant
 // evaluations in stick (dynamics_terms, the frame placement, Cholesky, the frame Jacobian, velocity
 // and classical acceleration, two solves), the controller's gravity and frame Jacobian, and the
@@ -462,73 +286,14 @@ double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages,
 
 }  // namespace
 
-NB_MODULE(_kernel, m) {
-  m.doc() = "softtip-pin's compiled closed-loop kernel (C++ over Pinocchio). Use it through softtip_pin.simulate.";
-  m.attr("PINOCCHIO_VERSION") = SOFTTIP_PINOCCHIO_VERSION;
+void expose_simulate(nb::module_ &m) {
   m.attr("STATUS") = nb::make_tuple("ok", "bad_tau", "nonfinite", "through", "diverged", "interrupted");
-
-  nb::class_<Plant>(m, "Plant")
-      .def_prop_ro("nq", [](const Plant &p) { return p.m.nq; })
-      .def_prop_ro("nv", [](const Plant &p) { return p.m.nv; })
-      .def("evaluate",
-           [](Plant &p, const VecX &q, const VecX &v, const VecX &tau, int mode, const Eigen::Vector2d &slip_dir,
-              bool has_slip_dir) {
-             return state_dict(evaluate(p.m, *p.d, q, v, tau, mode, slip_dir, has_slip_dir));
-           },
-           "q"_a, "v"_a, "tau"_a, "mode"_a, "slip_dir"_a, "has_slip_dir"_a = true)
-      .def("rigid_terms",  // dynamics_terms and the energies, for tests against computeAllTerms
-           [](Plant &p, const VecX &q, const VecX &v) {
-             auto &d = p.d->data;
-             dynamics_terms(p.m.model, d, q, v);
-             terms_energy(p.m.model, d);
-             Eigen::MatrixXd M = d.M.triangularView<Eigen::Upper>();
-             Eigen::MatrixXd J = d.J;
-             return nb::make_tuple(M, VecX(d.nle), J, d.kinetic_energy, d.potential_energy);
-           },
-           "q"_a, "v"_a)
-      .def("project_to_rolling",
-           [](Plant &p, const VecX &q, const VecX &v) {
-             VecX out = v;
-             project_to_rolling(p.m, *p.d, q, out);
-             return out;
-           })
-      .def("floor_us_per_step", &floor_us_per_step, "q"_a, "v"_a, "stages"_a, "reps"_a, "logged"_a = true, "trials"_a = 5);
-
-  nb::class_<Controller>(m, "Controller")
-      .def_prop_ro("I_n", [](const Controller &c) { return c.d->I_n; })
-      .def_prop_ro("I_t", [](const Controller &c) { return c.d->I_t; })
-      .def_prop_ro("t_last", [](const Controller &c) { return c.d->started ? nb::cast(c.d->t_last) : nb::none(); })
-      .def_prop_ro("psi", [](const Controller &c) { return c.d->psi; })
-      .def_prop_ro("geometry", [](const Controller &c) {
-        const ControllerData &d = *c.d;
-        nb::dict g;
-        g["psi"] = d.psi;
-        g["delta"] = d.delta;
-        g["d_hat"] = d.d_hat;
-        g["n_hat"] = Eigen::Vector3d(d.n_l);
-        g["t1_hat"] = Eigen::Vector3d(d.t1_l);
-        g["t1_nskew"] = Eigen::Vector3d(d.t1_nskew_l);
-        g["theta"] = Eigen::Vector2d(d.theta[0], d.theta[1]);
-        g["eps"] = d.eps;
-        g["eta"] = d.eta;
-        g["m_hold"] = d.m_hold;
-        g["hold"] = d.holding_posture ? nb::cast(d.hold) : nb::none();
-        return g;
-      })
-      .def_prop_ro("beta", [](const Controller &c) { return VecX(c.d->net.beta); })
-      .def_prop_ro("targets", [](const Controller &c) { return nb::make_tuple(c.d->targets[0], c.d->targets[1]); })
-      .def("__call__",
-           [](Controller &c, double t, const VecX &q, const VecX &v, const Eigen::Matrix<double, 6, 1> &wrench) {
-             Sensors s;
-             s.wrench = wrench;
-             VecX tau(c.m.plant->nv);
-             softtip::control(c.m, *c.d, t, q, v, s, tau);
-             return tau;
-           });
-
-  m.def("make_plant", &make_plant);
-  m.def("make_controller", &make_controller);
+  // a method of the plant's class (plant.cpp, exposed before this file)
+  nb::cpp_function_def(&floor_us_per_step, nb::scope(nb::type<Plant>()), nb::name("floor_us_per_step"), nb::is_method(),
+                       "q"_a, "v"_a, "stages"_a, "reps"_a, "logged"_a = true, "trials"_a = 5);
   m.def("run", &run, "plant"_a, "q0"_a, "v0"_a, "dt"_a, "n_steps"_a, "every"_a, "log_every"_a, "integrator"_a,
         "logs"_a, "controller"_a, "sensors"_a, "hook"_a.none(), "progress"_a.none(), "sensor_period"_a,
         "sensor_bias"_a, "sensor_noise_std"_a, "sensor_alpha"_a, "noise"_a, "q_ro"_a, "v_ro"_a, "substep_tol"_a);
 }
+
+}  // namespace softtip::python

@@ -1,0 +1,39 @@
+// What the binding files share: the Python objects Plant and Controller (a model and its data, as
+// everywhere in the kernel), the array types they accept, and the robot model crossing (model.cpp).
+#pragma once
+#include <memory>
+#include <string>
+
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+
+#include "softtip/controllers.hpp"
+#include "softtip/plant.hpp"
+
+namespace softtip::python {
+
+namespace nb = nanobind;
+
+using Arr1 = nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>;
+using Arr2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cpu>;
+
+inline Vec3 vec3(const Arr1 &a) {
+  if (a.shape(0) != 3) throw nb::value_error("expected a 3-vector");
+  return Vec3(a(0), a(1), a(2));
+}
+
+struct Plant {
+  PlantModel m;
+  std::unique_ptr<PlantData> d;
+};
+
+struct Controller {
+  ControllerModel m;
+  std::unique_ptr<ControllerData> d;
+  nb::object plant_ref;  // keeps the plant (its model) alive
+};
+
+// The robot model as it crosses from Python (model.cpp): model.saveToString().
+pinocchio::Model model_from_string(const std::string &text);
+
+}  // namespace softtip::python

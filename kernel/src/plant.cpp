@@ -1,0 +1,109 @@
+// The plant's binding (softtip_pin/plant.py): make_plant builds the kernel's PlantModel from the Python
+// Plant's numbers and the robot model (model.cpp); Plant.evaluate, rigid_terms, project_to_rolling
+// for the tests. Plant.floor_us_per_step is bound with the loop (simulate.cpp).
+#include <string>
+#include <vector>
+
+#include <nanobind/eigen/dense.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/unique_ptr.h>
+#include <nanobind/stl/vector.h>
+
+#include "expose.hpp"
+#include "objects.hpp"
+
+namespace softtip::python {
+
+using namespace nb::literals;
+
+namespace {
+
+std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend,
+                                  Arr2 T, Arr2 TNx, std::vector<int> rows, double c0, double E, double xi,
+                                  double mu, double r, double drift_gain, double stick_velocity, int law) {
+  auto p = std::make_unique<Plant>();
+  PlantModel &m = p->m;
+  try {
+    m.model = model_from_string(model_text);
+  } catch (const std::exception &e) {
+    throw nb::value_error((std::string("the kernel could not read the Pinocchio model: ") + e.what()).c_str());
+  }
+  if (fid < 0 || fid >= static_cast<long>(m.model.nframes)) throw nb::value_error("tip frame index out of range");
+  m.fid = static_cast<pinocchio::FrameIndex>(fid);
+  m.nq = m.model.nq;
+  m.nv = m.model.nv;
+  m.vector_space = m.nq == m.nv;
+  m.axis_local = vec3(axis);
+  m.n = vec3(n);
+  m.s0 = vec3(s0);
+  m.bend = vec3(bend);
+  if (T.shape(0) != 2 || T.shape(1) != 3 || TNx.shape(0) != 2 || TNx.shape(1) != 3)
+    throw nb::value_error("T and TNx must be 2x3");
+  for (int i = 0; i < 2; ++i)
+    for (int j = 0; j < 3; ++j) {
+      m.T(i, j) = T(i, j);
+      m.TNx(i, j) = TNx(i, j);
+    }
+  if (rows.empty() || rows.size() > 2) throw nb::value_error("one or two rolling rows");
+  m.rows = rows;
+  m.c0 = c0;
+  m.E = E;
+  m.xi = xi;
+  m.mu = mu;
+  m.r = r;
+  m.drift_gain = drift_gain;
+  m.stick_velocity = stick_velocity;
+  m.law = law == 0 ? Law::seed : Law::energy;
+  p->d = std::make_unique<PlantData>(m);
+  return p;
+}
+
+nb::dict state_dict(const PlantState &s) {
+  nb::dict out;
+  out["qdd"] = VecX(s.qdd);
+  out["lam"] = Eigen::Vector2d(s.lam);
+  out["v_slip"] = Eigen::Vector2d(s.v_slip);
+  out["t_law"] = Eigen::Vector2d(s.t_law);
+  out["t_total"] = Eigen::Vector2d(s.t_total);
+  out["o4"] = Eigen::Vector3d(s.o4);
+  out["u"] = Eigen::Vector3d(s.u);
+  out["p"] = s.p;
+  out["cos_theta"] = s.cos_theta;
+  out["f_c"] = s.f_c;
+  out["normal"] = s.normal;
+  out["mode"] = s.mode;
+  return out;
+}
+
+}  // namespace
+
+void expose_plant(nb::module_ &m) {
+  nb::class_<Plant>(m, "Plant")
+      .def_prop_ro("nq", [](const Plant &p) { return p.m.nq; })
+      .def_prop_ro("nv", [](const Plant &p) { return p.m.nv; })
+      .def("evaluate",
+           [](Plant &p, const VecX &q, const VecX &v, const VecX &tau, int mode, const Eigen::Vector2d &slip_dir,
+              bool has_slip_dir) {
+             return state_dict(evaluate(p.m, *p.d, q, v, tau, mode, slip_dir, has_slip_dir));
+           },
+           "q"_a, "v"_a, "tau"_a, "mode"_a, "slip_dir"_a, "has_slip_dir"_a = true)
+      .def("rigid_terms",  // dynamics_terms and the energies, for tests against computeAllTerms
+           [](Plant &p, const VecX &q, const VecX &v) {
+             auto &d = p.d->data;
+             dynamics_terms(p.m.model, d, q, v);
+             terms_energy(p.m.model, d);
+             Eigen::MatrixXd M = d.M.triangularView<Eigen::Upper>();
+             Eigen::MatrixXd J = d.J;
+             return nb::make_tuple(M, VecX(d.nle), J, d.kinetic_energy, d.potential_energy);
+           },
+           "q"_a, "v"_a)
+      .def("project_to_rolling",
+           [](Plant &p, const VecX &q, const VecX &v) {
+             VecX out = v;
+             project_to_rolling(p.m, *p.d, q, out);
+             return out;
+           });
+  m.def("make_plant", &make_plant);
+}
+
+}  // namespace softtip::python
