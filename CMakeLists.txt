@@ -48,7 +48,7 @@ find_package(nanobind CONFIG REQUIRED HINTS "${_nb_dir}" NO_DEFAULT_PATH)
 unset(_pin_inc CACHE)
 unset(_eigen_inc CACHE)
 unset(_pin_lib CACHE)
-unset(_boost_ser_lib CACHE)
+unset(_boost_python_lib CACHE)
 set(_incs)
 set(_libdirs)
 foreach(p IN LISTS _cmeel)
@@ -58,7 +58,9 @@ endforeach()
 find_path(_pin_inc pinocchio/multibody.hpp HINTS ${_incs} NO_DEFAULT_PATH REQUIRED)
 find_path(_eigen_inc Eigen/Core HINTS ${_incs} NO_DEFAULT_PATH REQUIRED)
 find_library(_pin_lib NAMES pinocchio_default HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
-find_library(_boost_ser_lib NAMES boost_serialization HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
+# Boost.Python: the robot model crosses as the pinocchio::Model behind the pin.Model (kernel/src/model.cpp)
+find_library(_boost_python_lib NAMES boost_python${Python_VERSION_MAJOR}${Python_VERSION_MINOR}
+             HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
 message(STATUS "softtip: Pinocchio ${SOFTTIP_PINOCCHIO_VERSION} at ${_pin_lib}; Eigen at ${_eigen_inc}")
 
 # kernel/src: one binding file per concept (kernel/README.md), assembled by kernel.cpp's NB_MODULE
@@ -70,7 +72,7 @@ nanobind_add_module(_kernel NB_STATIC
   kernel/src/simulate.cpp)
 target_include_directories(_kernel PRIVATE kernel/include)
 target_include_directories(_kernel SYSTEM PRIVATE "${_pin_inc}" "${_eigen_inc}")
-target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_ser_lib}")
+target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_python_lib}")
 target_compile_definitions(_kernel PRIVATE
   PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION
   BOOST_MPL_LIMIT_LIST_SIZE=30

@@ -5,9 +5,9 @@ in ``softtip_pin._kernel`` (sources in ``kernel/``: one header per concept, the 
 file). The pure-Python path in :mod:`softtip_pin.simulate` stays the readable reference; the tests
 hold the two together (q, v and forces within 1e-9 relative; with a Python controller within 1e-12).
 
-This module turns the project's objects into the kernel's models (the robot crosses as
-``model.saveToString()``), allocates the log arrays once, and turns the kernel's statuses into the
-project's exceptions with the Python path's messages.
+This module turns the project's objects into the kernel's models (the robot crosses as the
+``pinocchio::Model`` behind ``arm.model``, copied in C++), allocates the log arrays once, and turns the
+kernel's statuses into the project's exceptions with the Python path's messages.
 
 * The built-in controllers (exactly :class:`~softtip_pin.controllers.DampingController`,
   ``OracleController``, ``NominalController``, ``MiFRENNController``) run compiled; their state
@@ -33,7 +33,7 @@ import numpy as np
 from .contact import COS_THETA_MIN, cross3
 from .exceptions import ParameterError, SimulationError, SimulationInterrupted
 
-__all__ = ["available", "unavailable_reason", "kernel_plant", "simulate_kernel"]
+__all__ = ["available", "unavailable_reason", "unsupported_reason", "kernel_plant", "simulate_kernel"]
 
 _MODULE = None
 _REASON = ""
@@ -73,15 +73,13 @@ def unavailable_reason() -> str:
 
 # built once per Python object, forgotten with it (weak keys: nothing added to the objects' state,
 # which stay picklable for worker processes)
-_MODEL_TEXT: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 _PLANTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
-def _model_text(arm) -> str:
-    text = _MODEL_TEXT.get(arm)
-    if text is None:
-        text = _MODEL_TEXT[arm] = arm.model.saveToString()
-    return text
+def unsupported_reason(arm) -> str:
+    """Why the kernel cannot run this arm's model ("" when it can: every joint but composite and mimic)."""
+    k = _load()
+    return _REASON if k is None else k.unsupported_joint(arm.model)
 
 
 def kernel_plant(plant):
@@ -92,8 +90,11 @@ def kernel_plant(plant):
     k = _load()
     if k is None:
         raise ParameterError("backend", "kernel", f"'python' ({_REASON})")
+    why = unsupported_reason(plant.arm)
+    if why:
+        raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
     f64 = np.ascontiguousarray
-    kp = k.make_plant(_model_text(plant.arm), int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float),
+    kp = k.make_plant(plant.arm.model, int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float),
                       f64(plant.s0, float), f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float),
                       [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
                       float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable
 
 import numpy as np
@@ -107,7 +108,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     tip, surface = plant.tip, plant.surface
     if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
         raise ParameterError("log_every", log_every, "an integer >= 1")
-    if resolve_backend(backend) == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
+    if resolve_backend(backend, arm) == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
         from .kernel import simulate_kernel
 
         sensor_k = sensor if sensor is not None else WristSensor(rate=min(1000.0, 1.0 / dt))
@@ -217,16 +218,24 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     return out
 
 
-def resolve_backend(backend: str | None) -> str:
-    """``"kernel"`` or ``"python"``: None picks the kernel when it is installed and usable."""
+def resolve_backend(backend: str | None, arm: Arm | None = None) -> str:
+    """``"kernel"`` or ``"python"``: None picks the kernel when it is installed and usable (for ``arm``)."""
     from . import kernel
 
     if backend is None:
-        return "kernel" if kernel.available() else "python"
+        if not kernel.available():
+            return "python"
+        why = kernel.unsupported_reason(arm) if arm is not None else ""
+        if why:  # a composite or mimic joint: the Python path runs it
+            warnings.warn(f"{why}: simulating on the Python backend", RuntimeWarning, stacklevel=3)
+            return "python"
+        return "kernel"
     if backend not in BACKENDS:
         raise ParameterError("backend", backend, f"one of {BACKENDS}")
     if backend == "kernel" and not kernel.available():
         raise ParameterError("backend", "kernel", f"'python' here: {kernel.unavailable_reason()}")
+    if backend == "kernel" and arm is not None and (why := kernel.unsupported_reason(arm)):
+        raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
     return backend
 
 

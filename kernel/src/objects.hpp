@@ -33,7 +33,9 @@ struct Controller {
   nb::object plant_ref;  // keeps the plant (its model) alive
 };
 
-// The robot model as it crosses from Python (model.cpp): model.saveToString().
-pinocchio::Model model_from_string(const std::string &text);
+// The robot model crossing (model.cpp): the pinocchio::Model behind a pin.Model, and why the kernel
+// cannot run it ("" when it can).
+const pinocchio::Model &robot_model(nb::handle model);
+std::string unsupported_joint(const pinocchio::Model &model);
 
 }  // namespace softtip::python

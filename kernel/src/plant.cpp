@@ -1,6 +1,7 @@
 // The plant's binding (softtip_pin/plant.py): make_plant builds the kernel's PlantModel from the Python
 // Plant's numbers and the robot model (model.cpp); Plant.evaluate, rigid_terms, project_to_rolling
-// for the tests. Plant.floor_us_per_step is bound with the loop (simulate.cpp).
+// for the tests. Plant.floor_us_per_step is bound with the loop (simulate.cpp). The one file that
+// compiles the plant's evaluation and the dynamics passes (the explicit instantiations below).
 #include <string>
 #include <vector>
 
@@ -12,22 +13,34 @@
 #include "expose.hpp"
 #include "objects.hpp"
 
+// The plant's heavy functions, compiled here only (the extern templates of softtip/plant.hpp).
+namespace softtip {
+template void dynamics_terms<VecX, VecX>(const pinocchio::Model &, pinocchio::Data &, const Eigen::MatrixBase<VecX> &,
+                                         const Eigen::MatrixBase<VecX> &);
+template void frame_jacobian<VecX, Mat6X>(const pinocchio::Model &, pinocchio::Data &, const Eigen::MatrixBase<VecX> &,
+                                          pinocchio::FrameIndex, Mat6X &);
+template const PlantState &evaluate<VecX, VecX, VecX>(const PlantModel &, PlantData &, const VecX &, const VecX &,
+                                                      const VecX &, int, const Vec2 &, bool);
+template void project_to_rolling<VecX>(const PlantModel &, PlantData &, const VecX &, VecX &);
+template void contact_directions<VecX>(const PlantModel &, pinocchio::Data &, Mat6X &, Mat2X &, const VecX &, VecX &,
+                                       VecX &);
+}  // namespace softtip
+
 namespace softtip::python {
 
 using namespace nb::literals;
 
 namespace {
 
-std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend,
-                                  Arr2 T, Arr2 TNx, std::vector<int> rows, double c0, double E, double xi,
-                                  double mu, double r, double drift_gain, double stick_velocity, int law) {
+std::unique_ptr<Plant> make_plant(nb::handle model, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend, Arr2 T, Arr2 TNx,
+                                  std::vector<int> rows, double c0, double E, double xi, double mu, double r,
+                                  double drift_gain, double stick_velocity, int law) {
+  const pinocchio::Model &source = robot_model(model);
+  const std::string why = unsupported_joint(source);
+  if (!why.empty()) throw nb::value_error(why.c_str());
   auto p = std::make_unique<Plant>();
   PlantModel &m = p->m;
-  try {
-    m.model = model_from_string(model_text);
-  } catch (const std::exception &e) {
-    throw nb::value_error((std::string("the kernel could not read the Pinocchio model: ") + e.what()).c_str());
-  }
+  m.model = source;
   if (fid < 0 || fid >= static_cast<long>(m.model.nframes)) throw nb::value_error("tip frame index out of range");
   m.fid = static_cast<pinocchio::FrameIndex>(fid);
   m.nq = m.model.nq;

@@ -269,7 +269,7 @@ double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages,
         sink += x[0];
       }
       const auto &g = pinocchio::computeGeneralizedGravity(pm.model, dc, q);
-      pinocchio::computeFrameJacobian(pm.model, dc, q, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, Jc);
+      frame_jacobian(pm.model, dc, q, pm.fid, Jc);  // the controller's computeFrameJacobian
       sink += g[0] + Jc(0, 0);
       if (logged) {
         terms_energy(pm.model, d);  // of the data the last evaluation left (the loop: the start of the step)

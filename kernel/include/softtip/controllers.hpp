@@ -231,7 +231,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   cd.t_last = t;
   cd.started = true;
   cd.J.setZero();
-  pinocchio::computeFrameJacobian(pm.model, cd.data, q, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, cd.J);
+  frame_jacobian(pm.model, cd.data, q, pm.fid, cd.J);  // computeFrameJacobian, LOCAL_WORLD_ALIGNED
   const Eigen::Matrix3d R = cd.data.oMf[pm.fid].rotation();
   Vec3 u, F;
   for (int i = 0; i < 3; ++i) {

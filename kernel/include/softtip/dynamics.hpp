@@ -9,18 +9,59 @@
 // this pass does fill is computed by the same Pinocchio operations in the same order as in
 // computeAllTerms, so the values are bit-identical to the reference (tests/test_kernel.py).
 // The energies the log records come from terms_energy() at the logged evaluation only.
+//
+// Compiled once, in src/plant.cpp (the extern template below): the passes are the kernel's costliest
+// code to compile, one instantiation a joint type.
 #pragma once
+#include <stdexcept>
+#include <tuple>
+#include <type_traits>
+
 #include "pinocchio/algorithm/energy.hpp"
 #include "pinocchio/multibody.hpp"
-#include "pinocchio/multibody/visitor.hpp"
 
 namespace softtip {
 
+// The joints the passes are compiled for: every joint of Pinocchio's default collection but the
+// composite and the mimic joint. Each of those two holds any joint of the collection, so compiling the
+// passes for it compiles the whole collection again (about 16 s of CPU apiece, for joints no URDF
+// produces). make_plant refuses a model with one, and simulate() runs it on the Python backend.
+template <typename JointModel>
+inline constexpr bool kernel_joint = !std::is_same_v<JointModel, pinocchio::JointModelComposite> &&
+                                     !std::is_same_v<JointModel, pinocchio::JointModelMimic>;
+
+inline bool kernel_supports(const pinocchio::JointModel &jmodel) {
+  return boost::apply_visitor([](const auto &j) { return kernel_joint<std::decay_t<decltype(j)>>; }, jmodel);
+}
+
+// Algo::algo(jmodel, jdata, args...) on the joint's own type: the dispatch of Pinocchio's
+// JointUnaryVisitorBase::run (one switch on the model's variant, then the data of the same type),
+// instantiated for the kernel's joints only.
+template <typename Algo, typename... Args>
+struct KernelJointVisitor : boost::static_visitor<void> {
+  pinocchio::JointData &jdata;
+  std::tuple<Args &...> args;
+  KernelJointVisitor(pinocchio::JointData &jd, Args &...a) : jdata(jd), args(a...) {}
+  template <typename JointModel>
+  void operator()(const JointModel &jmodel) const {
+    if constexpr (kernel_joint<JointModel>) {
+      auto &jd = boost::get<typename JointModel::JointDataDerived>(jdata);
+      std::apply([&](Args &...a) { Algo::algo(jmodel, jd, a...); }, args);
+    } else {
+      throw std::logic_error("softtip kernel: a composite or mimic joint reached the dynamics pass");
+    }
+  }
+};
+
+template <typename Algo, typename... Args>
+inline void visit_joint(const pinocchio::JointModel &jmodel, pinocchio::JointData &jdata, Args &...args) {
+  boost::apply_visitor(KernelJointVisitor<Algo, Args...>(jdata, args...), jmodel);
+}
+
 template <typename VQ, typename VV>
-struct TermsForward : pinocchio::fusion::JointUnaryVisitorBase<TermsForward<VQ, VV>> {
+struct TermsForward {
   using Model = pinocchio::Model;
   using Data = pinocchio::Data;
-  typedef boost::fusion::vector<const Model &, Data &, const VQ &, const VV &> ArgsType;
 
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel> &jmodel,
@@ -54,10 +95,9 @@ struct TermsForward : pinocchio::fusion::JointUnaryVisitorBase<TermsForward<VQ, 
   }
 };
 
-struct TermsBackward : pinocchio::fusion::JointUnaryVisitorBase<TermsBackward> {
+struct TermsBackward {
   using Model = pinocchio::Model;
   using Data = pinocchio::Data;
-  typedef boost::fusion::vector<const Model &, Data &> ArgsType;
 
   template <typename JointModel>
   static void algo(const pinocchio::JointModelBase<JointModel> &jmodel,
@@ -80,7 +120,7 @@ struct TermsBackward : pinocchio::fusion::JointUnaryVisitorBase<TermsBackward> {
 
 // M (upper triangle, armature added), nle, J, oMi, v, a at (q, v).
 template <typename VQ, typename VV>
-inline void dynamics_terms(const pinocchio::Model &model, pinocchio::Data &data, const Eigen::MatrixBase<VQ> &q,
+void dynamics_terms(const pinocchio::Model &model, pinocchio::Data &data, const Eigen::MatrixBase<VQ> &q,
                            const Eigen::MatrixBase<VV> &v) {
   data.v[0].setZero();
   data.a[0].setZero();
@@ -89,11 +129,66 @@ inline void dynamics_terms(const pinocchio::Model &model, pinocchio::Data &data,
   data.f[0].setZero();  // the base's share is never read; reset so it does not accumulate
   using Fwd = TermsForward<VQ, VV>;
   for (pinocchio::JointIndex i = 1; i < static_cast<pinocchio::JointIndex>(model.njoints); ++i)
-    Fwd::run(model.joints[i], data.joints[i], typename Fwd::ArgsType(model, data, q.derived(), v.derived()));
+    visit_joint<Fwd>(model.joints[i], data.joints[i], model, data, q.derived(), v.derived());
   for (pinocchio::JointIndex i = static_cast<pinocchio::JointIndex>(model.njoints - 1); i > 0; --i)
-    TermsBackward::run(model.joints[i], data.joints[i], TermsBackward::ArgsType(model, data));
+    visit_joint<TermsBackward>(model.joints[i], data.joints[i], model, data);
   data.M.diagonal() += model.armature;
 }
+
+extern template void dynamics_terms<Eigen::VectorXd, Eigen::VectorXd>(const pinocchio::Model &, pinocchio::Data &,
+                                                                      const Eigen::MatrixBase<Eigen::VectorXd> &,
+                                                                      const Eigen::MatrixBase<Eigen::VectorXd> &);
+
+// Pinocchio's computeFrameJacobian(model, data, q, fid, LOCAL_WORLD_ALIGNED, J) for the kernel's joints:
+// the same two passes over the frame's support with the same operations (the placements, data.oMf[fid],
+// then J's columns of the support; the other columns are left as they are). Pinocchio's own is an
+// inline template whose passes cover every joint type, composite and mimic included: about 19 s of
+// compile in each file that calls it.
+struct FrameKinematics {
+  template <typename JointModel, typename VQ>
+  static void algo(const pinocchio::JointModelBase<JointModel> &jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived> &jdata, const pinocchio::Model &model,
+                   pinocchio::Data &data, const Eigen::MatrixBase<VQ> &q) {
+    const auto i = jmodel.id();
+    const auto parent = model.parents[i];
+    jmodel.calc(jdata.derived(), q.derived());
+    data.liMi[i] = model.jointPlacements[i] * jdata.M();
+    if (parent > 0)
+      data.oMi[i] = data.oMi[parent] * data.liMi[i];
+    else
+      data.oMi[i] = data.liMi[i];
+  }
+};
+
+struct FrameJacobianColumns {
+  template <typename JointModel, typename MJ>
+  static void algo(const pinocchio::JointModelBase<JointModel> &jmodel,
+                   pinocchio::JointDataBase<typename JointModel::JointDataDerived> &jdata, const pinocchio::Data &data,
+                   const pinocchio::SE3 &oMf, MJ &J) {
+    auto placement = data.oMi[jmodel.id()];
+    placement.translation().noalias() -= oMf.translation();
+    jmodel.jointCols(J) = placement.act(jdata.S());
+  }
+};
+
+template <typename VQ, typename MJ>
+void frame_jacobian(const pinocchio::Model &model, pinocchio::Data &data, const Eigen::MatrixBase<VQ> &q,
+                    pinocchio::FrameIndex fid, MJ &J) {
+  const auto &frame = model.frames[fid];
+  const auto &support = model.supports[frame.parentJoint];
+  for (size_t k = 1; k < support.size(); ++k)
+    visit_joint<FrameKinematics>(model.joints[support[k]], data.joints[support[k]], model, data, q.derived());
+  auto &oMf = data.oMf[fid];
+  oMf = data.oMi[frame.parentJoint] * frame.placement;
+  const pinocchio::SE3 &oMf_c = oMf;
+  const pinocchio::Data &data_c = data;
+  for (size_t k = 1; k < support.size(); ++k)
+    visit_joint<FrameJacobianColumns>(model.joints[support[k]], data.joints[support[k]], data_c, oMf_c, J);
+}
+
+extern template void frame_jacobian<Eigen::VectorXd, Eigen::Matrix<double, 6, Eigen::Dynamic>>(
+    const pinocchio::Model &, pinocchio::Data &, const Eigen::MatrixBase<Eigen::VectorXd> &, pinocchio::FrameIndex,
+    Eigen::Matrix<double, 6, Eigen::Dynamic> &);
 
 // The kinetic and gravitational energies of the state dynamics_terms last evaluated (Pinocchio's own
 // computeMechanicalEnergy, the call computeAllTerms ends with).

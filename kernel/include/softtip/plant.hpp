@@ -116,8 +116,8 @@ inline void tip_geometry(const PlantModel &pm, PlantData &pd) {
 // slip_dir: the slip direction held by the simulator (used when the slip velocity is negligible);
 // has_slip_dir = false is Python's slip_dir=None.
 template <typename VQ, typename VV, typename VT>
-inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ &q, const VV &v, const VT &tau,
-                                  int mode, const Vec2 &slip_dir, bool has_slip_dir = true) {
+const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ &q, const VV &v, const VT &tau,
+                           int mode, const Vec2 &slip_dir, bool has_slip_dir = true) {
   auto &d = pd.data;
   const auto &m = pm.model;
   PlantState &s = pd.s;
@@ -242,7 +242,7 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
 
 // Remove the slip velocity with the M-orthogonal projection v - M^-1 A^T (A M^-1 A^T)^-1 A v.
 template <typename VQ>
-inline void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q, VecX &v) {
+void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q, VecX &v) {
   auto &d = pd.data;
   const auto &m = pm.model;
   const int nv = pm.nv;
@@ -276,12 +276,12 @@ inline void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q,
 // The true generalized directions at q (plant.contact_directions): j_n (nv) and the first rolling row.
 // Uses its own Data (the oracle controller's).
 template <typename VQ>
-inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &J, Mat2X &A, const VQ &q,
-                               VecX &j_n, VecX &a0) {
+void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &J, Mat2X &A, const VQ &q,
+                        VecX &j_n, VecX &a0) {
   const auto &m = pm.model;
   const int nv = pm.nv;
   J.setZero();
-  pinocchio::computeFrameJacobian(m, d, q, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, J);
+  frame_jacobian(m, d, q, pm.fid, J);  // computeFrameJacobian, LOCAL_WORLD_ALIGNED
   const auto &oMf = d.oMf[pm.fid];
   const auto &R = oMf.rotation();
   Vec3 u;
@@ -318,5 +318,12 @@ inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &
     j_n[j] = per_n * (j_n[j] - ats);
   }
 }
+
+// Compiled once, in src/plant.cpp; the other files call them.
+extern template const PlantState &evaluate<VecX, VecX, VecX>(const PlantModel &, PlantData &, const VecX &, const VecX &,
+                                                             const VecX &, int, const Vec2 &, bool);
+extern template void project_to_rolling<VecX>(const PlantModel &, PlantData &, const VecX &, VecX &);
+extern template void contact_directions<VecX>(const PlantModel &, pinocchio::Data &, Mat6X &, Mat2X &, const VecX &,
+                                              VecX &, VecX &);
 
 }  // namespace softtip
