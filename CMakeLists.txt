@@ -70,7 +70,27 @@ nanobind_add_module(_kernel NB_STATIC
   kernel/src/plant.cpp
   kernel/src/controllers.cpp
   kernel/src/simulate.cpp)
+# nanobind's own 11 sources as one translation unit: each re-reads Python.h and nanobind's headers
+# (17 s of CPU as 11 files, 6 s as one).
+if(TARGET nanobind-static)
+  set_target_properties(nanobind-static PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
+endif()
 target_include_directories(_kernel PRIVATE kernel/include)
+# SOFTTIP_UNITY (default): kernel/src's files compiled as one translation unit. Each of them reads
+# Pinocchio's headers (~8 s of CPU apiece) and the kernel's, so one unit is the least CPU for a whole
+# build. OFF (-Ccmake.define.SOFTTIP_UNITY=OFF, while developing): one unit a file, the third-party
+# headers precompiled once (~18 s to write, then ~1 s a file), an edit recompiles its file only.
+option(SOFTTIP_UNITY "Compile kernel/src as one translation unit" ON)
+if(SOFTTIP_UNITY)
+  set_target_properties(_kernel PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
+else()
+  target_precompile_headers(_kernel PRIVATE
+    <nanobind/nanobind.h> <nanobind/ndarray.h> <nanobind/eigen/dense.h> <nanobind/stl/array.h>
+    <nanobind/stl/string.h> <nanobind/stl/unique_ptr.h> <nanobind/stl/vector.h>
+    <pinocchio/multibody.hpp> <pinocchio/algorithm/cholesky.hpp> <pinocchio/algorithm/energy.hpp>
+    <pinocchio/algorithm/frames.hpp> <pinocchio/algorithm/jacobian.hpp>
+    <pinocchio/algorithm/joint-configuration.hpp> <pinocchio/algorithm/rnea.hpp>)
+endif()
 target_include_directories(_kernel SYSTEM PRIVATE "${_pin_inc}" "${_eigen_inc}")
 target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_python_lib}")
 target_compile_definitions(_kernel PRIVATE
