@@ -1,6 +1,6 @@
 // The plant's binding (softtip_pin/plant.py): make_plant builds the kernel's PlantModel from the Python
-// Plant's numbers and the robot model (model.cpp); Plant.evaluate, rigid_terms, project_to_rolling
-// for the tests. Plant.floor_us_per_step is bound with the loop (simulate.cpp). The one file that
+// Plant's numbers and the robot model (model.cpp); Plant.evaluate, rigid_terms, frame_jacobian,
+// project_to_rolling for the tests. Plant.floor_us_per_step is bound with the loop (simulate.cpp). The one file that
 // compiles the plant's evaluation and the dynamics passes (the explicit instantiations below).
 #include <string>
 #include <vector>
@@ -110,6 +110,13 @@ void expose_plant(nb::module_ &m) {
              return nb::make_tuple(M, VecX(d.nle), J, d.kinetic_energy, d.potential_energy);
            },
            "q"_a, "v"_a)
+      .def("frame_jacobian",  // frame_jacobian, for tests against computeFrameJacobian (LOCAL_WORLD_ALIGNED)
+           [](Plant &p, const VecX &q) {
+             Mat6X J = Mat6X::Zero(6, p.m.nv);
+             frame_jacobian(p.m.model, p.d->data, q, p.m.fid, J);
+             return nb::make_tuple(Eigen::MatrixXd(J), Eigen::Matrix4d(p.d->data.oMf[p.m.fid].toHomogeneousMatrix()));
+           },
+           "q"_a)
       .def("project_to_rolling",
            [](Plant &p, const VecX &q, const VecX &v) {
              VecX out = v;
