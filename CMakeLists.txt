@@ -8,6 +8,11 @@ install(DIRECTORY viz/ DESTINATION softtip_viz FILES_MATCHING PATTERN "*.py" PAT
 
 # SOFTTIP_PURE_PYTHON=1 (environment) or -C cmake.define.SOFTTIP_KERNEL=OFF: the pure-Python package only.
 option(SOFTTIP_KERNEL "Build the compiled kernel" ON)
+# SOFTTIP_UNITY (default): kernel/src's files compiled as one translation unit. Each of them reads
+# Pinocchio's headers (~8 s of CPU apiece) and the kernel's, so one unit is the least CPU for a whole
+# build. OFF (-Ccmake.define.SOFTTIP_UNITY=OFF, while developing): one unit a file, the third-party
+# headers precompiled once (~18 s to write, then ~1 s a file), an edit recompiles its file only.
+option(SOFTTIP_UNITY "Compile kernel/src as one translation unit" ON)
 if(DEFINED ENV{SOFTTIP_PURE_PYTHON} AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "" AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "0")
   set(SOFTTIP_KERNEL OFF)
 endif()
@@ -63,6 +68,17 @@ find_library(_boost_python_lib NAMES boost_python${Python_VERSION_MAJOR}${Python
              HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
 message(STATUS "softtip: Pinocchio ${SOFTTIP_PINOCCHIO_VERSION} at ${_pin_lib}; Eigen at ${_eigen_inc}")
 
+# The same sources, compiler, flags and dependencies built before (the other of `pip install .` and
+# `pip install -e .`): install that file, compile nothing (kernel/cmake/cache.cmake).
+include(kernel/cmake/cache.cmake)
+softtip_kernel_cache_lookup(_cached_kernel)
+if(_cached_kernel)
+  message(STATUS "softtip: the kernel for these sources, compiler, flags and dependencies is cached: "
+                 "${_cached_kernel} (nothing to compile)")
+  install(PROGRAMS "${_cached_kernel}" DESTINATION softtip_pin)
+  return()
+endif()
+
 # kernel/src: one binding file per concept (kernel/README.md), assembled by kernel.cpp's NB_MODULE
 nanobind_add_module(_kernel NB_STATIC
   kernel/src/kernel.cpp
@@ -76,11 +92,6 @@ if(TARGET nanobind-static)
   set_target_properties(nanobind-static PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
 endif()
 target_include_directories(_kernel PRIVATE kernel/include)
-# SOFTTIP_UNITY (default): kernel/src's files compiled as one translation unit. Each of them reads
-# Pinocchio's headers (~8 s of CPU apiece) and the kernel's, so one unit is the least CPU for a whole
-# build. OFF (-Ccmake.define.SOFTTIP_UNITY=OFF, while developing): one unit a file, the third-party
-# headers precompiled once (~18 s to write, then ~1 s a file), an edit recompiles its file only.
-option(SOFTTIP_UNITY "Compile kernel/src as one translation unit" ON)
 if(SOFTTIP_UNITY)
   set_target_properties(_kernel PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
 else()
@@ -106,3 +117,4 @@ target_compile_options(_kernel PRIVATE -O3 -ffp-contract=off -Wno-deprecated-dec
 # softtip_pin/_kernel.so -> site-packages/cmeel.prefix/lib (the pin wheel's libraries)
 set_target_properties(_kernel PROPERTIES INSTALL_RPATH "$ORIGIN/../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
 install(TARGETS _kernel LIBRARY DESTINATION softtip_pin)
+softtip_kernel_cache_store(_kernel)
