@@ -1,8 +1,8 @@
 """The compiled backend of :func:`~softtip_pin.simulate`: the whole closed loop in C++ over Pinocchio.
 
 ``simulate(..., backend="kernel")`` (the default when the extension is importable) runs the rollout
-in ``softtip_pin._kernel`` (sources in ``kernel/``: one header per concept, the bindings in one
-file). The pure-Python path in :mod:`softtip_pin.simulate` stays the readable reference; the tests
+in ``softtip_pin._kernel`` (sources in ``kernel/``: one header per concept, one binding file per
+concept). The pure-Python path in :mod:`softtip_pin.simulate` stays the readable reference; the tests
 hold the two together (q, v and forces within 1e-9 relative; with a Python controller within 1e-12).
 
 This module turns the project's objects into the kernel's models (the robot crosses as the
