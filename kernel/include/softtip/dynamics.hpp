@@ -121,7 +121,7 @@ struct TermsBackward {
 // M (upper triangle, armature added), nle, J, oMi, v, a at (q, v).
 template <typename VQ, typename VV>
 void dynamics_terms(const pinocchio::Model &model, pinocchio::Data &data, const Eigen::MatrixBase<VQ> &q,
-                           const Eigen::MatrixBase<VV> &v) {
+                    const Eigen::MatrixBase<VV> &v) {
   data.v[0].setZero();
   data.a[0].setZero();
   data.a_gf[0] = -model.gravity;
