@@ -13,6 +13,9 @@ option(SOFTTIP_KERNEL "Build the compiled kernel" ON)
 # build. OFF (-Ccmake.define.SOFTTIP_UNITY=OFF, while developing): one unit a file, the third-party
 # headers precompiled once (~18 s to write, then ~1 s a file), an edit recompiles its file only.
 option(SOFTTIP_UNITY "Compile kernel/src as one translation unit" ON)
+# SOFTTIP_ALL_JOINTS: the kernel's dynamics also for spherical, ZYX, translation, ellipsoid, helical
+# and universal joints (~8 s more of CPU); by default the joints a URDF makes (kernel/README.md).
+option(SOFTTIP_ALL_JOINTS "Compile the kernel for every joint but composite and mimic" OFF)
 if(DEFINED ENV{SOFTTIP_PURE_PYTHON} AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "" AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "0")
   set(SOFTTIP_KERNEL OFF)
 endif()
@@ -111,6 +114,9 @@ target_compile_definitions(_kernel PRIVATE
   BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS
   BOOST_FUSION_INVOKE_MAX_ARITY=12
   SOFTTIP_PINOCCHIO_VERSION="${SOFTTIP_PINOCCHIO_VERSION}")
+if(SOFTTIP_ALL_JOINTS)
+  target_compile_definitions(_kernel PRIVATE SOFTTIP_ALL_JOINTS)
+endif()
 # -ffp-contract=off: no fused multiply-add the numpy reference does not do. Never -march=native:
 # Eigen's alignment must match the wheel's (16 bytes).
 target_compile_options(_kernel PRIVATE -O3 -ffp-contract=off -Wno-deprecated-declarations)

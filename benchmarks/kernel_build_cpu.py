@@ -62,7 +62,8 @@ def main() -> int:
     cfg = ["cmake", "-S", str(ROOT), "-B", str(build), "-G", "Ninja", f"-DPython_EXECUTABLE={sys.executable}",
            "-DCMAKE_BUILD_TYPE=Release", f"-DCMAKE_CXX_COMPILER_LAUNCHER={launcher}",
            f"-DCMAKE_CXX_LINKER_LAUNCHER={launcher}"] + [f"-D{d}" for d in a.D]
-    subprocess.run(cfg, check=True, stdout=subprocess.DEVNULL)
+    # the kernel cache off (kernel/cmake/cache.cmake): a cached kernel would compile nothing
+    subprocess.run(cfg, check=True, stdout=subprocess.DEVNULL, env={**os.environ, "SOFTTIP_KERNEL_CACHE": "off"})
     t0 = time.perf_counter()
     subprocess.run(["cmake", "--build", str(build), "-j1"], check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0

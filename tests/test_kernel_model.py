@@ -4,8 +4,9 @@ The model crosses as the pinocchio::Model behind ``arm.model``, copied in C++: t
 field by field (sizes, joint types, placements, inertias, limits, frames, gravity) for every robot the
 project ships or names, and for hand-built models with every other joint type of Pinocchio. The
 kernel's own passes over those joints (the dynamics terms, the frame Jacobian) are compared with
-Pinocchio's to the bit, and a passive rollout with contact with the Python backend's. The composite
-and the mimic joint are refused: simulate() runs such a model on the Python backend.
+Pinocchio's to the bit, and a passive rollout with contact with the Python backend's. A joint the
+kernel was not compiled for (by default: any a URDF cannot make; always composite and mimic) is
+refused by name, and simulate() runs such a model on the Python backend.
 """
 
 import math
@@ -152,11 +153,31 @@ def _plant(arm):
     return st.Plant(arm, st.SoftTip(radius=0.015, young_modulus=1e5, axis=(1, 0, 0)), st.Surface())
 
 
+URDF_JOINTS = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned", "JointModelRUBX",
+               "JointModelRUBY", "JointModelRUBZ", "JointModelRevoluteUnboundedUnaligned", "JointModelPX",
+               "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned", "JointModelFreeFlyer",
+               "JointModelPlanar"}
+
+
+def _kernel_plant_or_refused(arm):
+    """The kernel's plant, or (a joint it was not built for) the refusal checked and the test skipped."""
+    joints = {j.shortname() for j in list(arm.model.joints)[1:]}
+    built = set(kernel._load().KERNEL_JOINTS)
+    assert URDF_JOINTS <= built and not built & {"JointModelComposite", "JointModelMimic"}
+    if joints <= built:
+        assert kernel.unsupported_reason(arm) == ""
+        return kernel.kernel_plant(_plant(arm))
+    missing = sorted(joints - built)[0]
+    assert missing in kernel.unsupported_reason(arm)
+    with pytest.raises(ParameterError, match=missing):
+        kernel.kernel_plant(_plant(arm))
+    pytest.skip(f"{missing}: this kernel was built without it (-Ccmake.define.SOFTTIP_ALL_JOINTS=ON); refused")
+
+
 @pytest.mark.parametrize("name", SHIPPED + tuple(HAND_BUILT) + ("unaligned",))
 def test_kernel_model_is_the_pin_model_field_by_field(name):
     arm = _arm(name)
-    assert kernel.unsupported_reason(arm) == ""
-    kp = kernel.kernel_plant(_plant(arm))
+    kp = _kernel_plant_or_refused(arm)
     assert_same(kernel._load().model_fields(kp), python_fields(arm.model), name)
 
 
@@ -165,7 +186,7 @@ def test_kernel_passes_are_pinocchio_to_the_bit_on_every_joint(name):
     """dynamics_terms against computeAllTerms, frame_jacobian against computeFrameJacobian."""
     arm = _arm(name)
     model, data = arm.model, arm.model.createData()
-    kp = kernel.kernel_plant(_plant(arm))
+    kp = _kernel_plant_or_refused(arm)
     rng = np.random.default_rng(7)
     for _ in range(10):
         q = pin.randomConfiguration(model, -np.ones(model.nq), np.ones(model.nq))
@@ -199,6 +220,7 @@ def test_passive_rollout_on_every_joint_agrees_with_the_python_backend(name):
     as the C++ object), so the agreement asked here is 1e-10 relative.
     """
     arm = _arm(name)
+    _kernel_plant_or_refused(arm)
     q0 = pin.neutral(arm.model)
     down = arm.tip_rotation(q0).T @ np.array([0.0, 0.0, -1.0])  # the tip axis points at the plane
     tip = st.SoftTip(radius=0.015, young_modulus=1e5, friction=0.3, axis=tuple(down))
@@ -231,9 +253,10 @@ def _mimic_arm():
 
 @pytest.mark.parametrize("make, joint", [(_composite_arm, "JointModelComposite"), (_mimic_arm, "JointModelMimic")])
 def test_composite_and_mimic_joints_are_refused_by_the_kernel(make, joint):
+    """Never compiled for (each holds any joint: the whole collection again); the Python backend runs them."""
     arm = make()
     why = kernel.unsupported_reason(arm)
-    assert joint in why and "composite and the mimic" in why
+    assert joint in why and "not built for" in why
     with pytest.raises(ParameterError, match=joint):
         kernel.kernel_plant(_plant(arm))
     q0 = pin.neutral(arm.model)

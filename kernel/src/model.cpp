@@ -4,6 +4,9 @@
 // serialization, every field and joint type exact). model_fields reads the copy back for the tests.
 #include <string>
 
+#include <boost/mpl/for_each.hpp>
+#include <boost/mpl/identity.hpp>
+#include <boost/mpl/placeholders.hpp>
 #include <boost/python/converter/from_python.hpp>
 #include <boost/python/converter/registered.hpp>
 
@@ -28,11 +31,29 @@ const pinocchio::Model &robot_model(nb::handle model) {
   return *static_cast<const pinocchio::Model *>(p);
 }
 
+// The shortnames of the joints the kernel was compiled for (kernel_joint in softtip/dynamics.hpp).
+std::vector<std::string> kernel_joints() {
+  std::vector<std::string> out;
+  boost::mpl::for_each<pinocchio::JointModelVariant::types, boost::mpl::make_identity<boost::mpl::_1>>(
+      [&out](auto tag) {
+        using J = typename decltype(tag)::type;
+        if constexpr (kernel_joint<J>) out.push_back(J::classname());
+      });
+  return out;
+}
+
 std::string unsupported_joint(const pinocchio::Model &model) {
   for (pinocchio::JointIndex i = 1; i < model.joints.size(); ++i)
-    if (!kernel_supports(model.joints[i]))
+    if (!kernel_supports(model.joints[i])) {
+      std::string names;
+      for (const auto &n : kernel_joints()) names += (names.empty() ? "" : ", ") + n;
       return "joint '" + model.names[i] + "' is a " + model.joints[i].shortname() +
-             "; the compiled kernel supports every Pinocchio joint but the composite and the mimic joint";
+             ", which the compiled kernel was not built for (it runs " + names +
+#ifndef SOFTTIP_ALL_JOINTS
+             "; -Ccmake.define.SOFTTIP_ALL_JOINTS=ON adds every other joint but composite and mimic" +
+#endif
+             ")";
+    }
   return "";
 }
 
@@ -107,8 +128,7 @@ nb::dict model_fields(const Plant &plant) {
 
 void expose_model(nb::module_ &m) {
   m.attr("PINOCCHIO_VERSION") = SOFTTIP_PINOCCHIO_VERSION;  // built against (softtip_pin/kernel.py checks it)
-  m.attr("UNSUPPORTED_JOINTS") = nb::make_tuple(pinocchio::JointModelComposite::classname(),
-                                                pinocchio::JointModelMimic::classname());
+  m.attr("KERNEL_JOINTS") = nb::tuple(nb::cast(kernel_joints()));  // what make_plant accepts
   m.def("unsupported_joint", [](nb::handle model) { return unsupported_joint(robot_model(model)); }, "model"_a,
         "Why the kernel cannot run this pin.Model ('' when it can).");
   m.def("model_fields", &model_fields, "plant"_a);

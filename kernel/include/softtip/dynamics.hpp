@@ -22,13 +22,29 @@
 
 namespace softtip {
 
-// The joints the passes are compiled for: every joint of Pinocchio's default collection but the
-// composite and the mimic joint. Each of those two holds any joint of the collection, so compiling the
-// passes for it compiles the whole collection again (about 16 s of CPU apiece, for joints no URDF
-// produces). make_plant refuses a model with one, and simulate() runs it on the Python backend.
+// The joints the passes are compiled for. By default those a URDF makes (Pinocchio's parser: revolute,
+// aligned or not, continuous, prismatic, floating, planar). With SOFTTIP_ALL_JOINTS (CMake option of
+// the same name) also spherical, ZYX, translation, ellipsoid, helical and universal: ~8 s more of
+// CPU to build. Never the composite and the mimic joint: each holds any joint of the collection, so
+// the passes for it compile the whole collection again (~16 s apiece). make_plant refuses a model
+// with another joint (unsupported_joint names it), and simulate() runs it on the Python backend.
+template <typename JointModel, typename... Joints>
+inline constexpr bool one_of = (std::is_same_v<JointModel, Joints> || ...);
+
 template <typename JointModel>
-inline constexpr bool kernel_joint = !std::is_same_v<JointModel, pinocchio::JointModelComposite> &&
-                                     !std::is_same_v<JointModel, pinocchio::JointModelMimic>;
+inline constexpr bool kernel_joint =
+    one_of<JointModel, pinocchio::JointModelRX, pinocchio::JointModelRY, pinocchio::JointModelRZ,
+           pinocchio::JointModelRevoluteUnaligned, pinocchio::JointModelRUBX, pinocchio::JointModelRUBY,
+           pinocchio::JointModelRUBZ, pinocchio::JointModelRevoluteUnboundedUnaligned, pinocchio::JointModelPX,
+           pinocchio::JointModelPY, pinocchio::JointModelPZ, pinocchio::JointModelPrismaticUnaligned,
+           pinocchio::JointModelFreeFlyer, pinocchio::JointModelPlanar>
+#ifdef SOFTTIP_ALL_JOINTS
+    || one_of<JointModel, pinocchio::JointModelSpherical, pinocchio::JointModelSphericalZYX,
+              pinocchio::JointModelTranslation, pinocchio::JointModelEllipsoid, pinocchio::JointModelHX,
+              pinocchio::JointModelHY, pinocchio::JointModelHZ, pinocchio::JointModelHelicalUnaligned,
+              pinocchio::JointModelUniversal>
+#endif
+    ;
 
 inline bool kernel_supports(const pinocchio::JointModel &jmodel) {
   return boost::apply_visitor([](const auto &j) { return kernel_joint<std::decay_t<decltype(j)>>; }, jmodel);
@@ -48,7 +64,7 @@ struct KernelJointVisitor : boost::static_visitor<void> {
       auto &jd = boost::get<typename JointModel::JointDataDerived>(jdata);
       std::apply([&](Args &...a) { Algo::algo(jmodel, jd, a...); }, args);
     } else {
-      throw std::logic_error("softtip kernel: a composite or mimic joint reached the dynamics pass");
+      throw std::logic_error("softtip kernel: a joint it was not compiled for reached the dynamics pass");
     }
   }
 };
