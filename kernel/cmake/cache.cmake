@@ -54,7 +54,7 @@ function(softtip_kernel_cache_lookup hit)
   string(TOUPPER "${CMAKE_BUILD_TYPE}" cfg)
   execute_process(COMMAND "${CMAKE_CXX_COMPILER}" --version OUTPUT_VARIABLE cxx_version ERROR_QUIET)
   string(REGEX REPLACE "\n.*" "" cxx_version "${cxx_version}")
-  string(REGEX REPLACE "^[^ ]+ " "" cxx_version "${cxx_version}")  # c++ or g++: the same binary (hashed)
+  string(REGEX REPLACE "^[^ ]+ (.*)$" "\\1" cxx_version "${cxx_version}")  # c++ or g++: one binary (hashed)
   file(SHA256 "${CMAKE_CXX_COMPILER}" cxx_hash)
   execute_process(COMMAND "${Python_EXECUTABLE}" -c [=[
 from importlib.metadata import PackageNotFoundError, version
