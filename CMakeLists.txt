@@ -8,6 +8,14 @@ install(DIRECTORY viz/ DESTINATION softtip_viz FILES_MATCHING PATTERN "*.py" PAT
 
 # SOFTTIP_PURE_PYTHON=1 (environment) or -C cmake.define.SOFTTIP_KERNEL=OFF: the pure-Python package only.
 option(SOFTTIP_KERNEL "Build the compiled kernel" ON)
+# SOFTTIP_UNITY (default): kernel/src's files compiled as one translation unit. Each of them reads
+# Pinocchio's headers (~8 s of CPU apiece) and the kernel's, so one unit is the least CPU for a whole
+# build. OFF (-Ccmake.define.SOFTTIP_UNITY=OFF, while developing): one unit a file, the third-party
+# headers precompiled once (~18 s to write, then ~1 s a file), an edit recompiles its file only.
+option(SOFTTIP_UNITY "Compile kernel/src as one translation unit" ON)
+# SOFTTIP_ALL_JOINTS: the kernel's dynamics also for spherical, ZYX, translation, ellipsoid, helical
+# and universal joints (~8 s more of CPU); by default the joints a URDF makes (kernel/README.md).
+option(SOFTTIP_ALL_JOINTS "Compile the kernel for every joint but composite and mimic" OFF)
 if(DEFINED ENV{SOFTTIP_PURE_PYTHON} AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "" AND NOT "$ENV{SOFTTIP_PURE_PYTHON}" STREQUAL "0")
   set(SOFTTIP_KERNEL OFF)
 endif()
@@ -48,7 +56,7 @@ find_package(nanobind CONFIG REQUIRED HINTS "${_nb_dir}" NO_DEFAULT_PATH)
 unset(_pin_inc CACHE)
 unset(_eigen_inc CACHE)
 unset(_pin_lib CACHE)
-unset(_boost_ser_lib CACHE)
+unset(_boost_python_lib CACHE)
 set(_incs)
 set(_libdirs)
 foreach(p IN LISTS _cmeel)
@@ -58,15 +66,47 @@ endforeach()
 find_path(_pin_inc pinocchio/multibody.hpp HINTS ${_incs} NO_DEFAULT_PATH REQUIRED)
 find_path(_eigen_inc Eigen/Core HINTS ${_incs} NO_DEFAULT_PATH REQUIRED)
 find_library(_pin_lib NAMES pinocchio_default HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
-find_library(_boost_ser_lib NAMES boost_serialization HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
+# Boost.Python: the robot model crosses as the pinocchio::Model behind the pin.Model (kernel/src/model.cpp)
+find_library(_boost_python_lib NAMES boost_python${Python_VERSION_MAJOR}${Python_VERSION_MINOR}
+             HINTS ${_libdirs} NO_DEFAULT_PATH REQUIRED)
 message(STATUS "softtip: Pinocchio ${SOFTTIP_PINOCCHIO_VERSION} at ${_pin_lib}; Eigen at ${_eigen_inc}")
 
+# The same sources, compiler, flags and dependencies built before (the other of `pip install .` and
+# `pip install -e .`): install that file, compile nothing (kernel/cmake/cache.cmake).
+include(kernel/cmake/cache.cmake)
+softtip_kernel_cache_lookup(_cached_kernel)
+if(_cached_kernel)
+  message(STATUS "softtip: the kernel for these sources, compiler, flags and dependencies is cached: "
+                 "${_cached_kernel} (nothing to compile)")
+  install(PROGRAMS "${_cached_kernel}" DESTINATION softtip_pin/sim)
+  return()
+endif()
+
+# kernel/src: one binding file per concept (kernel/README.md), assembled by kernel.cpp's NB_MODULE
 nanobind_add_module(_kernel NB_STATIC
-  kernel/src/bindings.cpp
-  kernel/src/model_io.cpp)
+  kernel/src/kernel.cpp
+  kernel/src/model.cpp
+  kernel/src/plant.cpp
+  kernel/src/controllers.cpp
+  kernel/src/simulate.cpp)
+# nanobind's own 11 sources as one translation unit: each re-reads Python.h and nanobind's headers
+# (17 s of CPU as 11 files, 6 s as one).
+if(TARGET nanobind-static)
+  set_target_properties(nanobind-static PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
+endif()
 target_include_directories(_kernel PRIVATE kernel/include)
+if(SOFTTIP_UNITY)
+  set_target_properties(_kernel PROPERTIES UNITY_BUILD ON UNITY_BUILD_BATCH_SIZE 0)
+else()
+  target_precompile_headers(_kernel PRIVATE
+    <nanobind/nanobind.h> <nanobind/ndarray.h> <nanobind/eigen/dense.h> <nanobind/stl/array.h>
+    <nanobind/stl/string.h> <nanobind/stl/unique_ptr.h> <nanobind/stl/vector.h>
+    <pinocchio/multibody.hpp> <pinocchio/algorithm/cholesky.hpp> <pinocchio/algorithm/energy.hpp>
+    <pinocchio/algorithm/frames.hpp> <pinocchio/algorithm/jacobian.hpp>
+    <pinocchio/algorithm/joint-configuration.hpp> <pinocchio/algorithm/rnea.hpp>)
+endif()
 target_include_directories(_kernel SYSTEM PRIVATE "${_pin_inc}" "${_eigen_inc}")
-target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_ser_lib}")
+target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_python_lib}")
 target_compile_definitions(_kernel PRIVATE
   PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION
   BOOST_MPL_LIMIT_LIST_SIZE=30
@@ -74,9 +114,13 @@ target_compile_definitions(_kernel PRIVATE
   BOOST_MPL_CFG_NO_PREPROCESSED_HEADERS
   BOOST_FUSION_INVOKE_MAX_ARITY=12
   SOFTTIP_PINOCCHIO_VERSION="${SOFTTIP_PINOCCHIO_VERSION}")
+if(SOFTTIP_ALL_JOINTS)
+  target_compile_definitions(_kernel PRIVATE SOFTTIP_ALL_JOINTS)
+endif()
 # -ffp-contract=off: no fused multiply-add the numpy reference does not do. Never -march=native:
 # Eigen's alignment must match the wheel's (16 bytes).
 target_compile_options(_kernel PRIVATE -O3 -ffp-contract=off -Wno-deprecated-declarations)
 # softtip_pin/sim/_kernel.so (the simulation layer's binary) -> site-packages/cmeel.prefix/lib (the pin wheel's libraries)
 set_target_properties(_kernel PROPERTIES INSTALL_RPATH "$ORIGIN/../../cmeel.prefix/lib" BUILD_WITH_INSTALL_RPATH ON)
 install(TARGETS _kernel LIBRARY DESTINATION softtip_pin/sim)
+softtip_kernel_cache_store(_kernel)
