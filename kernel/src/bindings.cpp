@@ -49,7 +49,8 @@ struct Controller {
 
 std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend,
                                   Arr2 T, Arr2 TNx, std::vector<int> rows, double c0, double E, double xi,
-                                  double mu, double r, double drift_gain, double stick_velocity, int law) {
+                                  double mu, double r, double drift_gain, double stick_velocity, int law,
+                                  int surface_kind, Arr1 center, Arr1 surface_axis, double radius, bool inside) {
   auto p = std::make_unique<Plant>();
   PlantModel &m = p->m;
   try {
@@ -83,6 +84,16 @@ std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 
   m.drift_gain = drift_gain;
   m.stick_velocity = stick_velocity;
   m.law = law == 0 ? Law::seed : Law::energy;
+  // the surface's shape (surface.hpp): 0 plane (n, s0, T, TNx above), 1 sphere, 2 cylinder
+  if (surface_kind < 0 || surface_kind > 2) throw nb::value_error("surface kind is 0 (plane), 1 or 2");
+  m.surf.kind = static_cast<SurfaceKind>(surface_kind);
+  m.surf.center = vec3(center);
+  m.surf.axis = vec3(surface_axis);
+  m.surf.ref_normal = m.n;
+  m.surf.radius = radius;
+  m.surf.inside = inside;
+  m.curved = m.surf.kind != SurfaceKind::plane;
+  if (m.curved && !(radius > 0.0)) throw nb::value_error("a curved surface needs a radius > 0");
   p->d = std::make_unique<PlantData>(m);
   return p;
 }
@@ -101,6 +112,8 @@ nb::dict state_dict(const PlantState &s) {
   out["f_c"] = s.f_c;
   out["normal"] = s.normal;
   out["mode"] = s.mode;
+  out["n"] = Eigen::Vector3d(s.n);
+  out["T"] = Eigen::MatrixXd(s.T);
   return out;
 }
 

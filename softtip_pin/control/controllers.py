@@ -311,8 +311,19 @@ class OracleController(ForceController):
     def __init__(self, arm: Arm, plant: Plant, **kw) -> None:
         self.plant = plant
         super().__init__(arm, **kw)
-        # the oracle knows the true plane: it splits the wrist reading along it
+        # the oracle knows the true surface: it splits the wrist reading along it (on a curved one, along the
+        # normal and tangent at its current O4: _rigid)
         self.n_hat, self.t1_hat, self.t2_hat = plant.n, plant.surface.t1, plant.surface.t2
+
+    def _rigid(self, q: np.ndarray):
+        """The rigid kinematics, and on a curved surface the true normal and tangents at O4 (the local plane)."""
+        J, u, R = super()._rigid(q)
+        surface = self.plant.surface
+        if surface.curved:
+            n = surface.local(self.data.oMf[self.fid].translation)[1]
+            t1, t2, _ = surface.tangents(n)
+            self.n_hat, self.t1_hat, self.t2_hat = n, t1, t2
+        return J, u, R
 
     def directions(self, t, q, v, sensors, J, u):
         """The plant's true normal direction and first rolling row."""

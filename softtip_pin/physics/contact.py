@@ -1,7 +1,9 @@
-r"""The soft hemispherical tip on a rigid plane: geometry, restitution force and contact laws.
+r"""The soft hemispherical tip on a rigid surface: geometry, restitution force and contact laws.
 
 Geometry (MODEL.md §1, generalised to 3-D). The plane passes through ``point`` with unit
-normal :math:`n` pointing into free space. The tip is a hemisphere of radius *r* centred
+normal :math:`n` pointing into free space; on a curved surface
+(:mod:`softtip_pin.physics.surface`, MODEL.md §6) its signed distance φ and its normal n at O4
+take the plane's d and n. The tip is a hemisphere of radius *r* centred
 at the tip frame's origin :math:`O_4`; the unit vector :math:`u` along the tip axis (the
 tip frame's x axis, link 3's role) points from the link into the tip. With the signed
 distance :math:`d = n\cdot(O_4 - s_0)`:
@@ -30,24 +32,28 @@ Contact laws (one interface, :func:`contact_wrench`):
 
 The optional viscous term :math:`\xi\dot p` (Arimoto's soft tip) adds along the law's
 force direction; the total is clamped at zero so the tip never pulls on the surface.
+On a curved surface the energy law's force gains :func:`energy_curvature_force`.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .._linalg import skew
 from .._validate import check_range
 from ..exceptions import ParameterError
+from .surface import Cylinder, Sphere, Surface
 
 __all__ = [
     "CONTACT_LAWS",
     "COS_THETA_MIN",
     "SoftTip",
     "Surface",
+    "Sphere",
+    "Cylinder",
     "ContactGeometry",
     "restitution_force",
     "skew",
@@ -55,6 +61,7 @@ __all__ = [
     "elastic_energy",
     "contact_geometry",
     "contact_wrench",
+    "energy_curvature_force",
 ]
 
 CONTACT_LAWS = ("seed", "energy")
@@ -135,75 +142,6 @@ class SoftTip:
 
 
 @dataclass(frozen=True)
-class Surface:
-    """A rigid plane through ``point`` with unit ``normal`` pointing into free space.
-
-    ``bend_axis`` signs θp (world +y for the planar x–z arm) and fixes the tangent basis:
-    ``t1 = bend_axis × normal`` (+x for the flat plane) and ``t2 = normal × t1``.
-    """
-
-    point: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
-    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # [-]
-    bend_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # [-]
-    t1: np.ndarray = field(init=False, repr=False, compare=False)
-    t2: np.ndarray = field(init=False, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        s0 = np.asarray(self.point, float)
-        n = np.asarray(self.normal, float)
-        b = np.asarray(self.bend_axis, float)
-        for name, vec in (("point", s0), ("normal", n), ("bend_axis", b)):
-            if vec.shape != (3,) or not np.all(np.isfinite(vec)):
-                raise ParameterError(name, getattr(self, name), "a finite 3-vector")
-        if np.linalg.norm(n) < 1e-9:
-            raise ParameterError("normal", self.normal, "a non-zero 3-vector")
-        n = n / np.linalg.norm(n)
-        t1 = np.cross(b, n)
-        if np.linalg.norm(t1) < 1e-6:
-            raise ParameterError("bend_axis", self.bend_axis, "a vector not parallel to the normal")
-        t1 /= np.linalg.norm(t1)
-        t2 = np.cross(n, t1)
-        object.__setattr__(self, "point", tuple(float(x) for x in s0))
-        object.__setattr__(self, "normal", tuple(float(x) for x in n))
-        object.__setattr__(self, "t1", t1)
-        object.__setattr__(self, "t2", t2)
-        t1.setflags(write=False)
-        t2.setflags(write=False)
-
-    @classmethod
-    def planar(cls, height: float = 0.0, tilt: float = 0.0, pivot_x: float = 0.0) -> Surface:
-        r"""The plane of the x–z arm through (``pivot_x``, 0, ``height``), rising along +x by ``tilt`` [rad].
-
-        The normal is :math:`(-\\sin\\alpha, 0, \\cos\\alpha)`; |tilt| ≤ 1.2 rad. Heights [m].
-        """
-        h = check_range("height", height, -10.0, 10.0, unit="m")
-        a = check_range("tilt", tilt, -1.2, 1.2, unit="rad")
-        x = check_range("pivot_x", pivot_x, -10.0, 10.0, unit="m")
-        return cls(point=(x, 0.0, h), normal=(-math.sin(a), 0.0, math.cos(a)))
-
-    @property
-    def n(self) -> np.ndarray:
-        """The unit normal as an array."""
-        return np.array(self.normal)
-
-    @property
-    def s0(self) -> np.ndarray:
-        """A point of the plane as an array [m]."""
-        return np.array(self.point)
-
-    @property
-    def tilt(self) -> float:
-        """Angle of the normal from +z about the bend axis [rad] (the planar tilt)."""
-        n = self.n
-        return float(math.atan2(-n[0], n[2]))
-
-    def height_at(self, x: float) -> float:
-        """Height of the plane along +z at (x, 0) [m]."""
-        n, s0 = self.n, self.s0
-        return float(s0[2] - n[0] * (x - s0[0]) / n[2]) if abs(n[2]) > 1e-12 else float("nan")
-
-
-@dataclass(frozen=True)
 class ContactGeometry:
     """The contact quantities of one state (world frame)."""
 
@@ -242,9 +180,16 @@ def contact_points(o4: np.ndarray, u: np.ndarray, n: np.ndarray, d: float,
 
 
 def contact_geometry(o4: np.ndarray, u: np.ndarray, tip: SoftTip, surface: Surface) -> ContactGeometry:
-    """Penetration, angle, O5 and Op for a tip centre ``o4`` and tip axis ``u`` (world)."""
-    n = surface.n
-    d = float(n @ (o4 - surface.s0))
+    """Penetration, angle, O5 (the contact point Cs on a curved surface) and Op for a tip centre ``o4`` and axis ``u``.
+
+    On a curved surface (MODEL.md §6) φ and n are evaluated at O4: p = r − φ(O4), Cs = O4 − φ n,
+    cos θp = −u·n, and Op is where the tip axis meets the tangent plane at Cs.
+    """
+    if surface.curved:
+        d, n, _ = surface.local(o4)
+    else:
+        n = surface.n
+        d = float(n @ (o4 - surface.s0))
     c = float(-(u @ n))
     o5, op = contact_points(o4, u, n, d, c)
     theta = signed_angle(u, n, np.asarray(surface.bend_axis, float))
@@ -292,3 +237,18 @@ def contact_wrench(law: str, E: float, xi: float, p: float, cos_theta: float, pd
     torque_out[1] = k * (n[2] * u[0] - n[0] * u[2])
     torque_out[2] = k * (n[0] * u[1] - n[1] * u[0])
     return f, f
+
+
+def energy_curvature_force(E: float, p: float, cos_theta: float, hu, force_out: np.ndarray) -> None:
+    r"""Add the energy law's curvature term :math:`(\partial P/\partial c)\,H u` to ``force_out`` (MODEL.md §6).
+
+    With :math:`c = -u\cdot n(O_4)` the potential :math:`P = \pi E p^3/(3c^2)` depends on O4 through
+    the normal too: :math:`\partial c/\partial x_{O_4} = -H u`, so :math:`-\nabla_{O_4} P` gains
+    :math:`(\partial P/\partial c)\,H u = -\tfrac{2\pi E p^3}{3c^3} H u`, a force tangential to the
+    surface at O4 (:math:`n^\top H = 0`), zero on a plane. ``hu`` is :math:`H u`; p > 0.
+    """
+    c2 = cos_theta * cos_theta
+    k = 2.0 * math.pi * E * p**3 / (3.0 * c2 * cos_theta)  # -dP/dc, the same k as the torque's
+    force_out[0] = force_out[0] - k * hu[0]
+    force_out[1] = force_out[1] - k * hu[1]
+    force_out[2] = force_out[2] - k * hu[2]

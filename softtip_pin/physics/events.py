@@ -95,7 +95,7 @@ def step_with_events(plant, integrator: str, q: np.ndarray, v: np.ndarray, tau: 
             if new_dir is not None:
                 mode, slip_dir = SLIP, new_dir
             q_new, v_new = step(plant, integrator, q1, v1, tau, mode, slip_dir, None, dt - h1)
-    p_new = plant.r - float(plant.n @ (plant.state.o4 - plant.s0)) if integrator != "euler" else None
+    p_new = plant.penetration_at(plant.state.o4) if integrator != "euler" else None
     pieces = 1
     if p_new is not None and not split:
         if (p_new > 0.0) != in_contact:

@@ -43,7 +43,7 @@ import numpy as np
 from .._linalg import cross3, skew
 from .._validate import check_range
 from ..robot.model import Arm
-from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench
+from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench, energy_curvature_force
 
 __all__ = ["Plant", "PlantState", "FREE", "STICK", "SLIP", "MODE_NAMES"]
 
@@ -68,6 +68,8 @@ class PlantState:
     f_c: float = 0.0  # [N] the law's force magnitude (eq. 2 for the seed law)
     normal: float = 0.0  # [N] normal part N = n . F of the whole contact force (friction cone)
     mode: int = FREE
+    n: np.ndarray | None = None  # [-] the surface normal at O4 (a plane's: the constant one)
+    T: np.ndarray | None = None  # [-] (2, 3) the tangents t1, t2 at O4 (rows)
 
 
 class Plant:
@@ -114,6 +116,14 @@ class Plant:
         self.vector_space = self.model.nq == self.model.nv
         self._nf = tuple(float(x) for x in self.n)
         self._c0 = float(self.n @ self.s0)  # n . s0: dist = n . o4 - c0
+        self.curved = bool(surface.curved)
+        if self.curved and not surface.radius > tip.radius:
+            from ..exceptions import ParameterError
+
+            raise ParameterError("surface radius", surface.radius,
+                                 f"more than the tip radius r = {tip.radius:g} m: the contact model takes the surface "
+                                 "as flatter than the tip (MODEL.md §6); give a larger --surface-radius")
+        self.state.n, self.state.T = self.n, self.T
         self.rows = self._active_rows()
         self._T_act = self.T[self.rows]
         self._TNx_act = self.TNx[self.rows]
@@ -134,14 +144,39 @@ class Plant:
                 if self.vector_space else pin.randomConfiguration(self.model)
             J = pin.computeFrameJacobian(self.model, d, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
             dist = self.r * rng.uniform(0.2, 1.0)
-            A = self.rolling_rows(J, dist, self.T, self.TNx)
+            if self.curved:  # the basis where the normal at this O4 puts it
+                T, TNx = self.local_basis(self.surface.local(d.oMf[self.fid].translation)[1])[:2]
+                A = self.rolling_rows(J, dist, T, TNx)
+            else:
+                A = self.rolling_rows(J, dist, self.T, self.TNx)
             peak = np.maximum(peak, np.abs(A).max(axis=1))
         rows = np.flatnonzero(peak > 1e-12 * max(1.0, peak.max()))
         return rows if rows.size else np.array([0])
 
+    def local_basis(self, n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r"""``(T, TNx, e)`` at the unit normal n: the tangents, :math:`t_i^\top[n]_\times`, the axis used.
+
+        T has the tangents as rows, TNx the rows :math:`t_i^\top[n]_\times = t_i\times n`, and e is the axis
+        the basis was built from (:meth:`Surface.tangents`). Written out, as the kernel's.
+        """
+        t1, t2, e = self.surface.tangents(n)
+        T = np.array([t1, t2])
+        n0, n1, n2 = n
+        TNx = np.array([[t[1] * n2 - t[2] * n1, t[2] * n0 - t[0] * n2, t[0] * n1 - t[1] * n0] for t in (t1, t2)])
+        return T, TNx, e
+
+    def penetration_at(self, o4) -> float:
+        """The penetration p = r − φ(O4) [m] at a tip centre (a plane: r − n·(O4 − s0), as it always was)."""
+        if self.curved:
+            return self.r - self.surface.phi(o4)
+        return self.r - float(self.n @ (o4 - self.s0))
+
     def rolling_rows(self, J: np.ndarray, dist: float, T: np.ndarray | None = None,
                      TNx: np.ndarray | None = None) -> np.ndarray:
-        r"""Rows :math:`A = T (J_{O_4} + d\,[n]_\times J_\omega)` of the rolling constraint (active tangents)."""
+        r"""Rows :math:`A = T (J_{O_4} + d\,[n]_\times J_\omega)` of the rolling constraint (active tangents).
+
+        On a curved surface T and n are those at O4 and d = φ(O4) (:meth:`local_basis`).
+        """
         T = self._T_act if T is None else T
         TNx = self._TNx_act if TNx is None else TNx
         return T @ J[:3] + dist * (TNx @ J[3:])
@@ -160,6 +195,7 @@ class Plant:
         The contact is decided by the state (p > 0); ``mode`` says what the tangential
         contact does while in contact (stick: constraint; slip: Coulomb along
         ``slip_dir``, or along the current slip velocity when it is not negligible).
+        On a curved surface φ, n, H and the tangents are evaluated at O4 first (MODEL.md §6).
         """
         pin, d, s, m = self._pin, self.data, self.state, self.model
         pin.computeAllTerms(m, d, q, v)  # M (upper), nle, joint Jacobians, velocities, bias accelerations
@@ -168,9 +204,17 @@ class Plant:
         u = oMf.rotation @ self.axis_local
         s.o4[:] = o4
         s.u[:] = u
-        nx, ny, nz = self._nf
         ux, uy, uz = u
-        dist = nx * o4[0] + ny * o4[1] + nz * o4[2] - self._c0
+        if self.curved:
+            dist, n, H = self.surface.local(o4)
+            T, TNx, e = self.local_basis(n)
+            s.n, s.T = n, T
+            T_act, TNx_act = T[self.rows], TNx[self.rows]
+            nx, ny, nz = n
+        else:
+            n, T, T_act, TNx_act, H = self.n, self.T, self._T_act, self._TNx_act, None
+            nx, ny, nz = self._nf
+            dist = nx * o4[0] + ny * o4[1] + nz * o4[2] - self._c0
         p = self.r - dist
         c = -(nx * ux + ny * uy + nz * uz)
         s.p, s.cos_theta = p, c
@@ -196,14 +240,18 @@ class Plant:
         vel = pin.getFrameVelocity(m, d, self.fid, self._LWA)
         v4, w = vel.linear, vel.angular
         pdot = -(nx * v4[0] + ny * v4[1] + nz * v4[2])
-        s.f_c, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, self.n, self._F, self._Tq)
-        T_F = self.T @ self._F  # the law's own tangential part (t1, t2)
+        s.f_c, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, n, self._F, self._Tq)
+        T_F = T @ self._F  # the law's own tangential part (t1, t2): what friction must carry
+        if H is not None and self.law != "seed":
+            # the energy law's curvature force (dP/dc) H u: carried by the normal pressures of the curved
+            # patch, not by friction, so it stays out of T_F (docs/model.md, curved surfaces)
+            energy_curvature_force(self.E, p, c, _matvec(H, u), self._F)
         rhs += Jl.T @ self._F
         if self.law != "seed":
             rhs += Jw.T @ self._Tq
         # rolling rows: A = T (Jl + dist [n]x Jw)   (r = O5 - O4 = -dist n)
         rows = self.rows
-        A = self.rolling_rows(J, dist)
+        A = self.rolling_rows(J, dist, T_act, TNx_act)
         vs = A @ v
         s.v_slip[rows] = vs
         if mode == SLIP or (mode == STICK and self.mu == 0.0):
@@ -229,7 +277,10 @@ class Plant:
         # a4 + dist [n]x wdot + w x rdot, with rdot = pdot n (r = -dist n, d(dist)/dt = -pdot),
         # and w x n = -[n]x w, so T (a4 + [n]x (dist wdot - pdot w)).
         acc = pin.getFrameClassicalAcceleration(m, d, self.fid, self._LWA)
-        drift = self._T_act @ acc.linear + self._TNx_act @ (dist * acc.angular - pdot * w)
+        drift = T_act @ acc.linear + TNx_act @ (dist * acc.angular - pdot * w)
+        if H is not None:
+            # curved: rdot gains -dist ndot (ndot = H v4) and the tangents turn, tdot . v_mat
+            drift = drift + _curvature_drift(T, n, e, H, v4, w, dist)[rows]
         a_free = pin.cholesky.solve(m, d, rhs)
         gamma = -drift - self.drift_gain * vs - A @ a_free
         if rows.size == 1:
@@ -252,6 +303,14 @@ class Plant:
         s.mode = STICK
         return s
 
+    def _local(self, o4) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """``(dist, n, T_act, TNx_act, H)`` at a tip centre: the plane's constants, or the curved surface's at O4."""
+        if self.curved:
+            dist, n, H = self.surface.local(o4)
+            T, TNx, _ = self.local_basis(n)
+            return dist, n, T[self.rows], TNx[self.rows], H
+        return float(self.n @ o4) - self._c0, self.n, self._T_act, self._TNx_act, None
+
     def contact_directions(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r"""The true generalized directions at q: ``(g_n, A)``, per newton of N and of T.
 
@@ -269,16 +328,19 @@ class Plant:
         J = pin.computeFrameJacobian(self.model, d, q, self.fid, self._LWA)
         oMf = d.oMf[self.fid]
         u = oMf.rotation @ self.axis_local
-        dist = float(self.n @ oMf.translation) - self._c0
-        A = self.rolling_rows(J, dist)
-        c = -float(u @ self.n)
+        dist, n, T_act, TNx_act, H = self._local(oMf.translation)
+        A = self.rolling_rows(J, dist, T_act, TNx_act)
+        c = -float(u @ n)
         if self.law == "seed":
             F_hat, j, per_n = -u, J[:3].T @ (-u), 1.0 / c
         else:
             p = max(self.r - dist, 0.0)
-            F_hat, per_n = self.n, 1.0
-            j = J[:3].T @ self.n + (2 * p / (3 * c)) * (J[3:].T @ cross3(self.n, u))
-        s = self._T_act @ F_hat
+            F_hat, per_n = n, 1.0
+            k = 2 * p / (3 * c)
+            j = J[:3].T @ n + k * (J[3:].T @ cross3(n, u))
+            if H is not None:  # the curvature force per newton of N: -(2p / 3c) H u (not friction's: s keeps n)
+                j = j - k * (J[:3].T @ _matvec(H, u))
+        s = T_act @ F_hat
         return per_n * (j - A.T @ s), A
 
     def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -289,9 +351,9 @@ class Plant:
         pin, d = self._pin, self.data
         pin.computeAllTerms(self.model, d, q, v)
         o4 = pin.updateFramePlacement(self.model, d, self.fid).translation
-        dist = float(self.n @ o4) - self._c0
+        dist, _, T_act, TNx_act, _ = self._local(o4)
         J = pin.getFrameJacobian(self.model, d, self.fid, self._LWA)
-        A = self.rolling_rows(J, dist)
+        A = self.rolling_rows(J, dist, T_act, TNx_act)
         pin.cholesky.decompose(self.model, d)
         MinvAT = np.column_stack([pin.cholesky.solve(self.model, d, row) for row in A])
         return v - MinvAT @ np.linalg.solve(A @ MinvAT, A @ v)
@@ -302,3 +364,47 @@ class Plant:
         if self.law != "energy":
             return float("nan")
         return math.pi * self.E * s.p**3 / (3 * s.cos_theta**2) if s.p > 0 else 0.0
+
+
+def _matvec(H, x) -> np.ndarray:
+    """H x for a 3×3 H, written out in index order (the kernel's ``matvec3``)."""
+    x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+    return np.array([H[0, 0] * x0 + H[0, 1] * x1 + H[0, 2] * x2, H[1, 0] * x0 + H[1, 1] * x1 + H[1, 2] * x2,
+                     H[2, 0] * x0 + H[2, 1] * x1 + H[2, 2] * x2])
+
+
+def _curvature_drift(T, n, e, H, v4, w, dist) -> np.ndarray:
+    r"""The rolling drift's curved-surface terms, both tangents (MODEL.md §6, docs/model.md).
+
+    With :math:`\dot n = H v_{O_4}` and :math:`r = C_s - O_4 = -\varphi n`, :math:`\dot r` gains
+    :math:`-\varphi\dot n` and the tangents turn (:math:`t_1 = e\times n/|e\times n|`, :math:`t_2 = n\times t_1`):
+
+    .. math:: \delta_i = -\varphi\,t_i\cdot(\omega\times\dot n) + \dot t_i\cdot v_{C_s},\quad
+              v_{C_s} = v_{O_4} + \varphi\,(n\times\omega),
+
+    :math:`\dot t_1 = (\dot m - (t_1\cdot\dot m)\,t_1)/|m|`, :math:`m = e\times n`, :math:`\dot m = e\times\dot n`,
+    :math:`\dot t_2 = \dot n\times t_1 + n\times\dot t_1`. Written out, in the kernel's order.
+    """
+    nd0, nd1, nd2 = _matvec(H, v4)
+    n0, n1, n2 = float(n[0]), float(n[1]), float(n[2])
+    w0, w1, w2 = float(w[0]), float(w[1]), float(w[2])
+    v0, v1, v2 = float(v4[0]), float(v4[1]), float(v4[2])
+    e0, e1, e2 = float(e[0]), float(e[1]), float(e[2])
+    # w x ndot
+    a0, a1, a2 = w1 * nd2 - w2 * nd1, w2 * nd0 - w0 * nd2, w0 * nd1 - w1 * nd0
+    # v at Cs: v4 + dist (n x w)
+    c0, c1, c2 = v0 + dist * (n1 * w2 - n2 * w1), v1 + dist * (n2 * w0 - n0 * w2), v2 + dist * (n0 * w1 - n1 * w0)
+    # m = e x n, |m|, mdot = e x ndot
+    m0, m1, m2 = e1 * n2 - e2 * n1, e2 * n0 - e0 * n2, e0 * n1 - e1 * n0
+    mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+    md0, md1, md2 = e1 * nd2 - e2 * nd1, e2 * nd0 - e0 * nd2, e0 * nd1 - e1 * nd0
+    t10, t11, t12 = float(T[0, 0]), float(T[0, 1]), float(T[0, 2])
+    t20, t21, t22 = float(T[1, 0]), float(T[1, 1]), float(T[1, 2])
+    tm = t10 * md0 + t11 * md1 + t12 * md2
+    d10, d11, d12 = (md0 - tm * t10) / mm, (md1 - tm * t11) / mm, (md2 - tm * t12) / mm
+    d20 = (nd1 * t12 - nd2 * t11) + (n1 * d12 - n2 * d11)
+    d21 = (nd2 * t10 - nd0 * t12) + (n2 * d10 - n0 * d12)
+    d22 = (nd0 * t11 - nd1 * t10) + (n0 * d11 - n1 * d10)
+    x0 = -dist * (t10 * a0 + t11 * a1 + t12 * a2) + (d10 * c0 + d11 * c1 + d12 * c2)
+    x1 = -dist * (t20 * a0 + t21 * a1 + t22 * a2) + (d20 * c0 + d21 * c1 + d22 * c2)
+    return np.array([x0, x1])

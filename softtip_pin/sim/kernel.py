@@ -95,11 +95,20 @@ def kernel_plant(plant):
     if k is None:
         raise ParameterError("backend", "kernel", f"'python' ({_REASON})")
     f64 = np.ascontiguousarray
+    sf = plant.surface
+    kinds = {"plane": 0, "sphere": 1, "cylinder": 2}
+    if sf.kind not in kinds:
+        raise ParameterError("backend", "kernel", f"'python' for a {sf.kind!r} surface (the kernel has the closed "
+                             "forms of a plane, a sphere and a cylinder)")
+    curved = kinds[sf.kind] != 0
     kp = k.make_plant(_model_text(plant.arm), int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float),
                       f64(plant.s0, float), f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float),
                       [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
                       float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),
-                      0 if plant.law == "seed" else 1)
+                      0 if plant.law == "seed" else 1, kinds[sf.kind],
+                      f64(sf.center if curved else (0.0, 0.0, 0.0), float),
+                      f64(getattr(sf, "axis", (0.0, 1.0, 0.0)), float),
+                      float(sf.radius) if curved else 0.0, bool(sf.inside) if curved else False)
     _PLANTS[plant] = kp
     return kp
 

@@ -53,7 +53,7 @@ class RolloutLog:
         rec["op"][k] = op
         rec["o5"][k] = o5
         rec["wrench"][k] = wrench
-        rec["theta_p"][k] = signed_angle(ev.u, plant.n, plant.bend)
+        rec["theta_p"][k] = signed_angle(ev.u, ev.n, plant.bend)
         rec["kinetic"][k] = plant.data.kinetic_energy  # computeAllTerms of this very evaluation
         rec["potential"][k] = plant.data.potential_energy
         rec["elastic"][k] = plant.elastic_energy()
@@ -76,8 +76,7 @@ def build_rollout(rec, internals, n, success, message, arm, tip, surface, dt, in
     kw = {k: val[:n] for k, val in rec.items()}
     info = {
         "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
-        "tip": init_fields(tip), "surface": {"point": surface.point, "normal": surface.normal,
-                                        "bend_axis": surface.bend_axis},
+        "tip": init_fields(tip), "surface": surface.describe(),
         "dt": dt, "integrator": integrator, "control_period": dt * every, "sensor": init_fields(sensor),
         "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
     }

@@ -6,6 +6,7 @@ ones, stated once and kept. They are here, and docs/scenario.md explains each ch
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -16,6 +17,7 @@ from ..exceptions import ParameterError
 from ..physics.contact import SoftTip, Surface
 from ..physics.plant import Plant
 from ..physics.sensors import WristSensor
+from ..physics.surface import SURFACE_KINDS
 from ..robot.model import Arm
 from .rollout import Rollout
 from .simulate import DEFAULT_DT, simulate
@@ -38,6 +40,11 @@ class Scenario:
     tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
     surface_height: float = 0.0  # [m]
     surface_tilt: float = 0.0  # [rad] unknown to the controllers
+    # the shape (MODEL.md §6): "plane", "sphere" or "cylinder", tangent to that plane at the contact point
+    surface_shape: str = "plane"
+    surface_radius: float = 0.05  # [m] a sphere's or cylinder's radius (unused by a plane)
+    surface_inside: bool = False  # the tip inside the shape: a bowl, a pipe (concave)
+    surface_axis: tuple[float, float, float] | None = None  # [-] a cylinder's axis; None: the bend axis (+y)
     # initial state: the tip centre at (x0, z0) with link 3 at theta_p0 from the normal, at rest
     x0: float = 0.55  # [m] contact point's distance from the first joint along the robot's forward direction
     z0: float = 0.015  # [m] = r: touching the plane (p = 0)
@@ -55,15 +62,56 @@ class Scenario:
     sensor: WristSensor = WristSensor()  # the wrist force/torque sensor (ideal, 1 kHz)
     extras: dict = field(default_factory=dict)
 
+    def __post_init__(self) -> None:
+        from ..exceptions import ParameterError as _PE
+
+        if self.surface_shape not in SURFACE_KINDS:
+            raise _PE("surface", self.surface_shape, f"one of {', '.join(SURFACE_KINDS)}")
+        if self.surface_shape != "plane":
+            if isinstance(self.surface_radius, bool) or not (
+                    isinstance(self.surface_radius, (int, float)) and math.isfinite(self.surface_radius)
+                    and self.surface_radius > 0.0):
+                raise _PE("--surface-radius", self.surface_radius, "a radius > 0 [m]")
+            if not self.surface_radius > self.tip.radius:
+                raise _PE("--surface-radius", self.surface_radius,
+                          f"more than the tip radius {self.tip.radius:g} m: the contact model takes the surface as "
+                          "flatter than the tip (MODEL.md §6)")
+            if self.surface_radius > 1e6:
+                raise _PE("--surface-radius", self.surface_radius, "at most 1e6 m (a plane: --surface plane)")
+            if self.surface_inside and not self.z0 < self.surface_radius:
+                raise _PE("--z0", self.z0, f"less than the radius {self.surface_radius:g} m of the bowl or pipe the "
+                          "tip starts in (past its centre the tip would be on the far side)")
+        if not (isinstance(self.z0, (int, float)) and math.isfinite(self.z0) and self.z0 > 0.0):
+            raise _PE("--z0", self.z0, "a distance > 0 [m] of the tip centre from the surface (z0 <= 0: the tip "
+                      "centre would start inside the surface)")
+
     def surface(self) -> Surface:
-        """The true plane: ``surface_height`` above the nominal contact point, tilted about it.
+        """The true surface: a plane, or a sphere or cylinder tangent to it at the contact point (MODEL.md §6).
+
+        The plane is ``surface_height`` above the nominal contact point, tilted about it; a curved shape
+        of ``surface_radius`` is tangent to that plane there.
 
         The contact point is ``contact_point`` once :func:`softtip_pin.sim.prepare.prepare` has placed
-        the robot, (x0, 0, 0) before (the shipped arm's, whatever the IK finds).
+        the robot, (x0, 0, 0) before (the shipped arm's, whatever the IK finds). A curved shape touches
+        the plane at that point from below (convex) or holds it at its bottom (``surface_inside``: a bowl,
+        a pipe), so the tip starts touching it exactly as it would the plane; a cylinder's axis is
+        ``surface_axis`` (default the bend axis, +y: a circle in the planar arm's x–z plane).
         """
         c = self.contact_point if self.contact_point is not None else (self.x0, 0.0, 0.0)
         flat = Surface.planar(self.surface_height, self.surface_tilt, pivot_x=c[0])
-        return replace(flat, point=(c[0], c[1], c[2] + self.surface_height))
+        flat = replace(flat, point=(c[0], c[1], c[2] + self.surface_height))
+        if self.surface_shape == "plane":
+            return flat
+        n, s0, R = flat.n, flat.s0, float(self.surface_radius)
+        center = s0 - (-1.0 if self.surface_inside else 1.0) * R * n
+        if self.surface_shape == "sphere":
+            return Surface.sphere(center, R, self.surface_inside, normal=n)
+        axis = np.asarray(self.surface_axis if self.surface_axis is not None else flat.bend_axis, float)
+        axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 0 else axis
+        if not abs(float(axis @ n)) < 1e-6:
+            raise ParameterError("surface_axis", self.surface_axis, "an axis in the surface's tangent plane at the "
+                                 "contact point (perpendicular to its normal)")
+        return Surface.cylinder(center, axis, R, self.surface_inside, normal=n)
 
     def initial_state(self, arm: Arm) -> tuple[np.ndarray, np.ndarray]:
         """(q0, v0) at rest, by inverse kinematics of ``arm`` (:mod:`softtip_pin.robot.ik`).

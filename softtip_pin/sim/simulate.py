@@ -177,10 +177,10 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
             # --- the wrist sensor samples the true wrench; the controller reads it next --------
             in_contact = ev.p > 0.0
             o4 = ev.o4
-            o5, op = contact_points(o4, ev.u, plant.n, plant.r - ev.p, ev.cos_theta)
+            o5, op = contact_points(o4, ev.u, ev.n, plant.r - ev.p, ev.cos_theta)
             if sensor_state.due(t):
                 if in_contact:
-                    true_wrench(plant.data.oMf[plant.fid].rotation, ev.force, ev.torque, plant.T, ev.lam,
+                    true_wrench(plant.data.oMf[plant.fid].rotation, ev.force, ev.torque, ev.T, ev.lam,
                                 o5 - o4, w_true)
                 else:
                     w_true.fill(0.0)

@@ -96,6 +96,8 @@ struct ControllerData {
   double w_b = 0.0, eps = 0.0, eta = 0.0, m_hold = 0.0, hold = 0.0;
   bool holding_posture = false;
   ControllerLog log;
+  Vec3 t1_local = Vec3::Zero();
+  PlantState geo;  // the oracle on a curved surface: the true surface at its O4 (the local normal and tangents)
   explicit ControllerData(const ControllerModel &cm)
       : data(cm.plant->model), oracle_data(cm.plant->model), J(6, cm.plant->nv), J2(6, cm.plant->nv),
         A(2, cm.plant->nv), j_n(cm.plant->nv), a(cm.plant->nv), j_psi(cm.plant->nv) {
@@ -238,9 +240,18 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
     u[i] = fmadd(R(i, 2), cm.axis_local[2], fmadd(R(i, 1), cm.axis_local[1], R(i, 0) * cm.axis_local[0]));
     F[i] = fmadd(R(i, 2), sensors.wrench[2], fmadd(R(i, 1), sensors.wrench[1], R(i, 0) * sensors.wrench[0]));
   }
-  // measure: the wrist force split along the assumed plane (the learned one for mifrenn and adaptive)
+  // measure: the wrist force split along the assumed plane (the learned one for mifrenn and adaptive; the
+  // oracle on a curved surface: the true normal and tangent at its O4, OracleController._rigid)
   const bool geometry = learns_geometry(cm);
-  const Vec3 &nh = geometry ? cd.n_l : cm.n_hat, &t1 = geometry ? cd.t1_l : cm.t1_hat;
+  const bool local = cm.kind == ControllerKind::oracle && pm.curved;
+  if (local) {
+    surface_local(pm.surf, cd.data.oMf[pm.fid].translation(), cd.geo.local);
+    cd.geo.n = cd.geo.local.n;
+    tangent_basis(pm.bend, cd.geo.n, cd.geo.T, cd.geo.TNx, cd.geo.e);
+    cd.t1_local = cd.geo.T.row(0).transpose();
+  }
+  const Vec3 &nh = geometry ? cd.n_l : local ? cd.geo.n : cm.n_hat;
+  const Vec3 &t1 = geometry ? cd.t1_l : local ? cd.t1_local : cm.t1_hat;
   const double f_n = nh[0] * F[0] + nh[1] * F[1] + nh[2] * F[2];
   const double f_t = t1[0] * F[0] + t1[1] * F[1] + t1[2] * F[2];
   const bool in_contact = std::sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2]) > cm.contact_threshold;
@@ -297,7 +308,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   }
   switch (cm.kind) {
     case ControllerKind::oracle:
-      contact_directions(pm, cd.oracle_data, cd.J2, cd.A, q, cd.j_n, cd.a);
+      contact_directions(pm, cd.oracle_data, cd.J2, cd.A, cd.geo, q, cd.j_n, cd.a);
       break;
     case ControllerKind::nominal:
       for (int j = 0; j < nv; ++j) cd.j_n[j] = col_dot3(cd.J.topRows<3>(), j, cm.n_hat);

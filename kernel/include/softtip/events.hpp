@@ -84,8 +84,7 @@ inline int step_with_events(StepContext &c, StepWork &w, VecX &q1, VecX &v1, Vec
   }
   int pieces = 1;
   if (c.integrator != Integrator::euler && !split) {
-    const Vec3 rel = s.o4 - pm.s0;
-    const double p_new = pm.r - dot3(pm.n.data(), rel.data());
+    const double p_new = penetration_at(pm, s.o4);
     // contact made or broken inside the step: the force law is only C1 at p = 0
     if ((p_new > 0.0) != in_contact) pieces = SUBSTEPS;
     if (in_contact || p_new > 0.0) {

@@ -87,12 +87,12 @@ inline void log_sample(const PlantModel &pm, PlantData &pd, Log &L, long row, do
   const double dist = pm.r - s.p;
   for (int i = 0; i < 3; ++i) {
     L.o4[row * 3 + i] = s.o4[i];
-    L.o5[row * 3 + i] = s.o4[i] - dist * pm.n[i];
+    L.o5[row * 3 + i] = s.o4[i] - dist * s.n[i];
   }
   const bool par = std::abs(s.cos_theta) > 1e-12;
   const double k = par ? dist / s.cos_theta : 0.0;
   for (int i = 0; i < 3; ++i) L.op[row * 3 + i] = par ? s.o4[i] + k * s.u[i] : NaN;
-  L.theta_p[row] = signed_angle(s.u, pm.n, pm.bend);
+  L.theta_p[row] = signed_angle(s.u, pm.curved ? s.n : pm.n, pm.bend);
   terms_energy(pm.model, pd.data);  // of this very evaluation (the reference reads computeAllTerms')
   L.kinetic[row] = pd.data.kinetic_energy;
   L.potential[row] = pd.data.potential_energy;
@@ -142,7 +142,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
       if (in_contact) {
         const double dist = pm.r - ev.p;
         Vec3 o5;  // contact_points: O5 = O4 - d n; the lever O5 - O4 as simulate computes it
-        for (int i = 0; i < 3; ++i) o5[i] = ev.o4[i] - dist * pm.n[i];
+        for (int i = 0; i < 3; ++i) o5[i] = ev.o4[i] - dist * ev.n[i];
         const Vec3 lever = o5 - ev.o4;
         true_wrench(pm, pd.data.oMf[pm.fid].rotation(), ev, lever, w_true);
       } else {

@@ -17,6 +17,7 @@
 
 #include "softtip/contact.hpp"
 #include "softtip/dynamics.hpp"
+#include "softtip/surface.hpp"
 
 namespace softtip {
 
@@ -24,7 +25,6 @@ using VecX = Eigen::VectorXd;
 using Vec2 = Eigen::Vector2d;
 using Mat6X = Eigen::Matrix<double, 6, Eigen::Dynamic>;
 using Mat2X = Eigen::Matrix<double, 2, Eigen::Dynamic>;
-using Mat23 = Eigen::Matrix<double, 2, 3, Eigen::RowMajor>;
 
 enum Mode { FREE = 0, STICK = 1, SLIP = 2 };
 constexpr double NaN = std::numeric_limits<double>::quiet_NaN();
@@ -42,6 +42,8 @@ struct PlantModel {
   double E = 0.0, xi = 0.0, mu = 1.0, r = 0.015;
   double drift_gain = 20.0, stick_velocity = 1e-3;
   Law law = Law::seed;
+  SurfaceModel surf;     // the shape (plane: n, s0, T, TNx above are the surface)
+  bool curved = false;   // a sphere or cylinder: phi, n, H and the tangents are evaluated at O4
 };
 
 // What one evaluation computed (plant.PlantState), plus the Coulomb split.
@@ -56,6 +58,10 @@ struct PlantState {
   double f_c = 0.0;     // the law's magnitude f
   double normal = 0.0;  // N
   int mode = FREE;
+  // the surface at O4 (curved: evaluated each time; plane: copies of the model's)
+  Vec3 n = Vec3::UnitZ(), e = Vec3::UnitY();
+  Mat23 T = Mat23::Zero(), TNx = Mat23::Zero();
+  SurfaceLocal local;
 };
 
 struct PlantData {
@@ -67,6 +73,9 @@ struct PlantData {
   explicit PlantData(const PlantModel &pm)
       : data(pm.model), J(6, pm.nv), A(2, pm.nv), rhs(pm.nv), a_free(pm.nv), m0(pm.nv), m1(pm.nv), tmp(pm.nv) {
     s.qdd = VecX::Zero(pm.nv);
+    s.n = pm.n;
+    s.T = pm.T;
+    s.TNx = pm.TNx;
     J.setZero();
     A.setZero();
   }
@@ -85,17 +94,38 @@ inline double dotn(const VA &a, const VB &b, int n) {
   return s;
 }
 
-// A = T (J_O4 + dist [n]x J_w), the active rows (plant.rolling_rows).
-inline void rolling_rows(const PlantModel &pm, const Mat6X &J, double dist, Mat2X &A) {
+// A = T (J_O4 + dist [n]x J_w), the active rows (plant.rolling_rows), with the tangents T, TNx at O4.
+inline void rolling_rows(const PlantModel &pm, const Mat23 &T, const Mat23 &TNx, const Mat6X &J, double dist,
+                         Mat2X &A) {
   const int nv = pm.nv;
   for (size_t i = 0; i < pm.rows.size(); ++i) {
     const int r = pm.rows[i];
     for (int j = 0; j < nv; ++j) {
-      const double a = fmadd(pm.T(r, 2), J(2, j), fmadd(pm.T(r, 1), J(1, j), pm.T(r, 0) * J(0, j)));
-      const double b = fmadd(pm.TNx(r, 2), J(5, j), fmadd(pm.TNx(r, 1), J(4, j), pm.TNx(r, 0) * J(3, j)));
+      const double a = fmadd(T(r, 2), J(2, j), fmadd(T(r, 1), J(1, j), T(r, 0) * J(0, j)));
+      const double b = fmadd(TNx(r, 2), J(5, j), fmadd(TNx(r, 1), J(4, j), TNx(r, 0) * J(3, j)));
       A(i, j) = a + dist * b;
     }
   }
+}
+
+// The surface at a tip centre into s (n, T, TNx, e, local; returns phi): the plane's constants
+// (dist = n . o4 - c0, written out as plant.py), or the curved shape's at O4 (plant.Plant._local).
+inline double surface_at(const PlantModel &pm, const Vec3 &o4, PlantState &s) {
+  if (!pm.curved) {
+    const Vec3 &n = pm.n;
+    return n[0] * o4[0] + n[1] * o4[1] + n[2] * o4[2] - pm.c0;
+  }
+  surface_local(pm.surf, o4, s.local);
+  s.n = s.local.n;
+  tangent_basis(pm.bend, s.n, s.T, s.TNx, s.e);
+  return s.local.phi;
+}
+
+// p = r - phi(O4) (plant.penetration_at): the plane's r - n . (O4 - s0) as events.py computes it.
+inline double penetration_at(const PlantModel &pm, const Vec3 &o4) {
+  if (pm.curved) return pm.r - surface_phi(pm.surf, o4);
+  const Vec3 rel = o4 - pm.s0;
+  return pm.r - dot3(pm.n.data(), rel.data());
 }
 
 // Tip centre, tip axis, signed distance, penetration and cos(theta_p) from data.oMf (after kinematics).
@@ -106,8 +136,8 @@ inline void tip_geometry(const PlantModel &pm, PlantData &pd) {
   const auto &R = oMf.rotation();
   for (int i = 0; i < 3; ++i)
     s.u[i] = fmadd(R(i, 2), pm.axis_local[2], fmadd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
-  const Vec3 &n = pm.n;
-  s.dist = n[0] * s.o4[0] + n[1] * s.o4[1] + n[2] * s.o4[2] - pm.c0;
+  s.dist = surface_at(pm, s.o4, s);
+  const Vec3 &n = pm.curved ? s.n : pm.n;
   s.p = pm.r - s.dist;
   s.cos_theta = -(n[0] * s.u[0] + n[1] * s.u[1] + n[2] * s.u[2]);
 }
@@ -125,7 +155,8 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
   pinocchio::updateFramePlacement(m, d, pm.fid);
   tip_geometry(pm, pd);
   const double p = s.p, c = s.cos_theta, dist = s.dist;
-  const Vec3 &n = pm.n;
+  const Vec3 &n = pm.curved ? s.n : pm.n;
+  const Mat23 &T = pm.curved ? s.T : pm.T, &TNx = pm.curved ? s.TNx : pm.TNx;
   pinocchio::cholesky::decompose(m, d);
   pd.rhs = tau - d.nle;
   s.lam.setZero();
@@ -156,7 +187,14 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
   s.f_c = contact_wrench(pm.law, pm.E, pm.xi, p, c, pdot, s.u, n, s.force, s.torque);
   s.normal = pm.law == Law::seed ? s.f_c * c : s.f_c;
   for (int i = 0; i < 2; ++i)
-    s.t_law[i] = fmadd(pm.T(i, 2), s.force[2], fmadd(pm.T(i, 1), s.force[1], pm.T(i, 0) * s.force[0]));
+    s.t_law[i] = fmadd(T(i, 2), s.force[2], fmadd(T(i, 1), s.force[1], T(i, 0) * s.force[0]));
+  if (pm.curved && pm.law != Law::seed) {
+    // the energy law's curvature force (dP/dc) H u: the curved patch's normal pressures carry it, not friction
+    const Vec3 hu = matvec3(s.local.H, s.u);
+    const double c2 = c * c;
+    const double k = 2.0 * M_PI * pm.E * std::pow(p, 3.0) / (3.0 * c2 * c);
+    for (int i = 0; i < 3; ++i) s.force[i] = s.force[i] - k * hu[i];
+  }
   const int nv = pm.nv;
   for (int j = 0; j < nv; ++j) pd.tmp[j] = col_dot3(pd.J.topRows<3>(), j, s.force);
   pd.rhs += pd.tmp;
@@ -164,7 +202,7 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
     for (int j = 0; j < nv; ++j) pd.tmp[j] = col_dot3(pd.J.bottomRows<3>(), j, s.torque);
     pd.rhs += pd.tmp;
   }
-  rolling_rows(pm, pd.J, dist, pd.A);
+  rolling_rows(pm, T, TNx, pd.J, dist, pd.A);
   const int nr = static_cast<int>(pm.rows.size());
   Vec2 vs;
   for (int i = 0; i < nr; ++i) {
@@ -207,11 +245,14 @@ inline const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ 
   for (int k = 0; k < 3; ++k) e[k] = dist * aw[k] - pdot * w[k];
   pd.a_free = pd.rhs;
   pinocchio::cholesky::solve(m, d, pd.a_free);
+  double curv[2] = {0.0, 0.0};
+  if (pm.curved) curvature_drift(T, n, s.e, s.local.H, v4, w, dist, curv);
   Vec2 gamma;
   for (int i = 0; i < nr; ++i) {
     const int r = pm.rows[i];
-    const double drift = fmadd(pm.T(r, 2), al[2], fmadd(pm.T(r, 1), al[1], pm.T(r, 0) * al[0])) +
-                         fmadd(pm.TNx(r, 2), e[2], fmadd(pm.TNx(r, 1), e[1], pm.TNx(r, 0) * e[0]));
+    double drift = fmadd(T(r, 2), al[2], fmadd(T(r, 1), al[1], T(r, 0) * al[0])) +
+                   fmadd(TNx(r, 2), e[2], fmadd(TNx(r, 1), e[1], TNx(r, 0) * e[0]));
+    if (pm.curved) drift = drift + curv[r];
     gamma[i] = -drift - pm.drift_gain * vs[i] - dotn(pd.A.row(i), pd.a_free, nv);
   }
   if (nr == 1) {
@@ -248,10 +289,12 @@ inline void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q,
   const int nv = pm.nv;
   dynamics_terms(m, d, q, v);
   const auto &oMf = pinocchio::updateFramePlacement(m, d, pm.fid);
-  const double dist = dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
+  PlantState &s = pd.s;
+  const double dist = pm.curved ? surface_at(pm, oMf.translation(), s)
+                                : dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
   pd.J.setZero();
   pinocchio::getFrameJacobian(m, d, pm.fid, pinocchio::LOCAL_WORLD_ALIGNED, pd.J);
-  rolling_rows(pm, pd.J, dist, pd.A);
+  rolling_rows(pm, pm.curved ? s.T : pm.T, pm.curved ? s.TNx : pm.TNx, pd.J, dist, pd.A);
   pinocchio::cholesky::decompose(m, d);
   const int nr = static_cast<int>(pm.rows.size());
   pd.m0 = pd.A.row(0).transpose();
@@ -276,8 +319,8 @@ inline void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q,
 // The true generalized directions at q (plant.contact_directions): j_n (nv) and the first rolling row.
 // Uses its own Data (the oracle controller's).
 template <typename VQ>
-inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &J, Mat2X &A, const VQ &q,
-                               VecX &j_n, VecX &a0) {
+inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &J, Mat2X &A, PlantState &geo,
+                               const VQ &q, VecX &j_n, VecX &a0) {
   const auto &m = pm.model;
   const int nv = pm.nv;
   J.setZero();
@@ -287,11 +330,13 @@ inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &
   Vec3 u;
   for (int i = 0; i < 3; ++i)
     u[i] = fmadd(R(i, 2), pm.axis_local[2], fmadd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
-  const double dist = dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
-  rolling_rows(pm, J, dist, A);
+  const double dist = pm.curved ? surface_at(pm, oMf.translation(), geo)
+                                : dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
+  const Mat23 &T = pm.curved ? geo.T : pm.T, &TNx = pm.curved ? geo.TNx : pm.TNx;
+  const Vec3 &n = pm.curved ? geo.n : pm.n;
+  rolling_rows(pm, T, TNx, J, dist, A);
   a0 = A.row(0).transpose();
-  const double c = -dot3(u.data(), pm.n.data());
-  const Vec3 &n = pm.n;
+  const double c = -dot3(u.data(), n.data());
   Vec3 F_hat;
   double per_n;
   if (pm.law == Law::seed) {
@@ -305,12 +350,16 @@ inline void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &
     const Vec3 nxu(n[1] * u[2] - n[2] * u[1], n[2] * u[0] - n[0] * u[2], n[0] * u[1] - n[1] * u[0]);
     const double k = (2 * p / (3 * c));
     for (int j = 0; j < nv; ++j) j_n[j] = col_dot3(J.topRows<3>(), j, n) + k * col_dot3(J.bottomRows<3>(), j, nxu);
+    if (pm.curved) {  // the curvature force per newton of N: -(2p / 3c) H u
+      const Vec3 hu = matvec3(geo.local.H, u);
+      for (int j = 0; j < nv; ++j) j_n[j] = j_n[j] - k * col_dot3(J.topRows<3>(), j, hu);
+    }
   }
   const int nr = static_cast<int>(pm.rows.size());
   double sv[2];
   for (int i = 0; i < nr; ++i) {
     const int r = pm.rows[i];
-    sv[i] = fmadd(pm.T(r, 2), F_hat[2], fmadd(pm.T(r, 1), F_hat[1], pm.T(r, 0) * F_hat[0]));
+    sv[i] = fmadd(T(r, 2), F_hat[2], fmadd(T(r, 1), F_hat[1], T(r, 0) * F_hat[0]));
   }
   for (int j = 0; j < nv; ++j) {
     double ats = A(0, j) * sv[0];

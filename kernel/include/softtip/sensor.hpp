@@ -39,7 +39,8 @@ inline bool sensor_due(const WristSensorModel &m, const WristSensorData &d, doub
 // The true wrench (sensors.true_wrench): R = tip rotation, o5 - o4 the lever of the rolling force.
 inline void true_wrench(const PlantModel &pm, const Eigen::Matrix3d &R, const PlantState &s, const Vec3 &r, Vec6 &out) {
   Vec3 f_lam, f, tq;
-  for (int i = 0; i < 3; ++i) f_lam[i] = fmadd(pm.T(1, i), s.lam[1], pm.T(0, i) * s.lam[0]);
+  const Mat23 &T = pm.curved ? s.T : pm.T;  // the tangents at O4
+  for (int i = 0; i < 3; ++i) f_lam[i] = fmadd(T(1, i), s.lam[1], T(0, i) * s.lam[0]);
   f = s.force + f_lam;
   tq[0] = s.torque[0] + (r[1] * f_lam[2] - r[2] * f_lam[1]);
   tq[1] = s.torque[1] + (r[2] * f_lam[0] - r[0] * f_lam[2]);

@@ -1,0 +1,385 @@
+r"""The rigid surface the tip touches, behind one small interface: plane, sphere, cylinder (MODEL.md §6).
+
+Every surface is a signed distance :math:`\varphi(x)` (positive in free space), its outward unit
+normal :math:`n = \nabla\varphi` and its curvature :math:`H = \nabla^2\varphi`, evaluated wherever
+the plant asks (at the tip centre O4), plus a tangent basis at a normal. The plant reads only:
+
+* :meth:`Surface.phi` (x) → φ [m];
+* :meth:`Surface.normal_at` (x) → n;
+* :meth:`Surface.hessian` (x) → H [1/m] (3×3, symmetric, :math:`Hn = 0` since :math:`|\nabla\varphi| = 1`);
+* :meth:`Surface.local` (x) → ``(φ, n, H)`` in one pass (``H`` is None on a plane: zero curvature);
+* :meth:`Surface.tangents` (n) → ``(t1, t2, e)``: :math:`t_1 = e\times n/|e\times n|`, :math:`t_2 = n\times t_1`
+  with :math:`e` the bend axis b (world +y for the planar x–z arm), so that on a plane the basis is
+  the one it always was. Where b is (within 10⁻⁶) parallel to n — on a sphere, the two points whose
+  normal is ±b — :math:`b\times n` vanishes and ``e`` falls back to the world axis least aligned with
+  n: the basis turns there by a jump. The rolling rows span the same tangent plane in either basis,
+  so rolling and Coulomb's bound on |T| do not notice; the logged split of T into ``f_t``/``f_t2``
+  and a slip direction's coordinates do. For the planar arm (b ⟂ n always) it never happens.
+* :attr:`Surface.kind`, :meth:`Surface.describe` → the kind and its parameters (meta, JSON, the scene).
+
+The shapes, each in closed form (σ = +1 outside a convex shape, σ = −1 inside a bowl or a pipe):
+
+=========== ================================== ======================== =====================================
+shape       φ                                  n                        H
+=========== ================================== ======================== =====================================
+plane       :math:`n\cdot(x - s_0)`            constant                 0
+sphere      :math:`\sigma(\rho - R)`, ρ = |x−c| :math:`\sigma(x-c)/\rho`  :math:`\sigma(I - nn^\top)/\rho`
+cylinder    :math:`\sigma(\rho - R)`, ρ = |w|   :math:`\sigma w/\rho`     :math:`\sigma(I - aa^\top - nn^\top)/\rho`
+=========== ================================== ======================== =====================================
+
+with :math:`w = (x - c) - ((x - c)\cdot a)\,a` for a cylinder of axis a through c. The arithmetic is
+written out scalar by scalar (no BLAS), in the order ``kernel/include/softtip/surface.hpp`` uses, so
+the two backends agree to the bit on the same inputs.
+
+A curved shape also carries a **reference tangent plane** (``point``, ``normal``): where its outward
+normal is ``normal`` (world +z by default: the top of a sphere, the bottom of a bowl). That is the
+plane a scenario places it against ("the tip touches it at the start, as on the plane"), and what
+``Surface.n``/``s0``/``tilt`` mean for it; the plant never reads them for a curved shape.
+
+What a mesh or a Coal shape would need to follow (not built): ``phi``/``normal_at`` from a signed
+distance query (Coal 3.0.3's ``coal.distance`` between a small sphere and the shape gives the signed
+distance and the nearest points; it does not return a normal for every pair, so n would be taken as
+the unit vector between the nearest points, or the face normal), ``hessian`` zero on the faces (a
+flat patch), and its edges and vertices said to be outside the model (the normal jumps there, the
+rolling drift has no ṅ). A C++ twin in ``surface.hpp`` would be needed for the kernel; until then
+``kernel_plant`` refuses the shape with one line and the Python backend runs it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from .._validate import check_range
+from ..exceptions import ParameterError
+
+__all__ = ["Surface", "Sphere", "Cylinder", "SURFACE_KINDS", "PARALLEL_TOL", "RHO_MIN"]
+
+SURFACE_KINDS = ("plane", "sphere", "cylinder")
+PARALLEL_TOL = 1e-6
+"""|b × n| under which the tangent basis falls back from the bend axis to a world axis."""
+RHO_MIN = 1e-9
+"""[m] Distance from a sphere's centre (a cylinder's axis) under which the normal is undefined; there
+the reference normal is used (only reached far from any contact: the centre of a bowl, deep inside a ball)."""
+
+
+def _vec3(name: str, value, *, unit: bool = False) -> np.ndarray:
+    v = np.asarray(value, float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ParameterError(name, value, "a finite 3-vector")
+    if unit:
+        nv = float(np.linalg.norm(v))
+        if nv < 1e-9:
+            raise ParameterError(name, value, "a non-zero 3-vector")
+        v = v / nv
+    return v
+
+
+@dataclass(frozen=True)
+class Surface:
+    """A rigid plane through ``point`` with unit ``normal`` pointing into free space (the default shape).
+
+    ``bend_axis`` signs θp (world +y for the planar x–z arm) and fixes the tangent basis:
+    ``t1 = bend_axis × normal`` (+x for the flat plane) and ``t2 = normal × t1``.
+    ``Surface.sphere(...)`` and ``Surface.cylinder(...)`` build the curved shapes (module docstring).
+    """
+
+    point: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
+    normal: tuple[float, float, float] = (0.0, 0.0, 1.0)  # [-]
+    bend_axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # [-]
+    t1: np.ndarray = field(init=False, repr=False, compare=False)
+    t2: np.ndarray = field(init=False, repr=False, compare=False)
+
+    kind: ClassVar[str] = "plane"
+    curved: ClassVar[bool] = False
+
+    def __post_init__(self) -> None:
+        s0 = np.asarray(self.point, float)
+        n = np.asarray(self.normal, float)
+        b = np.asarray(self.bend_axis, float)
+        for name, vec in (("point", s0), ("normal", n), ("bend_axis", b)):
+            if vec.shape != (3,) or not np.all(np.isfinite(vec)):
+                raise ParameterError(name, getattr(self, name), "a finite 3-vector")
+        if np.linalg.norm(n) < 1e-9:
+            raise ParameterError("normal", self.normal, "a non-zero 3-vector")
+        n = n / np.linalg.norm(n)
+        t1 = np.cross(b, n)
+        if np.linalg.norm(t1) < 1e-6:
+            raise ParameterError("bend_axis", self.bend_axis, "a vector not parallel to the normal")
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(n, t1)
+        object.__setattr__(self, "point", tuple(float(x) for x in s0))
+        object.__setattr__(self, "normal", tuple(float(x) for x in n))
+        object.__setattr__(self, "t1", t1)
+        object.__setattr__(self, "t2", t2)
+        t1.setflags(write=False)
+        t2.setflags(write=False)
+
+    # --- constructors ------------------------------------------------------------------------
+    @classmethod
+    def plane(cls, point=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0), bend_axis=(0.0, 1.0, 0.0)) -> Surface:
+        """The plane through ``point`` [m] with outward ``normal``: ``Surface(point, normal, bend_axis)``."""
+        return cls(point=tuple(point), normal=tuple(normal), bend_axis=tuple(bend_axis))
+
+    @classmethod
+    def planar(cls, height: float = 0.0, tilt: float = 0.0, pivot_x: float = 0.0) -> Surface:
+        r"""The plane of the x–z arm through (``pivot_x``, 0, ``height``), rising along +x by ``tilt`` [rad].
+
+        The normal is :math:`(-\\sin\\alpha, 0, \\cos\\alpha)`; |tilt| ≤ 1.2 rad. Heights [m].
+        """
+        h = check_range("height", height, -10.0, 10.0, unit="m")
+        a = check_range("tilt", tilt, -1.2, 1.2, unit="rad")
+        x = check_range("pivot_x", pivot_x, -10.0, 10.0, unit="m")
+        return cls(point=(x, 0.0, h), normal=(-math.sin(a), 0.0, math.cos(a)))
+
+    @staticmethod
+    def sphere(center, radius: float, inside: bool = False, *, normal=(0.0, 0.0, 1.0),
+               bend_axis=(0.0, 1.0, 0.0)) -> Sphere:
+        """A sphere of ``radius`` [m] centred at ``center`` [m]; ``inside=True``: the tip is inside it (a bowl).
+
+        ``normal``: where its reference tangent plane is (the outward normal there; default +z).
+        """
+        return Sphere(center=tuple(center), radius=radius, inside=inside, normal=tuple(normal),
+                      bend_axis=tuple(bend_axis))
+
+    @staticmethod
+    def cylinder(center, axis, radius: float, inside: bool = False, *, normal=(0.0, 0.0, 1.0),
+                 bend_axis=(0.0, 1.0, 0.0)) -> Cylinder:
+        """An infinite circular cylinder of ``radius`` [m] about the line through ``center`` along ``axis``.
+
+        ``inside=True``: the tip is inside it (a pipe). On the planar x–z arm a cylinder along y is a
+        circle in the arm's plane. ``normal``: where its reference tangent plane is (projected
+        perpendicular to the axis; default +z).
+        """
+        return Cylinder(center=tuple(center), axis=tuple(axis), radius=radius, inside=inside,
+                        normal=tuple(normal), bend_axis=tuple(bend_axis))
+
+    # --- the interface the plant reads -----------------------------------------------------------
+    def phi(self, x) -> float:
+        """Signed distance of the point x from the surface [m] (positive in free space)."""
+        n, s0 = self.normal, self.point
+        return float(n[0] * (x[0] - s0[0]) + n[1] * (x[1] - s0[1]) + n[2] * (x[2] - s0[2]))
+
+    def normal_at(self, x) -> np.ndarray:
+        r"""The outward unit normal :math:`\nabla\varphi` at x."""
+        return np.array(self.normal)
+
+    def hessian(self, x) -> np.ndarray:
+        r"""The curvature :math:`\nabla^2\varphi` at x [1/m] (3×3; zero on a plane)."""
+        return np.zeros((3, 3))
+
+    def local(self, x) -> tuple[float, np.ndarray, np.ndarray | None]:
+        """``(φ, n, H)`` at x in one pass; ``H`` is None where the curvature is zero (a plane)."""
+        return self.phi(x), self.normal_at(x), None
+
+    def tangents(self, n) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        r"""``(t1, t2, e)`` at the unit normal n: :math:`t_1 = e\times n/|e\times n|`, :math:`t_2 = n\times t_1`.
+
+        ``e`` is the bend axis, or, where it is parallel to n (|b × n| < :data:`PARALLEL_TOL`), the world
+        axis least aligned with n (module docstring). Written out (the kernel's ``tangent_basis``).
+        """
+        b = self.bend_axis
+        n0, n1, n2 = float(n[0]), float(n[1]), float(n[2])
+        e0, e1, e2 = float(b[0]), float(b[1]), float(b[2])
+        m0, m1, m2 = e1 * n2 - e2 * n1, e2 * n0 - e0 * n2, e0 * n1 - e1 * n0
+        mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        if mm < PARALLEL_TOL:
+            a = (abs(n0), abs(n1), abs(n2))
+            k = 0 if a[0] <= a[1] and a[0] <= a[2] else (1 if a[1] <= a[2] else 2)
+            e0, e1, e2 = (1.0 if k == 0 else 0.0), (1.0 if k == 1 else 0.0), (1.0 if k == 2 else 0.0)
+            m0, m1, m2 = e1 * n2 - e2 * n1, e2 * n0 - e0 * n2, e0 * n1 - e1 * n0
+            mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        t10, t11, t12 = m0 / mm, m1 / mm, m2 / mm
+        t1 = np.array([t10, t11, t12])
+        t2 = np.array([n1 * t12 - n2 * t11, n2 * t10 - n0 * t12, n0 * t11 - n1 * t10])
+        return t1, t2, np.array([e0, e1, e2])
+
+    def describe(self) -> dict:
+        """The kind and its parameters (JSON-serialisable: the rollout's meta, the scene)."""
+        return {"kind": self.kind, "point": list(self.point), "normal": list(self.normal),
+                "bend_axis": list(self.bend_axis)}
+
+    # --- the plane's own -----------------------------------------------------------------------
+    @property
+    def n(self) -> np.ndarray:
+        """The unit normal as an array (a curved shape's: at its reference point)."""
+        return np.array(self.normal)
+
+    @property
+    def s0(self) -> np.ndarray:
+        """A point of the plane as an array [m] (a curved shape's reference point)."""
+        return np.array(self.point)
+
+    @property
+    def tilt(self) -> float:
+        """Angle of the normal from +z about the bend axis [rad] (the planar tilt)."""
+        n = self.n
+        return float(math.atan2(-n[0], n[2]))
+
+    def height_at(self, x: float) -> float:
+        """Height of the plane along +z at (x, 0) [m]."""
+        n, s0 = self.n, self.s0
+        return float(s0[2] - n[0] * (x - s0[0]) / n[2]) if abs(n[2]) > 1e-12 else float("nan")
+
+
+def _check_radius(radius) -> float:
+    if isinstance(radius, bool):
+        raise ParameterError("surface radius", radius, "a radius > 0 [m]")
+    return check_range("surface radius", radius, 0.0, 1e6, low_open=True, unit="m")
+
+
+@dataclass(frozen=True)
+class Sphere(Surface):
+    """A sphere (``inside=False``) or a spherical bowl (``inside=True``): see :meth:`Surface.sphere`."""
+
+    point: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), init=False)  # [m] derived
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
+    radius: float = 0.05  # [m]
+    inside: bool = False
+
+    kind: ClassVar[str] = "sphere"
+    curved: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        c = _vec3("sphere center", self.center)
+        R = _radius_of(self)
+        ref = _vec3("sphere normal", self.normal, unit=True)
+        b = _vec3("bend_axis", self.bend_axis, unit=True)
+        if not isinstance(self.inside, (bool, np.bool_)):
+            raise ParameterError("inside", self.inside, "True or False")
+        sigma = -1.0 if self.inside else 1.0
+        object.__setattr__(self, "center", tuple(float(x) for x in c))
+        object.__setattr__(self, "radius", R)
+        object.__setattr__(self, "inside", bool(self.inside))
+        object.__setattr__(self, "bend_axis", tuple(float(x) for x in b))
+        object.__setattr__(self, "normal", tuple(float(x) for x in ref))
+        object.__setattr__(self, "point", tuple(float(x) for x in c + sigma * R * ref))
+        super().__post_init__()
+
+    def local(self, x) -> tuple[float, np.ndarray, np.ndarray]:
+        """``(φ, n, H)`` at x (module docstring; the kernel's ``surface_local``)."""
+        c, R = self.center, self.radius
+        d0, d1, d2 = float(x[0]) - c[0], float(x[1]) - c[1], float(x[2]) - c[2]
+        rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        return _finish(self, d0, d1, d2, rho, R, None)
+
+    def phi(self, x) -> float:
+        """Signed distance [m]: |x − c| − R outside a ball, R − |x − c| inside a bowl."""
+        c = self.center
+        d0, d1, d2 = float(x[0]) - c[0], float(x[1]) - c[1], float(x[2]) - c[2]
+        rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        return _phi_of_rho(self, rho)
+
+    def normal_at(self, x) -> np.ndarray:
+        """The outward normal at x: away from the centre (a ball), towards it (a bowl)."""
+        return self.local(x)[1]
+
+    def hessian(self, x) -> np.ndarray:
+        """σ (I − n nᵀ)/ρ [1/m]."""
+        return self.local(x)[2]
+
+    def describe(self) -> dict:
+        """The kind and its parameters."""
+        out = super().describe()
+        out.update(center=list(self.center), radius=self.radius, inside=self.inside)
+        return out
+
+
+@dataclass(frozen=True)
+class Cylinder(Surface):
+    """A circular cylinder (``inside=False``) or a pipe (``inside=True``): see :meth:`Surface.cylinder`."""
+
+    point: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), init=False)  # [m] derived
+    center: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m] a point of the axis
+    axis: tuple[float, float, float] = (0.0, 1.0, 0.0)  # [-] unit direction of the axis
+    radius: float = 0.05  # [m]
+    inside: bool = False
+
+    kind: ClassVar[str] = "cylinder"
+    curved: ClassVar[bool] = True
+
+    def __post_init__(self) -> None:
+        c = _vec3("cylinder center", self.center)
+        a = _vec3("cylinder axis", self.axis, unit=True)
+        R = _radius_of(self)
+        b = _vec3("bend_axis", self.bend_axis, unit=True)
+        if not isinstance(self.inside, (bool, np.bool_)):
+            raise ParameterError("inside", self.inside, "True or False")
+        ref = _vec3("cylinder normal", self.normal, unit=True)
+        ref = ref - float(ref @ a) * a  # the reference normal, perpendicular to the axis
+        if np.linalg.norm(ref) < 1e-6:
+            raise ParameterError("cylinder normal", self.normal, "a direction not along the cylinder's axis")
+        ref /= np.linalg.norm(ref)
+        sigma = -1.0 if self.inside else 1.0
+        object.__setattr__(self, "center", tuple(float(x) for x in c))
+        object.__setattr__(self, "axis", tuple(float(x) for x in a))
+        object.__setattr__(self, "radius", R)
+        object.__setattr__(self, "inside", bool(self.inside))
+        object.__setattr__(self, "bend_axis", tuple(float(x) for x in b))
+        object.__setattr__(self, "normal", tuple(float(x) for x in ref))
+        object.__setattr__(self, "point", tuple(float(x) for x in c + sigma * R * ref))
+        super().__post_init__()
+
+    def _w(self, x) -> tuple[float, float, float, float]:
+        c, a = self.center, self.axis
+        d0, d1, d2 = float(x[0]) - c[0], float(x[1]) - c[1], float(x[2]) - c[2]
+        da = d0 * a[0] + d1 * a[1] + d2 * a[2]
+        w0, w1, w2 = d0 - da * a[0], d1 - da * a[1], d2 - da * a[2]
+        return w0, w1, w2, math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+
+    def local(self, x) -> tuple[float, np.ndarray, np.ndarray]:
+        """``(φ, n, H)`` at x (module docstring; the kernel's ``surface_local``)."""
+        w0, w1, w2, rho = self._w(x)
+        return _finish(self, w0, w1, w2, rho, self.radius, self.axis)
+
+    def phi(self, x) -> float:
+        """Signed distance [m]: ρ − R outside, R − ρ inside a pipe (ρ the distance from the axis)."""
+        return _phi_of_rho(self, self._w(x)[3])
+
+    def normal_at(self, x) -> np.ndarray:
+        """The outward normal at x, perpendicular to the axis."""
+        return self.local(x)[1]
+
+    def hessian(self, x) -> np.ndarray:
+        """σ (I − a aᵀ − n nᵀ)/ρ [1/m]."""
+        return self.local(x)[2]
+
+    def describe(self) -> dict:
+        """The kind and its parameters."""
+        out = super().describe()
+        out.update(center=list(self.center), axis=list(self.axis), radius=self.radius, inside=self.inside)
+        return out
+
+
+def _radius_of(s) -> float:
+    return _check_radius(s.radius)
+
+
+def _phi_of_rho(s, rho: float) -> float:
+    """φ from the distance ρ to the centre (axis): ρ − R outside, R − ρ inside."""
+    return s.radius - rho if s.inside else rho - s.radius
+
+
+def _finish(s, w0: float, w1: float, w2: float, rho: float, R: float, a) -> tuple[float, np.ndarray, np.ndarray]:
+    """φ, n = σ w/ρ and H = σ(I − a aᵀ − n nᵀ)/ρ from the radial vector w (the kernel's order)."""
+    phi = R - rho if s.inside else rho - R
+    if not rho > RHO_MIN:
+        return phi, np.array(s.normal), np.zeros((3, 3))
+    if s.inside:
+        n0, n1, n2 = -(w0 / rho), -(w1 / rho), -(w2 / rho)
+        inv = -1.0 / rho
+    else:
+        n0, n1, n2 = w0 / rho, w1 / rho, w2 / rho
+        inv = 1.0 / rho
+    n = (n0, n1, n2)
+    H = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            h = (1.0 if i == j else 0.0) - n[i] * n[j]
+            if a is not None:
+                h = h - a[i] * a[j]
+            H[i, j] = h * inv
+    return phi, np.array(n), H
