@@ -90,6 +90,7 @@ std::unique_ptr<Plant> make_plant(const std::string &model_text, long fid, Arr1 
   m.surf.center = vec3(center);
   m.surf.axis = vec3(surface_axis);
   m.surf.ref_normal = m.n;
+  m.surf.ref_point = m.s0;
   m.surf.radius = radius;
   m.surf.inside = inside;
   m.curved = m.surf.kind != SurfaceKind::plane;

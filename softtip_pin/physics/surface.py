@@ -261,17 +261,11 @@ class Sphere(Surface):
 
     def local(self, x) -> tuple[float, np.ndarray, np.ndarray]:
         """``(φ, n, H)`` at x (module docstring; the kernel's ``surface_local``)."""
-        c, R = self.center, self.radius
-        d0, d1, d2 = float(x[0]) - c[0], float(x[1]) - c[1], float(x[2]) - c[2]
-        rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        return _finish(self, d0, d1, d2, rho, R, None)
+        return _finish(self, *_radial(self, x, None), None)
 
     def phi(self, x) -> float:
         """Signed distance [m]: |x − c| − R outside a ball, R − |x − c| inside a bowl."""
-        c = self.center
-        d0, d1, d2 = float(x[0]) - c[0], float(x[1]) - c[1], float(x[2]) - c[2]
-        rho = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        return _phi_of_rho(self, rho)
+        return _radial(self, x, None)[4]
 
     def normal_at(self, x) -> np.ndarray:
         """The outward normal at x: away from the centre (a ball), towards it (a bowl)."""
@@ -323,21 +317,13 @@ class Cylinder(Surface):
         object.__setattr__(self, "point", tuple(float(x) for x in c + sigma * R * ref))
         super().__post_init__()
 
-    def _w(self, x) -> tuple[float, float, float, float]:
-        c, a = self.center, self.axis
-        d0, d1, d2 = float(x[0]) - c[0], float(x[1]) - c[1], float(x[2]) - c[2]
-        da = d0 * a[0] + d1 * a[1] + d2 * a[2]
-        w0, w1, w2 = d0 - da * a[0], d1 - da * a[1], d2 - da * a[2]
-        return w0, w1, w2, math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
-
     def local(self, x) -> tuple[float, np.ndarray, np.ndarray]:
         """``(φ, n, H)`` at x (module docstring; the kernel's ``surface_local``)."""
-        w0, w1, w2, rho = self._w(x)
-        return _finish(self, w0, w1, w2, rho, self.radius, self.axis)
+        return _finish(self, *_radial(self, x, self.axis), self.axis)
 
     def phi(self, x) -> float:
         """Signed distance [m]: ρ − R outside, R − ρ inside a pipe (ρ the distance from the axis)."""
-        return _phi_of_rho(self, self._w(x)[3])
+        return _radial(self, x, self.axis)[4]
 
     def normal_at(self, x) -> np.ndarray:
         """The outward normal at x, perpendicular to the axis."""
@@ -358,14 +344,35 @@ def _radius_of(s) -> float:
     return _check_radius(s.radius)
 
 
-def _phi_of_rho(s, rho: float) -> float:
-    """φ from the distance ρ to the centre (axis): ρ − R outside, R − ρ inside."""
-    return s.radius - rho if s.inside else rho - s.radius
+def _radial(s, x, a) -> tuple[float, float, float, float, float]:
+    r"""``(w0, w1, w2, ρ, φ)``: the radial vector w from the centre (the axis a), ρ = |w|, and φ.
+
+    φ = σ(ρ − R) is computed as :math:`\sigma(\rho^2 - R^2)/(\rho + R)` with
+    :math:`\rho^2 - R^2 = 2\sigma R\,(n_0\cdot e) + |e_\perp|^2`, e = x − P from the reference point
+    P = c + σR n0 (e⊥ without its part along the axis): no cancellation of two numbers of size R
+    near P, so a radius of 10⁶ m still gives φ to rounding of φ itself (|x − c| − R would lose R·ε,
+    0.2 nm there). The kernel's ``surface_radial`` in the same order.
+    """
+    c, P, n0, R = s.center, s.point, s.normal, s.radius
+    x0, x1, x2 = float(x[0]), float(x[1]), float(x[2])
+    w0, w1, w2 = x0 - c[0], x1 - c[1], x2 - c[2]
+    e0, e1, e2 = x0 - P[0], x1 - P[1], x2 - P[2]
+    if a is not None:
+        da = w0 * a[0] + w1 * a[1] + w2 * a[2]
+        w0, w1, w2 = w0 - da * a[0], w1 - da * a[1], w2 - da * a[2]
+        ea = e0 * a[0] + e1 * a[1] + e2 * a[2]
+        e0, e1, e2 = e0 - ea * a[0], e1 - ea * a[1], e2 - ea * a[2]
+    rho = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+    ne = n0[0] * e0 + n0[1] * e1 + n0[2] * e2
+    if s.inside:
+        phi = (2.0 * R * ne - (e0 * e0 + e1 * e1 + e2 * e2)) / (rho + R)
+    else:
+        phi = (2.0 * R * ne + (e0 * e0 + e1 * e1 + e2 * e2)) / (rho + R)
+    return w0, w1, w2, rho, phi
 
 
-def _finish(s, w0: float, w1: float, w2: float, rho: float, R: float, a) -> tuple[float, np.ndarray, np.ndarray]:
+def _finish(s, w0: float, w1: float, w2: float, rho: float, phi: float, a) -> tuple[float, np.ndarray, np.ndarray]:
     """φ, n = σ w/ρ and H = σ(I − a aᵀ − n nᵀ)/ρ from the radial vector w (the kernel's order)."""
-    phi = R - rho if s.inside else rho - R
     if not rho > RHO_MIN:
         return phi, np.array(s.normal), np.zeros((3, 3))
     if s.inside:

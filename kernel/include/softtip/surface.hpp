@@ -20,6 +20,7 @@ constexpr double RHO_MIN = 1e-9;       // [m] no normal closer than this to a ce
 struct SurfaceModel {
   SurfaceKind kind = SurfaceKind::plane;
   Vec3 center = Vec3::Zero(), axis = Vec3::UnitY(), ref_normal = Vec3::UnitZ();
+  Vec3 ref_point = Vec3::Zero();  // P = c + sigma R n0: where the outward normal is ref_normal
   double radius = 0.0;
   bool inside = false;
 };
@@ -31,33 +32,40 @@ struct SurfaceLocal {
   double H[3][3] = {{0, 0, 0}, {0, 0, 0}, {0, 0, 0}};
 };
 
-// w: the radial vector from the centre (the axis); rho = |w|.
-inline void surface_radial(const SurfaceModel &s, const Vec3 &x, double w[3], double &rho) {
-  const double d0 = x[0] - s.center[0], d1 = x[1] - s.center[1], d2 = x[2] - s.center[2];
+// w: the radial vector from the centre (the axis), rho = |w|, and phi = sigma (rho^2 - R^2) / (rho + R) with
+// rho^2 - R^2 = 2 sigma R n0 . e + |e_perp|^2, e = x - P (surface.py's _radial: no cancellation near P).
+inline double surface_radial(const SurfaceModel &s, const Vec3 &x, double w[3], double &rho) {
+  const Vec3 &c = s.center, &P = s.ref_point, &n0 = s.ref_normal;
+  const double R = s.radius;
+  w[0] = x[0] - c[0];
+  w[1] = x[1] - c[1];
+  w[2] = x[2] - c[2];
+  double e0 = x[0] - P[0], e1 = x[1] - P[1], e2 = x[2] - P[2];
   if (s.kind == SurfaceKind::cylinder) {
     const Vec3 &a = s.axis;
-    const double da = d0 * a[0] + d1 * a[1] + d2 * a[2];
-    w[0] = d0 - da * a[0];
-    w[1] = d1 - da * a[1];
-    w[2] = d2 - da * a[2];
-  } else {
-    w[0] = d0;
-    w[1] = d1;
-    w[2] = d2;
+    const double da = w[0] * a[0] + w[1] * a[1] + w[2] * a[2];
+    w[0] = w[0] - da * a[0];
+    w[1] = w[1] - da * a[1];
+    w[2] = w[2] - da * a[2];
+    const double ea = e0 * a[0] + e1 * a[1] + e2 * a[2];
+    e0 = e0 - ea * a[0];
+    e1 = e1 - ea * a[1];
+    e2 = e2 - ea * a[2];
   }
   rho = std::sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2]);
+  const double ne = n0[0] * e0 + n0[1] * e1 + n0[2] * e2;
+  const double ee = e0 * e0 + e1 * e1 + e2 * e2;
+  return s.inside ? (2.0 * R * ne - ee) / (rho + R) : (2.0 * R * ne + ee) / (rho + R);
 }
 
 inline double surface_phi(const SurfaceModel &s, const Vec3 &x) {
   double w[3], rho;
-  surface_radial(s, x, w, rho);
-  return s.inside ? s.radius - rho : rho - s.radius;
+  return surface_radial(s, x, w, rho);
 }
 
 inline void surface_local(const SurfaceModel &s, const Vec3 &x, SurfaceLocal &out) {
   double w[3], rho;
-  surface_radial(s, x, w, rho);
-  out.phi = s.inside ? s.radius - rho : rho - s.radius;
+  out.phi = surface_radial(s, x, w, rho);
   if (!(rho > RHO_MIN)) {
     out.n = s.ref_normal;
     for (auto &row : out.H)
