@@ -126,7 +126,7 @@ def test_bad_shapes_are_one_clear_error(bad, match):
 
 # --- the plant on curved surfaces ----------------------------------------------------------------
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _ur5():
     return st.load_arm(st.example_robot_urdf("ur_description", "ur5_robot.urdf"), tip_frame="tool0")
 
@@ -363,7 +363,7 @@ def _pipe_setup():
     return q0, v0, np.array([o4[0], o4[2] + R - (R_TIP - 0.001)]), R, lambda t, q, v: np.zeros(3)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _reference(kind, law, inside, dt, duration):
     q0, v0, C, R, ctrl = _rolling_setup(inside) if kind == "rolling" else _pipe_setup()
     mu = math.inf if kind == "rolling" else 0.0

@@ -350,3 +350,101 @@ def test_lean_dynamics_pass_is_computeAllTerms_to_the_bit(robot):
         assert np.array_equal(nle, data.nle)
         assert np.array_equal(J, data.J)
         assert kinetic == data.kinetic_energy and potential == data.potential_energy
+
+
+# --- curved surfaces (MODEL.md §6): the same agreement on every kind ------------------------------
+
+CURVED = [("sphere", False), ("sphere", True), ("cylinder", False), ("cylinder", True)]
+CURVED_IDS = [f"{k}-{'in' if i else 'out'}" for k, i in CURVED]
+
+
+def _curved(scenario, shape, inside, radius=0.05):
+    return scenario.with_(surface_shape=shape, surface_inside=inside, surface_radius=radius)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal", "damping"])
+@pytest.mark.parametrize("shape,inside", CURVED, ids=CURVED_IDS)
+def test_curved_paper_every_integrator_and_controller(monkeypatch, shape, inside, integrator, controller):
+    a, b = both(monkeypatch, _curved(PAPER, shape, inside), controller, duration=0.8, integrator=integrator)
+    assert a.meta["surface"]["kind"] == shape and a.meta["controller_compiled"]
+    if controller != "damping":
+        assert b.contact.mean() > 0.95
+    assert_agree(a, b, 1e-9)
+
+
+@pytest.mark.parametrize("law", ["seed", "energy"])
+@pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
+@pytest.mark.parametrize("shape,inside", CURVED, ids=CURVED_IDS)
+def test_curved_passive_bounce_free_touchdown_liftoff_slip(arm, shape, inside, law, integrator):
+    """A passive arm dropped on a ball or into a bowl (pipe): free flight, touchdowns, lift-offs, slips (μ = 0.3)."""
+    tip = st.SoftTip(radius=0.015, young_modulus=1e5, friction=0.3, law=law, damping=2.0)
+    q0 = st.planar_ik(0.55, 0.03, -math.pi / 2 - 0.3)
+    z = np.array([0.0, 0.0, 1.0])
+    c = np.array([0.55, 0.0, 0.0]) + (0.08 if inside else -0.08) * z
+    surface = st.Surface.sphere(c, 0.08, inside) if shape == "sphere" else st.Surface.cylinder(c, (0, 1, 0), 0.08,
+                                                                                               inside)
+    runs = [st.simulate(arm, tip, surface, st.zero_torque, q0, duration=0.5, dt=5e-4, integrator=integrator,
+                        backend=bk, raise_on_error=False) for bk in ("kernel", "python")]
+    b = runs[1]
+    assert not b.contact[0] and b.contact.any() and b.slip.any()
+    worst = assert_agree(runs[0], b, 1e-12)  # a Python controller: the same arithmetic, call for call
+    assert max(worst[f] for f in ("q", "v") + FORCES) <= 1e-12
+
+
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive", "oracle", "nominal"])
+@pytest.mark.parametrize("shape,inside", CURVED, ids=CURVED_IDS)
+def test_curved_ur5_two_rolling_rows(ur5, controller, shape, inside):
+    arm, tip, _, _, q0 = ur5
+    o4 = arm.tip_position(q0)
+    d = np.array([0.2, -0.3, 1.0]) / np.linalg.norm([0.2, -0.3, 1.0])  # the centre off the tip's axis
+    R, s = 0.06, (-1.0 if inside else 1.0)
+    if shape == "sphere":
+        surface = st.Surface.sphere(o4 - s * (R + s * 0.015) * d, R, inside)
+    else:  # a horizontal axis, under (or over) the tip
+        surface = st.Surface.cylinder(o4 - s * (R + s * 0.015) * np.array([0, 0, 1.0]), (1, 0.5, 0), R, inside)
+    plant = st.Plant(arm, tip, surface)
+    assert len(plant.rows) == 2
+    out = []
+    for bk in ("kernel", "python"):
+        ctrl = make_controller(controller, arm, plant, nominal=NominalContact(axis=(0, 0, 1)),
+                               setpoints=Setpoints(1.0, 0.2), gains=ForceGains(kv=6.0))
+        out.append(st.simulate(arm, tip, surface, ctrl, q0, duration=0.6, plant=plant, backend=bk))
+    assert out[1].contact.mean() > 0.9
+    assert_agree(out[0], out[1], 1e-9)
+
+
+@pytest.mark.parametrize("shape,inside", CURVED, ids=CURVED_IDS)
+def test_curved_surface_quantities_bit_identical(arm, shape, inside):
+    """Where the operations are the same (φ, n, the tangents, p) the two backends agree to the bit."""
+    from softtip_pin.physics.plant import STICK
+
+    rng = np.random.default_rng(5)
+    c = np.array([0.55, 0.01, 0.0]) + (0.05 if inside else -0.05) * np.array([0, 0, 1.0])
+    surface = st.Surface.sphere(c, 0.05, inside) if shape == "sphere" else st.Surface.cylinder(
+        c, (0.2, 1, 0.1), 0.05, inside)
+    plant = st.Plant(arm, st.SoftTip(law="energy"), surface)
+    kp = kernel.kernel_plant(plant)
+    for _ in range(30):
+        q = st.planar_ik(0.55 + rng.uniform(-0.01, 0.01), 0.013, -math.pi / 2 - rng.uniform(-0.4, 0.4))
+        v, tau = rng.standard_normal(3), rng.standard_normal(3)
+        ev = plant.evaluate(q, v, tau, STICK)
+        k = kp.evaluate(q, v, tau, STICK, np.array([1.0, 0.0]), True)
+        assert k["p"] == ev.p and k["cos_theta"] == ev.cos_theta
+        assert np.array_equal(k["n"], ev.n) and np.array_equal(k["T"], ev.T)
+
+
+def test_curved_touchdown_scenario_and_mesh_refused(monkeypatch):
+    """The touchdown scenario (free, then contact) on a ball; a shape the kernel has no closed form for is refused."""
+    a, b = both(monkeypatch, _curved(SCENARIOS["touchdown"], "sphere", False), "mifrenn", duration=1.5)
+    assert not b.contact[0] and b.contact[-1]
+    assert_agree(a, b, 1e-9)
+
+    class Wavy(st.Surface):
+        kind = "wavy"
+        curved = True
+
+    plant = st.Plant.__new__(st.Plant)
+    plant.surface = Wavy()
+    with pytest.raises(ParameterError, match="closed forms"):
+        kernel.kernel_plant(plant)
