@@ -131,8 +131,25 @@ class Viewer:
         self.close()
 
     # --- scene ------------------------------------------------------------------------------
+    def _surface(self):
+        """The rollout's true surface (softtip_pin.Surface), rebuilt from its meta."""
+        if getattr(self, "_surface_cache", None) is None:
+            from softtip_pin.physics.surface import Surface
+
+            self._surface_cache = Surface.from_description(self.rollout.meta.get("surface", {}))
+        return self._surface_cache
+
+    def _local(self, o4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(n, t1, t2) of the true surface at a tip centre (the plane's constants on a plane)."""
+        surf = self._surface()
+        if not surf.curved or not np.all(np.isfinite(o4)):
+            return self._plane()[1:]
+        n = surf.normal_at(o4)
+        t1, t2, _ = surf.tangents(n)
+        return n, t1, t2
+
     def _plane(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(s0, n, t1, t2) of the rollout's true plane."""
+        """(s0, n, t1, t2) of the rollout's true plane (a curved surface's reference tangent plane)."""
         surf = self.rollout.meta.get("surface", {})
         n = np.array(surf.get("normal", (0, 0, 1)), float)
         n /= np.linalg.norm(n)
@@ -163,9 +180,23 @@ class Viewer:
         span = float(np.ptp(r.o5[:, :2], axis=0).max()) if len(r) > 1 else 0.0
         side = max(0.3, 2.0 * span + 0.2)  # [m]
         R = np.column_stack([t1, t2, n])  # box x, y, z -> t1, t2, n
-        vis["surface"].set_object(g.Box([side, side, 0.004]),
-                                  g.MeshLambertMaterial(color=0x9FA8B3, opacity=0.45, transparent=True))
-        vis["surface"].set_transform(_tf(R, centre - 0.002 * n))
+        surf = self._surface()
+        grey = 0x9FA8B3
+        if surf.kind == "sphere" and not surf.inside:  # a ball
+            vis["surface"].set_object(g.Sphere(surf.radius), g.MeshLambertMaterial(color=grey, opacity=0.45))
+            vis["surface"].set_transform(_tf(p=np.array(surf.center)))
+        elif surf.kind == "sphere":  # a bowl: the half of the sphere below its centre (along -normal)
+            vis["surface"].set_object(_hemisphere(surf.radius, 16, 48), g.MeshLambertMaterial(color=grey, opacity=0.4))
+            vis["surface"].set_transform(_tf(_rot_y_to(-n), np.array(surf.center)))
+        elif surf.kind == "cylinder":  # a cylinder, or a pipe seen through (more transparent: the tip is inside)
+            length = max(0.2, 4.0 * surf.radius)
+            vis["surface"].set_object(g.Cylinder(length, surf.radius),
+                                      g.MeshLambertMaterial(color=grey, opacity=0.3 if surf.inside else 0.45))
+            vis["surface"].set_transform(_tf(_rot_y_to(np.array(surf.axis)), np.array(surf.center)))
+        else:
+            vis["surface"].set_object(g.Box([side, side, 0.004]),
+                                      g.MeshLambertMaterial(color=grey, opacity=0.45, transparent=True))
+            vis["surface"].set_transform(_tf(R, centre - 0.002 * n))
         # unit arrows along +y that START at their node's origin: placed at the contact, pointing
         # along the force the surface exerts on the tip, i.e. into the free side above the plane
         for name, color in (("normal", 0xD62728), ("tangent", 0x2CA02C), ("tangent2", 0xFF7F0E)):
@@ -223,7 +254,7 @@ class Viewer:
         """Arrows, markers and tip of sample k on ``target`` (the visualizer or an animation frame)."""
         r = self.rollout
         o4, o5, op = r.o4[k], r.o5[k], r.op[k]
-        _, n, t1, t2 = self._plane()
+        n, t1, t2 = self._local(o4)  # the true surface's normal and tangents at this sample's O4
         on = bool(r.contact[k])
         f_n = float(r.f_n[k]) if on else 0.0
         f_t = float(r.f_t[k]) if on else 0.0

@@ -347,7 +347,7 @@ Vec3 vec3_of(nb::handle h) {
 
 // geo: the geometry-learning controllers' settings and their state after reset (softtip_pin/kernel.py)
 std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std::array<double, 10> gains,
-                                            std::array<double, 6> setpoints, std::vector<std::array<double, 3>> steps,
+                                            std::array<double, 7> setpoints, std::vector<std::array<double, 3>> steps,
                                             Arr1 n_hat, Arr1 t1_hat, Arr1 b_hat, Arr1 axis, Arr1 t1_nskew,
                                             double radius, nb::dict geo, std::vector<int> sizes, Arr1 c_all,
                                             Arr1 inv_s, bool normalize, double beta_lo, double beta_hi,
@@ -375,6 +375,7 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
   m.sp.approach_speed = setpoints[3];
   m.sp.slide_speed = setpoints[4];
   m.sp.slide_start = setpoints[5];
+  m.sp.slide_period = setpoints[6];
   m.sp.steps = steps;
   m.n_hat = vec3(n_hat);
   m.t1_hat = vec3(t1_hat);
@@ -395,6 +396,14 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
     g.posture_gain = num("posture_gain");
     g.clip = nb::cast<bool>(geo["clip"]);
     g.learn = nb::cast<bool>(geo["learn"]);
+    g.slide_learning = nb::cast<bool>(geo["slide_learning"]);
+    g.slide_time = num("slide_time");
+    g.young_modulus = num("young_modulus");
+    const auto inputs = nb::cast<std::vector<int>>(geo["inputs"]);
+    if (inputs.empty() || inputs.size() > 3) throw nb::value_error("one to three network inputs");
+    m.n_inputs = static_cast<int>(inputs.size());
+    for (int i = 0; i < m.n_inputs; ++i) m.inputs[i] = inputs[i];
+    m.path0 = num("path");
     m.n_l0 = vec3_of(geo["n_hat"]);
     m.t1_l0 = vec3_of(geo["t1_hat"]);
     m.t1_nskew_l0 = vec3_of(geo["t1_nskew"]);
@@ -527,6 +536,8 @@ NB_MODULE(_kernel, m) {
         g["eta"] = d.eta;
         g["m_hold"] = d.m_hold;
         g["hold"] = d.holding_posture ? nb::cast(d.hold) : nb::none();
+        g["path"] = d.path;
+        g["p_hat"] = std::isnan(d.p_hat) ? nb::none() : nb::cast(d.p_hat);
         return g;
       })
       .def_prop_ro("beta", [](const Controller &c) { return VecX(c.d->net.beta); })

@@ -64,6 +64,7 @@ def check_run_flags(args) -> None:
     float_flag(args, "dt", 1e-7, 0.05, "s")
     # young_modulus, radius, friction: SoftTip checks them, naming its fields
     float_flag(args, "surface_height", -1.0, 1.0, "m")
+    float_flag(args, "surface_radius", 0.0, 1e6, "m", low_open=True)
     float_flag(args, "surface_tilt", -1.5, 1.5, "rad")
     float_flag(args, "theta0", -1.5, 1.5, "rad")
     for flag in ("kv", "kp", "ki"):
@@ -118,6 +119,7 @@ def scenario_from_args(args):
                       ("law", "tip.law"), ("kv", "gains.kv"), ("ki", None), ("kp", None),
                       ("knowledge", "mifrenn.knowledge"), ("f_n", "setpoints.f_n"), ("f_t", "setpoints.f_t"),
                       ("surface_height", "surface_height"), ("surface_tilt", "surface_tilt"),
+                      ("surface", "surface_shape"), ("surface_radius", "surface_radius"),
                       ("theta0", "theta_p0"), ("z0", "z0")):
         val = getattr(args, flag, None)
         if val is None:
@@ -130,6 +132,13 @@ def scenario_from_args(args):
             ch[key] = val
     if getattr(args, "no_learning", False):
         ch["mifrenn.learn"] = False
+    if getattr(args, "surface_inside", False):
+        ch["surface_inside"] = True
+    shape = ch.get("surface_shape", sc.surface_shape)
+    if shape == "plane":
+        for flag, key in (("--surface-radius", "surface_radius"), ("--surface-inside", "surface_inside")):
+            if key in ch:
+                raise ParameterError(flag, ch[key], "a curved surface: add --surface sphere or --surface cylinder")
     for flag, key in (("sensor_noise", "sensor.noise"), ("sensor_bias", "sensor.bias"),
                       ("sensor_cutoff", "sensor.cutoff")):
         if getattr(args, flag, None) is not None:
@@ -191,6 +200,11 @@ def add_scenario_flags(p) -> None:
     g.add_argument("--law", choices=("seed", "energy"), help="contact law (default seed)")
     g.add_argument("--surface-height", type=float, metavar="M", help="plane height [m] (default 0)")
     g.add_argument("--surface-tilt", type=float, metavar="RAD", help="plane tilt [rad] (default 0)")
+    g.add_argument("--surface", choices=("plane", "sphere", "cylinder"), help="the surface's shape (default: the "
+                   "scenario's, a plane for most): a sphere or a cylinder (along y: a circle in the arm's plane) "
+                   "touching the tip at the start where the plane would (docs/model.md, curved surfaces)")
+    g.add_argument("--surface-radius", type=float, metavar="M", help="its radius [m] (default 0.05; more than the tip's)")
+    g.add_argument("--surface-inside", action="store_true", help="the tip inside it: a bowl or a pipe (concave)")
     g.add_argument("--theta0", type=float, metavar="RAD", help="initial contact angle theta_p [rad] (default 0.3)")
     g.add_argument("--z0", type=float, metavar="M", help="start distance of the tip centre from the plane [m] "
                    "(default 0.015 = r: touching; larger: start above it)")

@@ -33,6 +33,9 @@ examples:
   softtip run --controller oracle               the known-Jacobian best case
   softtip run --young-modulus 5e4 --surface-tilt 0.3 --out results/robust   a plant the controller is not told about
   softtip run --robot ur5                       on example-robot-data's UR5 -> results/paper_ur5_mifrenn
+  softtip run --surface sphere --surface-radius 0.08   press on a ball the controllers take for a plane
+  softtip run --surface cylinder --surface-inside      inside a pipe of 5 cm (a bowl: --surface sphere)
+  softtip run --scenario contour                follow an unknown cylinder by touch, recover its shape
   softtip run --urdf my_arm.urdf --tip-frame tool --tip-axis z   your own robot (docs/robots.md)
   softtip run --view                            and replay it in the browser until Ctrl-C
 
@@ -130,6 +133,9 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
           f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
           flush=True)
+    if sc.surface_shape != "plane":
+        what = {"sphere": ("sphere", "bowl"), "cylinder": ("cylinder", "pipe")}[sc.surface_shape][sc.surface_inside]
+        print(f"  the surface: a {what} of radius {sc.surface_radius:g} m (the controllers are not told)", flush=True)
     for note in notes:
         print(f"  {note}", flush=True)
     failed = None
@@ -144,6 +150,7 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     r.meta["notes"] = notes
     s = summarize(r)
     s.update(controller=args.controller, scenario=sc.name, wall_time=r.meta.get("wall_time"),
+             surface=sc.surface().describe(),
              parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator, robot=robot,
              tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes)
     if failed is not None:

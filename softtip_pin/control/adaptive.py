@@ -32,7 +32,7 @@ import numpy as np
 from .._linalg import cross3, skew
 from ..physics.contact import signed_angle
 from ..robot.model import Arm
-from .contact_id import MiFRENNSettings, nominal_lever, plane_from_angle, rolling_residual
+from .contact_id import MiFRENNSettings, nominal_lever, plane_from_angle, rolling_residual, sliding_residual
 from .controllers import ForceController
 from .mifrenn import MiFRENN
 
@@ -59,8 +59,10 @@ class GeometryLearningController(ForceController):
         self._eta = 0.0
         self._hold: float | None = None
         self._m_hold = 0.0
+        self._p_hat: float | None = None  # the nominal depth at the last sliding step
+        self._path = 0.0  # the path input: the tip centre's travel along the estimated tangent, in contact [m]
         self.reset_estimate()
-        self._apply(*self.estimate(np.zeros(2)))
+        self._apply(*self.estimate(np.zeros(len(self.settings.inputs))))
 
     # --- what a subclass provides --------------------------------------------------------
     def reset_estimate(self) -> None:
@@ -71,8 +73,12 @@ class GeometryLearningController(ForceController):
         """``(psi_hat, delta_hat)`` at the input x."""
         raise NotImplementedError
 
-    def step_estimate(self, x: np.ndarray, eps: float, s: tuple[float, float]) -> float:
-        """One bounded descent step on ½ε²; returns the rate used."""
+    def step_estimate(self, x: np.ndarray, eps: float, s: tuple[float, float], fraction: float | None = None) -> float:
+        """One bounded descent step on ½ε²; returns the rate used.
+
+        The requested rate is the settings' ``rate``, or, given ``fraction``, the normalised rate that
+        removes that fraction of the residual at x (both learners alike: docs/mifrenn.md §8).
+        """
         raise NotImplementedError
 
     # --- the shared part -----------------------------------------------------------------------
@@ -84,17 +90,37 @@ class GeometryLearningController(ForceController):
         self._d_hat = self.nominal.radius * (1.0 + delta)
 
     def inputs(self, u: np.ndarray, sensors) -> np.ndarray:
-        """The network's inputs: the contact angle against the assumed normal, the measured force [N]."""
-        f = sensors.force
-        # |f| written out: numpy's 3-vector dot goes through OpenBLAS, whose rounding depends on the CPU
-        return np.array([signed_angle(u, self._n0, self.b_hat), math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])])
+        """The network's inputs (``settings.inputs``), from the encoders and the wrist sensor only.
+
+        ``angle``: the contact angle of the tip axis against the assumed normal [rad]; ``force``: the
+        measured force magnitude [N]; ``path``: the tip centre's travel along the estimated tangent while
+        in contact since the start, ∫ t̂1·v_O4 dt [m] (where along the surface the contact is,
+        docs/mifrenn.md §8).
+        """
+        out = []
+        for name in self.settings.inputs:
+            if name == "angle":
+                out.append(signed_angle(u, self._n0, self.b_hat))
+            elif name == "force":
+                f = sensors.force
+                # |f| written out: numpy's 3-vector dot goes through OpenBLAS, whose rounding depends on the CPU
+                out.append(math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]))
+            else:
+                out.append(self._path)
+        return np.array(out)
 
     def directions(self, t, q, v, sensors, J, u):
         """The learned plane and lever (module docstring); keeps the velocities the residual needs."""
+        v4 = J[:3] @ v  # the rigid-model velocity of O4 (encoders only)
+        if self.in_contact:  # the path: its step along the tangent estimated at the last instant
+            t1 = self.t1_hat
+            self._path += self._dt * (t1[0] * v4[0] + t1[1] * v4[1] + t1[2] * v4[2])
         x = self._x = self.inputs(u, sensors)
+        # the tip's angle against the assumed normal: the posture hold's, whatever the inputs are
+        self._theta_hat = x[0] if self.settings.inputs[0] == "angle" else signed_angle(u, self._n0, self.b_hat)
         self._apply(*self.estimate(x))
         # the rigid-model velocities the residual needs (encoders only)
-        self._v4 = J[:3] @ v
+        self._v4 = v4
         self._jw_b = J[3:].T @ self.b_hat  # the generalized direction of a moment about b
         self._w_b = float(self._jw_b @ v)
         a = self.t1_hat @ J[:3] + self._d_hat * (self._t1_nskew @ J[3:])
@@ -111,7 +137,7 @@ class GeometryLearningController(ForceController):
             # the rolling posture is free in the force task (the contact's force part does not depend
             # on it) and the law's rolling moment drifts it: hold the tip's orientation from the moment
             # the contact is established
-            theta = self._x[0]
+            theta = self._theta_hat
             if self._hold is None:
                 self._hold = theta
             self._m_hold = self.settings.posture_gain * (self._hold - theta)
@@ -133,6 +159,32 @@ class GeometryLearningController(ForceController):
                 or abs(self.f_t_meas) > st.friction * self.f_n_meas):
             return
         self._eta = self.step_estimate(self._x, eps, (s_psi, s_delta))
+
+    def learn_sliding(self, t, q, sensors, e_n, F, Lam, J, u, dt) -> None:
+        """While exploring: one bounded descent step on the sliding residual n̂·v_O4 (contact_id.sliding_residual).
+
+        Gates: the same force gate as rolling, a tangential speed past ``min_speed`` (no speed, no
+        direction) and a residual a turn of the plane can explain (|ε| ≤ consistency·|s|).
+        """
+        st = self.settings
+        self._eta = 0.0
+        if not (st.learn and st.slide_learning):
+            return
+        # the depth's rate from the measured force through the nominal stiffness (eq. 2's inverse)
+        p_hat = math.sqrt(max(self.f_n_meas, 0.0) / (math.pi * st.young_modulus))
+        pdot_hat = (p_hat - self._p_hat) / dt if self._p_hat is not None and dt > 0.0 else 0.0
+        self._p_hat = p_hat
+        eps, s_psi = sliding_residual(self.n_hat, self.t1_hat, self._v4)
+        eps = eps + pdot_hat  # n . v_O4 = -pdot: what is left is the normal's error
+        self._eps = eps
+        # moving at half the commanded speed at least: slower, the residual's noise (the depth's rate, the
+        # rolling start) outweighs the normal's error, which it only sees in proportion to the speed
+        v_cmd = abs(self.setpoints.slide_velocity(t - self._t_touch))
+        if (abs(s_psi) < max(st.min_speed, 0.5 * v_cmd) or abs(eps) > st.consistency * abs(s_psi)
+                or self.f_n_meas < st.learn_force * self.setpoints.f_n):
+            return
+        # the normalised step that removes dt / slide_time of the residual at x a period (both learners alike)
+        self._eta = self.step_estimate(self._x, eps, (s_psi, 0.0), fraction=dt / st.slide_time)
 
     def record(self) -> dict:
         """The base signals plus the geometry estimate, the residual and the rate used."""
@@ -162,11 +214,12 @@ class AdaptiveController(GeometryLearningController):
         """The current estimate at input x."""
         return float(self._theta[0]), float(self._theta[1])
 
-    def step_estimate(self, x, eps, s) -> float:
+    def step_estimate(self, x, eps, s, fraction=None) -> float:
         """One bounded descent step; returns the rate used."""
         st = self.settings
         ss = s[0] * s[0] + s[1] * s[1]
-        eta = min(st.rate, st.rate_safety * 2.0 / ss) if st.clip else st.rate
+        rate = st.rate if fraction is None else fraction / ss
+        eta = min(rate, st.rate_safety * 2.0 / ss) if st.clip else rate
         self._theta[0] -= eta * eps * s[0]
         self._theta[1] -= eta * eps * s[1]
         np.clip(self._theta, -st.psi_max, st.psi_max, out=self._theta)
@@ -204,9 +257,10 @@ class MiFRENNController(GeometryLearningController):
         y = self.network(x)
         return float(y[0]), float(y[1])
 
-    def step_estimate(self, x, eps, s) -> float:
+    def step_estimate(self, x, eps, s, fraction=None) -> float:
         """One bounded descent step; returns the rate used."""
-        return self.network.descend(x, eps, s, self.settings.rate, clip=self.settings.clip)
+        rate = self.settings.rate if fraction is None else self.network.normalized_rate(x, s, fraction)
+        return self.network.descend(x, eps, s, rate, clip=self.settings.clip)
 
     def record(self) -> dict:
         """The base signals plus the geometry estimate, the residual and the rate used."""

@@ -60,7 +60,11 @@ from .._validate import check_range
 from ..exceptions import ParameterError
 from .mifrenn import MiFRENN
 
-__all__ = ["MiFRENNSettings", "plane_from_angle", "rolling_residual", "nominal_lever"]
+__all__ = ["MiFRENNSettings", "INPUTS", "plane_from_angle", "rolling_residual", "sliding_residual",
+           "nominal_lever"]
+
+INPUTS = ("angle", "force", "path")
+"""The signals the network may read (docs/mifrenn.md §5, §8), all from the encoders and the wrist sensor."""
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,12 @@ class MiFRENNSettings:
     consistency: float = 1.0  # [-] skip a sample whose |eps| / |s| exceeds it (no geometry in the box explains it)
     posture_gain: float = 3.0  # [N·m/rad] holds the tip's orientation from touchdown (the free rolling posture)
     learn: bool = True
+    # curved surfaces (docs/mifrenn.md §8): the network's inputs, by name, in order
+    inputs: tuple[str, ...] = ("angle", "force")  # of "angle" (theta_hat), "force" (|F|), "path"
+    path_sets: int = 9  # linguistic sets on the tip centre's travel along the estimated tangent ...
+    path_range: float = 0.06  # [m] ... over [-range, range] from where it started
+    slide_learning: bool = True  # while exploring (sliding): learn the normal from n_hat . v_O4 = 0
+    slide_time: float = 0.15  # [s] ... removing T / slide_time of its residual a control period T (normalised)
 
     def __post_init__(self) -> None:
         check_range("knowledge", self.knowledge, -3.0, 3.0)
@@ -102,19 +112,34 @@ class MiFRENNSettings:
         check_range("consistency", self.consistency, 0.0, 100.0, low_open=True)
         if self.rate_safety >= 1.0:
             raise ParameterError("rate_safety", self.rate_safety, "a value in (0, 1)")
-        for name in ("angle_sets", "force_sets"):
+        inputs = tuple(self.inputs)
+        if not inputs or len(set(inputs)) != len(inputs) or not set(inputs) <= set(INPUTS):
+            raise ParameterError("mifrenn inputs", self.inputs, f"distinct names of {INPUTS}")
+        object.__setattr__(self, "inputs", inputs)
+        check_range("path_range", self.path_range, 1e-4, 10.0, unit="m")
+        check_range("slide_time", self.slide_time, 1e-4, 1e3, unit="s")
+        for name in ("angle_sets", "force_sets", "path_sets"):
             if int(getattr(self, name)) < 2:
                 raise ParameterError(name, getattr(self, name), "an integer >= 2")
 
     def build(self, radius: float, f_d: float) -> MiFRENN:
         """The network, its consequents set from the knowledge at each rule's centre."""
-        net = MiFRENN([np.linspace(-self.angle_range, self.angle_range, self.angle_sets),
-                       np.linspace(0.0, 2.0 * f_d, self.force_sets)], n_outputs=2,
-                      beta_bounds=(-self.psi_max, self.psi_max), rate_safety=self.rate_safety,
-                      labels=[[f"theta{k}" for k in range(self.angle_sets)],
-                              [f"force{k}" for k in range(self.force_sets)]])
+        sets = {"angle": (np.linspace(-self.angle_range, self.angle_range, self.angle_sets), "theta"),
+                "force": (np.linspace(0.0, 2.0 * f_d, self.force_sets), "force"),
+                "path": (np.linspace(-self.path_range, self.path_range, self.path_sets), "path")}
+        centers = [sets[k][0] for k in self.inputs]
+        net = MiFRENN(centers, n_outputs=2, beta_bounds=(-self.psi_max, self.psi_max), rate_safety=self.rate_safety,
+                      labels=[[f"{sets[k][1]}{j}" for j in range(len(sets[k][0]))] for k in self.inputs])
         w, E = self.knowledge, self.young_modulus
-        return net.init_from_function(lambda c: [0.0, -w * nominal_lever(c[1], c[0], E) / radius])
+        ia = self.inputs.index("angle") if "angle" in self.inputs else None
+        iF = self.inputs.index("force") if "force" in self.inputs else None
+
+        def prior(c):  # the plane (psi = 0) and the nominal soft lever at the rule's force and angle
+            f = c[iF] if iF is not None else f_d
+            th = c[ia] if ia is not None else 0.0
+            return [0.0, -w * nominal_lever(f, th, E) / radius]
+
+        return net.init_from_function(prior)
 
 
 def nominal_lever(f: float, theta: float, young_modulus: float) -> float:
@@ -146,3 +171,16 @@ def rolling_residual(n_hat: np.ndarray, t1_hat: np.ndarray, radius: float, delta
     eps = t1_hat[0] * v_o4[0] + t1_hat[1] * v_o4[1] + t1_hat[2] * v_o4[2] - d_hat * omega_b
     s_psi = -(n_hat[0] * v_o4[0] + n_hat[1] * v_o4[1] + n_hat[2] * v_o4[2])
     return eps, s_psi, -radius * omega_b
+
+
+def sliding_residual(n_hat: np.ndarray, t1_hat: np.ndarray, v_o4: np.ndarray) -> tuple[float, float]:
+    r"""``(eps, s_psi)``: the sliding residual :math:`\hat n\cdot v_{O_4}` [m/s] and its derivative in ψ̂.
+
+    While the tip slides along a surface at a regulated force its depth is steady, so its centre
+    moves along the surface: :math:`n\cdot v_{O_4} = -\dot p \approx 0`. With the estimate turned by
+    ψ̂, :math:`\partial\hat n/\partial\hat\psi = \hat t_1`, so :math:`s_\psi = \hat t_1\cdot v_{O_4}`
+    (the lever is not seen: :math:`s_\delta = 0`). Encoders and the rigid model only.
+    """
+    eps = n_hat[0] * v_o4[0] + n_hat[1] * v_o4[1] + n_hat[2] * v_o4[2]
+    s_psi = t1_hat[0] * v_o4[0] + t1_hat[1] * v_o4[1] + t1_hat[2] * v_o4[2]
+    return eps, s_psi

@@ -103,6 +103,7 @@ class Setpoints:
     approach_speed: float = 0.0  # [m/s] speed towards the surface before touchdown (0: start in contact)
     slide_speed: float = 0.0  # [m/s] tangential speed commanded from slide_start on (0: force regulation only)
     slide_start: float = math.inf  # [s] when exploration starts (time since touchdown with an approach)
+    slide_period: float = math.inf  # [s] the commanded speed reverses every period (there and back; inf: never)
 
     def __post_init__(self) -> None:
         check_range("f_n", self.f_n, 0.0, 1e3, low_open=True, unit="N")
@@ -112,9 +113,16 @@ class Setpoints:
         check_range("slide_speed", self.slide_speed, -10.0, 10.0, unit="m/s")
         if not (self.slide_start >= 0.0):
             raise ParameterError("slide_start", self.slide_start, "a time >= 0 [s] (inf: never)")
+        if not (self.slide_period > 0.0):
+            raise ParameterError("slide_period", self.slide_period, "a time > 0 [s] (inf: never reverse)")
         for st in self.steps:
             if len(st) != 3 or st[1] <= 0:
                 raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])")
+
+    def slide_velocity(self, t: float) -> float:
+        """The commanded tangential speed at ``t`` [s] while exploring [m/s]: reversed every ``slide_period``."""
+        legs = math.floor((t - self.slide_start) / self.slide_period)
+        return -self.slide_speed if legs % 2 else self.slide_speed
 
     def __call__(self, t: float) -> tuple[float, float]:
         """``(f_n, f_t)`` at time ``t`` [s] (since touchdown with an approach) [N]; f_t is NaN while exploring."""
@@ -231,13 +239,16 @@ class ForceController:
     def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
         """Online adaptation hook (MiFRENN); nothing by default."""
 
+    def learn_sliding(self, t, q, sensors, e_n, F, Lam, J, u, dt) -> None:
+        """Online adaptation while exploring (sliding on purpose); nothing by default."""
+
     # --- the control law ----------------------------------------------------------------
     def __call__(self, t: float, q: np.ndarray, v: np.ndarray, sensors: Sensors) -> np.ndarray:
         """The torque ``tau`` [N·m] at time ``t`` from the encoders and the wrist sensor (module docstring)."""
         g = self._pin.computeGeneralizedGravity(self.arm.model, self.data, q)
         kv = self.gains.kv  # read each call: the stability study swaps the gains of a built controller
         tau = g - (kv * v if isinstance(kv, float) else np.asarray(kv, float) * v)
-        dt = 0.0 if self._t_last is None else t - self._t_last
+        dt = self._dt = 0.0 if self._t_last is None else t - self._t_last
         self._t_last = t
         J, u, R = self._rigid(q)
         f_n, f_t, in_contact = self.measure(sensors, R)
@@ -268,7 +279,7 @@ class ForceController:
         if exploring:
             # tangential speed of O4 along the assumed t1 (that of the contact point O5 below it)
             v_t = float(self.t1_hat @ (J[:3] @ v))
-            e_v = sp.slide_speed - v_t
+            e_v = sp.slide_velocity(ts) - v_t
             theta = self.nominal_angle(u)
             if self._theta_hold is None:
                 # bumpless switch: the speed loop's integral starts where the tangent force command was
@@ -286,6 +297,8 @@ class ForceController:
         j_n, a = self.directions(t, q, v, sensors, J, u)
         if in_contact and not exploring:
             self.learn(t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt)
+        elif in_contact:
+            self.learn_sliding(t, q, sensors, e_n, F, Lam, J, u, dt)
         tau = tau - j_n * F - a * Lam
         self._log = {"e_n": e_n, "e_t": e_t, "f_n_meas": f_n, "f_t_meas": f_t, "F_cmd": F, "Lam_cmd": Lam,
                      "I_n": self.I_n, "I_t": self.I_t}

@@ -260,6 +260,16 @@ class MiFRENN:
         p = phi.tolist()
         return 2.0 / max(_dot(s.tolist(), s.tolist()) * _dot(p, p), 1e-300)
 
+    def normalized_rate(self, x: Sequence[float], sensitivity: Sequence[float], fraction: float) -> float:
+        r"""The rate that removes ``fraction`` of a residual at x in one :meth:`descend` step: :math:`f/(\|s\|^2\|\bar\phi\|^2)`.
+
+        The network's form of a normalised (NLMS) step: the output at x moves by ``fraction`` of the
+        first-order correction, as the one-parameter learner's does with ``fraction``/‖s‖².
+        """
+        phi = self.firing(x).tolist()
+        s = np.asarray(sensitivity, float).reshape(self.n_outputs).tolist()
+        return fraction / max(_dot(s, s) * _dot(phi, phi), 1e-300)
+
     def descend(self, x: Sequence[float], residual: float, sensitivity: Sequence[float], rate: float,
                 clip: bool = True) -> float:
         r"""One gradient step on :math:`\tfrac12\varepsilon^2` through the outputs, then the box projection.

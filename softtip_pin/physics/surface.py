@@ -202,6 +202,22 @@ class Surface:
         return {"kind": self.kind, "point": list(self.point), "normal": list(self.normal),
                 "bend_axis": list(self.bend_axis)}
 
+    @staticmethod
+    def from_description(d: dict) -> Surface:
+        """The surface :meth:`describe` wrote (a rollout's ``meta["surface"]``; a plane when the kind is absent)."""
+        kind = d.get("kind", "plane")
+        bend = tuple(d.get("bend_axis", (0.0, 1.0, 0.0)))
+        normal = tuple(d.get("normal", (0.0, 0.0, 1.0)))
+        if kind == "sphere":
+            return Surface.sphere(d["center"], d["radius"], bool(d.get("inside", False)), normal=normal,
+                                  bend_axis=bend)
+        if kind == "cylinder":
+            return Surface.cylinder(d["center"], d["axis"], d["radius"], bool(d.get("inside", False)),
+                                    normal=normal, bend_axis=bend)
+        if kind != "plane":
+            raise ParameterError("surface kind", kind, f"one of {SURFACE_KINDS}")
+        return Surface(point=tuple(d.get("point", (0.0, 0.0, 0.0))), normal=normal, bend_axis=bend)
+
     # --- the plane's own -----------------------------------------------------------------------
     @property
     def n(self) -> np.ndarray:

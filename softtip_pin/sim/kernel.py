@@ -144,7 +144,10 @@ def _compiled_controller(ctrl, plant, kp):
         n_hat, t1_hat = ctrl._n0, ctrl._t10
         theta = ctrl._theta if kind == 4 else (0.0, 0.0)
         geo = {k: getattr(st, k) for k in ("rate", "rate_safety", "psi_max", "min_speed", "learn_force", "friction",
-                                           "consistency", "posture_gain", "clip", "learn")}
+                                           "consistency", "posture_gain", "clip", "learn", "slide_learning",
+                                           "slide_time", "young_modulus")}
+        geo["inputs"] = [{"angle": 0, "force": 1, "path": 2}[name] for name in st.inputs]
+        geo["path"] = float(ctrl._path)
         geo.update(n_hat=f64(ctrl.n_hat, float), t1_hat=f64(ctrl.t1_hat, float), t1_nskew=f64(ctrl._t1_nskew, float),
                    psi=float(ctrl._psi), delta=float(ctrl._delta), d_hat=float(ctrl._d_hat), theta0=float(theta[0]),
                    theta1=float(theta[1]))
@@ -161,7 +164,7 @@ def _compiled_controller(ctrl, plant, kp):
     steps = [tuple(float(x) for x in st3) for st3 in S.steps]
     gains = [float(x) for x in (kv, G.kp_n, G.ki_n, G.kp_t, G.ki_t, G.contact_threshold, G.approach_gain,
                                 G.slide_gain, G.slide_integral, G.hold_gain)]
-    sp = [float(x) for x in (S.f_n, S.f_t, S.ramp, S.approach_speed, S.slide_speed, S.slide_start)]
+    sp = [float(x) for x in (S.f_n, S.f_t, S.ramp, S.approach_speed, S.slide_speed, S.slide_start, S.slide_period)]
     return _load().make_controller(
         kp, kind, gains, sp, steps, f64(n_hat, float), f64(t1_hat, float), f64(ctrl.b_hat, float),
         f64(ctrl.axis_local, float), f64(ctrl._t1_nskew, float), float(ctrl.nominal.radius), geo,
@@ -191,6 +194,7 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
         ctrl.n_hat, ctrl.t1_hat, ctrl._t1_nskew = g["n_hat"], g["t1_hat"], g["t1_nskew"]
         ctrl.t2_hat = cross3(ctrl.n_hat, ctrl.t1_hat)
         ctrl._eps, ctrl._eta, ctrl._m_hold, ctrl._hold = float(g["eps"]), float(g["eta"]), float(g["m_hold"]), g["hold"]
+        ctrl._path, ctrl._p_hat = float(g["path"]), g["p_hat"]
         if _kind(ctrl) == 4:
             ctrl._theta[:] = g["theta"]
     if n_rules:

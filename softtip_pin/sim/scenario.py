@@ -180,7 +180,31 @@ NOISY = PAPER.with_(
     description="the wrist sensor with 10 mN noise, a 10 mN bias and a 100 Hz low-pass",
     **{"gains.contact_threshold": 0.1})
 
-SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLORE, NOISY)}
+PRESS_SPHERE = PAPER.with_(
+    name="press-sphere", surface_shape="sphere", surface_radius=0.05,
+    description="the paper scenario on an unknown ball of radius 5 cm: the controllers take it for the plane that "
+                "touches it under the tip")
+"""The paper scenario on a sphere: the contact rolls over a surface whose normal turns with it."""
+
+CONTOUR = PAPER.with_(
+    name="contour", duration=10.0, surface_shape="cylinder", surface_radius=0.05,
+    description="tactile exploration of an unknown cylinder of radius 5 cm: from 1.5 s the tip slides over it at "
+                "1 cm/s (towards the robot, 5.8 cm of arc) holding 1 N; the surface is then recovered from the "
+                "contact points",
+    **{"setpoints.slide_speed": -0.01, "setpoints.slide_start": 1.5, "mifrenn.inputs": ("path",),
+       "mifrenn.path_sets": 11, "mifrenn.path_range": 0.1, "mifrenn.psi_max": 1.4, "mifrenn.slide_time": 0.15,
+       "gains.hold_gain": 3.0})
+"""Contour following: the normal turns by 1.1 rad along the traverse (docs/scenario.md)."""
+
+CONTOUR_REPEAT = CONTOUR.with_(
+    name="contour-repeat", duration=1.5 + 4 * 7.0,
+    description="the contour traverse there and back twice (the commanded speed reverses every 7 s): what a "
+                "learner remembers of the surface against what it re-adapts",
+    **{"setpoints.slide_period": 7.0})
+"""Repeated traversals: a memory of the normal along the path can pay here (docs/mifrenn.md §8)."""
+
+SCENARIOS = {sc.name: sc for sc in (PAPER, TOUCHDOWN, STEPS, TILT, ENERGY, EXPLORE, NOISY, PRESS_SPHERE, CONTOUR,
+                                    CONTOUR_REPEAT)}
 """The scenario library: ``softtip run --scenario NAME`` (docs/scenario.md gives every value's reason)."""
 
 

@@ -25,7 +25,13 @@ struct Setpoints {
   double f_n = 1.0, f_t = 0.3, ramp = 0.5;
   std::vector<std::array<double, 3>> steps;  // (t0, f_n, f_t)
   double approach_speed = 0.0, slide_speed = 0.0, slide_start = INF;
+  double slide_period = INF;  // the commanded speed reverses every period (Setpoints.slide_velocity)
 };
+
+inline double slide_velocity(const Setpoints &sp, double t) {
+  const double legs = std::floor((t - sp.slide_start) / sp.slide_period);
+  return std::fmod(legs, 2.0) != 0.0 ? -sp.slide_speed : sp.slide_speed;
+}
 
 inline void setpoints_at(const Setpoints &sp, double t, double &fn, double &ft) {
   fn = sp.f_n;
@@ -49,7 +55,14 @@ struct GeometrySettings {
   double rate = 2.0e4, rate_safety = 0.5, psi_max = 1.0, min_speed = 1e-5, learn_force = 0.5, friction = 0.6,
          consistency = 1.0, posture_gain = 3.0;
   bool clip = true, learn = true;
+  bool slide_learning = true;  // while exploring: the sliding residual n_hat . v_O4 + pdot_hat ...
+  double slide_time = 0.15;    // [s] ... removing dt / slide_time of it a period (normalised step)
+  double young_modulus = 1e5;  // [Pa] the nominal modulus (the depth's rate from the measured force)
 };
+
+// The network's inputs (MiFRENNSettings.inputs): 0 the angle against the assumed normal, 1 |F|, 2 the path:
+// the tip centre's travel along the estimated tangent while in contact, integral of t1_hat . v_O4 dt.
+enum InputKind { INPUT_ANGLE = 0, INPUT_FORCE = 1, INPUT_PATH = 2 };
 
 struct ControllerModel {
   ControllerKind kind = ControllerKind::damping;
@@ -66,6 +79,9 @@ struct ControllerModel {
   // the geometry estimate after reset (the Python object's state): plane, lever, adaptive's theta
   Vec3 n_l0 = Vec3::Zero(), t1_l0 = Vec3::Zero(), t1_nskew_l0 = Vec3::Zero();
   double psi0 = 0.0, delta0 = 0.0, d_hat0 = 0.0, theta0[2] = {0.0, 0.0};
+  int inputs[3] = {INPUT_ANGLE, INPUT_FORCE, INPUT_ANGLE};
+  int n_inputs = 2;
+  double path0 = 0.0;  // the path input after reset (the Python object's)
 };
 
 // What a controller logs each sample (Rollout.internals).
@@ -88,7 +104,10 @@ struct ControllerData {
   double theta_hold = 0.0;
   double targets[2] = {NaN, NaN};
   MiFRENNData net;
-  double x[2] = {0.0, 0.0};
+  double x[3] = {0.0, 0.0, 0.0};
+  double theta_hat = 0.0;  // the tip's angle against the assumed normal (the posture hold's)
+  double path = 0.0;       // the path input [m]
+  double p_hat = NaN;      // the nominal depth at the last sliding step (NaN: none yet)
   // the geometry-learning state (GeometryLearningController)
   Vec3 n_l, t1_l, t1_nskew_l, v4 = Vec3::Zero();
   double psi = 0.0, delta = 0.0, d_hat = 0.0, theta[2] = {0.0, 0.0};
@@ -110,6 +129,7 @@ struct ControllerData {
     t1_nskew_l = cm.t1_nskew_l0;
     psi = cm.psi0;
     delta = cm.delta0;
+    path = cm.path0;
     d_hat = cm.d_hat0;
     theta[0] = cm.theta0[0];
     theta[1] = cm.theta0[1];
@@ -188,6 +208,42 @@ inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double
   cd.eta = mifrenn_descend(cm.net, cd.net, cd.x, eps, sens, st.rate, st.clip);
 }
 
+// While exploring: one bounded descent step on the sliding residual (GeometryLearningController.learn_sliding).
+inline void geometry_learn_slide(const ControllerModel &cm, ControllerData &cd, double f_n_meas, double dt,
+                                 double ts) {
+  const GeometrySettings &st = cm.geo;
+  cd.eta = 0.0;
+  if (!(st.learn && st.slide_learning)) return;
+  // the depth's rate from the measured force through the nominal stiffness
+  const double p_hat = std::sqrt(std::max(f_n_meas, 0.0) / (M_PI * st.young_modulus));
+  const double pdot_hat = (!std::isnan(cd.p_hat) && dt > 0.0) ? (p_hat - cd.p_hat) / dt : 0.0;
+  cd.p_hat = p_hat;
+  const Vec3 &n = cd.n_l, &t1 = cd.t1_l, &v4 = cd.v4;
+  double eps = n[0] * v4[0] + n[1] * v4[1] + n[2] * v4[2];
+  const double s_psi = t1[0] * v4[0] + t1[1] * v4[1] + t1[2] * v4[2];
+  const double s_delta = 0.0;
+  eps = eps + pdot_hat;
+  cd.eps = eps;
+  const double v_cmd = std::abs(slide_velocity(cm.sp, ts));
+  if (std::abs(s_psi) < std::max(st.min_speed, 0.5 * v_cmd) || std::abs(eps) > st.consistency * std::abs(s_psi) ||
+      f_n_meas < st.learn_force * cm.sp.f_n)
+    return;
+  const double fraction = dt / st.slide_time;
+  if (cm.kind == ControllerKind::adaptive) {
+    const double ss = s_psi * s_psi + s_delta * s_delta;
+    const double rate = fraction / ss;
+    const double eta = st.clip ? std::min(rate, st.rate_safety * 2.0 / ss) : rate;
+    cd.theta[0] = cd.theta[0] - eta * eps * s_psi;
+    cd.theta[1] = cd.theta[1] - eta * eps * s_delta;
+    for (double &th : cd.theta) th = std::min(std::max(th, -st.psi_max), st.psi_max);
+    cd.eta = eta;
+    return;
+  }
+  const double sens[2] = {s_psi, s_delta};
+  const double rate = mifrenn_normalized_rate(cm.net, cd.net, cd.x, sens, fraction);
+  cd.eta = mifrenn_descend(cm.net, cd.net, cd.x, eps, sens, rate, st.clip);
+}
+
 // GeometryLearningController.__call__'s tail: hold the tip's orientation from the moment the contact is
 // established (not while exploring); re-armed at every touchdown. Also fills the record() fields.
 inline void geometry_posture(const ControllerModel &cm, ControllerData &cd, bool in_contact, double f_n_meas,
@@ -197,7 +253,7 @@ inline void geometry_posture(const ControllerModel &cm, ControllerData &cd, bool
   if (!established) {
     cd.holding_posture = false;
   } else if (!exploring) {
-    const double theta = cd.x[0];
+    const double theta = cd.theta_hat;
     if (!cd.holding_posture) {
       cd.holding_posture = true;
       cd.hold = theta;
@@ -291,7 +347,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   double Lam;
   if (exploring) {
     const double v_t = along(cd.J, v, t1);
-    const double e_v = cm.sp.slide_speed - v_t;
+    const double e_v = slide_velocity(cm.sp, ts) - v_t;
     const double theta = signed_angle(u, nh, cm.b_hat);
     if (!cd.holding) {  // bumpless switch
       cd.holding = true;
@@ -317,19 +373,34 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
     case ControllerKind::mifrenn:
     case ControllerKind::adaptive: {  // GeometryLearningController.directions, then learn
       const Vec3 f(sensors.wrench[0], sensors.wrench[1], sensors.wrench[2]);
-      cd.x[0] = signed_angle(u, cm.n_hat, cm.b_hat);  // against the assumed normal n0
-      cd.x[1] = std::sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);  // written out (no FMA), as adaptive.py
+      for (int i = 0; i < 3; ++i) cd.v4[i] = dotn(cd.J.row(i), v, nv);
+      if (in_contact) {  // the path: its step along the tangent estimated at the last instant
+        const Vec3 &t = cd.t1_l;
+        cd.path += dt * (t[0] * cd.v4[0] + t[1] * cd.v4[1] + t[2] * cd.v4[2]);
+      }
+      for (int i = 0; i < cm.n_inputs; ++i) {  // GeometryLearningController.inputs
+        if (cm.inputs[i] == INPUT_ANGLE) {
+          cd.x[i] = signed_angle(u, cm.n_hat, cm.b_hat);  // against the assumed normal n0
+        } else if (cm.inputs[i] == INPUT_FORCE) {
+          cd.x[i] = std::sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2]);  // written out (no FMA), as adaptive.py
+        } else {
+          cd.x[i] = cd.path;
+        }
+      }
+      cd.theta_hat = cm.inputs[0] == INPUT_ANGLE ? cd.x[0] : signed_angle(u, cm.n_hat, cm.b_hat);
       double psi, delta;
       geometry_estimate(cm, cd, psi, delta);
       geometry_apply(cm, cd, psi, delta);
-      for (int i = 0; i < 3; ++i) cd.v4[i] = dotn(cd.J.row(i), v, nv);
       for (int j = 0; j < nv; ++j) cd.jw_b[j] = col_dot3(cd.J.bottomRows<3>(), j, cm.b_hat);
       cd.w_b = dot_nv(cd.jw_b, v);
       for (int j = 0; j < nv; ++j) {
         cd.a[j] = col_dot3(cd.J.topRows<3>(), j, cd.t1_l) + cd.d_hat * col_dot3(cd.J.bottomRows<3>(), j, cd.t1_nskew_l);
         cd.j_n[j] = col_dot3(cd.J.topRows<3>(), j, cd.n_l);
       }
-      if (in_contact && !exploring) geometry_learn(cm, cd, f_n, f_t);
+      if (in_contact && !exploring)
+        geometry_learn(cm, cd, f_n, f_t);
+      else if (in_contact)
+        geometry_learn_slide(cm, cd, f_n, dt, ts);
       break;
     }
     default:

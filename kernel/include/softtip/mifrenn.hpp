@@ -102,6 +102,13 @@ inline void mifrenn_outputs(const MiFRENNModel &m, MiFRENNData &d, const double 
   for (int j = 0; j < m.n_outputs; ++j) y[j] = seq_dot(d.beta.data() + j * m.n_rules, phi.data(), m.n_rules);
 }
 
+// MiFRENN.normalized_rate: fraction / (|s|^2 |phi|^2), the rate that removes that fraction of a residual at x.
+inline double mifrenn_normalized_rate(const MiFRENNModel &m, MiFRENNData &d, const double *x, const double *s,
+                                      double fraction) {
+  const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
+  return fraction / std::max(seq_dot(s, s, m.n_outputs) * seq_dot(phi.data(), phi.data(), m.n_rules), 1e-300);
+}
+
 // MiFRENN.descend: beta_j <- clip(beta_j - eta r s_j phi), eta = min(rate, safety 2 / (|s|^2 |phi|^2)).
 inline double mifrenn_descend(const MiFRENNModel &m, MiFRENNData &d, const double *x, double residual,
                               const double *s, double rate, bool clip) {
