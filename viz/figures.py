@@ -10,7 +10,7 @@ import numpy as np
 from softtip_pin import Rollout
 from softtip_pin._io import atomic_write
 
-__all__ = ["plot_rollout", "plot_compare", "plot_stability_map", "FIGURES"]
+__all__ = ["plot_rollout", "plot_compare", "plot_stability_map", "plot_contour", "FIGURES"]
 
 FIGURES = ("forces.png", "errors.png", "contact.png", "joints.png", "mifrenn.png")
 
@@ -285,5 +285,46 @@ def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") 
     ax.set_ylabel("knowledge $w$ in the MiFRENN (1 = force along link 3, 0 = rigid tip)")
     fig.colorbar(im, ax=ax, label="settling time [s] (x: not converged)")
     ax.set_title(title or "Stability domain of the MiFRENN scheme")
+    fig.tight_layout()
+    return _save(fig, Path(path))
+
+
+def plot_contour(r: Rollout, points: np.ndarray, block: dict, path: str | Path) -> Path:
+    """contour.png: the surface recovered by touch (points, fitted circle) over the true one, in the x–z plane.
+
+    ``points``: the recovered contact points (softtip_pin.studies.contour.recover_contact_points);
+    ``block``: the ``"contour"`` block of the summary (the fit and the errors).
+    """
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7.5, 6.0))
+    surf = r.meta.get("surface", {}) if isinstance(r.meta, dict) else {}
+    th = np.linspace(0.0, 2.0 * np.pi, 400)
+    if surf.get("kind") in ("sphere", "cylinder"):
+        c, R = np.asarray(surf["center"], float), float(surf["radius"])
+        ax.plot(c[0] + R * np.cos(th), c[2] + R * np.sin(th), "k-", lw=1.2, label=f"true surface (R = {R * 1e3:.1f} mm)")
+    mask = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des) & r.contact
+    if mask.any():
+        ax.plot(r.o5[mask, 0], r.o5[mask, 2], "-", color="0.6", lw=3, alpha=0.6, label="true contact points")
+    if len(points):
+        step = max(1, len(points) // 600)
+        ax.plot(points[::step, 0], points[::step, 2], ".", ms=3, color="C3",
+                label=f"recovered (encoders, nominal tip, wrist): RMS {block['shape_error_rms'] * 1e3:.2f} mm")
+    if block.get("recovered_radius"):
+        cf, Rf = np.asarray(block["recovered_center"], float), float(block["recovered_radius"])
+        ax.plot(cf[0] + Rf * np.cos(th), cf[2] + Rf * np.sin(th), "--", color="C0", lw=1,
+                label=f"fitted circle (R = {Rf * 1e3:.1f} mm)")
+    pts = np.vstack([points, r.o5[mask]]) if len(points) else r.o5[mask]
+    if len(pts):
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = 0.3 * max(hi[0] - lo[0], hi[2] - lo[2], 0.01)
+        ax.set_xlim(lo[0] - pad, hi[0] + pad)
+        ax.set_ylim(lo[2] - pad, hi[2] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("z [m]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(_title(r, "contour") + f"\narc {block['arc_length'] * 100:.1f} cm, RMS normal error "
+                 f"{block['rms_normal_error']:.3f} N, lift-off {100 * block['lift_off_fraction']:.1f} %", fontsize=9)
     fig.tight_layout()
     return _save(fig, Path(path))

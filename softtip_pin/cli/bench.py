@@ -40,11 +40,13 @@ def _cmd_bench(args) -> int:
          notes["mujoco_reason"] or "mj_step, Euler"),
         ("(d) floor: the Pinocchio calls of a step", us(res["floor_us_per_step"]),
          f"ratio_to_floor {res['ratio_to_floor']:.2f}"),
+        ("(e) (a) on a curved surface (press-sphere)", us(notes["curved_us_per_step"]),
+         f"ratio_curved {notes['ratio_curved']:.2f} (loop {notes['ratio_curved_loop']:.2f})"),
     ]
     print(f"softtip bench: {notes['integrator']} at dt = {notes['dt']:g} s, {notes['duration']:g} s rollouts "
           f"(Python backend: {notes['python_duration']:g} s), best of {notes['repeat']}, interleaved")
     print_table(rows, ("case", "cost", "ratio"))
-    print("targets: realtime_factor >= 250, ratio_to_mujoco <= 1.0, ratio_to_floor <= 1.5")
+    print("targets: realtime_factor >= 250, ratio_to_mujoco <= 1.0, ratio_to_floor <= 1.5, ratio_curved <= 1.2")
     return 0
 
 
@@ -52,8 +54,8 @@ def add_command(sub) -> None:
     """Register ``softtip bench``."""
     p = sub.add_parser("bench", help="time the compiled kernel against the Python backend, MuJoCo and its floor",
                        description="Time (a) the paper scenario on the kernel, (b) on the Python backend, (c) a cheap "
-                       "Python controller on the kernel and on MuJoCo, (d) the Pinocchio calls of one step; "
-                       "interleaved, best of N.")
+                       "Python controller on the kernel and on MuJoCo, (d) the Pinocchio calls of one step, (e) (a) "
+                       "on a curved surface (a ball); interleaved, best of N.")
     p.add_argument("--json", action="store_true", help="print one JSON object (us_per_step, realtime_factor, "
                    "python_us_per_step, ratio_to_mujoco, floor_us_per_step, ratio_to_floor)")
     p.add_argument("--repeat", type=positive_int, default=5, metavar="N", help="repetitions, best kept (default 5)")

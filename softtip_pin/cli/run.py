@@ -24,9 +24,11 @@ from .output import clear_previous_run, folder_lock, prepare_out, print_table, p
 RUN_EPILOG = """\
 what it writes to --out DIR:
   rollout.npz     t, q, v, tau, f_n, f_t, f_n_des, f_t_des, p, theta_p, contact, slip, ... (softtip_pin.Rollout.load)
-  summary.json    controller, duration, settling times, overshoot, final errors, real-time factor, parameters
+  summary.json    controller, duration, settling times, overshoot, final errors, real-time factor, parameters,
+                  the surface's shape, and a "contour" block after an exploration (arc, errors, shape recovered)
   rollout.html    the Meshcat animation, self-contained and offline (open it in a browser)
   forces.png errors.png contact.png joints.png mifrenn.png
+  contour.png     after an exploration (--scenario contour): the surface recovered by touch over the true one
 
 examples:
   softtip run                                   paper scenario, MiFRENN controller -> results/paper_mifrenn
@@ -70,6 +72,15 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
             ("settling / overshoot / final errors", "n/a (no contact)"),
             ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')}"),
         ]
+    c = s.get("contour")
+    if c:
+        rows.append(("contour: arc / RMS normal error / lift-off",
+                     f"{f(c.get('arc_length', 0.0) * 100, 'cm')} / {f(c.get('rms_normal_error'), 'N')} / "
+                     f"{pct(c.get('lift_off_fraction'))}"))
+        radius = c.get("recovered_radius")
+        rows.append(("contour: shape error RMS / fitted radius",
+                     f"{f((c.get('shape_error_rms') or float('nan')) * 1e3, 'mm')} / "
+                     f"{f(radius * 1e3 if radius else None, 'mm')} (true {f((c.get('true_radius') or 0) * 1e3, 'mm')})"))
     return rows + [
         ("converged (both errors < 2 % of f_d)", "yes" if s.get("converged") else "NO"),
         ("settling time normal / tangent", f"{f(s.get('settling_n'), 's')} / {f(s.get('settling_t'), 's')}"),
@@ -81,6 +92,18 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
         ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')} "
                                   f"({f(s.get('real_time_factor'), 'x real time')})"),
     ]
+
+
+def _contour(r, arm, sc):
+    """``(block, points)`` of a rollout that explored (studies.contour), or None."""
+    from ..studies.contour import contour_summary, recover_contact_points, traverse_mask
+
+    if not len(r) or not traverse_mask(r).any():
+        return None
+    block = contour_summary(r, arm, sc.nominal.radius, sc.nominal.young_modulus)
+    points, _ = recover_contact_points(r, arm, sc.nominal.radius, sc.nominal.young_modulus,
+                                       traverse_mask(r) & r.contact)
+    return block, points
 
 
 def _robot_line(sc, arm) -> str:
@@ -155,6 +178,9 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
              tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes)
     if failed is not None:
         s["real_time_factor"] = None
+    contour = _contour(r, arm, sc)
+    if contour is not None:
+        s["contour"] = contour[0]
     paths = [r.save(out / "rollout.npz")]
     from .._io import atomic_write_text
     from ..sim.rollout import _jsonable
@@ -165,6 +191,8 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     import softtip_viz as sv
 
     paths += sv.plot_rollout(r, out)
+    if contour is not None:
+        paths.append(sv.plot_contour(r, contour[1], contour[0], out / "contour.png"))
     if not args.no_html:
         paths.append(sv.export_html(r, out / "rollout.html"))
     print()

@@ -8,9 +8,12 @@
     controller object from a Python loop: ``ratio_to_mujoco`` = ours / MuJoCo (``None`` when MuJoCo
     is not installed: ``pip install 'softtip-pin[bench]'``);
 (d) the Pinocchio calls one step of (a) makes (the plant's evaluations, the controller's, and the
-    energies of the logged sample), timed inside the kernel: ``floor_us_per_step``; ``ratio_to_floor`` = (a) / (d).
+    energies of the logged sample), timed inside the kernel: ``floor_us_per_step``; ``ratio_to_floor`` = (a) / (d);
+(e) (a) on a curved surface, the ``press-sphere`` scenario (the same arm, start, controller and step on a
+    ball of 5 cm; φ, n, ∇²φ and the tangents evaluated at every evaluation): ``curved_us_per_step`` in the
+    notes, and ``ratio_curved`` = (e) / (a), wall and compiled loop (target ≤ 1.2).
 
-Each repetition runs (a), (b), (c), MuJoCo and (d) in turn (a shared machine drifts; interleaving
+Each repetition runs (a), (b), (c), MuJoCo, (d) and (e) in turn (a shared machine drifts; interleaving
 spreads the drift over all of them), and the best of the repetitions is kept. (a) and (d) are
 sampled alike: one block of the rollout's number of steps each repetition (a best of many short
 blocks would favour the floor).
@@ -96,7 +99,7 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
     from ..physics.plant import Plant
     from ..robot.model import load_arm
     from ..sim import kernel
-    from ..sim.scenario import PAPER
+    from ..sim.scenario import PAPER, PRESS_SPHERE
     from ..sim.simulate import DEFAULT_DT, simulate
 
     if not kernel.available():
@@ -132,6 +135,23 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
             best["loop"] = min(best["loop"], r.meta["loop_time"])
         return wall
 
+    sc_c, _, _ = PRESS_SPHERE.prepared(arm)
+    surface_c = sc_c.surface()
+    plant_c = Plant(arm, sc_c.tip, surface_c)
+    q0c, v0c = sc_c.initial_state(arm)
+
+    def curved() -> float:
+        ctrl = make_controller("mifrenn", arm, plant_c, gains=sc_c.gains, setpoints=sc_c.setpoints,
+                               nominal=sc_c.nominal, settings=sc_c.mifrenn)
+        t0 = time.perf_counter()
+        r = simulate(arm, sc_c.tip, surface_c, ctrl, q0c, v0c, duration, dt, integrator=integrator, plant=plant_c,
+                     control_period=sc_c.control_period, sensor=sc_c.sensor, backend="kernel")
+        wall = time.perf_counter() - t0
+        if not r.success:
+            raise RuntimeError(r.message)
+        best["loop_c"] = min(best["loop_c"], r.meta["loop_time"])
+        return wall / n_steps * 1e6
+
     def cheap_kernel() -> float:
         t0 = time.perf_counter()
         simulate(arm, sc.tip, surface, CheapController(arm), q0, v0, duration, dt, integrator=integrator,
@@ -140,7 +160,7 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
 
     stages = {"euler": 1, "heun": 2, "rk4": 4}[integrator]
     kp = kernel.kernel_plant(plant)
-    best = {k: math.inf for k in ("a", "b", "c", "mj", "d", "loop")}
+    best = {k: math.inf for k in ("a", "b", "c", "mj", "d", "loop", "e", "loop_c")}
     for i in range(repeat):
         best["a"] = min(best["a"], paper("kernel", duration) / n_steps * 1e6)
         best["b"] = min(best["b"], paper("python", py_duration) / py_steps * 1e6)
@@ -148,6 +168,7 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
         if not mj_reason:
             best["mj"] = min(best["mj"], _mujoco_run(arm, duration, q0))
         best["d"] = min(best["d"], kp.floor_us_per_step(q0, v0 + 0.01, stages, n_steps, True, 1))
+        best["e"] = min(best["e"], curved())
         if progress:
             progress(i + 1, repeat)
     us = best["a"]
@@ -162,5 +183,7 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
     notes = {"integrator": integrator, "dt": dt, "duration": duration, "python_duration": py_duration,
              "repeat": repeat, "cheap_us_per_step": best["c"], "mujoco_us_per_step": None if mj_reason else best["mj"],
              "mujoco_reason": mj_reason, "stages": stages,
-             "loop_us_per_step": best["loop"] / n_steps * 1e6}  # (a) without the Python around the loop
+             "loop_us_per_step": best["loop"] / n_steps * 1e6,  # (a) without the Python around the loop
+             "curved_us_per_step": best["e"], "curved_loop_us_per_step": best["loop_c"] / n_steps * 1e6,
+             "ratio_curved": best["e"] / us, "ratio_curved_loop": best["loop_c"] / best["loop"]}
     return result, notes
