@@ -301,7 +301,8 @@ def plot_contour(r: Rollout, points: np.ndarray, block: dict, path: str | Path) 
     th = np.linspace(0.0, 2.0 * np.pi, 400)
     if surf.get("kind") in ("sphere", "cylinder"):
         c, R = np.asarray(surf["center"], float), float(surf["radius"])
-        ax.plot(c[0] + R * np.cos(th), c[2] + R * np.sin(th), "k-", lw=1.2, label=f"true surface (R = {R * 1e3:.1f} mm)")
+        ax.plot(c[0] + R * np.cos(th), c[2] + R * np.sin(th), "k-", lw=1.2,
+                label=f"true surface (R = {R * 1e3:.1f} mm)")
     mask = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des) & r.contact
     if mask.any():
         ax.plot(r.o5[mask, 0], r.o5[mask, 2], "-", color="0.6", lw=3, alpha=0.6, label="true contact points")

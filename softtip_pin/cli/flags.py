@@ -203,7 +203,8 @@ def add_scenario_flags(p) -> None:
     g.add_argument("--surface", choices=("plane", "sphere", "cylinder"), help="the surface's shape (default: the "
                    "scenario's, a plane for most): a sphere or a cylinder (along y: a circle in the arm's plane) "
                    "touching the tip at the start where the plane would (docs/model.md, curved surfaces)")
-    g.add_argument("--surface-radius", type=float, metavar="M", help="its radius [m] (default 0.05; more than the tip's)")
+    g.add_argument("--surface-radius", type=float, metavar="M",
+                   help="its radius [m] (default 0.05; more than the tip's)")
     g.add_argument("--surface-inside", action="store_true", help="the tip inside it: a bowl or a pipe (concave)")
     g.add_argument("--theta0", type=float, metavar="RAD", help="initial contact angle theta_p [rad] (default 0.3)")
     g.add_argument("--z0", type=float, metavar="M", help="start distance of the tip centre from the plane [m] "

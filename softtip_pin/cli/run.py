@@ -80,7 +80,8 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
         radius = c.get("recovered_radius")
         rows.append(("contour: shape error RMS / fitted radius",
                      f"{f((c.get('shape_error_rms') or float('nan')) * 1e3, 'mm')} / "
-                     f"{f(radius * 1e3 if radius else None, 'mm')} (true {f((c.get('true_radius') or 0) * 1e3, 'mm')})"))
+                     f"{f(radius * 1e3 if radius else None, 'mm')} "
+                     f"(true {f((c.get('true_radius') or 0) * 1e3, 'mm')})"))
     return rows + [
         ("converged (both errors < 2 % of f_d)", "yes" if s.get("converged") else "NO"),
         ("settling time normal / tangent", f"{f(s.get('settling_n'), 's')} / {f(s.get('settling_t'), 's')}"),

@@ -261,7 +261,9 @@ class MiFRENN:
         return 2.0 / max(_dot(s.tolist(), s.tolist()) * _dot(p, p), 1e-300)
 
     def normalized_rate(self, x: Sequence[float], sensitivity: Sequence[float], fraction: float) -> float:
-        r"""The rate that removes ``fraction`` of a residual at x in one :meth:`descend` step: :math:`f/(\|s\|^2\|\bar\phi\|^2)`.
+        r"""The rate that removes ``fraction`` of a residual at x in one :meth:`descend` step.
+
+        It is :math:`f/(\|s\|^2\|\bar\phi\|^2)`.
 
         The network's form of a normalised (NLMS) step: the output at x moves by ``fraction`` of the
         first-order correction, as the one-parameter learner's does with ``fraction``/‖s‖².
