@@ -191,6 +191,12 @@ def main():
     rolls = [run_scenario(hard_fig, c, arm=arm, integrator=I) for c in CONTROLLERS[:4]]
     sv.plot_compare(rolls, list(CONTROLLERS[:4]), FIG / "energy_tilt_pff.png")
     text = render(results, maps, I)
+    import sys as _sys
+
+    _sys.path.insert(0, str(Path(__file__).parent))
+    from curved_comparison import markdown as curved_markdown, run_all as curved_rows
+
+    text += "\n" + curved_markdown(curved_rows())  # the curved surfaces (benchmarks/curved_comparison.py)
     (ROOT / "docs" / "results.md").write_text(text)
     print(f"wrote {ROOT / 'docs' / 'results.md'} ({time.monotonic() - t0:.0f} s)")
 

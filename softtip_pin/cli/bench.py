@@ -41,7 +41,9 @@ def _cmd_bench(args) -> int:
         ("(d) floor: the Pinocchio calls of a step", us(res["floor_us_per_step"]),
          f"ratio_to_floor {res['ratio_to_floor']:.2f}"),
         ("(e) (a) on a curved surface (press-sphere)", us(notes["curved_us_per_step"]),
-         f"ratio_curved {notes['ratio_curved']:.2f} (loop {notes['ratio_curved_loop']:.2f})"),
+         f"wall {notes['ratio_curved_wall']:.2f}x (a)"),
+        ("    of which the compiled loop", us(notes["curved_loop_us_per_step"]),
+         f"ratio_curved {notes['ratio_curved']:.2f} (the loops)"),
     ]
     print(f"softtip bench: {notes['integrator']} at dt = {notes['dt']:g} s, {notes['duration']:g} s rollouts "
           f"(Python backend: {notes['python_duration']:g} s), best of {notes['repeat']}, interleaved")

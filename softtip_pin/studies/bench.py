@@ -11,9 +11,10 @@
     energies of the logged sample), timed inside the kernel: ``floor_us_per_step``; ``ratio_to_floor`` = (a) / (d);
 (e) (a) on a curved surface, the ``press-sphere`` scenario (the same arm, start, controller and step on a
     ball of 5 cm; φ, n, ∇²φ and the tangents evaluated at every evaluation): ``curved_us_per_step`` in the
-    notes, and ``ratio_curved`` = (e) / (a), wall and compiled loop (target ≤ 1.2).
+    notes, and ``ratio_curved`` = (e) / (a), of the compiled loops (the kernel's cost; target ≤ 1.2) and of
+    the wall times.
 
-Each repetition runs (a), (b), (c), MuJoCo, (d) and (e) in turn (a shared machine drifts; interleaving
+Each repetition runs (a), (e), (b), (c), MuJoCo and (d) in turn (a shared machine drifts; interleaving
 spreads the drift over all of them), and the best of the repetitions is kept. (a) and (d) are
 sampled alike: one block of the rollout's number of steps each repetition (a best of many short
 blocks would favour the floor).
@@ -163,12 +164,12 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
     best = {k: math.inf for k in ("a", "b", "c", "mj", "d", "loop", "e", "loop_c")}
     for i in range(repeat):
         best["a"] = min(best["a"], paper("kernel", duration) / n_steps * 1e6)
+        best["e"] = min(best["e"], curved())  # right after (a): the two see the same machine
         best["b"] = min(best["b"], paper("python", py_duration) / py_steps * 1e6)
         best["c"] = min(best["c"], cheap_kernel())
         if not mj_reason:
             best["mj"] = min(best["mj"], _mujoco_run(arm, duration, q0))
         best["d"] = min(best["d"], kp.floor_us_per_step(q0, v0 + 0.01, stages, n_steps, True, 1))
-        best["e"] = min(best["e"], curved())
         if progress:
             progress(i + 1, repeat)
     us = best["a"]
@@ -185,5 +186,5 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
              "mujoco_reason": mj_reason, "stages": stages,
              "loop_us_per_step": best["loop"] / n_steps * 1e6,  # (a) without the Python around the loop
              "curved_us_per_step": best["e"], "curved_loop_us_per_step": best["loop_c"] / n_steps * 1e6,
-             "ratio_curved": best["e"] / us, "ratio_curved_loop": best["loop_c"] / best["loop"]}
+             "ratio_curved_wall": best["e"] / us, "ratio_curved": best["loop_c"] / best["loop"]}
     return result, notes
