@@ -118,8 +118,8 @@ def _robot_line(sc, arm) -> str:
 
 def _not_converged_hint(r, s) -> str | None:
     """A hint when the errors were still shrinking at the end: the duration was too short."""
-    if s.get("converged") or not s.get("touched", True) or not r.success or len(r) < 20:
-        return None
+    if s.get("converged") or not s.get("touched", True) or not r.success or len(r) < 20 or s.get("contour"):
+        return None  # an exploration is judged by its "contour" block, not by settling
     ramp = float(r.meta.get("scenario", {}).get("setpoints", {}).get("ramp", 0.0))
     if r.duration < ramp + 1.0:
         return (f"not converged in {r.duration:g} s, which is short: the set-points ramp in over {ramp:g} s and the "
