@@ -450,3 +450,31 @@ def test_curved_touchdown_scenario_and_mesh_refused(monkeypatch):
     plant.surface = Wavy()
     with pytest.raises(ParameterError, match="closed forms"):
         kernel.kernel_plant(plant)
+
+
+@pytest.mark.parametrize("law", ["seed", "energy"])
+@pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
+@pytest.mark.parametrize("shape,inside", CURVED, ids=CURVED_IDS)
+def test_curved_ur5_every_law_and_integrator_python_controller(ur5, shape, inside, law, integrator):
+    """UR5 pushed along its tool axis and sideways on each kind (μ = 0.3: it rolls, then slips), a Python controller."""
+    arm, _, _, _, q0 = ur5
+    tip = st.SoftTip(radius=0.015, young_modulus=1e5, axis=(0, 0, 1), friction=0.3, law=law)
+    o4 = arm.tip_position(q0)
+    R, s = 0.06, (-1.0 if inside else 1.0)
+    d = np.array([0.2, -0.3, 1.0]) / np.linalg.norm([0.2, -0.3, 1.0])
+    if shape == "sphere":
+        surface = st.Surface.sphere(o4 - s * (R + s * 0.014) * d, R, inside)
+    else:
+        surface = st.Surface.cylinder(o4 - s * (R + s * 0.014) * np.array([0, 0, 1.0]), (1, 0.5, 0), R, inside)
+    J, Rt = arm.tip_jacobian(q0), arm.tip_rotation(q0)
+    tau_c = J[:3].T @ (1.0 * Rt[:, 2] + 0.6 * Rt[:, 0])  # into the surface and sideways past μN
+
+    def push(t, q, v, sensors):
+        return arm.gravity(q) - 6.0 * v + tau_c
+
+    runs = [st.simulate(arm, tip, surface, push, q0, duration=0.3, integrator=integrator, backend=bk,
+                        raise_on_error=False) for bk in ("kernel", "python")]
+    b = runs[1]
+    assert b.contact.mean() > 0.9
+    worst = assert_agree(runs[0], b, 1e-12)
+    assert max(worst[f] for f in ("q", "v") + FORCES) <= 1e-12
