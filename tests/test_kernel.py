@@ -456,7 +456,7 @@ def test_curved_touchdown_scenario_and_mesh_refused(monkeypatch):
 @pytest.mark.parametrize("integrator", ["euler", "heun", "rk4"])
 @pytest.mark.parametrize("shape,inside", CURVED, ids=CURVED_IDS)
 def test_curved_ur5_every_law_and_integrator_python_controller(ur5, shape, inside, law, integrator):
-    """UR5 pushed along its tool axis and sideways on each kind (μ = 0.3: it rolls, then slips), a Python controller."""
+    """UR5 pushed along its tool axis and sideways past μN on each kind (it slips in 3-D), a Python controller."""
     arm, _, _, _, q0 = ur5
     tip = st.SoftTip(radius=0.015, young_modulus=1e5, axis=(0, 0, 1), friction=0.3, law=law)
     o4 = arm.tip_position(q0)
@@ -475,6 +475,6 @@ def test_curved_ur5_every_law_and_integrator_python_controller(ur5, shape, insid
     runs = [st.simulate(arm, tip, surface, push, q0, duration=0.3, integrator=integrator, backend=bk,
                         raise_on_error=False) for bk in ("kernel", "python")]
     b = runs[1]
-    assert b.contact.mean() > 0.9
+    assert b.contact.mean() > 0.9 and b.slip.any()  # rolling on UR5's curved kinds: the controller tests above
     worst = assert_agree(runs[0], b, 1e-12)
     assert max(worst[f] for f in ("q", "v") + FORCES) <= 1e-12
