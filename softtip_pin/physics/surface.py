@@ -14,7 +14,8 @@ the plant asks (at the tip centre O4), plus a tangent basis at a normal. The pla
   normal is ±b — :math:`b\times n` vanishes and ``e`` falls back to the world axis least aligned with
   n: the basis turns there by a jump. The rolling rows span the same tangent plane in either basis,
   so rolling and Coulomb's bound on |T| do not notice; the logged split of T into ``f_t``/``f_t2``
-  and a slip direction's coordinates do. For the planar arm (b ⟂ n always) it never happens.
+  and a slip direction's coordinates do. For the planar arm on a shape centred in its plane (b ⟂ n
+  there) it never happens.
 * :attr:`Surface.kind`, :meth:`Surface.describe` → the kind and its parameters (meta, JSON, the scene).
 
 The shapes, each in closed form (σ = +1 outside a convex shape, σ = −1 inside a bowl or a pipe):
