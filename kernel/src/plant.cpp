@@ -22,8 +22,8 @@ template void frame_jacobian<VecX, Mat6X>(const pinocchio::Model &, pinocchio::D
 template const PlantState &evaluate<VecX, VecX, VecX>(const PlantModel &, PlantData &, const VecX &, const VecX &,
                                                       const VecX &, int, const Vec2 &, bool);
 template void project_to_rolling<VecX>(const PlantModel &, PlantData &, const VecX &, VecX &);
-template void contact_directions<VecX>(const PlantModel &, pinocchio::Data &, Mat6X &, Mat2X &, const VecX &, VecX &,
-                                       VecX &);
+template void contact_directions<VecX>(const PlantModel &, pinocchio::Data &, Mat6X &, Mat2X &, PlantState &,
+                                       const VecX &, VecX &, VecX &);
 }  // namespace softtip
 
 namespace softtip::python {
@@ -34,7 +34,8 @@ namespace {
 
 std::unique_ptr<Plant> make_plant(nb::handle model, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend, Arr2 T, Arr2 TNx,
                                   std::vector<int> rows, double c0, double E, double xi, double mu, double r,
-                                  double drift_gain, double stick_velocity, int law) {
+                                  double drift_gain, double stick_velocity, int law, int surface_kind, Arr1 center,
+                                  Arr1 surface_axis, double radius, bool inside) {
   const pinocchio::Model &source = robot_model(model);
   const std::string why = unsupported_joint(source);
   if (!why.empty()) throw nb::value_error(why.c_str());
@@ -67,6 +68,17 @@ std::unique_ptr<Plant> make_plant(nb::handle model, long fid, Arr1 axis, Arr1 n,
   m.drift_gain = drift_gain;
   m.stick_velocity = stick_velocity;
   m.law = law == 0 ? Law::seed : Law::energy;
+  // the surface's shape (surface.hpp): 0 plane (n, s0, T, TNx above), 1 sphere, 2 cylinder
+  if (surface_kind < 0 || surface_kind > 2) throw nb::value_error("surface kind is 0 (plane), 1 or 2");
+  m.surf.kind = static_cast<SurfaceKind>(surface_kind);
+  m.surf.center = vec3(center);
+  m.surf.axis = vec3(surface_axis);
+  m.surf.ref_normal = m.n;
+  m.surf.ref_point = m.s0;
+  m.surf.radius = radius;
+  m.surf.inside = inside;
+  m.curved = m.surf.kind != SurfaceKind::plane;
+  if (m.curved && !(radius > 0.0)) throw nb::value_error("a curved surface needs a radius > 0");
   p->d = std::make_unique<PlantData>(m);
   return p;
 }
@@ -85,6 +97,8 @@ nb::dict state_dict(const PlantState &s) {
   out["f_c"] = s.f_c;
   out["normal"] = s.normal;
   out["mode"] = s.mode;
+  out["n"] = Eigen::Vector3d(s.n);
+  out["T"] = Eigen::MatrixXd(s.T);
   return out;
 }
 

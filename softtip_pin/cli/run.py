@@ -26,9 +26,11 @@ from .output import clear_previous_run, folder_lock, prepare_out, print_table, p
 RUN_EPILOG = """\
 what it writes to --out DIR:
   rollout.npz     t, q, v, tau, f_n, f_t, f_n_des, f_t_des, p, theta_p, contact, slip, ... (softtip_pin.Rollout.load)
-  summary.json    controller, duration, settling times, overshoot, final errors, real-time factor, parameters
+  summary.json    controller, duration, settling times, overshoot, final errors, real-time factor, parameters,
+                  the surface's shape, and a "contour" block after an exploration (arc, errors, shape recovered)
   rollout.html    the Meshcat animation, self-contained and offline (open it in a browser)
   forces.png errors.png contact.png joints.png mifrenn.png
+  contour.png     after an exploration (--scenario contour): the surface recovered by touch over the true one
 
 examples:
   softtip run                                   paper scenario, MiFRENN controller -> results/paper_mifrenn
@@ -37,6 +39,9 @@ examples:
   softtip run --young-modulus 5e4 --surface-tilt 0.3 --out results/robust   a plant the controller is not told about
   softtip run --robot ur5                       on example-robot-data's UR5 -> results/paper_ur5_mifrenn
   softtip run --robot ur5 --tip-axis -z         another tip axis (x, y, z, -x, -y, -z or "ax ay az")
+  softtip run --surface sphere --surface-radius 0.08   press on a ball the controllers take for a plane
+  softtip run --surface cylinder --surface-inside      inside a pipe of 5 cm (a bowl: --surface sphere)
+  softtip run --scenario contour                follow an unknown cylinder by touch, recover its shape
   softtip run --urdf my_arm.urdf --tip-frame tool --tip-axis z   your own robot (docs/robots.md)
   softtip run --view                            and replay it in the browser until Ctrl-C
 
@@ -74,6 +79,16 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
             ("settling / overshoot / final errors", "n/a (no contact)"),
             ("simulated / wall time", f"{f(s.get('duration'), 's')} / {f(s.get('wall_time'), 's')}"),
         ]
+    c = s.get("contour")
+    if c:
+        rows.append(("contour: arc / RMS normal error / lift-off",
+                     f"{f(c.get('arc_length', 0.0) * 100, 'cm')} / {f(c.get('rms_normal_error'), 'N')} / "
+                     f"{pct(c.get('lift_off_fraction'))}"))
+        radius = c.get("recovered_radius")
+        rows.append(("contour: shape error RMS / fitted radius",
+                     f"{f((c.get('shape_error_rms') or float('nan')) * 1e3, 'mm')} / "
+                     f"{f(radius * 1e3 if radius else None, 'mm')} "
+                     f"(true {f((c.get('true_radius') or 0) * 1e3, 'mm')})"))
     cone = ("n/a (never in contact)" if s.get("cone_held") is None else
             ("held" if s.get("cone_held") else "VIOLATED") + f", max |T|/(mu N) rolling "
             f"{f(s.get('max_cone_ratio_rolling'))}")
@@ -105,6 +120,18 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
     ]
 
 
+def _contour(r, arm, sc):
+    """``(block, points)`` of a rollout that explored (studies.contour), or None."""
+    from ..studies.contour import contour_summary, recover_contact_points, traverse_mask
+
+    if not len(r) or not traverse_mask(r).any():
+        return None
+    block = contour_summary(r, arm, sc.nominal.radius, sc.nominal.young_modulus)
+    points, _ = recover_contact_points(r, arm, sc.nominal.radius, sc.nominal.young_modulus,
+                                       traverse_mask(r) & r.contact)
+    return block, points
+
+
 def _robot_line(sc, arm) -> str:
     from ..sim.prepare import robot_label
 
@@ -116,8 +143,8 @@ def _robot_line(sc, arm) -> str:
 
 def _not_converged_hint(r, s) -> str | None:
     """A hint when the errors were still shrinking at the end: the duration was too short."""
-    if s.get("converged") or not s.get("touched", True) or not r.success or len(r) < 20:
-        return None
+    if s.get("converged") or not s.get("touched", True) or not r.success or len(r) < 20 or s.get("contour"):
+        return None  # an exploration is judged by its "contour" block, not by settling
     ramp = float(r.meta.get("scenario", {}).get("setpoints", {}).get("ramp", 0.0))
     if r.duration < ramp + 1.0:
         return (f"not converged in {r.duration:g} s, which is short: the set-points ramp in over {ramp:g} s and the "
@@ -253,6 +280,9 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
           f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
           flush=True)
+    if sc.surface_shape != "plane":
+        what = {"sphere": ("sphere", "bowl"), "cylinder": ("cylinder", "pipe")}[sc.surface_shape][sc.surface_inside]
+        print(f"  the surface: a {what} of radius {sc.surface_radius:g} m (the controllers are not told)", flush=True)
     for note in notes:
         print(f"  {note}", flush=True)
     failed = None
@@ -267,10 +297,14 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     r.meta["notes"] = notes
     s = summarize(r)
     s.update(controller=args.controller, scenario=sc.name, wall_time=r.meta.get("wall_time"),
+             surface=sc.surface().describe(),
              parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator, robot=robot,
              tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes, run=identity)
     if failed is not None:
         s["real_time_factor"] = None
+    contour = _contour(r, arm, sc)
+    if contour is not None:
+        s["contour"] = contour[0]
     paths = [r.save(out / "rollout.npz")]
     from .._io import atomic_write_text
     from ..sim.rollout import _jsonable
@@ -281,6 +315,8 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     import softtip_viz as sv
 
     paths += sv.plot_rollout(r, out)
+    if contour is not None:
+        paths.append(sv.plot_contour(r, contour[1], contour[0], out / "contour.png"))
     if not args.no_html:
         paths.append(sv.export_html(r, out / "rollout.html"))
     print()
