@@ -92,15 +92,15 @@ def kernel_plant(plant):
     k = _load()
     if k is None:
         raise ParameterError("backend", "kernel", f"'python' ({_REASON})")
-    why = unsupported_reason(plant.arm)
-    if why:
-        raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
-    f64 = np.ascontiguousarray
     sf = plant.surface
     kinds = {"plane": 0, "sphere": 1, "cylinder": 2}
     if sf.kind not in kinds:
         raise ParameterError("backend", "kernel", f"'python' for a {sf.kind!r} surface (the kernel has the closed "
                              "forms of a plane, a sphere and a cylinder)")
+    why = unsupported_reason(plant.arm)
+    if why:
+        raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
+    f64 = np.ascontiguousarray
     curved = kinds[sf.kind] != 0
     kp = k.make_plant(plant.arm.model, int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float),
                       f64(plant.s0, float), f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float),
