@@ -29,7 +29,7 @@ import math
 
 import numpy as np
 
-from .._linalg import cross3, skew
+from .._linalg import cross3, dot, mv, norm2, skew, tmv
 from ..physics.contact import signed_angle
 from ..robot.model import Arm
 from .contact_id import MiFRENNSettings, nominal_lever, plane_from_angle, rolling_residual, sliding_residual
@@ -86,7 +86,7 @@ class GeometryLearningController(ForceController):
         self._psi, self._delta = psi, delta
         self.n_hat, self.t1_hat = plane_from_angle(self._n0, self._t10, psi)
         self.t2_hat = cross3(self.n_hat, self.t1_hat)
-        self._t1_nskew = self.t1_hat @ skew(self.n_hat)
+        self._t1_nskew = tmv(skew(self.n_hat), self.t1_hat)
         self._d_hat = self.nominal.radius * (1.0 + delta)
 
     def inputs(self, u: np.ndarray, sensors) -> np.ndarray:
@@ -111,7 +111,7 @@ class GeometryLearningController(ForceController):
 
     def directions(self, t, q, v, sensors, J, u):
         """The learned plane and lever (module docstring); keeps the velocities the residual needs."""
-        v4 = J[:3] @ v  # the rigid-model velocity of O4 (encoders only)
+        v4 = mv(J[:3], v)  # the rigid-model velocity of O4 (encoders only)
         if self.in_contact:  # the path: its step along the tangent estimated at the last instant
             t1 = self.t1_hat
             self._path += self._dt * (t1[0] * v4[0] + t1[1] * v4[1] + t1[2] * v4[2])
@@ -121,10 +121,10 @@ class GeometryLearningController(ForceController):
         self._apply(*self.estimate(x))
         # the rigid-model velocities the residual needs (encoders only)
         self._v4 = v4
-        self._jw_b = J[3:].T @ self.b_hat  # the generalized direction of a moment about b
-        self._w_b = float(self._jw_b @ v)
-        a = self.t1_hat @ J[:3] + self._d_hat * (self._t1_nskew @ J[3:])
-        return J[:3].T @ self.n_hat, a
+        self._jw_b = tmv(J[3:], self.b_hat)  # the generalized direction of a moment about b
+        self._w_b = dot(self._jw_b, v)
+        a = tmv(J[:3], self.t1_hat) + self._d_hat * tmv(J[3:], self._t1_nskew)
+        return tmv(J[:3], self.n_hat), a
 
     def __call__(self, t, q, v, sensors):
         """The shared law plus the posture hold about the bend axis."""
@@ -151,7 +151,7 @@ class GeometryLearningController(ForceController):
         self._eps = eps
         st = self.settings
         self._eta = 0.0
-        speed = math.hypot(s_psi, s_delta)
+        speed = norm2(s_psi, s_delta)
         # learn only from samples where the tip rolls: contact established, well inside a nominal
         # friction cone, and a residual that a geometry error could explain (else it is a slip)
         if (not st.learn or speed < st.min_speed or abs(eps) > st.consistency * speed

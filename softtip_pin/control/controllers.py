@@ -34,7 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._linalg import skew
+from .._linalg import dot, mv, skew, tmv
 from .._validate import check_range
 from ..exceptions import ParameterError
 from ..physics.contact import Surface, signed_angle
@@ -189,7 +189,7 @@ class ForceController:
         b = np.asarray(nominal.bend_axis, float)
         self.b_hat = b / np.linalg.norm(b)
         self.axis_local = np.asarray(nominal.axis, float) / np.linalg.norm(nominal.axis)
-        self._t1_nskew = self.t1_hat @ skew(self.n_hat)  # t1^T [n]x, so the rolling row needs no np.cross
+        self._t1_nskew = tmv(skew(self.n_hat), self.t1_hat)  # t1^T [n]x, so the rolling row needs no np.cross
         self.reset(arm, None, None)
 
     def reset(self, arm: Arm, q0, v0) -> None:
@@ -207,7 +207,7 @@ class ForceController:
         pin = self._pin
         J = pin.computeFrameJacobian(self.arm.model, self.data, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
         R = self.data.oMf[self.fid].rotation
-        return J, R @ self.axis_local, R
+        return J, mv(R, self.axis_local), R
 
     def measure(self, sensors: Sensors, R: np.ndarray) -> tuple[float, float, bool]:
         r"""Split the wrist sensor's force with the *assumed* plane: ``(f_n_hat, f_t_hat, in_contact)``.
@@ -217,7 +217,7 @@ class ForceController:
         :math:`\|F\|` exceeds ``gains.contact_threshold``. On a plane other than the assumed one
         this split is wrong, which is part of what the controller does not know.
         """
-        F = R @ sensors.force
+        F = mv(R, sensors.force)
         n, t1 = self.n_hat, self.t1_hat
         f_n = n[0] * F[0] + n[1] * F[1] + n[2] * F[2]
         f_t = t1[0] * F[0] + t1[1] * F[1] + t1[2] * F[2]
@@ -225,7 +225,7 @@ class ForceController:
 
     def nominal_rolling_row(self, J: np.ndarray) -> np.ndarray:
         r"""Rolling row of the rigid nominal tip: :math:`\hat t_1^\top(J_{O_4} + \hat r[\hat n]_\times J_\omega)`."""
-        return self.t1_hat @ J[:3] + self.nominal.radius * (self._t1_nskew @ J[3:])
+        return tmv(J[:3], self.t1_hat) + self.nominal.radius * tmv(J[3:], self._t1_nskew)
 
     def nominal_angle(self, u: np.ndarray) -> float:
         """Contact angle of the tip axis against the assumed normal, signed about the bend axis."""
@@ -257,11 +257,11 @@ class ForceController:
         if self._t_touch is None:
             if not in_contact:
                 # approach: move towards the assumed plane at the commanded speed (a velocity loop)
-                v_n = float(self.n_hat @ (J[:3] @ v))  # < 0 when moving towards the plane
+                v_n = dot(self.n_hat, mv(J[:3], v))  # < 0 when moving towards the plane
                 push = G.approach_gain * (sp.approach_speed + v_n)
                 self.targets = (math.nan, math.nan)
                 self._log = {"e_n": math.nan, "e_t": math.nan, "f_n_meas": f_n, "f_t_meas": f_t, "F_cmd": push}
-                return tau - (J[:3].T @ self.n_hat) * push
+                return tau - tmv(J[:3], self.n_hat) * push
             self._t_touch = t  # touchdown: the force set-points count from here
         ts = t - self._t_touch
         f_d, l_d = sp(ts)
@@ -278,7 +278,7 @@ class ForceController:
         F = f_d + G.kp_n * e_n + G.ki_n * self.I_n
         if exploring:
             # tangential speed of O4 along the assumed t1 (that of the contact point O5 below it)
-            v_t = float(self.t1_hat @ (J[:3] @ v))
+            v_t = dot(self.t1_hat, mv(J[:3], v))
             e_v = sp.slide_velocity(ts) - v_t
             theta = self.nominal_angle(u)
             if self._theta_hold is None:
@@ -291,7 +291,7 @@ class ForceController:
             # to move along +t1 the tip must push the surface that way: the surface's force on it is -t1
             Lam = -(G.slide_gain * e_v + G.slide_integral * self.I_t)
             # hold the tip's angle: resists rolling, so the tip rolls a little, then slides
-            tau = tau + (J[3:].T @ self.b_hat) * (G.hold_gain * (self._theta_hold - theta))
+            tau = tau + tmv(J[3:], self.b_hat) * (G.hold_gain * (self._theta_hold - theta))
         else:
             Lam = l_d + G.kp_t * e_t + G.ki_t * self.I_t
         j_n, a = self.directions(t, q, v, sensors, J, u)
@@ -351,4 +351,4 @@ class NominalController(ForceController):
 
     def directions(self, t, q, v, sensors, J, u):
         """The assumed normal and the rigid nominal tip's rolling row."""
-        return J[:3].T @ self.n_hat, self.nominal_rolling_row(J)
+        return tmv(J[:3], self.n_hat), self.nominal_rolling_row(J)

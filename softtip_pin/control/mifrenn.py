@@ -35,10 +35,10 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write
+from .._linalg import dot as _dot  # a · b in index order, no BLAS (the kernel's seq_dot)
 from ..exceptions import ParameterError, SofttipError
 
 __all__ = ["MiFRENN"]
-
 
 
 def _sum(a: list[float]) -> float:
@@ -48,17 +48,6 @@ def _sum(a: list[float]) -> float:
         acc += v
     return acc
 
-
-def _dot(a: list[float], b: list[float]) -> float:
-    """``a · b`` summed in index order without fused multiply-adds (the kernel's ``seq_dot``).
-
-    Not numpy's ``@``: OpenBLAS picks its dot and gemv kernels by CPU, so their rounding, and with it
-    a learning gate's decision, would differ between machines and from the compiled kernel.
-    """
-    acc = a[0] * b[0]
-    for i in range(1, len(a)):
-        acc += a[i] * b[i]
-    return acc
 
 class MiFRENN:
     """A multi-input fuzzy-rules-emulated network with ``n_outputs`` MISO outputs.
@@ -214,7 +203,7 @@ class MiFRENN:
     def rate_bound(self, x: Sequence[float]) -> float:
         r"""The largest rate for which a gradient step lowers the squared error: :math:`2/\|\bar\phi\|^2`."""
         phi = self.firing(x)
-        return 2.0 / max(float(phi @ phi), 1e-300)
+        return 2.0 / max(_dot(phi, phi), 1e-300)
 
     def update(self, x: Sequence[float], error: Sequence[float] | float, rate: float) -> float:
         r"""One step :math:`\beta \leftarrow \Pi(\beta + \eta\,e\,\bar\phi^\top)` towards a target.
@@ -232,7 +221,7 @@ class MiFRENN:
         if not rate >= 0.0:
             raise ParameterError("rate", rate, "a learning rate >= 0")
         phi = self.firing(x)
-        eta = min(float(rate), self.rate_safety * 2.0 / max(float(phi @ phi), 1e-300))
+        eta = min(float(rate), self.rate_safety * 2.0 / max(_dot(phi, phi), 1e-300))
         if self.n_outputs == 1 and np.ndim(error) == 0:
             e = float(error)
             if math.isfinite(e):

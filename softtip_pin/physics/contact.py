@@ -42,7 +42,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._linalg import skew
+from .._linalg import dot, skew
 from .._validate import check_range
 from ..exceptions import ParameterError
 from .surface import Cylinder, Sphere, Surface
@@ -110,7 +110,7 @@ def elastic_energy(p: float, theta_p: float, young_modulus: float) -> float:
     r"""The ``energy`` law's potential :math:`\pi E p^3/(3\cos^2\theta_p)` [J] (0 for p ≤ 0)."""
     c = math.cos(theta_p)
     _check_cos(c, "elastic_energy")
-    return math.pi * young_modulus * p**3 / (3 * c * c) if p > 0.0 else 0.0
+    return math.pi * young_modulus * p**3 / (3.0 * (c * c)) if p > 0.0 else 0.0
 
 
 @dataclass(frozen=True)
@@ -196,8 +196,8 @@ def contact_geometry(o4: np.ndarray, u: np.ndarray, tip: SoftTip, surface: Surfa
         d, n, _ = surface.local(o4)
     else:
         n = surface.n
-        d = float(n @ (o4 - surface.s0))
-    c = float(-(u @ n))
+        d = dot(n, o4 - surface.s0)
+    c = -dot(u, n)
     o5, op = contact_points(o4, u, n, d, c)
     theta = signed_angle(u, n, np.asarray(surface.bend_axis, float))
     return ContactGeometry(tip.radius - d, theta, c, d, o4.copy(), o5, op, u.copy())

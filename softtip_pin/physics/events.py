@@ -17,6 +17,7 @@ import math
 
 import numpy as np
 
+from .._linalg import dot, norm2
 from .integrators import step
 from .plant import FREE, SLIP, STICK
 
@@ -31,7 +32,7 @@ MAX_PIECES = 64  # at most this many pieces of one step
 def cone_broken(ev, mu: float) -> np.ndarray | None:
     """The slip direction when the whole tangential force leaves Coulomb's cone |T| <= mu N, else None."""
     T = ev.tangent
-    T_norm = math.hypot(T[0], T[1])
+    T_norm = norm2(T[0], T[1])
     if T_norm > mu * ev.normal * (1.0 + 1e-9) + 1e-12:
         return -T / T_norm  # the tip slips against the force the surface would have to supply
     return None
@@ -39,7 +40,7 @@ def cone_broken(ev, mu: float) -> np.ndarray | None:
 
 def cone_ratio(ev, mu: float) -> float:
     """|T| / (mu N): at most 1 while Coulomb's law holds (0/0 counts as 0: nothing to transmit)."""
-    T_norm = math.hypot(ev.tangent[0], ev.tangent[1])
+    T_norm = norm2(ev.tangent[0], ev.tangent[1])
     if T_norm <= 1e-12 or mu == math.inf:
         return 0.0
     return T_norm / (mu * ev.normal) if mu * ev.normal > 0.0 else math.inf
@@ -53,11 +54,11 @@ def start_of_step(plant, q: np.ndarray, v: np.ndarray, tau: np.ndarray, mode: in
         return ev, v, FREE, slip_dir
     if mode == FREE or mode == SLIP:
         vs = ev.v_slip
-        speed = math.hypot(vs[0], vs[1])
+        speed = norm2(vs[0], vs[1])
         if mode == FREE:
             to_stick = speed <= plant.stick_velocity or mu == math.inf
         else:
-            to_stick = float(vs @ slip_dir) <= 0.0
+            to_stick = dot(vs, slip_dir) <= 0.0
         if mu > 0.0 and to_stick:
             v = plant.project_to_rolling(q, v)
             mode = STICK
@@ -76,12 +77,12 @@ def step_with_events(plant, integrator: str, q: np.ndarray, v: np.ndarray, tau: 
                      slip_dir: np.ndarray, dt: float, in_contact: bool, substep_tol: float):
     """One step from (q, v), ``ev`` the start-of-step evaluation: ``(q_new, v_new, mode, slip_dir, extra_pieces)``."""
     mu = plant.mu
-    vs_start = float(ev.v_slip @ slip_dir) if mode == SLIP else 0.0
+    vs_start = dot(ev.v_slip, slip_dir) if mode == SLIP else 0.0
     ev_qdd = ev.qdd.copy()
     q_new, v_new = step(plant, integrator, q, v, tau, mode, slip_dir, ev_qdd, dt)
     split = False  # the slip stopped inside the step, which was split there
     if mode == SLIP and integrator != "euler" and mu > 0.0:  # frictionless: the tip never sticks
-        vs_end = float(plant.state.v_slip @ slip_dir)  # last stage: the end of the step
+        vs_end = dot(plant.state.v_slip, slip_dir)  # last stage: the end of the step
         if vs_start > 0.0 and vs_end <= 0.0:
             # the slip stops inside the step: integrate to the (linearly interpolated) instant,
             # switch to rolling there, and finish the step in the new mode
@@ -103,7 +104,7 @@ def step_with_events(plant, integrator: str, q: np.ndarray, v: np.ndarray, tau: 
         if in_contact or p_new > 0.0:
             # an impact: the velocity change between the step's first and last stage
             da = plant.state.qdd - ev_qdd
-            est = 0.5 * dt * math.sqrt(float(da @ da))
+            est = 0.5 * dt * math.sqrt(dot(da, da))
             if est > substep_tol:
                 pieces = max(pieces, min(MAX_PIECES, math.ceil(math.sqrt(est / substep_tol))))
     if pieces > 1:

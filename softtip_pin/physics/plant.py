@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._linalg import cross3, skew
+from .._linalg import cross3, dot, mm, mv, norm2, skew, tmv
 from .._validate import check_range
 from ..robot.model import Arm
 from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench, energy_curvature_force
@@ -104,7 +104,7 @@ class Plant:
         self.T = np.vstack([surface.t1, surface.t2])
         n = self.n
         self.Nx = skew(n)
-        self.TNx = self.T @ self.Nx
+        self.TNx = mm(self.T, self.Nx)
         self.E, self.xi, self.mu, self.r = tip.young_modulus, tip.damping, tip.friction, tip.radius
         self.law = tip.law
         self._LWA = pin.LOCAL_WORLD_ALIGNED
@@ -115,7 +115,7 @@ class Plant:
                                 self._F, self._Tq)
         self.vector_space = self.model.nq == self.model.nv
         self._nf = tuple(float(x) for x in self.n)
-        self._c0 = float(self.n @ self.s0)  # n . s0: dist = n . o4 - c0
+        self._c0 = dot(self.n, self.s0)  # n . s0: dist = n . o4 - c0
         self.curved = bool(surface.curved)
         if self.curved and not surface.radius > tip.radius:
             from ..exceptions import ParameterError
@@ -169,7 +169,7 @@ class Plant:
         """The penetration p = r − φ(O4) [m] at a tip centre (a plane: r − n·(O4 − s0), as it always was)."""
         if self.curved:
             return self.r - self.surface.phi(o4)
-        return self.r - float(self.n @ (o4 - self.s0))
+        return self.r - dot(self.n, o4 - self.s0)
 
     def rolling_rows(self, J: np.ndarray, dist: float, T: np.ndarray | None = None,
                      TNx: np.ndarray | None = None) -> np.ndarray:
@@ -179,13 +179,13 @@ class Plant:
         """
         T = self._T_act if T is None else T
         TNx = self._TNx_act if TNx is None else TNx
-        return T @ J[:3] + dist * (TNx @ J[3:])
+        return mm(T, J[:3]) + dist * mm(TNx, J[3:])
 
     def contact_geometry(self, q: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
         """``(p, theta_p, O5, Op)`` for a configuration (world frame)."""
         self._pin.framesForwardKinematics(self.model, self.data, q)
         oMf = self.data.oMf[self.fid]
-        g = contact_geometry(np.array(oMf.translation), oMf.rotation @ self.axis_local, self.tip, self.surface)
+        g = contact_geometry(np.array(oMf.translation), mv(oMf.rotation, self.axis_local), self.tip, self.surface)
         return g.p, g.theta_p, g.o5, g.op
 
     def evaluate(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, mode: int,
@@ -201,7 +201,7 @@ class Plant:
         pin.computeAllTerms(m, d, q, v)  # M (upper), nle, joint Jacobians, velocities, bias accelerations
         oMf = pin.updateFramePlacement(m, d, self.fid)
         o4 = oMf.translation
-        u = oMf.rotation @ self.axis_local
+        u = mv(oMf.rotation, self.axis_local)
         s.o4[:] = o4
         s.u[:] = u
         ux, uy, uz = u
@@ -241,22 +241,22 @@ class Plant:
         v4, w = vel.linear, vel.angular
         pdot = -(nx * v4[0] + ny * v4[1] + nz * v4[2])
         s.f_c, s.normal = contact_wrench(self.law, self.E, self.xi, p, c, pdot, u, n, self._F, self._Tq)
-        T_F = T @ self._F  # the law's own tangential part (t1, t2): what friction must carry
+        T_F = mv(T, self._F)  # the law's own tangential part (t1, t2): what friction must carry
         if H is not None and self.law != "seed":
             # the energy law's curvature force (dP/dc) H u: carried by the normal pressures of the curved
             # patch, not by friction, so it stays out of T_F (docs/model.md, curved surfaces)
             energy_curvature_force(self.E, p, c, _matvec(H, u), self._F)
-        rhs += Jl.T @ self._F
+        rhs += tmv(Jl, self._F)
         if self.law != "seed":
-            rhs += Jw.T @ self._Tq
+            rhs += tmv(Jw, self._Tq)
         # rolling rows: A = T (Jl + dist [n]x Jw)   (r = O5 - O4 = -dist n)
         rows = self.rows
         A = self.rolling_rows(J, dist, T_act, TNx_act)
-        vs = A @ v
+        vs = mv(A, v)
         s.v_slip[rows] = vs
         if mode == SLIP or (mode == STICK and self.mu == 0.0):
             # Coulomb on the whole force: T = lam + T_F = -mu N s_hat
-            speed = math.hypot(*s.v_slip)
+            speed = norm2(s.v_slip[0], s.v_slip[1])
             if speed > 1e-9:
                 s.tangent[:] = s.v_slip
                 s.tangent *= -self.mu * s.normal / speed
@@ -264,7 +264,7 @@ class Plant:
                 s.tangent[:] = slip_dir
                 s.tangent *= -self.mu * s.normal
             s.lam[:] = s.tangent - T_F
-            rhs += A.T @ s.lam[rows]
+            rhs += tmv(A, s.lam[rows])
             s.qdd[:] = pin.cholesky.solve(m, d, rhs)
             s.mode = SLIP
             return s
@@ -277,22 +277,22 @@ class Plant:
         # a4 + dist [n]x wdot + w x rdot, with rdot = pdot n (r = -dist n, d(dist)/dt = -pdot),
         # and w x n = -[n]x w, so T (a4 + [n]x (dist wdot - pdot w)).
         acc = pin.getFrameClassicalAcceleration(m, d, self.fid, self._LWA)
-        drift = T_act @ acc.linear + TNx_act @ (dist * acc.angular - pdot * w)
+        drift = mv(T_act, acc.linear) + mv(TNx_act, dist * acc.angular - pdot * w)
         if H is not None:
             # curved: rdot gains -dist ndot (ndot = H v4) and the tangents turn, tdot . v_mat
             drift = drift + _curvature_drift(T, n, e, H, v4, w, dist)[rows]
         a_free = pin.cholesky.solve(m, d, rhs)
-        gamma = -drift - self.drift_gain * vs - A @ a_free
+        gamma = -drift - self.drift_gain * vs - mv(A, a_free)
         if rows.size == 1:
             a0 = A[0]
             m0 = pin.cholesky.solve(m, d, a0)
-            l0 = float(gamma[0]) / float(a0 @ m0)
+            l0 = float(gamma[0]) / dot(a0, m0)
             s.lam[rows[0]] = l0
             s.qdd[:] = a_free + l0 * m0
         else:
             m0 = pin.cholesky.solve(m, d, A[0])
             m1 = pin.cholesky.solve(m, d, A[1])
-            s00, s01, s11 = float(A[0] @ m0), float(A[0] @ m1), float(A[1] @ m1)
+            s00, s01, s11 = dot(A[0], m0), dot(A[0], m1), dot(A[1], m1)
             det = s00 * s11 - s01 * s01
             g0, g1 = float(gamma[0]), float(gamma[1])
             l0 = (s11 * g0 - s01 * g1) / det
@@ -309,7 +309,7 @@ class Plant:
             dist, n, H = self.surface.local(o4)
             T, TNx, _ = self.local_basis(n)
             return dist, n, T[self.rows], TNx[self.rows], H
-        return float(self.n @ o4) - self._c0, self.n, self._T_act, self._TNx_act, None
+        return dot(self.n, o4) - self._c0, self.n, self._T_act, self._TNx_act, None
 
     def contact_directions(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r"""The true generalized directions at q: ``(g_n, A)``, per newton of N and of T.
@@ -327,21 +327,21 @@ class Plant:
         pin, d = self._pin, self.data
         J = pin.computeFrameJacobian(self.model, d, q, self.fid, self._LWA)
         oMf = d.oMf[self.fid]
-        u = oMf.rotation @ self.axis_local
+        u = mv(oMf.rotation, self.axis_local)
         dist, n, T_act, TNx_act, H = self._local(oMf.translation)
         A = self.rolling_rows(J, dist, T_act, TNx_act)
-        c = -float(u @ n)
+        c = -dot(u, n)
         if self.law == "seed":
-            F_hat, j, per_n = -u, J[:3].T @ (-u), 1.0 / c
+            F_hat, j, per_n = -u, tmv(J[:3], -u), 1.0 / c
         else:
             p = max(self.r - dist, 0.0)
             F_hat, per_n = n, 1.0
             k = 2 * p / (3 * c)
-            j = J[:3].T @ n + k * (J[3:].T @ cross3(n, u))
+            j = tmv(J[:3], n) + k * tmv(J[3:], cross3(n, u))
             if H is not None:  # the curvature force per newton of N: -(2p / 3c) H u (not friction's: s keeps n)
-                j = j - k * (J[:3].T @ _matvec(H, u))
-        s = T_act @ F_hat
-        return per_n * (j - A.T @ s), A
+                j = j - k * tmv(J[:3], _matvec(H, u))
+        s = mv(T_act, F_hat)
+        return per_n * (j - tmv(A, s)), A
 
     def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         r"""Remove the slip velocity with the M-orthogonal projection, which never adds kinetic energy.
@@ -355,15 +355,24 @@ class Plant:
         J = pin.getFrameJacobian(self.model, d, self.fid, self._LWA)
         A = self.rolling_rows(J, dist, T_act, TNx_act)
         pin.cholesky.decompose(self.model, d)
-        MinvAT = np.column_stack([pin.cholesky.solve(self.model, d, row) for row in A])
-        return v - MinvAT @ np.linalg.solve(A @ MinvAT, A @ v)
+        m0 = pin.cholesky.solve(self.model, d, A[0])
+        if A.shape[0] == 1:
+            return v - m0 * (dot(A[0], v) / dot(A[0], m0))
+        m1 = pin.cholesky.solve(self.model, d, A[1])
+        # the 2x2 system (A M^-1 A^T) x = A v by Cramer's rule: S is symmetric positive definite
+        s00, s01, s10, s11 = dot(A[0], m0), dot(A[0], m1), dot(A[1], m0), dot(A[1], m1)
+        b0, b1 = dot(A[0], v), dot(A[1], v)
+        det = s00 * s11 - s01 * s10
+        x0, x1 = (s11 * b0 - s01 * b1) / det, (s00 * b1 - s10 * b0) / det
+        return v - (m0 * x0 + m1 * x1)
 
     def elastic_energy(self) -> float:
         """The ``energy`` law's potential at the last evaluated state [J] (NaN for ``seed``)."""
         s = self.state
         if self.law != "energy":
             return float("nan")
-        return math.pi * self.E * s.p**3 / (3 * s.cos_theta**2) if s.p > 0 else 0.0
+        p, c = float(s.p), float(s.cos_theta)  # Python floats: libm's pow, as the kernel (not numpy's scalar power)
+        return math.pi * self.E * p**3 / (3.0 * (c * c)) if p > 0 else 0.0
 
 
 def _matvec(H, x) -> np.ndarray:

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._linalg import mv, tmv
 from .._validate import check_range
 from ..exceptions import ParameterError
 
@@ -95,7 +96,7 @@ class Sensors:
 
     def force_world(self, rotation_tip_to_world: np.ndarray) -> np.ndarray:
         """The measured force in world axes, given the tip frame's rotation from the encoders' kinematics."""
-        return rotation_tip_to_world @ self._w[:3]
+        return mv(rotation_tip_to_world, self._w[:3])
 
     def _set(self, w: np.ndarray, t: float) -> None:
         self._w.setflags(write=True)
@@ -110,13 +111,13 @@ class Sensors:
 def true_wrench(rotation: np.ndarray, force: np.ndarray, torque: np.ndarray, tangent_basis: np.ndarray,
                 lam: np.ndarray, o5_minus_o4: np.ndarray, out: np.ndarray) -> np.ndarray:
     """The contact wrench on the tip in the tip frame about O4 (module docstring), written into ``out``."""
-    f_lam = tangent_basis.T @ lam
+    f_lam = tmv(tangent_basis, lam)
     f = force + f_lam
     r = o5_minus_o4
     tq = torque + np.array([r[1] * f_lam[2] - r[2] * f_lam[1], r[2] * f_lam[0] - r[0] * f_lam[2],
                             r[0] * f_lam[1] - r[1] * f_lam[0]])
-    out[:3] = rotation.T @ f
-    out[3:] = rotation.T @ tq
+    out[:3] = tmv(rotation, f)
+    out[3:] = tmv(rotation, tq)
     return out
 
 

@@ -14,27 +14,20 @@ enum class Law { seed = 0, energy = 1 };
 // COS_THETA_MIN of contact.py: cos(75 deg); past it the hemisphere model does not hold.
 inline double cos_theta_min() { return std::cos(75.0 * M_PI / 180.0); }
 
-// a * b + c rounded once (IEEE fused multiply-add), as OpenBLAS's kernels compute it. The build
-// targets baseline x86-64 (no -mfma: Eigen's alignment must match the pin wheel's), so std::fma is a
-// call into libm; where the CPU has FMA (checked once) one VEX-encoded scalar instruction does it
-// inline. VEX.128 scalar instructions leave no dirty upper register state: no SSE/AVX transition cost.
-// The result is the same bits either way.
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
-inline const bool cpu_has_fma = (__builtin_cpu_init(), __builtin_cpu_supports("fma"));
-inline double fmadd(double a, double b, double c) {
-  if (__builtin_expect(cpu_has_fma, 1)) {
-    __asm__("vfmadd231sd %[b], %[a], %[c]" : [c] "+x"(c) : [a] "x"(a), [b] "x"(b));
-    return c;
-  }
-  return std::fma(a, b, c);
-}
-#else
-inline double fmadd(double a, double b, double c) { return std::fma(a, b, c); }
-#endif
+// a * b + c with the product rounded, then the sum (no fused multiply-add; the build has
+// -ffp-contract=off). The Python reference writes its small products the same way
+// (softtip_pin/_linalg.py: dot, mv, tmv, mm), not through numpy's @: OpenBLAS picks its dot and
+// gemv kernels by CPU, some with FMA, some without, so the reference's bits, and a grazing
+// touchdown's step, would depend on the machine.
+inline double madd(double a, double b, double c) { return a * b + c; }
 
-// Dot product of 3-vectors as numpy/OpenBLAS evaluates it: an FMA chain in index order.
+// |(x, y)| as sqrt(x x + y y), correctly rounded square root of a plain sum (_linalg.norm2): not
+// std::hypot, whose algorithm (glibc's) is not CPython's math.hypot.
+inline double norm2(double x, double y) { return std::sqrt(x * x + y * y); }
+
+// Dot product of 3-vectors in index order, (a0 b0 + a1 b1) + a2 b2 (_linalg.dot).
 inline double dot3(const double *a, const double *b) {
-  return fmadd(a[2], b[2], fmadd(a[1], b[1], a[0] * b[0]));
+  return madd(a[2], b[2], madd(a[1], b[1], a[0] * b[0]));
 }
 
 // theta_p: the angle from -n to u, signed by ((-n) x u) . b  (contact.signed_angle).
@@ -77,7 +70,7 @@ inline double contact_wrench(Law law, double E, double xi, double p, double cos_
 
 // The law's potential pi E p^3 / (3 cos^2) [J] (energy law), 0 out of contact.
 inline double elastic_energy(double E, double p, double cos_theta) {
-  return p > 0.0 ? M_PI * E * std::pow(p, 3.0) / (3.0 * std::pow(cos_theta, 2.0)) : 0.0;
+  return p > 0.0 ? M_PI * E * std::pow(p, 3.0) / (3.0 * (cos_theta * cos_theta)) : 0.0;
 }
 
 }  // namespace softtip

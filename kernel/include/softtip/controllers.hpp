@@ -138,7 +138,7 @@ struct ControllerData {
 
 inline double dot_nv(const VecX &a, const VecX &b) {
   double s = a[0] * b[0];
-  for (long i = 1; i < a.size(); ++i) s = fmadd(a[i], b[i], s);
+  for (long i = 1; i < a.size(); ++i) s = madd(a[i], b[i], s);
   return s;
 }
 
@@ -177,7 +177,7 @@ inline void geometry_apply(const ControllerModel &cm, ControllerData &cd, double
   }
   const Vec3 &n = cd.n_l;
   const double S[3][3] = {{0.0, -n[2], n[1]}, {n[2], 0.0, -n[0]}, {-n[1], n[0], 0.0}};  // skew(n)
-  for (int j = 0; j < 3; ++j) cd.t1_nskew_l[j] = fmadd(cd.t1_l[2], S[2][j], fmadd(cd.t1_l[1], S[1][j], cd.t1_l[0] * S[0][j]));
+  for (int j = 0; j < 3; ++j) cd.t1_nskew_l[j] = madd(cd.t1_l[2], S[2][j], madd(cd.t1_l[1], S[1][j], cd.t1_l[0] * S[0][j]));
   cd.d_hat = cm.radius * (1.0 + delta);
 }
 
@@ -191,7 +191,7 @@ inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double
   const double s_delta = -cm.radius * cd.w_b;
   cd.eps = eps;
   cd.eta = 0.0;
-  const double speed = std::hypot(s_psi, s_delta);
+  const double speed = norm2(s_psi, s_delta);
   if (!st.learn || speed < st.min_speed || std::abs(eps) > st.consistency * speed ||
       f_n_meas < st.learn_force * cm.sp.f_n || std::abs(f_t_meas) > st.friction * f_n_meas)
     return;
@@ -293,8 +293,8 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   const Eigen::Matrix3d R = cd.data.oMf[pm.fid].rotation();
   Vec3 u, F;
   for (int i = 0; i < 3; ++i) {
-    u[i] = fmadd(R(i, 2), cm.axis_local[2], fmadd(R(i, 1), cm.axis_local[1], R(i, 0) * cm.axis_local[0]));
-    F[i] = fmadd(R(i, 2), sensors.wrench[2], fmadd(R(i, 1), sensors.wrench[1], R(i, 0) * sensors.wrench[0]));
+    u[i] = madd(R(i, 2), cm.axis_local[2], madd(R(i, 1), cm.axis_local[1], R(i, 0) * cm.axis_local[0]));
+    F[i] = madd(R(i, 2), sensors.wrench[2], madd(R(i, 1), sensors.wrench[1], R(i, 0) * sensors.wrench[0]));
   }
   // measure: the wrist force split along the assumed plane (the learned one for mifrenn and adaptive; the
   // oracle on a curved surface: the true normal and tangent at its O4, OracleController._rigid)

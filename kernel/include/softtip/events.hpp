@@ -15,7 +15,7 @@ constexpr int MAX_PIECES = 64;  // at most this many pieces of one step
 inline bool outside_cone(const PlantModel &pm, const PlantState &s, Vec2 &slip_dir) {
   if (!std::isfinite(pm.mu)) return false;
   const Vec2 &T = s.t_total;
-  const double norm = std::hypot(T[0], T[1]);
+  const double norm = norm2(T[0], T[1]);
   if (norm > pm.mu * s.normal * (1.0 + 1e-9) + 1e-12) {
     slip_dir = -T / norm;
     return true;
@@ -34,12 +34,12 @@ inline void start_of_step(StepContext &c, const VecX &q, VecX &v, const VecX &ta
   }
   if (c.mode == FREE || c.mode == SLIP) {
     const Vec2 vs = ev.v_slip;
-    const double speed = std::hypot(vs[0], vs[1]);
+    const double speed = norm2(vs[0], vs[1]);
     bool to_stick;
     if (c.mode == FREE)
       to_stick = speed <= pm.stick_velocity || pm.mu == INF;
     else
-      to_stick = fmadd(vs[1], c.slip_dir[1], vs[0] * c.slip_dir[0]) <= 0.0;
+      to_stick = madd(vs[1], c.slip_dir[1], vs[0] * c.slip_dir[0]) <= 0.0;
     if (pm.mu > 0.0 && to_stick) {
       project_to_rolling(pm, c.pd, q, v);
       c.mode = STICK;
@@ -63,13 +63,13 @@ inline int step_with_events(StepContext &c, StepWork &w, VecX &q1, VecX &v1, Vec
                             VecX &q_new, VecX &v_new) {
   const PlantModel &pm = c.pm;
   const PlantState &s = c.pd.s;
-  const double vs_start = c.mode == SLIP ? fmadd(s.v_slip[1], c.slip_dir[1], s.v_slip[0] * c.slip_dir[0]) : 0.0;
+  const double vs_start = c.mode == SLIP ? madd(s.v_slip[1], c.slip_dir[1], s.v_slip[0] * c.slip_dir[0]) : 0.0;
   a0 = s.qdd;
   w.a1 = s.qdd;
   step(c, w, q, v, tau, true, dt, q_new, v_new);
   bool split = false;  // the slip stopped inside the step, which was split there
   if (c.mode == SLIP && c.integrator != Integrator::euler && pm.mu > 0.0) {  // frictionless: never sticks
-    const double vs_end = fmadd(s.v_slip[1], c.slip_dir[1], s.v_slip[0] * c.slip_dir[0]);  // last stage
+    const double vs_end = madd(s.v_slip[1], c.slip_dir[1], s.v_slip[0] * c.slip_dir[0]);  // last stage
     if (vs_start > 0.0 && vs_end <= 0.0) {
       // the slip stops inside the step: integrate to the interpolated instant, roll from there
       const double h1 = dt * vs_start / (vs_start - vs_end);
@@ -92,7 +92,7 @@ inline int step_with_events(StepContext &c, StepWork &w, VecX &q1, VecX &v1, Vec
       double dd = 0.0;
       for (long i = 0; i < a0.size(); ++i) {
         const double da = s.qdd[i] - a0[i];
-        dd = i ? fmadd(da, da, dd) : da * da;
+        dd = i ? madd(da, da, dd) : da * da;
       }
       const double est = 0.5 * dt * std::sqrt(dd);
       if (est > substep_tol)

@@ -59,7 +59,7 @@ using TickFn = std::function<bool(long k)>;          // progress and Ctrl-C; fal
 
 // |T| / (mu N) (simulate._cone_ratio): 0/0 counts as 0.
 inline double cone_ratio(const PlantModel &pm, const PlantState &s) {
-  const double T = std::hypot(s.t_total[0], s.t_total[1]);
+  const double T = norm2(s.t_total[0], s.t_total[1]);
   if (T <= 1e-12 || pm.mu == INF) return 0.0;
   return pm.mu * s.normal > 0.0 ? T / (pm.mu * s.normal) : INF;
 }

@@ -81,16 +81,16 @@ struct PlantData {
   }
 };
 
-// out_j = sum_k M(k, j) x_k over k = 0..2 as an FMA chain (numpy's  M[:3].T @ x).
+// out_j = sum_k M(k, j) x_k over k = 0..2 in index order (_linalg.tmv: M[:3].T @ x).
 template <typename Block>
 inline double col_dot3(const Block &M, int j, const Vec3 &x) {
-  return fmadd(M(2, j), x[2], fmadd(M(1, j), x[1], M(0, j) * x[0]));
+  return madd(M(2, j), x[2], madd(M(1, j), x[1], M(0, j) * x[0]));
 }
 
 template <typename VA, typename VB>
 inline double dotn(const VA &a, const VB &b, int n) {
   double s = a[0] * b[0];
-  for (int i = 1; i < n; ++i) s = fmadd(a[i], b[i], s);
+  for (int i = 1; i < n; ++i) s = madd(a[i], b[i], s);
   return s;
 }
 
@@ -101,8 +101,8 @@ inline void rolling_rows(const PlantModel &pm, const Mat23 &T, const Mat23 &TNx,
   for (size_t i = 0; i < pm.rows.size(); ++i) {
     const int r = pm.rows[i];
     for (int j = 0; j < nv; ++j) {
-      const double a = fmadd(T(r, 2), J(2, j), fmadd(T(r, 1), J(1, j), T(r, 0) * J(0, j)));
-      const double b = fmadd(TNx(r, 2), J(5, j), fmadd(TNx(r, 1), J(4, j), TNx(r, 0) * J(3, j)));
+      const double a = madd(T(r, 2), J(2, j), madd(T(r, 1), J(1, j), T(r, 0) * J(0, j)));
+      const double b = madd(TNx(r, 2), J(5, j), madd(TNx(r, 1), J(4, j), TNx(r, 0) * J(3, j)));
       A(i, j) = a + dist * b;
     }
   }
@@ -135,7 +135,7 @@ inline void tip_geometry(const PlantModel &pm, PlantData &pd) {
   s.o4 = oMf.translation();
   const auto &R = oMf.rotation();
   for (int i = 0; i < 3; ++i)
-    s.u[i] = fmadd(R(i, 2), pm.axis_local[2], fmadd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
+    s.u[i] = madd(R(i, 2), pm.axis_local[2], madd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
   s.dist = surface_at(pm, s.o4, s);
   const Vec3 &n = pm.curved ? s.n : pm.n;
   s.p = pm.r - s.dist;
@@ -187,7 +187,7 @@ const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ &q, con
   s.f_c = contact_wrench(pm.law, pm.E, pm.xi, p, c, pdot, s.u, n, s.force, s.torque);
   s.normal = pm.law == Law::seed ? s.f_c * c : s.f_c;
   for (int i = 0; i < 2; ++i)
-    s.t_law[i] = fmadd(T(i, 2), s.force[2], fmadd(T(i, 1), s.force[1], T(i, 0) * s.force[0]));
+    s.t_law[i] = madd(T(i, 2), s.force[2], madd(T(i, 1), s.force[1], T(i, 0) * s.force[0]));
   if (pm.curved && pm.law != Law::seed) {
     // the energy law's curvature force (dP/dc) H u: the curved patch's normal pressures carry it, not friction
     const Vec3 hu = matvec3(s.local.H, s.u);
@@ -211,7 +211,7 @@ const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ &q, con
   }
   if (mode == SLIP || (mode == STICK && pm.mu == 0.0)) {
     // slip: T = -mu N s_hat, so lambda = T - T_law
-    const double speed = std::hypot(s.v_slip[0], s.v_slip[1]);
+    const double speed = norm2(s.v_slip[0], s.v_slip[1]);
     if (speed > 1e-9) {
       const double k = -pm.mu * s.normal / speed;
       s.t_total = s.v_slip * k;
@@ -222,7 +222,7 @@ const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ &q, con
     s.lam = s.t_total - s.t_law;
     for (int j = 0; j < nv; ++j) {
       double acc = pd.A(0, j) * s.lam[pm.rows[0]];
-      for (int i = 1; i < nr; ++i) acc = fmadd(pd.A(i, j), s.lam[pm.rows[i]], acc);
+      for (int i = 1; i < nr; ++i) acc = madd(pd.A(i, j), s.lam[pm.rows[i]], acc);
       pd.tmp[j] = acc;
     }
     pd.rhs += pd.tmp;
@@ -250,8 +250,8 @@ const PlantState &evaluate(const PlantModel &pm, PlantData &pd, const VQ &q, con
   Vec2 gamma;
   for (int i = 0; i < nr; ++i) {
     const int r = pm.rows[i];
-    double drift = fmadd(T(r, 2), al[2], fmadd(T(r, 1), al[1], T(r, 0) * al[0])) +
-                   fmadd(TNx(r, 2), e[2], fmadd(TNx(r, 1), e[1], TNx(r, 0) * e[0]));
+    double drift = madd(T(r, 2), al[2], madd(T(r, 1), al[1], T(r, 0) * al[0])) +
+                   madd(TNx(r, 2), e[2], madd(TNx(r, 1), e[1], TNx(r, 0) * e[0]));
     if (pm.curved) drift = drift + curv[r];
     gamma[i] = -drift - pm.drift_gain * vs[i] - dotn(pd.A.row(i), pd.a_free, nv);
   }
@@ -308,12 +308,13 @@ void project_to_rolling(const PlantModel &pm, PlantData &pd, const VQ &q, VecX &
   }
   pd.m1 = pd.A.row(1).transpose();
   pinocchio::cholesky::solve(m, d, pd.m1);
-  Eigen::Matrix2d S;
-  S << dotn(pd.A.row(0), pd.m0, nv), dotn(pd.A.row(0), pd.m1, nv), dotn(pd.A.row(1), pd.m0, nv),
-      dotn(pd.A.row(1), pd.m1, nv);
-  const Vec2 b(dotn(pd.A.row(0), v, nv), dotn(pd.A.row(1), v, nv));
-  const Vec2 x = S.partialPivLu().solve(b);
-  for (int j = 0; j < nv; ++j) v[j] = v[j] - fmadd(pd.m1[j], x[1], pd.m0[j] * x[0]);
+  // (A M^-1 A^T) x = A v by Cramer's rule, as plant.py (S is symmetric positive definite)
+  const double s00 = dotn(pd.A.row(0), pd.m0, nv), s01 = dotn(pd.A.row(0), pd.m1, nv),
+               s10 = dotn(pd.A.row(1), pd.m0, nv), s11 = dotn(pd.A.row(1), pd.m1, nv);
+  const double b0 = dotn(pd.A.row(0), v, nv), b1 = dotn(pd.A.row(1), v, nv);
+  const double det = s00 * s11 - s01 * s10;
+  const double x0 = (s11 * b0 - s01 * b1) / det, x1 = (s00 * b1 - s10 * b0) / det;
+  for (int j = 0; j < nv; ++j) v[j] = v[j] - madd(pd.m1[j], x1, pd.m0[j] * x0);
 }
 
 // The true generalized directions at q (plant.contact_directions): j_n (nv) and the first rolling row.
@@ -329,7 +330,7 @@ void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &J, Mat2
   const auto &R = oMf.rotation();
   Vec3 u;
   for (int i = 0; i < 3; ++i)
-    u[i] = fmadd(R(i, 2), pm.axis_local[2], fmadd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
+    u[i] = madd(R(i, 2), pm.axis_local[2], madd(R(i, 1), pm.axis_local[1], R(i, 0) * pm.axis_local[0]));
   const double dist = pm.curved ? surface_at(pm, oMf.translation(), geo)
                                 : dot3(pm.n.data(), oMf.translation().data()) - pm.c0;
   const Mat23 &T = pm.curved ? geo.T : pm.T, &TNx = pm.curved ? geo.TNx : pm.TNx;
@@ -359,11 +360,11 @@ void contact_directions(const PlantModel &pm, pinocchio::Data &d, Mat6X &J, Mat2
   double sv[2];
   for (int i = 0; i < nr; ++i) {
     const int r = pm.rows[i];
-    sv[i] = fmadd(T(r, 2), F_hat[2], fmadd(T(r, 1), F_hat[1], T(r, 0) * F_hat[0]));
+    sv[i] = madd(T(r, 2), F_hat[2], madd(T(r, 1), F_hat[1], T(r, 0) * F_hat[0]));
   }
   for (int j = 0; j < nv; ++j) {
     double ats = A(0, j) * sv[0];
-    for (int i = 1; i < nr; ++i) ats = fmadd(A(i, j), sv[i], ats);
+    for (int i = 1; i < nr; ++i) ats = madd(A(i, j), sv[i], ats);
     j_n[j] = per_n * (j_n[j] - ats);
   }
 }

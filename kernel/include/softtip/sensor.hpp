@@ -40,14 +40,14 @@ inline bool sensor_due(const WristSensorModel &m, const WristSensorData &d, doub
 inline void true_wrench(const PlantModel &pm, const Eigen::Matrix3d &R, const PlantState &s, const Vec3 &r, Vec6 &out) {
   Vec3 f_lam, f, tq;
   const Mat23 &T = pm.curved ? s.T : pm.T;  // the tangents at O4
-  for (int i = 0; i < 3; ++i) f_lam[i] = fmadd(T(1, i), s.lam[1], T(0, i) * s.lam[0]);
+  for (int i = 0; i < 3; ++i) f_lam[i] = madd(T(1, i), s.lam[1], T(0, i) * s.lam[0]);
   f = s.force + f_lam;
   tq[0] = s.torque[0] + (r[1] * f_lam[2] - r[2] * f_lam[1]);
   tq[1] = s.torque[1] + (r[2] * f_lam[0] - r[0] * f_lam[2]);
   tq[2] = s.torque[2] + (r[0] * f_lam[1] - r[1] * f_lam[0]);
   for (int i = 0; i < 3; ++i) {
-    out[i] = fmadd(R(2, i), f[2], fmadd(R(1, i), f[1], R(0, i) * f[0]));
-    out[3 + i] = fmadd(R(2, i), tq[2], fmadd(R(1, i), tq[1], R(0, i) * tq[0]));
+    out[i] = madd(R(2, i), f[2], madd(R(1, i), f[1], R(0, i) * f[0]));
+    out[3 + i] = madd(R(2, i), tq[2], madd(R(1, i), tq[1], R(0, i) * tq[0]));
   }
 }
 
