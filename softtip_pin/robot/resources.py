@@ -23,7 +23,7 @@ def shipped_urdf_path() -> Path:
                 return Path(path)
     except ModuleNotFoundError:
         pass
-    checkout = Path(__file__).resolve().parent.parent / "urdf" / SHIPPED_URDF
+    checkout = Path(__file__).resolve().parents[2] / "urdf" / SHIPPED_URDF  # softtip_pin/robot/ -> the checkout
     if checkout.is_file():
         return checkout
     raise SofttipError(
