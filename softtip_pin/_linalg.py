@@ -38,6 +38,8 @@ def cross3(a, b) -> np.ndarray:
 
 
 def _dot(a: list, b: list) -> float:
+    if len(a) == 3:  # the common case, unrolled: Python evaluates it left to right
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
     acc = a[0] * b[0]
     for i in range(1, len(a)):
         acc += a[i] * b[i]
@@ -56,18 +58,29 @@ def dot(a, b) -> float:
 def mv(M: np.ndarray, x) -> np.ndarray:
     """``M @ x``, each entry ``dot(M[i], x)``."""
     x = _list(x)
+    if len(x) == 3:
+        x0, x1, x2 = x
+        return np.array([r0 * x0 + r1 * x1 + r2 * x2 for r0, r1, r2 in M.tolist()])
     return np.array([_dot(row, x) for row in M.tolist()])
 
 
 def tmv(M: np.ndarray, x) -> np.ndarray:
     """``M.T @ x``, each entry ``dot(M[:, j], x)``."""
     x = _list(x)
-    return np.array([_dot(col, x) for col in zip(*M.tolist(), strict=True)])
+    rows = M.tolist()
+    if len(x) == 3:
+        x0, x1, x2 = x
+        return np.array([a * x0 + b * x1 + c * x2 for a, b, c in zip(*rows, strict=True)])
+    return np.array([_dot(col, x) for col in zip(*rows, strict=True)])
 
 
 def mm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``A @ B``, each entry ``dot(A[i], B[:, j])``."""
-    cols = list(zip(*B.tolist(), strict=True))
+    rows = B.tolist()
+    if len(rows) == 3:
+        cols = list(zip(*rows, strict=True))
+        return np.array([[t0 * a + t1 * b + t2 * c for a, b, c in cols] for t0, t1, t2 in A.tolist()])
+    cols = list(zip(*rows, strict=True))
     return np.array([[_dot(row, col) for col in cols] for row in A.tolist()])
 
 
