@@ -133,6 +133,44 @@ void expose_controllers(nb::module_ &m) {
       })
       .def_prop_ro("beta", [](const Controller &c) { return VecX(c.d->net.beta); })
       .def_prop_ro("targets", [](const Controller &c) { return nb::make_tuple(c.d->targets[0], c.d->targets[1]); })
+      // a live session's changes at a step boundary (softtip_pin/sim/live.py); the state is kept
+      .def("set_gains",
+           [](Controller &c, double kv, const VecX &kv_joint, double kp_n, double ki_n, double kp_t, double ki_t) {
+             if (kv_joint.size() != 0 && kv_joint.size() != c.m.plant->nv)
+               throw nb::value_error("kv_joint: one Kv a joint, or none");
+             c.m.kv = kv;
+             c.m.kv_joint = kv_joint;
+             c.m.kp_n = kp_n;
+             c.m.ki_n = ki_n;
+             c.m.kp_t = kp_t;
+             c.m.ki_t = ki_t;
+           },
+           "kv"_a, "kv_joint"_a, "kp_n"_a, "ki_n"_a, "kp_t"_a, "ki_t"_a)
+      .def("set_setpoints",
+           [](Controller &c, double f_n, double f_t, double ramp, std::vector<std::array<double, 3>> steps) {
+             c.m.sp.f_n = f_n;
+             c.m.sp.f_t = f_t;
+             c.m.sp.ramp = ramp;
+             c.m.sp.steps = steps;
+           },
+           "f_n"_a, "f_t"_a, "ramp"_a, "steps"_a)
+      .def("set_plane",  // the plane the controller splits the reading along (the oracle: the true one)
+           [](Controller &c, const Eigen::Vector3d &n_hat, const Eigen::Vector3d &t1_hat, const Eigen::Vector3d &t1_nskew) {
+             c.m.n_hat = n_hat;
+             c.m.t1_hat = t1_hat;
+             c.m.t1_nskew = t1_nskew;
+           },
+           "n_hat"_a, "t1_hat"_a, "t1_nskew"_a)
+      .def("set_force_state",  // the force loop's integrators and touchdown (a bumpless switch of controller)
+           [](Controller &c, double I_n, double I_t, nb::object t_touch) {
+             ControllerData &d = *c.d;
+             d.I_n = I_n;
+             d.I_t = I_t;
+             d.touched = !t_touch.is_none();
+             d.t_touch = d.touched ? nb::cast<double>(t_touch) : 0.0;
+           },
+           "I_n"_a, "I_t"_a, "t_touch"_a.none())
+      .def_prop_ro("t_touch", [](const Controller &c) { return c.d->touched ? nb::cast(c.d->t_touch) : nb::none(); })
       .def("__call__",
            [](Controller &c, double t, const VecX &q, const VecX &v, const Eigen::Matrix<double, 6, 1> &wrench) {
              Sensors s;

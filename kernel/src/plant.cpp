@@ -1,6 +1,6 @@
 // The plant's binding (softtip_pin/plant.py): make_plant builds the kernel's PlantModel from the Python
 // Plant's numbers and the robot model (model.cpp); Plant.evaluate, rigid_terms, frame_jacobian,
-// project_to_rolling for the tests. Plant.floor_us_per_step is bound with the loop (simulate.cpp). The one file that
+// project_to_rolling for the tests; assign, a live session's change of the plant. Plant.floor_us_per_step is bound with the loop (simulate.cpp). The one file that
 // compiles the plant's evaluation and the dynamics passes (the explicit instantiations below).
 #include <string>
 #include <vector>
@@ -117,6 +117,14 @@ void expose_plant(nb::module_ &m) {
              return nb::make_tuple(Eigen::MatrixXd(J), Eigen::Matrix4d(p.d->data.oMf[p.m.fid].toHomogeneousMatrix()));
            },
            "q"_a)
+      .def("assign",  // take another plant's model (a live change of E or of the surface); data rebuilt
+           [](Plant &p, const Plant &other) {
+             if (other.m.nq != p.m.nq || other.m.nv != p.m.nv || other.m.fid != p.m.fid)
+               throw nb::value_error("assign: the other plant is of another robot or tip frame");
+             p.m = other.m;  // the address of p.m stays: a compiled controller built on p keeps pointing at it
+             p.d = std::make_unique<PlantData>(p.m);
+           },
+           "other"_a)
       .def("project_to_rolling",
            [](Plant &p, const VecX &q, const VecX &v) {
              VecX out = v;

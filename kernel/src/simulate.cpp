@@ -1,5 +1,6 @@
-// The loop's binding (softtip_pin/simulate.py): run, the whole rollout in C++ (softtip/loop.hpp) with a
-// compiled controller or a Python one called back, into log arrays allocated by softtip_pin/kernel.py;
+// The loop's binding (softtip_pin/simulate.py): run, the rollout in C++ (softtip/loop.hpp) with a compiled
+// controller or a Python one called back, into log arrays allocated by softtip_pin/sim/kernel.py, resumable
+// (LoopState: the loop's state between calls, so a live session steps it in chunks);
 // and the floor of softtip bench, Plant.floor_us_per_step (the Pinocchio calls of one step, timed).
 #include <chrono>
 #include <string>
@@ -54,21 +55,32 @@ constexpr Internal INTERNALS[] = {
     {"posture_moment", &Log::posture_moment, &ControllerLog::posture_moment},
 };
 
-nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_steps, long every, long log_every,
+// The rows one call logs: the samples k0 .. k0 + n_steps - 1 (and k0 + n_steps with the final sample)
+// that are multiples of log_every.
+long log_rows(long k0, long n_steps, bool final_sample, long log_every) {
+  const long last = k0 + n_steps - (final_sample ? 0 : 1);
+  if (last < k0) return 0;
+  const long first = (k0 + log_every - 1) / log_every;  // the first kept row's index k / log_every
+  return last / log_every - first + 1;
+}
+
+nb::dict run(Plant &plant, LoopState &state, long n_steps, bool final_sample, double dt, long every, long log_every,
              int integrator, nb::dict logs, nb::object controller, nb::object sensors_obj, nb::object hook,
              nb::object progress, double sensor_period, Arr1 sensor_bias, Arr1 sensor_noise_std, double sensor_alpha,
              Arr2 noise, nb::object q_ro, nb::object v_ro, double substep_tol) {
   const PlantModel &pm = plant.m;
   PlantData &pd = *plant.d;
-  if (q0.size() != pm.nq || v0.size() != pm.nv) throw nb::value_error("q0/v0 sizes");
+  if (state.q.size() != pm.nq || state.v.size() != pm.nv) throw nb::value_error("the loop state's q/v sizes");
+  if (n_steps < 0 || every < 1 || log_every < 1) throw nb::value_error("n_steps >= 0, every >= 1, log_every >= 1");
   LoopConfig cfg;
   cfg.dt = dt;
   cfg.n_steps = n_steps;
+  cfg.final_sample = final_sample;
   cfg.every = every;
   cfg.log_every = log_every;
   cfg.substep_tol = substep_tol;
   cfg.integrator = integrator == 1 ? Integrator::euler : integrator == 4 ? Integrator::rk4 : Integrator::heun;
-  const long rows = (n_steps + 1 + log_every - 1) / log_every;
+  const long rows = log_rows(state.k, n_steps, final_sample, log_every);
   Log L;
   L.n_rows = rows;
   L.t = ptr(logs, "t", rows, 1);
@@ -98,7 +110,7 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
                     L.o4, L.o5, L.op, L.f_n_des, L.f_t_des, L.kinetic, L.potential, L.elastic})
     if (!p) throw nb::value_error("a log array is missing");
   WristSensorModel sm;
-  WristSensorData sd;
+  WristSensorData &sd = state.sensor;
   sm.period = sensor_period;
   if (sensor_bias.shape(0) != 6 || sensor_noise_std.shape(0) != 6) throw nb::value_error("sensor vectors are 6");
   for (int i = 0; i < 6; ++i) {
@@ -108,8 +120,9 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   sm.alpha = sensor_alpha;
   sm.noisy = noise.shape(0) > 0;
   if (sm.noisy && noise.shape(1) != 6) throw nb::value_error("noise is (n, 6)");
-  sd.noise = noise.data();
+  sd.noise = noise.data();  // this call's draws (the caller keeps what is left for the next call)
   sd.n_noise = static_cast<long>(noise.shape(0));
+  sd.i_noise = 0;
 
   ControlFn control;
   LogControlFn log_control;
@@ -193,10 +206,11 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   const bool has_progress = !progress.is_none();
   long next_report = 0;
   const long report_every = std::max(1L, n_steps / 100);
+  const long k_start = state.k;
   TickFn tick = [&](long k) {
-    if (has_progress && k >= next_report) {
-      progress(static_cast<double>(k) / static_cast<double>(n_steps));
-      next_report = k + report_every;
+    if (has_progress && k - k_start >= next_report) {
+      progress(static_cast<double>(k - k_start) / static_cast<double>(n_steps));
+      next_report = k - k_start + report_every;
     }
     if ((k & 255) == 0 && PyErr_CheckSignals() != 0) {
       if (PyErr_ExceptionMatches(PyExc_KeyboardInterrupt)) {
@@ -221,9 +235,20 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
       nb::setattr(sensors_obj, "t", nb::float_(t));
     };
   const auto t_loop = std::chrono::steady_clock::now();
-  Result r = run_loop(pm, pd, cfg, q0, v0, L, sm, sd, control, log_control, tick, on_sample);
+  Result r;
+  try {
+    r = run_loop(pm, pd, cfg, state, L, sm, control, log_control, tick, on_sample);
+  } catch (...) {
+    sd.noise = nullptr;  // the caller's array: never kept past the call
+    sd.n_noise = 0;
+    throw;
+  }
+  const long noise_used = sd.i_noise;
+  sd.noise = nullptr;
+  sd.n_noise = 0;
   const double loop_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t_loop).count();
   nb::dict out;
+  out["noise_used"] = noise_used;  // rows of `noise` this call drew
   out["loop_seconds"] = loop_seconds;  // the compiled loop alone (simulate's wall time adds the Python around it)
   out["status"] = r.status;
   out["k"] = r.k;
@@ -291,7 +316,37 @@ void expose_simulate(nb::module_ &m) {
   // a method of the plant's class (plant.cpp, exposed before this file)
   nb::cpp_function_def(&floor_us_per_step, nb::scope(nb::type<Plant>()), nb::name("floor_us_per_step"), nb::is_method(),
                        "q"_a, "v"_a, "stages"_a, "reps"_a, "logged"_a = true, "trials"_a = 5);
-  m.def("run", &run, "plant"_a, "q0"_a, "v0"_a, "dt"_a, "n_steps"_a, "every"_a, "log_every"_a, "integrator"_a,
+  // the loop's state between calls (softtip_pin/sim/kernel.py KernelLoop)
+  nb::class_<LoopState>(m, "LoopState")
+      .def(nb::init<const VecX &, const VecX &>(), "q0"_a, "v0"_a)
+      .def_rw("k", &LoopState::k)
+      .def_prop_ro("q", [](const LoopState &s) { return VecX(s.q); })
+      .def_prop_ro("v", [](const LoopState &s) { return VecX(s.v); })
+      .def_prop_ro("tau", [](const LoopState &s) { return VecX(s.tau); })
+      .def_prop_ro("mode", [](const LoopState &s) { return s.mode; })
+      .def_prop_ro("slip_dir", [](const LoopState &s) { return Eigen::Vector2d(s.slip_dir); })
+      .def_prop_ro("wrench", [](const LoopState &s) { return Eigen::Matrix<double, 6, 1>(s.sensors.wrench); })
+      .def_prop_ro("sensor_t", [](const LoopState &s) { return s.sensors.t; })
+      .def_prop_ro("next_sample", [](const LoopState &s) { return s.sensor.next_sample; })
+      .def_prop_ro("targets", [](const LoopState &s) { return nb::make_tuple(s.fn_des, s.ft_des); })
+      .def_prop_ro("extra_pieces", [](const LoopState &s) { return s.extra_pieces; })
+      .def_prop_ro("tau_ext", [](const LoopState &s) { return s.has_ext ? nb::cast(VecX(s.tau_ext)) : nb::none(); })
+      .def("set_external",  // an external generalized force for the plant (None: none), from the next step on
+           [](LoopState &s, nb::object tau_ext) {
+             if (tau_ext.is_none()) {
+               s.has_ext = false;
+               s.tau_ext.setZero();
+               return;
+             }
+             const VecX t = nb::cast<VecX>(tau_ext);
+             if (t.size() != s.v.size()) throw nb::value_error("tau_ext has the wrong size");
+             s.tau_ext = t;
+             s.has_ext = true;
+           },
+           "tau_ext"_a.none());
+  m.def("log_rows", &log_rows, "k0"_a, "n_steps"_a, "final_sample"_a, "log_every"_a);
+  m.def("run", &run, "plant"_a, "state"_a, "n_steps"_a, "final_sample"_a, "dt"_a, "every"_a, "log_every"_a,
+        "integrator"_a,
         "logs"_a, "controller"_a, "sensors"_a, "hook"_a.none(), "progress"_a.none(), "sensor_period"_a,
         "sensor_bias"_a, "sensor_noise_std"_a, "sensor_alpha"_a, "noise"_a, "q_ro"_a, "v_ro"_a, "substep_tol"_a);
 }

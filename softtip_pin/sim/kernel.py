@@ -35,7 +35,8 @@ from ..exceptions import ParameterError, SimulationError, SimulationInterrupted
 from ..physics.contact import COS_THETA_MIN
 from .messages import angle_message, divergence_message
 
-__all__ = ["available", "unavailable_reason", "unsupported_reason", "kernel_plant", "simulate_kernel"]
+__all__ = ["available", "unavailable_reason", "unsupported_reason", "kernel_plant", "simulate_kernel", "KernelLoop",
+           "LoopChunk"]
 
 _MODULE = None
 _REASON = ""
@@ -87,8 +88,13 @@ def unsupported_reason(arm) -> str:
 def kernel_plant(plant):
     """The kernel's plant for a :class:`~softtip_pin.physics.plant.Plant` (built once, cached for it)."""
     kp = _PLANTS.get(plant)
-    if kp is not None:
-        return kp
+    if kp is None:
+        kp = _PLANTS[plant] = _make_kernel_plant(plant)
+    return kp
+
+
+def _make_kernel_plant(plant):
+    """A new kernel plant for a :class:`~softtip_pin.physics.plant.Plant` (not cached)."""
     k = _load()
     if k is None:
         raise ParameterError("backend", "kernel", f"'python' ({_REASON})")
@@ -101,7 +107,6 @@ def kernel_plant(plant):
                       [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
                       float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),
                       0 if plant.law == "seed" else 1)
-    _PLANTS[plant] = kp
     return kp
 
 
@@ -189,74 +194,310 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
         ctrl.network.beta[:] = np.asarray(kc.beta).reshape(ctrl.network.beta.shape)
 
 
-def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
-                    every, log_every, sensor, sensor_state, substep_tol) -> object:
-    """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there)."""
-    from ..physics.integrators import INTEGRATORS
-    from ..physics.sensors import Sensors
-    from .rollout_log import build_rollout as _build
+class LoopChunk:
+    """What one :meth:`KernelLoop.advance` (or the Python twin's) logged and how it ended.
 
-    k = _load()
-    tip, surface = plant.tip, plant.surface
-    kp = kernel_plant(plant)
-    n_steps = int(round(duration / dt))
-    N = n_steps + 1
-    rows = -(-N // log_every)
-    nq, nv = arm.nq, arm.nv
-    # the kernel writes every field of every row it logs, and the rollout keeps only those rows:
-    # no fill pass over the arrays (np.empty)
+    Attributes:
+        status: ``"ok"``, ``"bad_tau"``, ``"nonfinite"``, ``"through"``, ``"diverged"`` or ``"interrupted"``.
+        message: Why it stopped ("ok" when it did not), the words :func:`~softtip_pin.simulate` uses.
+        rec: The logged arrays (the rollout's fields), ``n_logged`` rows of them valid.
+        internals: The controller's logged signals (``Rollout.internals``), the same rows.
+        n_logged: Rows written.
+        k: The global sample index where it stopped (simulate's ``k``; the next sample when it is "ok").
+        t: [s] the time of the failure the message names (the interruption's, or the last sample's).
+        loop_seconds: [s] the compiled loop alone (0 on the Python backend).
+
+    """
+
+    __slots__ = ("status", "message", "rec", "internals", "n_logged", "k", "t", "loop_seconds")
+
+    def __init__(self, status, message, rec, internals, n_logged, k, t, loop_seconds=0.0) -> None:
+        self.status, self.message, self.rec, self.internals = status, message, rec, internals
+        self.n_logged, self.k, self.t, self.loop_seconds = n_logged, k, t, loop_seconds
+
+    @property
+    def ok(self) -> bool:
+        """True when the call ran all its steps."""
+        return self.status == "ok"
+
+
+def log_arrays(rows: int, nq: int, nv: int) -> dict[str, np.ndarray]:
+    """The rollout's logged arrays for ``rows`` samples (uninitialised: the loop writes every field it logs)."""
     rec = {key: np.empty(rows) for key in ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio",
                                            "f_n_des", "f_t_des", "kinetic", "potential", "elastic")}
     rec.update(q=np.empty((rows, nq)), v=np.empty((rows, nv)), tau=np.empty((rows, nv)), lam=np.empty((rows, 2)),
                wrench=np.empty((rows, 6)), o4=np.empty((rows, 3)), o5=np.empty((rows, 3)), op=np.empty((rows, 3)),
                contact=np.empty(rows, bool), slip=np.empty(rows, bool))
-    # the sensor's noise: the same numpy stream the Python path draws sample by sample
-    ss = sensor_state
-    n_samples = int(math.floor(duration / ss.period + 1e-9)) + 2 if sensor.noise > 0.0 else 0
-    noise = ss.rng.standard_normal((n_samples, 6)) if n_samples else np.zeros((0, 6))
-    if hasattr(controller, "reset"):
-        controller.reset(arm, q.copy(), v.copy())
-    kc = _compiled_controller(controller, plant, kp)
-    internals: dict[str, np.ndarray] = {}
-    logs = dict(rec)
-    hook = None
-    sensors = Sensors()
-    n_rules = 0
-    if kc is not None:
-        for key in _internal_keys(controller):
-            internals[key] = logs[key] = np.empty(rows)
-        if _kind(controller) == 3:
-            n_rules = controller.network.n_rules * controller.network.n_outputs
-            internals["beta"] = logs["beta"] = np.empty((rows, n_rules))
-        target = kc
-    else:
-        target = controller
-        record = getattr(controller, "record", None)
-        setpoints = getattr(controller, "setpoints", None)
-        has_targets = hasattr(controller, "targets")
-        if record is not None or setpoints is not None or has_targets:
-            def hook(kk: int, t: float):
-                # the values a control instant logs, held over the samples up to the next instant
-                lo, hi = -(-kk // log_every), min((kk + every - 1) // log_every, rows - 1)
-                if record is not None:
-                    for key, val in record().items():
-                        arr = internals.get(key)
-                        if arr is None:
-                            arr = internals[key] = np.full((rows,) + np.shape(val), np.nan)
-                        arr[lo:hi + 1] = val
-                if has_targets:
-                    return controller.targets
-                return setpoints(t) if setpoints is not None else (math.nan, math.nan)
-    q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
-    q_ro.setflags(write=False)
-    v_ro.setflags(write=False)
+    return rec
+
+
+class KernelLoop:
+    """The compiled closed loop, resumable: :meth:`advance` steps it on from where it stopped.
+
+    ``advance(k)`` called N times gives the same bits as one ``advance(N k)`` (the loop's state, the
+    sensor's filter, clock and noise stream, the controller's integrators and network carry over;
+    ``tests/test_live.py`` checks it on both backends). :func:`simulate_kernel` is one call of it with
+    the final sample. A live session (:mod:`softtip_pin.sim.live`) changes the plant, the gains or the
+    set-points between calls (:meth:`set_plant`, :meth:`apply_gains`, :meth:`apply_setpoints`).
+
+    Args:
+        arm, plant, controller, q, v, dt: As :func:`~softtip_pin.simulate`'s (validated there).
+        every: The control period in steps.
+        integrator: ``"heun"``, ``"rk4"`` or ``"euler"``.
+        sensor, sensor_state: The wrist sensor and its running state.
+        substep_tol: See :func:`~softtip_pin.simulate`.
+        log_every: Keep every N-th sample (by its global index).
+        progress: Called with the fraction of one call done.
+        private_plant: Build a kernel plant of the loop's own (one that :meth:`set_plant` may change),
+            instead of the one cached for ``plant``.
+        reset: Call ``controller.reset(arm, q, v)`` first (as simulate does).
+
+    """
+
+    def __init__(self, arm, plant, controller, q, v, dt, *, every=1, integrator="heun", sensor, sensor_state,
+                 substep_tol, log_every=1, progress=None, private_plant=False, reset=True) -> None:
+        from ..physics.integrators import INTEGRATORS
+        from ..physics.sensors import Sensors
+
+        self._k = _load()
+        self.arm, self.plant, self.controller = arm, plant, controller
+        self.dt, self.every, self.log_every = float(dt), int(every), int(log_every)
+        self.integrator, self._integrator = integrator, INTEGRATORS[integrator]
+        self.sensor, self.sensor_state, self.substep_tol = sensor, sensor_state, float(substep_tol)
+        self.progress = progress
+        self.kp = _make_kernel_plant(plant) if private_plant else kernel_plant(plant)
+        self.state = self._k.LoopState(np.asarray(q, float), np.asarray(v, float))
+        ss = sensor_state
+        self._sensor_args = (float(ss.period), np.ascontiguousarray(ss.bias, float),
+                             np.ascontiguousarray(ss.noise_std, float), float(ss.alpha))
+        self._noise = np.zeros((0, 6))  # the noise stream's rows drawn and not yet used
+        self._last_contact, self._last_theta = False, math.nan  # the last logged row (the failure messages)
+        self._last_record: dict | None = None  # a Python controller's signals held from its last instant
+        self.sensors = Sensors()  # a Python controller's reading (the kernel writes its buffer)
+        self._q_ro, self._v_ro = np.empty(arm.nq), np.empty(arm.nv)  # its read-only copies of the encoders
+        self._q_ro.setflags(write=False)
+        self._v_ro.setflags(write=False)
+        self._bind_controller(controller, reset=reset, q=q, v=v)
+
+    # --- the controller ---------------------------------------------------------------------------
+    def _bind_controller(self, controller, *, reset: bool, q, v) -> None:
+        if reset and hasattr(controller, "reset"):
+            controller.reset(self.arm, np.array(q, float), np.array(v, float))
+        self.controller = controller
+        self.kc = _compiled_controller(controller, self.plant, self.kp)
+        self.n_rules = 0
+        if self.kc is not None and _kind(controller) == 3:
+            self.n_rules = controller.network.n_rules * controller.network.n_outputs
+        self._last_record = None
+        self._last_internals: dict[str, np.ndarray] = {}
+        self._last_n = 0
+
+    def use_controller(self, controller, *, reset: bool = True) -> None:
+        """Run ``controller`` from the next step on (its compiled twin built now, after its reset)."""
+        self._bind_controller(controller, reset=reset, q=self.state.q, v=self.state.v)
+
+    @property
+    def compiled(self) -> bool:
+        """True when the controller runs compiled (a built-in), False when it is called back."""
+        return self.kc is not None
+
+    def sync_controller(self) -> None:
+        """Copy the compiled controller's state into the Python object (as if the Python path had run)."""
+        if self.kc is not None:
+            _sync_back(self.controller, self.kc, self.n_rules, self._last_internals, self._last_n)
+
+    def apply_gains(self) -> None:
+        """Hand the Python controller's ``gains`` (changed by the caller) to its compiled twin."""
+        if self.kc is None:
+            return
+        G = self.controller.gains
+        kv, kv_joint = (float(G.kv), np.zeros(0)) if np.isscalar(G.kv) else (0.0, np.asarray(G.kv, float))
+        self.kc.set_gains(kv, kv_joint, float(G.kp_n), float(G.ki_n), float(G.kp_t), float(G.ki_t))
+
+    def apply_setpoints(self) -> None:
+        """Hand the Python controller's ``setpoints`` (changed by the caller) to its compiled twin."""
+        if self.kc is None:
+            return
+        S = self.controller.setpoints
+        self.kc.set_setpoints(float(S.f_n), float(S.f_t), float(S.ramp),
+                              [tuple(float(x) for x in st3) for st3 in S.steps])
+
+    def apply_force_state(self) -> None:
+        """Hand the Python controller's integrators and touchdown time to its compiled twin."""
+        if self.kc is not None:
+            c = self.controller
+            self.kc.set_force_state(float(c.I_n), float(c.I_t), c._t_touch)
+
+    def set_plant(self, plant) -> None:
+        """Integrate ``plant`` (the same robot and tip frame; another E, law or surface) from the next step on.
+
+        The loop's own kernel plant takes the new model in place, so a compiled controller built on it
+        stays valid (an oracle reads the new truth through it; its plane is handed over too).
+        """
+        self.kp.assign(_make_kernel_plant(plant))
+        self.plant = plant
+        c = self.controller
+        if self.kc is not None and _kind(c) == 1:
+            self.kc.set_plane(np.ascontiguousarray(c.n_hat, float), np.ascontiguousarray(c.t1_hat, float),
+                              np.ascontiguousarray(c._t1_nskew, float))
+
+    # --- the state ----------------------------------------------------------------------------------
+    @property
+    def k(self) -> int:
+        """The next sample's index (its time is ``k * dt``)."""
+        return int(self.state.k)
+
+    @property
+    def t(self) -> float:
+        """[s] the next sample's time."""
+        return self.state.k * self.dt
+
+    @property
+    def q(self) -> np.ndarray:
+        """The configuration at the next sample (a copy)."""
+        return np.asarray(self.state.q)
+
+    @property
+    def v(self) -> np.ndarray:
+        """The velocity at the next sample (a copy)."""
+        return np.asarray(self.state.v)
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """The wrist sensor's latest reading (6,) (a copy)."""
+        return np.asarray(self.state.wrench)
+
+    def set_external(self, tau_ext) -> None:
+        """An external generalized force [N·m] added for the plant from the next step on (None: none)."""
+        self.state.set_external(None if tau_ext is None else np.ascontiguousarray(tau_ext, float))
+
+    # --- stepping -----------------------------------------------------------------------------------
+    def _draw_noise(self, n_steps: int) -> np.ndarray:
+        """The noise rows this call may draw: the ones left from the last call, then fresh ones (one stream)."""
+        ss = self.sensor_state
+        if self.sensor.noise <= 0.0:
+            return self._noise
+        need = int(math.floor(n_steps * self.dt / ss.period + 1e-9)) + 2
+        if len(self._noise) < need:
+            self._noise = np.vstack([self._noise, ss.rng.standard_normal((need - len(self._noise), 6))])
+        return self._noise
+
+    def advance(self, n_steps: int, *, final: bool = False) -> LoopChunk:
+        """Step the loop ``n_steps`` steps on (then, with ``final``, take the sample after the last step).
+
+        Returns the :class:`LoopChunk` of what was logged; a failure (divergence, a bad torque) leaves the
+        loop where it stopped (its message says why); Ctrl-C is the status ``"interrupted"``.
+        """
+        k, st = self._k, self.state
+        k0, le, every = int(st.k), self.log_every, self.every
+        rows = int(k.log_rows(k0, n_steps, final, le))
+        nq, nv = self.arm.nq, self.arm.nv
+        first_row = -(-k0 // le)  # the global index (k / log_every) of this call's first row
+        rec = log_arrays(rows, nq, nv)
+        logs = dict(rec)
+        internals: dict[str, np.ndarray] = {}
+        hook = None
+        controller = self.controller
+        if self.kc is not None:
+            for key in _internal_keys(controller):
+                internals[key] = logs[key] = np.empty(rows)
+            if self.n_rules:
+                internals["beta"] = logs["beta"] = np.empty((rows, self.n_rules))
+            target = self.kc
+        else:
+            target = controller
+            record = getattr(controller, "record", None)
+            setpoints = getattr(controller, "setpoints", None)
+            has_targets = hasattr(controller, "targets")
+            last_row = first_row + rows - 1
+
+            def put(key, val, lo, hi):
+                arr = internals.get(key)
+                if arr is None:
+                    arr = internals[key] = np.full((rows,) + np.shape(val), np.nan)
+                arr[lo:hi + 1] = val
+
+            if record is not None and self._last_record is not None and k0 % every:
+                # the signals of the last instant (an earlier call's) held over this call's first samples
+                hi = min((k0 + (every - k0 % every) - 1) // le, last_row) - first_row
+                for key, val in self._last_record.items():
+                    put(key, val, 0, hi)
+            if record is not None or setpoints is not None or has_targets:
+                def hook(kk: int, t: float):
+                    # the values a control instant logs, held over the samples up to the next instant
+                    lo, hi = -(-kk // le) - first_row, min((kk + every - 1) // le, last_row) - first_row
+                    if record is not None:
+                        rv = record()
+                        self._last_record = rv
+                        for key, val in rv.items():
+                            put(key, val, lo, hi)
+                    if has_targets:
+                        return controller.targets
+                    return setpoints(t) if setpoints is not None else (math.nan, math.nan)
+        noise = self._draw_noise(n_steps)
+        res = k.run(self.kp, st, int(n_steps), bool(final), self.dt, every, le, self._integrator, logs, target,
+                    self.sensors, hook, self.progress, *self._sensor_args, noise, self._q_ro, self._v_ro,
+                    self.substep_tol)
+        used = int(res["noise_used"])
+        if len(self._noise):
+            self._noise = self._noise[used:]
+        n_logged = int(res["n_logged"])
+        if self.kc is not None:
+            self._last_internals, self._last_n = internals, n_logged
+        status = k.STATUS[res["status"]]
+        kk = int(res["k"])
+        message, t_fail = self._message(status, res, rec, n_logged, kk)
+        if n_logged:
+            self._last_contact, self._last_theta = bool(rec["contact"][n_logged - 1]), float(rec["theta_p"][n_logged - 1])
+        return LoopChunk(status, message, rec, internals, n_logged, kk, t_fail, float(res["loop_seconds"]))
+
+    def _message(self, status: str, res: dict, rec: dict, n_logged: int, kk: int) -> tuple[str, float]:
+        """simulate's words for how a call stopped, and the time they name."""
+        dt, nv, tip = self.dt, self.arm.nv, self.plant.tip
+        t = kk * dt
+        if status == "ok":
+            return "ok", t
+        qf, vf = res["q"], res["v"]
+        if status == "bad_tau":
+            return f"t = {t:.4f} s: the controller returned tau = {res['tau']!r}; expected {nv} finite torques", t
+        if status == "nonfinite":
+            if n_logged:
+                contact, theta = bool(rec["contact"][n_logged - 1]), float(rec["theta_p"][n_logged - 1])
+            else:
+                contact, theta = self._last_contact, self._last_theta
+            jumped = kk > 0 and contact and abs(theta) < 1.2
+            p, c = res["p"], res["cos_theta"]
+            why = (divergence_message(t, qf, vf, dt, tip) if jumped else
+                   angle_message(t, c) if p > 0 and not c > COS_THETA_MIN else
+                   f"t = {t:.4f} s: non-finite acceleration at q = {qf}, v = {vf}")
+            return why, t
+        if status == "through":
+            t = (kk - 1) * dt
+            return (f"t = {t:.4f} s: the tip centre went through the surface (p = {res['p'] * 1e3:.2f} mm "
+                    f"> r); likely cause: stiffness too low for the push, or dt = {dt:g} s too large"), t
+        if status == "diverged":
+            t = (kk - 1) * dt
+            if res["p"] > 0.0 and not res["cos_theta"] > COS_THETA_MIN and not res["in_contact"]:
+                return angle_message(t + dt, res["cos_theta"]), t
+            return divergence_message(t + dt, qf, vf, dt, tip), t
+        return "interrupted", t
+
+
+def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
+                    every, log_every, sensor, sensor_state, substep_tol) -> object:
+    """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there): one
+    :meth:`KernelLoop.advance` of the whole rollout with its final sample."""
+    from .rollout_log import build_rollout as _build
+
+    tip, surface = plant.tip, plant.surface
+    n_steps = int(round(duration / dt))
+    N = n_steps + 1
+    loop = KernelLoop(arm, plant, controller, q, v, dt, every=every, integrator=integrator, sensor=sensor,
+                      sensor_state=sensor_state, substep_tol=substep_tol, log_every=log_every, progress=progress)
     wall = time.perf_counter()
-    res = k.run(kp, q, v, dt, n_steps, every, log_every, INTEGRATORS[integrator], logs, target, sensors, hook,
-                progress, float(ss.period), np.ascontiguousarray(ss.bias, float),
-                np.ascontiguousarray(ss.noise_std, float), float(ss.alpha), noise, q_ro, v_ro, float(substep_tol))
-    if kc is not None:
-        _sync_back(controller, kc, n_rules, internals, int(res["n_logged"]))
-    n_kept = int(res["n_logged"])
+    ch = loop.advance(n_steps, final=True)
+    loop.sync_controller()
+    rec, internals, n_kept = ch.rec, ch.internals, ch.n_logged
     for key in ("F_cmd", "Lam_cmd", "I_n", "I_t"):  # signals the Python path logs only once they occur
         arr = internals.get(key)
         if arr is None:
@@ -265,50 +506,27 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
             continue  # a logged last value settles it without a scan
         if np.isnan(arr[:n_kept]).all():
             del internals[key]
-    status = k.STATUS[res["status"]]
-    kk, n_logged = int(res["k"]), int(res["n_logged"])
     args = (arm, tip, surface, dt, integrator, meta, controller, every, sensor)
 
-    def fail(why: str):
-        part = _build(rec, internals, n_logged, False, why, *args)
-        if raise_on_error:
-            t_last = float(part.t[-1]) if len(part.t) else 0.0
-            raise SimulationError(why, t_last, part)
-        return part
-
-    t = kk * dt
-    if status == "ok":
+    if ch.status == "ok":
         if progress is not None:
             progress(1.0)
-        out = _build(rec, internals, n_logged, True, "ok", *args)
+        out = _build(rec, internals, n_kept, True, "ok", *args)
         out.meta["backend"] = "kernel"
-        out.meta["controller_compiled"] = kc is not None  # False: the controller was called back from C++
-        out.meta["extra_pieces"] = int(res["extra_pieces"])
+        out.meta["controller_compiled"] = loop.compiled  # False: the controller was called back from C++
+        out.meta["extra_pieces"] = int(loop.state.extra_pieces)
         out.meta["wall_time"] = time.perf_counter() - wall
-        out.meta["loop_time"] = float(res["loop_seconds"])  # the compiled loop alone
+        out.meta["loop_time"] = ch.loop_seconds  # the compiled loop alone
         out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
         return out
-    qf, vf = res["q"], res["v"]
-    if status == "bad_tau":
-        return fail(f"t = {t:.4f} s: the controller returned tau = {res['tau']!r}; expected {nv} finite torques")
-    if status == "nonfinite":
-        last = n_logged - 1
-        jumped = kk > 0 and last >= 0 and bool(rec["contact"][last]) and abs(rec["theta_p"][last]) < 1.2
-        p, c = res["p"], res["cos_theta"]
-        why = (divergence_message(t, qf, vf, dt, tip) if jumped else
-               angle_message(t, c) if p > 0 and not c > COS_THETA_MIN else
-               f"t = {t:.4f} s: non-finite acceleration at q = {qf}, v = {vf}")
-        return fail(why)
-    if status == "through":
-        t = (kk - 1) * dt
-        return fail(f"t = {t:.4f} s: the tip centre went through the surface (p = {res['p'] * 1e3:.2f} mm "
-                    f"> r); likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
-    if status == "diverged":
-        t = (kk - 1) * dt
-        if res["p"] > 0.0 and not res["cos_theta"] > COS_THETA_MIN and not res["in_contact"]:
-            return fail(angle_message(t + dt, res["cos_theta"]))
-        return fail(divergence_message(t + dt, qf, vf, dt, tip))
+    if ch.status != "interrupted":
+        part = _build(rec, internals, n_kept, False, ch.message, *args)
+        if raise_on_error:
+            t_last = float(part.t[-1]) if len(part.t) else 0.0
+            raise SimulationError(ch.message, t_last, part)
+        return part
     # interrupted (Ctrl-C): keep what was simulated
+    kk = ch.k
     ki = kk if kk < N else N - 1
-    part = _build(rec, internals, n_logged, False, f"interrupted at t = {ki * dt:.3f} s", *args)
+    part = _build(rec, internals, n_kept, False, f"interrupted at t = {ki * dt:.3f} s", *args)
     raise SimulationInterrupted(f"interrupted by the user at t = {ki * dt:.3f} s", ki * dt, part)

@@ -42,7 +42,7 @@ from .messages import V_MAX, angle_message, divergence_message
 from .rollout import Rollout
 from .rollout_log import RolloutLog, thinned
 
-__all__ = ["Sensors", "simulate", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend",
+__all__ = ["Sensors", "simulate", "PythonLoop", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend",
            "SUBSTEPS", "SUBSTEP_TOL", "MAX_PIECES", "V_MAX"]
 
 BACKENDS = ("kernel", "python")
@@ -121,96 +121,23 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                                meta, every, int(log_every), sensor_k, SensorState(sensor_k, dt), substep_tol)
     n_steps = int(round(duration / dt))
     N = n_steps + 1
-    nq, nv = arm.nq, arm.nv
-    log = RolloutLog(N, nq, nv)
-    record = getattr(controller, "record", None)
-    setpoints = getattr(controller, "setpoints", None)
-    if hasattr(controller, "reset"):
-        controller.reset(arm, q.copy(), v.copy())
     if sensor is None:
         sensor = WristSensor(rate=min(1000.0, 1.0 / dt))
-    sensor_state = SensorState(sensor, dt)
-    sensors = Sensors()
-    w_true = np.zeros(6)
-    q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
-    mode, slip_dir = FREE, np.zeros(2)
+    loop = PythonLoop(arm, plant, controller, q, v, dt, every=every, integrator=integrator, sensor=sensor,
+                      substep_tol=substep_tol, progress=progress)
     build_args = (arm, tip, surface, dt, integrator, meta, controller, every, sensor)
-
-    def fail(k, why):
-        part = log.rollout(k, False, why, *build_args)
-        if raise_on_error:
-            raise SimulationError(why, float(log.rec["t"][k - 1]) if k else 0.0, part)
-        return part
-
-    t = 0.0
-    n_pieces = 0  # extra pieces the impacts asked for (logged in meta)
     wall = time.perf_counter()
-    next_report = 0
-    k = 0
-    try:
-        for k in range(N):
-            t = k * dt
-            # --- the controller, at its instants ----------------------------------------------
-            if k % every == 0:
-                q_ro.setflags(write=True)
-                v_ro.setflags(write=True)
-                q_ro[:], v_ro[:] = q, v
-                q_ro.setflags(write=False)
-                v_ro.setflags(write=False)
-                tau = np.array(controller(t, q_ro, v_ro, sensors), dtype=float)
-                if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
-                    return fail(k, f"t = {t:.4f} s: the controller returned tau = {tau!r}; "
-                                   f"expected {nv} finite torques")
-                controls = record() if record is not None else None
-                if hasattr(controller, "targets"):
-                    set_fn, set_ft = controller.targets
-                else:
-                    set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
-            # --- tangential mode at the start of the step (events.py) -------------------------
-            ev, v, mode, slip_dir = start_of_step(plant, q, v, tau, mode, slip_dir)
-            if not math.isfinite(float(ev.qdd @ ev.qdd)):
-                rec = log.rec
-                jumped = k > 0 and rec["contact"][k - 1] and abs(rec["theta_p"][k - 1]) < 1.2
-                why = (divergence_message(t, q, v, dt, tip) if jumped else
-                       angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
-                       f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
-                return fail(k, why)
-            # --- the wrist sensor samples the true wrench; the controller reads it next --------
-            in_contact = ev.p > 0.0
-            o4 = ev.o4
-            o5, op = contact_points(o4, ev.u, plant.n, plant.r - ev.p, ev.cos_theta)
-            if sensor_state.due(t):
-                if in_contact:
-                    true_wrench(plant.data.oMf[plant.fid].rotation, ev.force, ev.torque, plant.T, ev.lam,
-                                o5 - o4, w_true)
-                else:
-                    w_true.fill(0.0)
-                sensors._set(sensor_state.sample(t, w_true), t)
-            # --- the sample (rollout_log.py) --------------------------------------------------
-            log.record(k, t, q, v, tau, ev, mode, plant, o5, op, sensors.wrench, set_fn, set_ft, controls)
-            if ev.p > plant.r:
-                return fail(k + 1, f"t = {t:.4f} s: the tip centre went through the surface (p = {ev.p * 1e3:.2f} mm "
-                            f"> r); likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
-            if k == n_steps:
-                break
-            # --- one step with the mode frozen, its events located (events.py) -----------------
-            q_new, v_new, mode, slip_dir, extra = step_with_events(plant, integrator, q, v, tau, ev, mode, slip_dir,
-                                                                   dt, in_contact, substep_tol)
-            n_pieces += extra
-            # one dot product each: NaN and inf propagate, and NaN fails the comparison
-            if not (math.isfinite(float(q_new @ q_new)) and float(v_new @ v_new) <= V_MAX * V_MAX):
-                last = plant.state
-                if last.p > 0.0 and not last.cos_theta > COS_THETA_MIN and not in_contact:
-                    return fail(k + 1, angle_message(t + dt, last.cos_theta))
-                return fail(k + 1, divergence_message(t + dt, q, v, dt, tip))
-            q, v = q_new, v_new
-            if progress is not None and k >= next_report:
-                progress(k / n_steps)
-                next_report += max(1, n_steps // 100)
-    except KeyboardInterrupt:
-        # Ctrl-C: keep what was simulated; the caller decides whether to save it
-        part = log.rollout(k, False, f"interrupted at t = {k * dt:.3f} s", *build_args)
+    ch = loop.advance(n_steps, final=True)
+    log = loop.last_log
+    if ch.status == "interrupted":  # Ctrl-C: keep what was simulated; the caller decides whether to save it
+        k = ch.k
+        part = log.rollout(ch.n_logged, False, f"interrupted at t = {k * dt:.3f} s", *build_args)
         raise SimulationInterrupted(f"interrupted by the user at t = {k * dt:.3f} s", k * dt, part) from None
+    if not ch.ok:
+        part = log.rollout(ch.n_logged, False, ch.message, *build_args)
+        if raise_on_error:
+            raise SimulationError(ch.message, float(log.rec["t"][ch.n_logged - 1]) if ch.n_logged else 0.0, part)
+        return part
     if progress is not None:
         progress(1.0)
     out = log.rollout(N, True, "ok", *build_args)
@@ -218,9 +145,227 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         out = thinned(out, int(log_every))
     out.meta["backend"] = "python"
     out.meta["wall_time"] = time.perf_counter() - wall
-    out.meta["extra_pieces"] = n_pieces
+    out.meta["extra_pieces"] = loop.extra_pieces
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
     return out
+
+
+class PythonLoop:
+    """The readable closed loop, resumable: :meth:`advance` steps it on from where it stopped.
+
+    The state it carries between calls is the kernel's ``LoopState`` (loop.hpp): the sample index k,
+    (q, v), the held torque and set-points, the tangential mode and slip direction, the sensor's
+    reading, filter, clock and random stream, and the controller's logged signals; the controller
+    object carries its own. So N calls of k steps give the same bits as one call of N k steps
+    (``tests/test_live.py``). :func:`simulate` is one call with the final sample. The methods a live
+    session uses (:meth:`set_plant`, :meth:`use_controller`, ...) mirror
+    :class:`softtip_pin.sim.kernel.KernelLoop`'s; a Python controller reads its ``gains`` and
+    ``setpoints`` at every call, so handing them over is nothing to do here.
+
+    Args:
+        arm, plant, controller, q, v, dt: As :func:`simulate`'s (validated there).
+        every: The control period in steps.
+        integrator: ``"heun"``, ``"rk4"`` or ``"euler"``.
+        sensor: The wrist sensor.
+        substep_tol: See :func:`simulate`.
+        log_every: Keep every N-th sample (by its global index).
+        progress: Called with the fraction of one call done.
+        reset: Call ``controller.reset(arm, q, v)`` first (as simulate does).
+
+    """
+
+    def __init__(self, arm: Arm, plant: Plant, controller: Callable, q, v, dt: float, *, every: int = 1,
+                 integrator: str = "heun", sensor: WristSensor, substep_tol: float = SUBSTEP_TOL,
+                 log_every: int = 1, progress: Callable[[float], None] | None = None, reset: bool = True) -> None:
+        self.arm, self.plant = arm, plant
+        self.dt, self.every, self.log_every = float(dt), int(every), int(log_every)
+        self.integrator, self.substep_tol, self.progress = integrator, substep_tol, progress
+        self.sensor = sensor
+        self.sensor_state = SensorState(sensor, dt)
+        self.sensors = Sensors()
+        self.k = 0
+        self._q, self._v = np.array(q, float), np.array(v, float)
+        self.tau = np.zeros(arm.nv)
+        self.tau_ext: np.ndarray | None = None
+        self.mode, self.slip_dir = FREE, np.zeros(2)
+        self.set_fn = self.set_ft = math.nan
+        self.controls: dict | None = None
+        self.extra_pieces = 0
+        self._last_contact, self._last_theta = False, math.nan
+        self.last_log: RolloutLog | None = None
+        self._q_ro, self._v_ro = np.empty(arm.nq), np.empty(arm.nv)  # the controller's read-only encoders
+        self._q_ro.setflags(write=False)
+        self._v_ro.setflags(write=False)
+        self.controller = controller
+        self.use_controller(controller, reset=reset)
+
+    # --- what a live session changes between calls (KernelLoop's names) ---------------------------
+    def use_controller(self, controller: Callable, *, reset: bool = True) -> None:
+        """Run ``controller`` from the next step on (reset first)."""
+        if reset and hasattr(controller, "reset"):
+            controller.reset(self.arm, self._q.copy(), self._v.copy())
+        self.controller = controller
+        self.controls = None
+
+    compiled = False  # the controller runs in Python (KernelLoop: True for a built-in's compiled twin)
+
+    def sync_controller(self) -> None:
+        """Nothing to copy: the Python controller is the one that ran."""
+
+    def apply_gains(self) -> None:
+        """Nothing to hand over: a Python controller reads its ``gains`` at each call."""
+
+    def apply_setpoints(self) -> None:
+        """Nothing to hand over: a Python controller reads its ``setpoints`` at each call."""
+
+    def apply_force_state(self) -> None:
+        """Nothing to hand over: the integrators live in the Python controller."""
+
+    def set_plant(self, plant: Plant) -> None:
+        """Integrate ``plant`` (the same robot; another E, law or surface) from the next step on."""
+        self.plant = plant
+
+    def set_external(self, tau_ext) -> None:
+        """An external generalized force [N·m] added for the plant from the next step on (None: none)."""
+        self.tau_ext = None if tau_ext is None else np.array(tau_ext, float)
+
+    @property
+    def t(self) -> float:
+        """[s] the next sample's time."""
+        return self.k * self.dt
+
+    @property
+    def q(self) -> np.ndarray:
+        """The configuration at the next sample (a copy)."""
+        return self._q.copy()
+
+    @property
+    def v(self) -> np.ndarray:
+        """The velocity at the next sample (a copy)."""
+        return self._v.copy()
+
+    @property
+    def wrench(self) -> np.ndarray:
+        """The wrist sensor's latest reading (6,) (a copy)."""
+        return np.array(self.sensors.wrench)
+
+    # --- stepping -----------------------------------------------------------------------------------
+    def advance(self, n_steps: int, *, final: bool = False):
+        """Step the loop ``n_steps`` steps on (then, with ``final``, take the sample after the last step).
+
+        Returns a :class:`~softtip_pin.sim.kernel.LoopChunk`; a failure leaves the loop where it stopped.
+        """
+        from .kernel import LoopChunk
+
+        arm, plant, controller, dt, every, le = self.arm, self.plant, self.controller, self.dt, self.every, \
+            self.log_every
+        nq, nv = arm.nq, arm.nv
+        k0 = self.k
+        k_end = k0 + n_steps
+        last = k_end if final else k_end - 1
+        first_row = -(-k0 // le)
+        rows = max(0, last // le - first_row + 1) if last >= k0 else 0
+        log = self.last_log = RolloutLog(rows, nq, nv)
+        record = getattr(controller, "record", None)
+        setpoints = getattr(controller, "setpoints", None)
+        has_targets = hasattr(controller, "targets")
+        sensor_state, sensors = self.sensor_state, self.sensors
+        tip = plant.tip
+        w_true = np.zeros(6)
+        q_ro, v_ro = self._q_ro, self._v_ro
+        q, v, tau, tau_ext = self._q, self._v, self.tau, self.tau_ext
+        mode, slip_dir = self.mode, self.slip_dir
+        set_fn, set_ft, controls = self.set_fn, self.set_ft, self.controls
+        row = 0
+        next_report = 0
+        status, why, k_stop = "ok", "ok", (k_end + 1 if final else k_end)
+        k = k0
+        try:
+            for k in range(k0, k_end + 1):
+                if k == k_end and not final:
+                    break
+                t = k * dt
+                # --- the controller, at its instants ----------------------------------------------
+                if k % every == 0:
+                    q_ro.setflags(write=True)
+                    v_ro.setflags(write=True)
+                    q_ro[:], v_ro[:] = q, v
+                    q_ro.setflags(write=False)
+                    v_ro.setflags(write=False)
+                    tau = np.array(controller(t, q_ro, v_ro, sensors), dtype=float)
+                    if tau.shape != (nv,) or not math.isfinite(float(tau @ tau)):
+                        status, k_stop = "bad_tau", k
+                        why = f"t = {t:.4f} s: the controller returned tau = {tau!r}; expected {nv} finite torques"
+                        break
+                    controls = record() if record is not None else None
+                    if has_targets:
+                        set_fn, set_ft = controller.targets
+                    else:
+                        set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+                tau_p = tau if tau_ext is None else tau + tau_ext
+                # --- tangential mode at the start of the step (events.py) -------------------------
+                ev, v, mode, slip_dir = start_of_step(plant, q, v, tau_p, mode, slip_dir)
+                if not math.isfinite(float(ev.qdd @ ev.qdd)):
+                    if row:
+                        contact, theta = bool(log.rec["contact"][row - 1]), float(log.rec["theta_p"][row - 1])
+                    else:
+                        contact, theta = self._last_contact, self._last_theta
+                    jumped = k > 0 and contact and abs(theta) < 1.2
+                    why = (divergence_message(t, q, v, dt, tip) if jumped else
+                           angle_message(t, ev.cos_theta) if ev.p > 0 and not ev.cos_theta > COS_THETA_MIN else
+                           f"t = {t:.4f} s: non-finite acceleration at q = {q}, v = {v}")
+                    status, k_stop = "nonfinite", k
+                    break
+                # --- the wrist sensor samples the true wrench; the controller reads it next --------
+                in_contact = ev.p > 0.0
+                o4 = ev.o4
+                o5, op = contact_points(o4, ev.u, plant.n, plant.r - ev.p, ev.cos_theta)
+                if sensor_state.due(t):
+                    if in_contact:
+                        true_wrench(plant.data.oMf[plant.fid].rotation, ev.force, ev.torque, plant.T, ev.lam,
+                                    o5 - o4, w_true)
+                    else:
+                        w_true.fill(0.0)
+                    sensors._set(sensor_state.sample(t, w_true), t)
+                # --- the sample (rollout_log.py) --------------------------------------------------
+                if k % le == 0:
+                    log.record(row, t, q, v, tau, ev, mode, plant, o5, op, sensors.wrench, set_fn, set_ft, controls)
+                    row += 1
+                if ev.p > plant.r:
+                    status, k_stop = "through", k + 1
+                    why = (f"t = {t:.4f} s: the tip centre went through the surface (p = {ev.p * 1e3:.2f} mm "
+                           f"> r); likely cause: stiffness too low for the push, or dt = {dt:g} s too large")
+                    break
+                if k == k_end:
+                    break  # the final sample: not stepped
+                # --- one step with the mode frozen, its events located (events.py) -----------------
+                q_new, v_new, mode, slip_dir, extra = step_with_events(plant, self.integrator, q, v, tau_p, ev, mode,
+                                                                       slip_dir, dt, in_contact, self.substep_tol)
+                self.extra_pieces += extra
+                # one dot product each: NaN and inf propagate, and NaN fails the comparison
+                if not (math.isfinite(float(q_new @ q_new)) and float(v_new @ v_new) <= V_MAX * V_MAX):
+                    last_state = plant.state
+                    status, k_stop = "diverged", k + 1
+                    if last_state.p > 0.0 and not last_state.cos_theta > COS_THETA_MIN and not in_contact:
+                        why = angle_message(t + dt, last_state.cos_theta)
+                    else:
+                        why = divergence_message(t + dt, q, v, dt, tip)
+                    break
+                q, v = q_new, v_new
+                if self.progress is not None and k - k0 >= next_report:
+                    self.progress((k - k0) / n_steps)
+                    next_report += max(1, n_steps // 100)
+        except KeyboardInterrupt:
+            status, why, k_stop = "interrupted", "interrupted", k
+        finally:
+            self._q, self._v, self.tau = q, v, tau
+            self.mode, self.slip_dir = mode, slip_dir
+            self.set_fn, self.set_ft, self.controls = set_fn, set_ft, controls
+            self.k = k_end if status == "ok" else k  # a failure leaves the loop at the sample where it stopped
+        if row:
+            self._last_contact, self._last_theta = bool(log.rec["contact"][row - 1]), float(log.rec["theta_p"][row - 1])
+        t_fail = (k_stop - 1) * dt if status in ("through", "diverged") else k_stop * dt
+        return LoopChunk(status, why, log.rec, log.internals, row, k_stop, t_fail)
 
 
 def resolve_backend(backend: str | None, arm: Arm | None = None) -> str:

@@ -1,6 +1,6 @@
-// The closed-loop rollout (simulate.py `simulate`): control instants, the start-of-step mode,
-// the logged sample, one step with its events. The log arrays are allocated once by the caller
-// (numpy arrays) and written here; every log_every-th sample is kept.
+// The closed-loop rollout (simulate.py `simulate`, `advance`): control instants, the start-of-step mode,
+// the logged sample, one step with its events, resumable (LoopState). The log arrays are allocated by
+// the caller (numpy arrays) for the rows of one call and written here; every log_every-th sample is kept.
 #pragma once
 #include <cmath>
 #include <functional>
@@ -39,17 +39,18 @@ struct Result {
   long n_logged = 0;  // rows of the log written
   double p = 0.0, cos_theta = 1.0;
   bool in_contact = false;
-  long extra_pieces = 0;  // pieces the impacts asked for beyond one a step
+  long extra_pieces = 0;  // pieces the impacts asked for beyond one a step (the loop's total so far)
   VecX q, v;          // the state the message names
 };
 
 struct LoopConfig {
   double dt = 1e-3;
-  long n_steps = 0;
+  long n_steps = 0;    // steps of this call
   long every = 1;      // control period in steps
   long log_every = 1;
   Integrator integrator = Integrator::heun;
   double substep_tol = 3e-4;  // [rad/s] simulate's SUBSTEP_TOL (inf: no pieces)
+  bool final_sample = true;   // take the sample after the last step (simulate's last row)
 };
 
 // ControlFn(k, t, q, v, sensors, tau, f_n_des, f_t_des) -> 0 ok, 1 bad tau, 2 interrupted
@@ -101,36 +102,70 @@ inline void log_sample(const PlantModel &pm, PlantData &pd, Log &L, long row, do
   L.f_t_des[row] = ft_des;
 }
 
-inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cfg, VecX q, VecX v, Log &L,
-                       const WristSensorModel &sm, WristSensorData &sd, const ControlFn &control,
-                       const LogControlFn &log_control, const TickFn &tick, const std::function<void(double)> &on_sample) {
+// The loop between two calls (simulate.py LoopState): a plain struct, so a batch of rollouts can hold one
+// each. run_loop advances it by n steps; N calls of k steps give the same bits as one call of N k steps
+// (then one call of 0 steps with the final sample, as simulate's last row).
+struct LoopState {
+  long k = 0;  // the next sample (t = k dt)
+  VecX q, v;
+  VecX tau;      // the controller's torque, held between its instants
+  VecX tau_ext;  // an external generalized force added for the plant (softtip live's push); used when has_ext
+  bool has_ext = false;
+  int mode = FREE;  // the tangential mode and the slip direction the events carry from step to step
+  Vec2 slip_dir = Vec2::Zero();
+  Sensors sensors;         // the reading the controller is handed
+  WristSensorData sensor;  // the sensor's filter, sample clock and noise cursor
+  double fn_des = NaN, ft_des = NaN;  // the set-points of the last control instant (logged)
+  long extra_pieces = 0;              // pieces the impacts asked for beyond one a step, so far
+  LoopState() = default;
+  LoopState(const VecX &q0, const VecX &v0)
+      : q(q0), v(v0), tau(VecX::Zero(v0.size())), tau_ext(VecX::Zero(v0.size())) {}
+};
+
+// Advance the loop by cfg.n_steps steps from st (its log rows go to L from row 0), then, with
+// cfg.final_sample, take the sample at the end as simulate's last row (its control instant, its events
+// and its log) without stepping. Result.k is the global sample index where it stopped.
+inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cfg, LoopState &st, Log &L,
+                       const WristSensorModel &sm, const ControlFn &control, const LogControlFn &log_control,
+                       const TickFn &tick, const std::function<void(double)> &on_sample) {
   const int nq = pm.nq, nv = pm.nv;
-  const long n_steps = cfg.n_steps, N = n_steps + 1;
-  StepContext c{pm, pd, cfg.integrator, FREE, Vec2::Zero()};
+  const long k0 = st.k, k_end = st.k + cfg.n_steps;  // steps k0 .. k_end - 1, then the sample at k_end
+  StepContext c{pm, pd, cfg.integrator, st.mode, st.slip_dir};
   StepWork w(nq, nv);
-  VecX tau = VecX::Zero(nv), q_new(nq), v_new(nv), q1(nq), v1(nv), a0(nv);
-  Sensors sensors;
+  VecX &q = st.q, &v = st.v, &tau = st.tau;
+  VecX q_new(nq), v_new(nv), q1(nq), v1(nv), a0(nv), tau_plant(nv);
+  WristSensorData &sd = st.sensor;
+  Sensors &sensors = st.sensors;
   Vec6 w_true = Vec6::Zero();
-  double fn_des = NaN, ft_des = NaN;
   Result res;
   long row = 0;
   auto stop = [&](int status, long k) {
+    st.mode = c.mode;
+    st.slip_dir = c.slip_dir;
     res.status = status;
     res.k = k;
     res.n_logged = row;
+    res.extra_pieces = st.extra_pieces;
     res.q = q;
     res.v = v;
     return res;
   };
-  for (long k = 0; k < N; ++k) {
+  for (long k = k0; k <= k_end; ++k) {
+    if (k == k_end && !cfg.final_sample) break;
+    st.k = k;
     const double t = k * cfg.dt;
     const bool control_instant = k % cfg.every == 0;
     if (control_instant) {
-      const int st = control(k, t, q, v, sensors, tau, fn_des, ft_des);
-      if (st == 1) return stop(BAD_TAU, k);
-      if (st == 2) return stop(INTERRUPTED, k);
+      const int status = control(k, t, q, v, sensors, tau, st.fn_des, st.ft_des);
+      if (status == 1) return stop(BAD_TAU, k);
+      if (status == 2) return stop(INTERRUPTED, k);
     }
-    start_of_step(c, q, v, tau);
+    const VecX *tp = &tau;
+    if (st.has_ext) {
+      tau_plant = tau + st.tau_ext;
+      tp = &tau_plant;
+    }
+    start_of_step(c, q, v, *tp);
     const PlantState &ev = pd.s;
     if (!std::isfinite(dot_nv(ev.qdd, ev.qdd))) {
       res.p = ev.p;
@@ -154,7 +189,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
       if (on_sample) on_sample(t);
     }
     if (k % cfg.log_every == 0) {
-      log_sample(pm, pd, L, row, t, q, v, tau, c.mode, fn_des, ft_des, sensors);
+      log_sample(pm, pd, L, row, t, q, v, tau, c.mode, st.fn_des, st.ft_des, sensors);
       if (log_control) log_control(row);
       ++row;
     }
@@ -162,8 +197,9 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
       res.p = ev.p;
       return stop(THROUGH, k + 1);
     }
-    if (k == n_steps) break;
-    res.extra_pieces += step_with_events(c, w, q1, v1, a0, q, v, tau, cfg.dt, in_contact, cfg.substep_tol, q_new, v_new);
+    if (k == k_end) break;  // the final sample: not stepped
+    st.extra_pieces +=
+        step_with_events(c, w, q1, v1, a0, q, v, *tp, cfg.dt, in_contact, cfg.substep_tol, q_new, v_new);
     if (!(std::isfinite(dot_nv(q_new, q_new)) && dot_nv(v_new, v_new) <= V_MAX * V_MAX)) {
       const PlantState &last = pd.s;
       res.p = last.p;
@@ -173,9 +209,10 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
     }
     q.swap(q_new);
     v.swap(v_new);
+    st.k = k + 1;
     if ((k & (TICK_EVERY - 1)) == 0 && tick && !tick(k)) return stop(INTERRUPTED, k + 1);
   }
-  return stop(OK, N);
+  return stop(OK, cfg.final_sample ? k_end + 1 : k_end);
 }
 
 }  // namespace softtip
