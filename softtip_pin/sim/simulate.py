@@ -42,7 +42,7 @@ from .messages import V_MAX, angle_message, divergence_message
 from .rollout import Rollout
 from .rollout_log import RolloutLog, thinned
 
-__all__ = ["Sensors", "simulate", "PythonLoop", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend",
+__all__ = ["Sensors", "simulate", "start_loop", "PythonLoop", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend",
            "SUBSTEPS", "SUBSTEP_TOL", "MAX_PIECES", "V_MAX"]
 
 BACKENDS = ("kernel", "python")
@@ -366,6 +366,42 @@ class PythonLoop:
             self._last_contact, self._last_theta = bool(log.rec["contact"][row - 1]), float(log.rec["theta_p"][row - 1])
         t_fail = (k_stop - 1) * dt if status in ("through", "diverged") else k_stop * dt
         return LoopChunk(status, why, log.rec, log.internals, row, k_stop, t_fail)
+
+
+def start_loop(arm: Arm, plant: Plant, controller: Callable, q0, v0=None, dt: float = DEFAULT_DT, *,
+               integrator: str = "heun", control_period: float | None = None, sensor: WristSensor | None = None,
+               substep_tol: float = SUBSTEP_TOL, backend: str | None = None, log_every: int = 1,
+               private_plant: bool = False):
+    """A resumable closed loop at (q0, v0), t = 0: :meth:`advance` it step by step (a live session's).
+
+    The arguments are :func:`simulate`'s (checked the same way); the loop is a
+    :class:`~softtip_pin.sim.kernel.KernelLoop` on the kernel backend, a :class:`PythonLoop` on the Python
+    one. ``private_plant``: the kernel loop builds a plant of its own, which its ``set_plant`` may change.
+    """
+    dt = check_range("dt", dt, 0.0, 0.05, low_open=True, unit="s")
+    if integrator not in INTEGRATORS:
+        raise ParameterError("integrator", integrator, f"one of {tuple(INTEGRATORS)}")
+    every = 1
+    if control_period is not None:
+        control_period = check_range("control_period", control_period, dt, 1.0, unit="s")
+        every = int(round(control_period / dt))
+        if abs(every * dt - control_period) > 1e-9 * control_period:
+            raise ParameterError("control_period", control_period, f"a whole multiple of dt = {dt:g} s")
+    if not substep_tol > 0.0:
+        raise ParameterError("substep_tol", substep_tol, "a tolerance > 0 [rad/s] (math.inf: no pieces)")
+    if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
+        raise ParameterError("log_every", log_every, "an integer >= 1")
+    q = as_vector("q0", q0, arm.nq)
+    v = np.zeros(arm.nv) if v0 is None else as_vector("v0", v0, arm.nv)
+    sensor = sensor if sensor is not None else WristSensor(rate=min(1000.0, 1.0 / dt))
+    if resolve_backend(backend, arm) == "kernel":
+        from .kernel import KernelLoop
+
+        return KernelLoop(arm, plant, controller, q, v, dt, every=every, integrator=integrator, sensor=sensor,
+                          sensor_state=SensorState(sensor, dt), substep_tol=substep_tol, log_every=int(log_every),
+                          private_plant=private_plant)
+    return PythonLoop(arm, plant, controller, q, v, dt, every=every, integrator=integrator, sensor=sensor,
+                      substep_tol=substep_tol, log_every=int(log_every))
 
 
 def resolve_backend(backend: str | None, arm: Arm | None = None) -> str:
