@@ -311,8 +311,14 @@ class OracleController(ForceController):
     def __init__(self, arm: Arm, plant: Plant, **kw) -> None:
         self.plant = plant
         super().__init__(arm, **kw)
+        self.use_plant(plant)
+
+    def use_plant(self, plant: Plant) -> None:
+        """Know ``plant`` from now on (a live session changed the truth): its directions and its plane."""
+        self.plant = plant
         # the oracle knows the true plane: it splits the wrist reading along it
         self.n_hat, self.t1_hat, self.t2_hat = plant.n, plant.surface.t1, plant.surface.t2
+        self._t1_nskew = self.t1_hat @ skew(self.n_hat)
 
     def directions(self, t, q, v, sensors, J, u):
         """The plant's true normal direction and first rolling row."""

@@ -181,6 +181,7 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
         ctrl._log = {k: val for k, val in last.items() if k not in GEOMETRY_KEYS and not math.isnan(val)}
     ctrl.I_n, ctrl.I_t = float(kc.I_n), float(kc.I_t)
     ctrl._t_last = kc.t_last
+    ctrl._t_touch = kc.t_touch  # the touchdown (None while approaching)
     ctrl.targets = tuple(kc.targets)
     if _kind(ctrl) in (3, 4):
         g = kc.geometry
@@ -265,6 +266,7 @@ class KernelLoop:
         self.integrator, self._integrator = integrator, INTEGRATORS[integrator]
         self.sensor, self.sensor_state, self.substep_tol = sensor, sensor_state, float(substep_tol)
         self.progress = progress
+        self.reuse_buffers = False  # a live session sets it: its chunks' arrays are reused (valid until the next)
         self.kp = _make_kernel_plant(plant) if private_plant else kernel_plant(plant)
         self.state = self._k.LoopState(np.asarray(q, float), np.asarray(v, float))
         ss = sensor_state
@@ -286,8 +288,12 @@ class KernelLoop:
         self.controller = controller
         self.kc = _compiled_controller(controller, self.plant, self.kp)
         self.n_rules = 0
-        if self.kc is not None and _kind(controller) == 3:
-            self.n_rules = controller.network.n_rules * controller.network.n_outputs
+        self._keys: tuple[str, ...] = ()
+        if self.kc is not None:
+            self._keys = _internal_keys(controller)
+            if _kind(controller) == 3:
+                self.n_rules = controller.network.n_rules * controller.network.n_outputs
+        self._buffers: dict[int, tuple] = {}  # reused log arrays by row count (reuse_buffers)
         self._last_record = None
         self._last_internals: dict[str, np.ndarray] = {}
         self._last_n = 0
@@ -367,6 +373,11 @@ class KernelLoop:
         """The wrist sensor's latest reading (6,) (a copy)."""
         return np.asarray(self.state.wrench)
 
+    @property
+    def held_tau(self) -> np.ndarray:
+        """The torque the controller applies until its next instant (a copy) [N·m]."""
+        return np.array(self.state.tau if hasattr(self, "state") else self.tau, float)
+
     def set_external(self, tau_ext) -> None:
         """An external generalized force [N·m] added for the plant from the next step on (None: none)."""
         self.state.set_external(None if tau_ext is None else np.ascontiguousarray(tau_ext, float))
@@ -393,18 +404,27 @@ class KernelLoop:
         rows = int(k.log_rows(k0, n_steps, final, le))
         nq, nv = self.arm.nq, self.arm.nv
         first_row = -(-k0 // le)  # the global index (k / log_every) of this call's first row
-        rec = log_arrays(rows, nq, nv)
-        logs = dict(rec)
-        internals: dict[str, np.ndarray] = {}
         hook = None
         controller = self.controller
         if self.kc is not None:
-            for key in _internal_keys(controller):
-                internals[key] = logs[key] = np.empty(rows)
-            if self.n_rules:
-                internals["beta"] = logs["beta"] = np.empty((rows, self.n_rules))
+            bufs = self._buffers.get(rows) if self.reuse_buffers else None
+            if bufs is None:
+                rec = log_arrays(rows, nq, nv)
+                logs = dict(rec)
+                internals: dict[str, np.ndarray] = {}
+                for key in self._keys:
+                    internals[key] = logs[key] = np.empty(rows)
+                if self.n_rules:
+                    internals["beta"] = logs["beta"] = np.empty((rows, self.n_rules))
+                bufs = (rec, logs, internals)
+                if self.reuse_buffers and rows <= 256:
+                    self._buffers[rows] = bufs
+            rec, logs, internals = bufs
             target = self.kc
         else:
+            rec = log_arrays(rows, nq, nv)
+            logs = dict(rec)
+            internals = {}
             target = controller
             record = getattr(controller, "record", None)
             setpoints = getattr(controller, "setpoints", None)

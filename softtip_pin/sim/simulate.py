@@ -249,6 +249,11 @@ class PythonLoop:
         """The wrist sensor's latest reading (6,) (a copy)."""
         return np.array(self.sensors.wrench)
 
+    @property
+    def held_tau(self) -> np.ndarray:
+        """The torque the controller applies until its next instant (a copy) [N·m]."""
+        return np.array(self.state.tau if hasattr(self, "state") else self.tau, float)
+
     # --- stepping -----------------------------------------------------------------------------------
     def advance(self, n_steps: int, *, final: bool = False):
         """Step the loop ``n_steps`` steps on (then, with ``final``, take the sample after the last step).
