@@ -232,10 +232,12 @@ class Viewer:
         rollout: The rollout to draw (its URDF and tip frame are in ``rollout.meta``).
         live: Start a live server (on 127.0.0.1, stopped by :meth:`close`, dying with this
             process); ``False`` records the scene in this process only, for :meth:`static_html`.
+        window: A meshcat window to send the commands to instead (``softtip live``'s recorder,
+            :mod:`softtip_viz.live`); then ``live`` is ignored and no server is started.
 
     """
 
-    def __init__(self, rollout: Rollout, live: bool = True) -> None:
+    def __init__(self, rollout: Rollout, live: bool = True, window=None) -> None:
         try:
             import meshcat  # noqa: F401
             import pinocchio as pin
@@ -257,7 +259,12 @@ class Viewer:
         # every mesh and texture checked inside the robot's folders before anything is started or read
         urdf_text = viewer_urdf_text(self.arm.urdf_path, self.arm.package_dirs)
         with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-            self.vis = live_visualizer() if live else offline_visualizer()
+            if window is not None:  # commands recorded by the caller's window (softtip_viz.live)
+                import meshcat
+
+                self.vis = meshcat.Visualizer(window=window)
+            else:
+                self.vis = live_visualizer() if live else offline_visualizer()
         self.url = self.vis.url()
         try:
             geom = pin.buildGeomFromUrdfString(self.arm.model, urdf_text, pin.GeometryType.VISUAL, package_dirs=[])
@@ -329,10 +336,9 @@ class Viewer:
         self.force_scale = float(np.clip(0.33 * np.linalg.norm(centre) / max(f_d, 1e-6), 0.05, 0.5))  # [m/N]
         span = float(np.ptp(r.o5[:, :2], axis=0).max()) if len(r) > 1 else 0.0
         side = max(0.3, 2.0 * span + 0.2)  # [m]
-        R = np.column_stack([t1, t2, n])  # box x, y, z -> t1, t2, n
         vis["surface"].set_object(g.Box([side, side, 0.004]),
                                   g.MeshLambertMaterial(color=0x9FA8B3, opacity=0.45, transparent=True))
-        vis["surface"].set_transform(_tf(R, centre - 0.002 * n))
+        self.place_surface(vis, s0, n, t1, t2, centre)
         # unit arrows along +y that START at their node's origin: placed at the contact, pointing
         # along the force the surface exerts on the tip, i.e. into the free side above the plane
         # meshcat's grid and axes: the grid lies in the XY plane only through its own rotation, which a
@@ -359,6 +365,13 @@ class Viewer:
         # path when there was no contact: a plane far below)
         look_at = centre if np.any(r.contact) or not len(r) else np.nanmean(r.o4, axis=0)
         self._set_camera(look_at, n, t1)
+
+    @staticmethod
+    def place_surface(target, s0, n, t1, t2, centre) -> None:
+        """The surface box in the plane through ``s0`` of normal ``n``, centred under ``centre`` [m]."""
+        R = np.column_stack([t1, t2, n])  # box x, y, z -> t1, t2, n
+        c = centre - float(n @ (centre - s0)) * n
+        target["surface"].set_transform(_tf(R, c - 0.002 * n))
 
     def _set_camera(self, centre: np.ndarray, n: np.ndarray, t1: np.ndarray) -> None:
         """Frame the robot from its own geometry (:func:`frame_view`), the contact near the centre.
@@ -414,12 +427,18 @@ class Viewer:
     def _frame_objects(self, target, k: int) -> None:
         """Arrows, markers and tip of sample k on ``target`` (the visualizer or an animation frame)."""
         r = self.rollout
-        o4, o5, op = r.o4[k], r.o5[k], r.op[k]
-        _, n, t1, t2 = self._plane()
         on = bool(r.contact[k])
-        f_n = float(r.f_n[k]) if on else 0.0
-        f_t = float(r.f_t[k]) if on else 0.0
         f_t2 = float(r.f_t2[k]) if on and r.f_t2 is not None else 0.0
+        self.draw_sample(target, r.q[k], r.o4[k], r.o5[k], r.op[k], on, float(r.f_n[k]), float(r.f_t[k]), f_t2,
+                         self._plane()[1:])
+
+    def draw_sample(self, target, q, o4, o5, op, on: bool, f_n: float, f_t: float, f_t2: float, plane) -> None:
+        """Arrows, markers and tip of one sample on ``target``; ``plane`` = (n, t1, t2) of the true surface."""
+        n, t1, t2 = plane
+        o4, o5, op = (np.asarray(x, float) for x in (o4, o5, op))
+        f_n = f_n if on else 0.0
+        f_t = f_t if on else 0.0
+        f_t2 = f_t2 if on else 0.0
         lift = 0.002 * n  # tangent arrows just above the (semi-transparent) surface
         scale_n = self.force_scale
         arrows = [("normal", n * np.sign(f_n or 1.0), abs(f_n), o5),
@@ -436,7 +455,7 @@ class Viewer:
                 node.set_property("scale", "vector3", scale)
         target["markers/O5"].set_transform(_tf(p=o5))
         target["markers/Op"].set_transform(_tf(p=op if np.all(np.isfinite(op)) else o5))
-        target["tip"].set_transform(_tf(_rot_y_to(self._tip_axis(r.q[k])), o4))
+        target["tip"].set_transform(_tf(_rot_y_to(self._tip_axis(q)), o4))
         target["tip_ring"].set_transform(_tf(self._ring_rotation, o4))
 
     def show(self, k: int = -1) -> None:

@@ -19,11 +19,11 @@ import signal
 import sys
 
 from ..exceptions import SofttipError
-from . import bench, check_urdf, compare, info, plot, robots, run, stability, sweep, urdf, view
+from . import bench, check_urdf, compare, info, live, plot, robots, run, stability, sweep, urdf, view
 from ._signals import Terminated, _on_sigterm
 from ._table import MAX_MESSAGE, shown
 
-COMMANDS = (info, check_urdf, urdf, bench, run, robots, plot, view, compare, sweep, stability)
+COMMANDS = (info, check_urdf, urdf, bench, run, live, robots, plot, view, compare, sweep, stability)
 """The command modules, in the order of ``softtip --help``; each has ``add_command(sub)``."""
 
 EPILOG = """\
@@ -32,6 +32,7 @@ examples:
   softtip run --controller oracle       the known-Jacobian best case -> results/paper_oracle
   softtip compare results/paper_mifrenn results/paper_oracle
   softtip view results/paper_mifrenn    replay in the browser (Ctrl-C to stop)
+  softtip live                          the closed loop in real time in the browser, steered while it runs
   softtip info                          the shipped arm's model summary
   softtip robots                        the robots known by name (softtip run --robot ur5)
   softtip check-urdf my_robot.urdf --tip-frame tool0

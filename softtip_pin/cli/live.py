@@ -1,0 +1,127 @@
+"""``softtip live``: the closed loop in real time, in the browser, steered while it runs (docs/live.md)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import threading
+import time
+
+from ..exceptions import SofttipError
+from .flags import HelpFormatter, add_robot_flags, add_scenario_flags, check_run_flags, float_flag, scenario_from_args
+
+LIVE_EPILOG = """\
+the page (http://127.0.0.1:PORT/?token=..., printed on stdout):
+  the Meshcat scene moving live; sliders for the set-points, the surface's tilt and height, the Young
+  modulus, Kv and ki; the controller (switched bumplessly); pause, reset, push; the speed; strip charts
+  of the true and measured forces and their set-points over the last 10 s; sim time, real-time factor
+  and contact state
+
+the API (scripts and tests; every request carries the token, ?token= or "Authorization: token ..."):
+  GET  /state                  t, f_n, f_t, f_n_des, f_t_des, controller, realtime_factor, paused,
+                               in_contact, timing (step lag percentiles), ...
+  POST /control {"f_n_des": 1.5}    any of the panel's fields; a bad field or value: HTTP 400, nothing applied
+       {"controller": "adaptive"} {"surface_tilt": 0.2} {"pause": true} {"push": [0, 0, -2]} {"reset": true}
+
+safe by default: 127.0.0.1 only, a random token on every request and on the websocket (401 without it,
+403 with another), the websocket's Origin checked, slow clients get fewer frames (never a queue); the
+server is a thread of this process: Ctrl-C or SIGTERM ends everything (exit 130 / 143).
+
+examples:
+  softtip live                                 the paper scenario, MiFRENN, in your browser
+  softtip live --robot ur5 --controller oracle
+  softtip live --no-browser --port 0           print the URL only (any free port)
+  softtip live --speed 0.25 --scenario tilt    a quarter of real time on the tilted plane
+  curl -s "http://127.0.0.1:PORT/state?token=TOKEN"
+  curl -s -X POST -H 'Content-Type: application/json' -d '{"f_n_des": 1.5}' "http://127.0.0.1:PORT/control?token=TOKEN"
+"""
+
+
+def _has_display() -> bool:
+    return sys.platform in ("darwin", "win32") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _open_browser(url: str) -> None:
+    """Open the page in a daemon thread (a console browser would block the command)."""
+    import webbrowser
+
+    threading.Thread(target=webbrowser.open, args=(url,), name="softtip-live-browser", daemon=True).start()
+
+
+def _cmd_live(args: argparse.Namespace) -> int:
+    from ..sim.live import LiveSession
+    from ..sim.realtime import RealTimeRunner
+
+    check_run_flags(args)
+    float_flag(args, "speed", 0.1, 10.0, "x real time")
+    float_flag(args, "fps", 1.0, 120.0, "1/s")
+    if not 0 <= args.port <= 65535:
+        raise SofttipError(f"--port {args.port}: expected 0 (any free port) to 65535")
+    stop_after = args.duration
+    args.duration = None  # a live session is not a rollout: --duration only stops it
+    sc = scenario_from_args(args)
+    print(f"softtip live: {sc.name} scenario, {args.controller} controller, preparing...", file=sys.stderr, flush=True)
+    session = LiveSession(sc, args.controller, backend=args.backend, integrator=args.integrator, speed=args.speed)
+    import softtip_viz.live as vl
+
+    scene = vl.LiveScene(session)
+    runner = RealTimeRunner(session)
+    try:
+        server = vl.LiveServer(session, runner, port=args.port, fps=args.fps, scene=scene)
+    except OSError as e:
+        raise SofttipError(f"cannot listen on 127.0.0.1:{args.port} ({e.strerror}); choose another --port, or "
+                           "--port 0 for any free one") from None
+    # the pacing thread shares the interpreter with the server's: hand the GIL over within 0.5 ms
+    previous_interval = sys.getswitchinterval()
+    sys.setswitchinterval(5e-4)
+    try:
+        server.start()
+        runner.start()
+        print(server.url, flush=True)
+        for note in session.notes:
+            print(f"  {note}", file=sys.stderr)
+        print(f"  {session.arm.nv} joints, dt = {sc.dt:g} s, {args.speed:g} x real time; Ctrl-C to stop",
+              file=sys.stderr, flush=True)
+        if not args.no_browser:
+            if _has_display():
+                _open_browser(server.url)
+            else:
+                print("  no display here: open the URL above in a browser", file=sys.stderr, flush=True)
+        while runner.alive:
+            if stop_after is not None and session.t >= stop_after:
+                break
+            time.sleep(0.05)  # Ctrl-C (KeyboardInterrupt) and SIGTERM (Terminated) arrive here
+        timing = runner.timing(60.0)
+        print(f"softtip live: stopped at t = {session.t:.2f} s; step lag p50 {_ms(timing['lag_p50_ms'])}, "
+              f"p99 {_ms(timing['lag_p99_ms'])}, max {_ms(timing['lag_max_ms'])} (last 60 s)", file=sys.stderr)
+        return 0 if session.error is None else 1
+    finally:
+        runner.stop()
+        server.stop()
+        sys.setswitchinterval(previous_interval)
+
+
+def _ms(x) -> str:
+    return "-" if x is None else f"{x:.2f} ms"
+
+
+def add_command(sub) -> None:
+    """Register ``softtip live``."""
+    p = sub.add_parser("live", help="run the closed loop in real time in the browser and steer it while it runs",
+                       description="Run the closed loop on the compiled kernel at real time (or --speed times it) "
+                       "and serve one page on 127.0.0.1: the Meshcat scene moving live, a control panel, strip "
+                       "charts and a readout. Runs until Ctrl-C.",
+                       epilog=LIVE_EPILOG, formatter_class=HelpFormatter)
+    add_scenario_flags(p)
+    add_robot_flags(p)
+    g = p.add_argument_group("the live session")
+    g.add_argument("--port", type=int, default=0, metavar="N", help="port on 127.0.0.1 (default 0: any free one)")
+    g.add_argument("--no-browser", action="store_true", help="only print the URL (default: open it in the browser)")
+    g.add_argument("--speed", type=float, default=1.0, metavar="X", help="simulated seconds per wall second, 0.1 to "
+                   "10 (default 1: real time; the page's slider changes it)")
+    g.add_argument("--fps", type=float, default=40.0, metavar="N", help="frames a second pushed to the page "
+                   "(default 40)")
+    g.add_argument("--backend", choices=("kernel", "python"), default=None,
+                   help="the compiled kernel (default when installed) or the pure-Python reference loop (slower)")
+    p.set_defaults(func=_cmd_live)
