@@ -28,6 +28,7 @@ import hmac
 import json
 import math
 import secrets
+import socket
 import struct
 import threading
 import time
@@ -45,6 +46,9 @@ MAX_CLIENTS = 8
 
 MAX_BODY = 4096
 """[bytes] the largest ``POST /control`` body."""
+
+SEND_BUFFER = 64 * 1024
+"""[bytes] the kernel's send buffer of a websocket (Linux doubles it): about a second of frames."""
 
 STATIC = Path(__file__).with_name("live")
 LOOPBACK = "127.0.0.1"
@@ -433,6 +437,10 @@ def _routes(server: LiveServer):
             self.dropped = 0
             self.chart_seq = 0
             self.set_nodelay(True)
+            # a small kernel buffer: a client that stops reading is seen within a second, not after megabytes
+            stream = getattr(self.ws_connection, "stream", None)
+            if stream is not None and stream.socket is not None:
+                stream.socket.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, SEND_BUFFER)
             self.write_message(dumps({"type": "hello", "epoch": server.session.epoch}))
             self.pending = self.write_message(server._setup, binary=True)  # the whole scene, then the frames
             self.pending_since = time.monotonic()

@@ -29,7 +29,6 @@ from __future__ import annotations
 import collections
 import math
 import threading
-import time
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -54,8 +53,6 @@ CHART_PERIOD = 0.01
 CHART_SPAN = 10.0
 """[s] of simulated time the strip charts keep."""
 
-PUBLISH_PERIOD = 0.004
-"""[s] of wall time between two snapshots while the loop runs (a change publishes at once)."""
 
 
 @dataclass(frozen=True)
@@ -226,7 +223,7 @@ class LiveSession:
             self._chart.clear()
         self.epoch += 1
         self._next_chart_t = 0.0
-        self._publish()
+        self._t_done = self.loop.t  # the time of the state the snapshot shows
 
     # --- requests (any thread) ------------------------------------------------------------------------
     def schema(self) -> list[dict]:
@@ -273,7 +270,7 @@ class LiveSession:
         for changes in queue:
             self._apply(changes)
         if queue:
-            self._publish()
+            self._t_done = self.loop.t
         return len(queue)
 
     def _apply(self, ch: dict) -> None:
@@ -382,9 +379,7 @@ class LiveSession:
             self._take(ch)
         if not ch.ok:
             self.error = ch.message
-        now = time.perf_counter()
-        if now - self._published >= PUBLISH_PERIOD or not ch.ok:
-            self._publish()
+        self._t_done = self.loop.t
         return ch
 
     # --- what the page reads -------------------------------------------------------------------------
@@ -419,31 +414,28 @@ class LiveSession:
                     self._chart.append((self._chart_seq, pt))
                     self._chart_seq += 1
 
-    def _publish(self) -> None:
+    def snapshot(self) -> dict:
+        """The latest state (``GET /state``'s fields), built now from the last chunk (a new dict)."""
         last = self._last or {}
         state = "free"
         if last.get("contact"):
             state = "slip" if last.get("slip") else "stick"
         surf = self.plant.surface
-        snap = {
-            "t": self.loop.t, "controller": self.params["controller"], "paused": self.paused,
+        p = dict(self.params)
+        t = self._t_done
+        return {
+            "t": t, "controller": p["controller"], "paused": bool(p["pause"]),
             "in_contact": bool(last.get("contact", False)), "contact_state": state,
             "error": self.error, "epoch": self.epoch, "steps": self.steps, "changes": self.changes,
-            "pushing": self.loop.t < self._push_until,
+            "pushing": t < self._push_until,
             "surface": {"point": list(surf.point), "normal": list(surf.normal), "bend_axis": list(surf.bend_axis)},
             "tip_axis": list(self.scenario.tip.axis), "tip_radius": self.scenario.tip.radius,
-            **{k: self.params[k] for k in ("surface_tilt", "surface_height", "young_modulus", "kv", "ki", "speed")},
+            **{k: p[k] for k in ("surface_tilt", "surface_height", "young_modulus", "kv", "ki", "speed")},
             **{k: last.get(k, math.nan) for k in ("f_n", "f_t", "f_t2", "f_n_meas", "f_t_meas", "p", "theta_p")},
             "f_n_des": last.get("f_n_des", math.nan), "f_t_des": last.get("f_t_des", math.nan),
-            "f_n_des_set": self.params["f_n_des"], "f_t_des_set": self.params["f_t_des"],
+            "f_n_des_set": p["f_n_des"], "f_t_des_set": p["f_t_des"],
             "q": last.get("q"), "o4": last.get("o4"), "o5": last.get("o5"), "op": last.get("op"),
         }
-        self._snap = snap  # one reference swap: readers in other threads see a whole snapshot
-        self._published = time.perf_counter()
-
-    def snapshot(self) -> dict:
-        """The latest state (``GET /state``'s fields; a new dict, safe to change)."""
-        return dict(self._snap)
 
     def chart_since(self, seq: int) -> tuple[int, list]:
         """Chart points newer than sequence number ``seq``: ``(next seq, [(t, N, T, N meas, T meas, f_d, λ_d)])``."""

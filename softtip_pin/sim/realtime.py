@@ -86,7 +86,6 @@ class RealTimeRunner:
         except Exception as e:  # noqa: BLE001 - a bug ends the stepping, not the server: the page says why
             self.failure = f"internal error in the simulation thread ({type(e).__name__}: {e})"
             self.session.error = self.failure
-            self.session._publish()
 
     def _pace(self) -> None:
         s, clock = self.session, self.clock

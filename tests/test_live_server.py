@@ -1,0 +1,318 @@
+"""softtip live's server: loopback only, the token on every request and the websocket, Host and Origin
+checked, POST /control all or nothing, a slow client never stalls the session; the command itself: the URL
+it prints, real time, the set-point followed, Ctrl-C and SIGTERM leave nothing behind."""
+
+import asyncio
+import base64
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+
+import pytest
+
+from softtip_pin.sim import kernel
+from softtip_pin.sim.live import LiveSession
+from softtip_pin.sim.realtime import RealTimeRunner
+from softtip_pin.sim.scenario import PAPER
+
+pytestmark = pytest.mark.viz
+BACKEND = "kernel" if kernel.available() else "python"
+
+
+@pytest.fixture(scope="module")
+def live():
+    from softtip_viz.live import LiveServer
+
+    session = LiveSession(PAPER, "mifrenn", backend=BACKEND)
+    runner = RealTimeRunner(session).start()
+    server = LiveServer(session, runner, port=0, fps=40).start()
+    yield server
+    runner.stop()
+    server.stop()
+
+
+def _get(url, headers=None, method="GET", data=None):
+    req = urllib.request.Request(url, headers=headers or {}, method=method, data=data)
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, r.read(), dict(r.headers)
+    except urllib.error.HTTPError as e:
+        return e.code, e.read(), dict(e.headers)
+
+
+def _base(server):
+    return f"http://127.0.0.1:{server.port}"
+
+
+def _post(server, body, token=True, kind="application/json"):
+    data = body if isinstance(body, bytes) else json.dumps(body).encode()
+    q = f"?token={server.token}" if token else ""
+    return _get(f"{_base(server)}/control{q}", {"Content-Type": kind}, "POST", data)
+
+
+def test_it_listens_on_loopback_only(live):
+    assert [s.getsockname()[0] for s in live.sockets] == ["127.0.0.1"]
+    assert re.fullmatch(r"http://127\.0\.0\.1:\d+/\?token=[A-Za-z0-9_-]{40,}", live.url)
+
+
+@pytest.mark.parametrize("path", ["/", "/state", "/static/live.js", "/static/meshcat.js", "/nothing"])
+def test_every_request_needs_the_token(live, path):
+    status, body, _ = _get(_base(live) + path)
+    assert status == 401 and "token" in json.loads(body)["error"]
+    status, _, _ = _get(f"{_base(live)}{path}?token=not-it")
+    assert status == 403
+    status, _, _ = _get(_base(live) + path, {"Authorization": "token " + live.token[:-1] + "x"})
+    assert status == 403
+    status, _, _ = _get(f"{_base(live)}{path}?token={live.token}")
+    assert status == (404 if path == "/nothing" else 200)
+
+
+def test_post_control_needs_the_token(live):
+    assert _post(live, {"f_n_des": 1.2}, token=False)[0] == 401
+    assert live.session.params["f_n_des"] == 1.0
+
+
+def test_another_host_name_is_refused(live):
+    """A DNS-rebinding page reaches 127.0.0.1 under its own name: the Host header gives it away."""
+    status, body, _ = _get(f"{_base(live)}/state?token={live.token}", {"Host": f"evil.example:{live.port}"})
+    assert status == 403 and "127.0.0.1" in json.loads(body)["error"]
+
+
+def test_the_page_is_served_with_a_strict_policy(live):
+    status, body, headers = _get(f"{_base(live)}/?token={live.token}")
+    assert status == 200
+    page = body.decode()
+    assert "http://" not in page.replace(f"http://127.0.0.1:{live.port}", "") and "https://" not in page
+    assert "script-src 'self'" in headers["Content-Security-Policy"]
+    assert headers["X-Frame-Options"] == "DENY" and headers["Cache-Control"] == "no-store"
+    cfg = json.loads(re.search(r'id="softtip-config">(.*?)</script>', page).group(1))
+    assert {f["name"] for f in cfg["schema"]} >= {"f_n_des", "f_t_des", "surface_tilt", "surface_height",
+                                                  "young_modulus", "kv", "ki", "controller", "speed"}
+    for name in ("live.js", "meshcat.js"):  # everything the page loads comes from this server
+        assert f'src="/static/{name}?token={live.token}"' in page
+
+
+def test_state_has_the_documented_fields(live):
+    status, body, _ = _get(f"{_base(live)}/state?token={live.token}")
+    state = json.loads(body)
+    for key in ("t", "f_n", "f_t", "f_n_des", "f_t_des", "controller", "realtime_factor", "paused", "in_contact",
+                "contact_state", "timing", "error"):
+        assert key in state
+    assert state["controller"] == "mifrenn" and state["t"] > 0
+
+
+@pytest.mark.parametrize("body, field", [({"f_n_des": 1.5, "surface_tilt": 9}, "surface_tilt"),
+                                         ({"controller": "pid"}, "controller"), ({"kv": "high"}, "kv"),
+                                         ({"nonsense": 1}, "nonsense"), ([], "body")])
+def test_a_bad_request_is_400_naming_the_field_and_changes_nothing(live, body, field):
+    before = dict(live.session.params)
+    status, reply, _ = _post(live, body)
+    assert status == 400
+    err = json.loads(reply)
+    assert err["field"] == field and field in err["error"]
+    time.sleep(0.05)
+    assert live.session.params == before
+
+
+def test_not_json_is_refused(live):
+    assert _post(live, b"f_n_des=1.5", kind="application/x-www-form-urlencoded")[0] == 415
+    status, reply, _ = _post(live, b"{not json")
+    assert status == 400 and json.loads(reply)["field"] is None
+    assert _post(live, b"{" + b" " * 10000 + b"}")[0] in (400, 413)  # larger than MAX_BODY
+
+
+def test_a_good_request_is_applied(live):
+    status, reply, _ = _post(live, {"f_t_des": 0.25})
+    assert status == 200 and json.loads(reply)["queued"] == {"f_t_des": 0.25}
+    deadline = time.monotonic() + 5
+    while live.session.params["f_t_des"] != 0.25 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert live.session.controller.setpoints.f_t == 0.25
+
+
+# --- the websocket ---------------------------------------------------------------------------------
+def _ws(server, token=True, origin=None, n_messages=0, timeout=20.0):
+    """Connect, read n messages; returns them (or raises the handshake's HTTP error)."""
+    from tornado.httpclient import HTTPRequest
+    from tornado.websocket import websocket_connect
+
+    url = f"ws://127.0.0.1:{server.port}/ws" + (f"?token={server.token}" if token else "")
+    headers = {"Origin": origin} if origin else {}
+
+    async def run():
+        conn = await websocket_connect(HTTPRequest(url, headers=headers), max_message_size=1 << 26)
+        out = []
+        for _ in range(n_messages):
+            out.append(await asyncio.wait_for(conn.read_message(), timeout))
+        conn.close()
+        return out
+
+    loop = asyncio.new_event_loop()
+    try:
+        return loop.run_until_complete(run())
+    finally:
+        loop.close()
+
+
+def test_the_websocket_needs_the_token(live):
+    from tornado.httpclient import HTTPClientError
+
+    with pytest.raises(HTTPClientError) as e:
+        _ws(live, token=False)
+    assert e.value.code == 401
+
+
+@pytest.mark.parametrize("origin", ["http://evil.example", "http://127.0.0.1:1", "null"])
+def test_the_websocket_s_origin_is_checked(live, origin):
+    from tornado.httpclient import HTTPClientError
+
+    with pytest.raises(HTTPClientError) as e:
+        _ws(live, origin=origin)
+    assert e.value.code == 403
+
+
+def test_the_websocket_sends_the_scene_then_frames(live):
+    msgs = _ws(live, origin=f"http://127.0.0.1:{live.port}", n_messages=8)
+    assert json.loads(msgs[0])["type"] == "hello"
+    assert isinstance(msgs[1], bytes) and len(msgs[1]) > 10_000  # the whole scene
+    frames = [json.loads(m) for m in msgs[2:] if isinstance(m, str)]
+    assert frames and all(f["type"] == "frame" for f in frames)
+    assert frames[0]["chart"] and len(frames[0]["chart"][0]) == 7
+    assert any(isinstance(m, bytes) for m in msgs[2:])  # the moves
+
+
+def _handshake(port: int, token: str, rcvbuf: int = 4096) -> socket.socket:
+    """A raw websocket client that will never read (a stalled browser tab)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    s.connect(("127.0.0.1", port))
+    key = base64.b64encode(os.urandom(16)).decode()
+    s.sendall((f"GET /ws?token={token} HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\nUpgrade: websocket\r\n"
+               f"Connection: Upgrade\r\nSec-WebSocket-Key: {key}\r\nSec-WebSocket-Version: 13\r\n\r\n").encode())
+    reply = s.recv(1024)
+    assert b"101" in reply.split(b"\r\n")[0]
+    return s
+
+
+def test_a_stalled_client_gets_its_frames_dropped_and_stalls_nothing(live):
+    stalled = _handshake(live.port, live.token)
+    try:
+        time.sleep(3.0)  # its buffers fill (64 kB each side: a few seconds of frames)
+        dropped0, t0, w0 = live.frames_dropped, live.session.t, time.perf_counter()
+        time.sleep(2.0)
+        rate = (live.session.t - t0) / (time.perf_counter() - w0)
+        assert live.frames_dropped - dropped0 > 40  # ~40 frames a second, all of them dropped for it
+        assert 0.8 < rate < 1.25  # the simulation kept real time
+        # another client still gets frames
+        msgs = _ws(live, n_messages=6)
+        assert sum(isinstance(m, str) for m in msgs) >= 2
+    finally:
+        stalled.close()
+
+
+# --- the command --------------------------------------------------------------------------------------
+def _start(*args):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", "0", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    line = proc.stdout.readline().strip()
+    if not line.startswith("http"):
+        proc.kill()
+        raise AssertionError(f"no URL: {line!r} {proc.stderr.read()}")
+    return proc, line
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    if int(f.read().rsplit(")", 1)[1].split()[1]) == pid:
+                        out.append(int(d))
+            except (OSError, IndexError, ValueError):
+                pass
+    return out
+
+
+def _state(base, token):
+    with urllib.request.urlopen(f"{base}/state?token={token}", timeout=10) as r:
+        return json.load(r)
+
+
+@pytest.mark.slow
+def test_softtip_live_runs_in_real_time_follows_the_set_point_and_dies_on_sigterm():
+    proc, url = _start()
+    try:
+        m = re.fullmatch(r"http://127\.0\.0\.1:(\d+)/\?token=([A-Za-z0-9_-]+)", url)
+        assert m, url
+        port, token = int(m.group(1)), m.group(2)
+        base = f"http://127.0.0.1:{port}"
+        s0, w0 = _state(base, token)["t"], time.perf_counter()
+        time.sleep(3.0)
+        s1, w1 = _state(base, token)["t"], time.perf_counter()
+        assert 0.8 <= (s1 - s0) / (w1 - w0) <= 1.25, (s1 - s0, w1 - w0)
+        assert _get(f"{base}/state")[0] == 401 and _get(f"{base}/state?token=x")[0] == 403
+        req = urllib.request.Request(f"{base}/control?token={token}", data=b'{"f_n_des": 1.5}', method="POST",
+                                     headers={"Content-Type": "application/json"})
+        urllib.request.urlopen(req, timeout=10).read()
+        deadline, f_n = time.monotonic() + 6.0, None
+        while time.monotonic() < deadline:
+            st = _state(base, token)
+            f_n = st["f_n"]
+            if st["f_n_des"] == 1.5 and abs(f_n - 1.5) < 0.03:
+                break
+            time.sleep(0.1)
+        assert abs(f_n - 1.5) < 0.03, f_n
+        assert _children(proc.pid) == []  # the server and the simulation are threads of this process
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(20) == 143
+        assert "terminated" in proc.stderr.read()
+        with socket.socket() as s:  # nothing listens on the port any more
+            assert s.connect_ex(("127.0.0.1", port)) != 0
+        with socket.socket() as s:  # and it can be taken again (closed connections may linger in TIME_WAIT)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind(("127.0.0.1", port))
+            s.listen()
+        assert not os.path.exists(f"/proc/{proc.pid}")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.slow
+def test_ctrl_c_ends_softtip_live_with_130():
+    proc, url = _start("--robot", "ur5", "--controller", "oracle")
+    try:
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(20) == 130
+        assert "interrupted" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+def test_a_bad_flag_is_one_line():
+    r = subprocess.run([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--speed", "50"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--speed" in r.stderr
+
+
+def test_a_taken_port_is_one_line():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = subprocess.run([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", str(port)],
+                           capture_output=True, text=True, timeout=180)
+    assert r.returncode == 2 and "--port" in r.stderr and "Traceback" not in r.stderr
