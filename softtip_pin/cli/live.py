@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import sys
 import threading
@@ -72,9 +73,13 @@ def _cmd_live(args: argparse.Namespace) -> int:
     except OSError as e:
         raise SofttipError(f"cannot listen on 127.0.0.1:{args.port} ({e.strerror}); choose another --port, or "
                            "--port 0 for any free one") from None
-    # the pacing thread shares the interpreter with the server's: hand the GIL over within 0.5 ms
+    # the pacing thread shares the interpreter with the server's: hand the GIL over within 0.5 ms; and the
+    # collector's full passes (milliseconds with the GIL held, over every object the set-up made) see only
+    # what is made from now on
     previous_interval = sys.getswitchinterval()
     sys.setswitchinterval(5e-4)
+    gc.collect()
+    gc.freeze()
     try:
         server.start()
         runner.start()
