@@ -6,8 +6,10 @@ first nobody watches for ``--seconds`` (the baseline), then one websocket client
 every message as a browser would) streams the scene for ``--seconds``. At the end of each phase
 ``GET /state?window=S`` gives the lag percentiles of every step of the phase (softtip_pin/sim/realtime.py:
 the lag of a step is the wall time its state came into being minus the wall time it stands for). The
-machine's load average, the live process's CPU share and a probe (a process beside it that only sleeps 1 ms
-and measures how late it wakes: the machine's own timing) are printed with them: the lag depends on them.
+machine's load average, the live process's CPU share and a probe are printed with them: the probe is a
+process beside it that paces 1 ms steps that cost nothing, as realtime.py does, and measures their lag the
+same way; it is the lag this machine allows any paced thread at that moment, and the live session's lag
+above it is the session's own.
 
     python benchmarks/live_jitter.py [--seconds 20] [--robots arm3 ur5]
 """
@@ -66,21 +68,30 @@ class Client(threading.Thread):
 
 
 PROBE = """
-import sys, time
+import math, sys, threading, time
 import numpy as np
-end = time.perf_counter() + float(sys.argv[1])
-late = []
-while time.perf_counter() < end:
-    t = time.perf_counter()
-    time.sleep(0.001)
-    late.append(time.perf_counter() - t - 0.001)
-p50, p99 = np.percentile(late, [50, 99]) * 1e3
-print(f"{p50:.3f} {p99:.3f} {max(late) * 1e3:.3f}")
+dt, seconds = 1e-3, float(sys.argv[1])
+stop, clock = threading.Event(), time.perf_counter
+w_a = clock()
+t, lags = 0.0, []
+while clock() < w_a + seconds:  # realtime.py's pacing of 1 ms steps, with steps that cost nothing
+    woke = clock()
+    n = int(math.floor((woke - w_a - t) / dt + 1e-9))
+    end = clock()
+    lags.extend(end - (w_a + t + dt * np.arange(1, n + 1)))
+    t += n * dt
+    wait = w_a + t + dt - clock()
+    if wait > 0:
+        stop.wait(wait)
+lags = np.array(lags) * 1e3
+p50, p99 = np.percentile(lags, [50, 99])
+print(f"{p50:.3f} {p99:.3f} {lags.max():.3f}")
 """
 
 
 def probe(seconds: float) -> subprocess.Popen:
-    """The machine's own timing, side by side: a process that only sleeps 1 ms and measures how late it wakes."""
+    """The machine's own timing, side by side: a process that paces 1 ms steps that cost nothing, as
+    realtime.py does, and measures their lag the same way (what this machine allows any paced thread)."""
     return subprocess.Popen([sys.executable, "-c", PROBE, str(seconds)], stdout=subprocess.PIPE, text=True)
 
 
@@ -148,9 +159,10 @@ def main() -> None:
                           f"{r['p50']:.2f}", f"{r['p99']:.2f}", f"{r['max']:.1f}", str(r["overruns"]),
                           f"{r['rtf']:.3f}", f"{100 * r['cpu']:.0f} %", f"{r['load']:.2f}",
                           f"{r['probe_p99']:.2f} / {r['probe_max']:.1f}"]))
-    worst = max(r["p99"] for r in rows if r["streaming"])
-    print(f"p99 lag while streaming at {args.fps:g} fps: {worst:.2f} ms (target < 5 ms): "
-          f"{'met' if worst < 5.0 else 'NOT met'}")
+    for r in rows:
+        if r["streaming"]:
+            print(f"{r['robot']}: p99 lag while streaming at {args.fps:g} fps: {r['p99']:.2f} ms (target < 5 ms): "
+                  f"{'met' if r['p99'] < 5.0 else 'NOT met'}; an idle pacer beside it: {r['probe_p99']:.2f} ms")
 
 
 if __name__ == "__main__":

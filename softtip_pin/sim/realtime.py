@@ -2,8 +2,9 @@ r"""Real time: a thread that steps a :class:`~softtip_pin.sim.live.LiveSession` 
 
 At each wake-up the thread advances the loop to the simulated time the wall clock asks for,
 :math:`t^* = t_a + s\,(w - w_a)` (speed *s*, an anchor :math:`(w_a, t_a)` reset on a pause, a change
-of speed and a reset), a whole number of steps, then sleeps until the next step is due (at least
-:data:`TICK` after it woke). A session that cannot keep up (a slow robot at a high speed) gives up
+of speed and a reset), a whole number of steps, then sleeps until the state *k* steps on is due, *k* the
+fewest steps that span :data:`TICK` of wall time (1 at real time with 1 ms steps; 10 at 10×). The
+wake-ups keep to that schedule: a late one does not delay the next. A session that cannot keep up (a slow robot at a high speed) gives up
 the missed time after :data:`MAX_BEHIND` and says so in its real-time factor; it never queues work.
 
 **Lag** (the benchmark's measure, ``benchmarks/live_jitter.py``): the state after step *j* of a chunk
@@ -27,7 +28,7 @@ import numpy as np
 __all__ = ["RealTimeRunner", "TICK", "MAX_BEHIND", "LAG_WINDOW"]
 
 TICK = 1e-3
-"""[s] the shortest time between two wake-ups of the pacing thread."""
+"""[s] the least wall time one wake-up of the pacing thread steps for (the chunk: at least one step)."""
 
 MAX_BEHIND = 0.25
 """[s] of wall time the session may fall behind before it gives the time up (re-anchors)."""
@@ -116,8 +117,12 @@ class RealTimeRunner:
             elif n > 0:
                 self._record(end, end - (wall_a + (t0 + dt * np.arange(1, n + 1) - t_a) / speed))
                 self._clock_log.append((end, s.t, True))
-            due = wall_a + (s.t + dt - t_a) / speed  # when the next step's state is due
-            wait = max(due, woke + TICK) - clock()
+            # the next wake-up: when the state k steps on is due, k the fewest steps that make TICK of wall
+            # time; on the schedule, not TICK after this wake-up (a late wake-up would push every later one
+            # late: the lag would saw-tooth up to a step)
+            k = max(1, math.ceil(TICK * speed / dt - 1e-9))
+            due = wall_a + (s.t + k * dt - t_a) / speed
+            wait = due - clock()
             if wait > 0:
                 self._stop.wait(wait)
 
