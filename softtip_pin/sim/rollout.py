@@ -85,6 +85,24 @@ class Rollout:
                 f"nq={self.q.shape[1] if self.q.ndim == 2 else '?'}, {touched}, "
                 f"{'success' if self.success else 'failed: ' + self.message[:60]})")
 
+    def _repr_html_(self) -> str:
+        """A notebook's view: the summary table and an inline replay (softtip_viz.notebook).
+
+        The library does not import softtip_viz (docs/architecture.md): the view is found through the
+        ``softtip_pin.html`` entry point that softtip-pin's distribution declares; without it (or when it
+        fails) the one-line summary is shown, with the reason.
+        """
+        import html
+        from importlib.metadata import entry_points
+
+        why = "softtip_viz is not installed"
+        for ep in entry_points(group="softtip_pin.html", name="rollout"):
+            try:
+                return ep.load()(self)
+            except Exception as e:  # noqa: BLE001 - a notebook cell shows the rollout whatever happens
+                why = f"the inline view failed: {type(e).__name__}: {e}"
+        return f"<pre>{html.escape(repr(self))}</pre><p><small>({html.escape(why)})</small></p>"
+
     def truncated(self, n: int) -> Rollout:
         """The first ``n`` samples."""
         kw = {f: getattr(self, f)[:n] for f in ARRAY_FIELDS}
