@@ -274,7 +274,8 @@ def test_softtip_live_runs_in_real_time_follows_the_set_point_and_dies_on_sigter
         assert _children(proc.pid) == []  # the server and the simulation are threads of this process
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(20) == 143
-        assert "terminated" in proc.stderr.read()
+        err = proc.stderr.read()
+        assert "terminated" in err and "leaked" not in err  # nanobind reports objects never freed at exit
         with socket.socket() as s:  # nothing listens on the port any more
             assert s.connect_ex(("127.0.0.1", port)) != 0
         with socket.socket() as s:  # and it can be taken again (closed connections may linger in TIME_WAIT)
@@ -300,6 +301,17 @@ def test_ctrl_c_ends_softtip_live_with_130():
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.slow
+def test_duration_stops_it_cleanly():
+    r = subprocess.run([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", "0", "--duration", "0.5",
+                        "--speed", "2"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert re.fullmatch(r"http://127\.0\.0\.1:\d+/\?token=[A-Za-z0-9_-]+\n", r.stdout)
+    t_stop = float(re.search(r"stopped at t = ([0-9.]+) s", r.stderr).group(1))
+    assert 0.5 <= t_stop < 0.5 + 2 * 0.05 * 2 + 0.05  # checked every 50 ms of wall time, at 2x
+    assert "leaked" not in r.stderr and "Traceback" not in r.stderr
 
 
 def test_a_bad_flag_is_one_line():

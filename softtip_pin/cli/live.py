@@ -105,6 +105,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         runner.stop()
         server.stop()
         sys.setswitchinterval(previous_interval)
+        gc.unfreeze()  # the set-up's objects are freed at exit again (nanobind counts the frozen ones as leaks)
 
 
 def _ms(x) -> str:
@@ -120,6 +121,9 @@ def add_command(sub) -> None:
                        epilog=LIVE_EPILOG, formatter_class=HelpFormatter)
     add_scenario_flags(p)
     add_robot_flags(p)
+    for action in p._actions:  # a live session runs until stopped: --duration only stops it
+        if "--duration" in action.option_strings:
+            action.help = "stop when the simulated time reaches S [s] (default: run until Ctrl-C)"
     g = p.add_argument_group("the live session")
     g.add_argument("--port", type=int, default=0, metavar="N", help="port on 127.0.0.1 (default 0: any free one)")
     g.add_argument("--no-browser", action="store_true", help="only print the URL (default: open it in the browser)")
