@@ -10,6 +10,7 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -28,6 +29,14 @@ pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.viz,
 W, H = 1400, 860
 CHART_H = 210  # the charts' strip under the scene (live.css)
 PANEL_W = 360
+
+
+def _parent(pid: str) -> int | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[1])
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def _state(base, token):
@@ -99,9 +108,13 @@ def test_the_page_in_headless_chromium(tmp_path):
         with pytest.raises(urllib.error.HTTPError) as e:
             urllib.request.urlopen(f"{base}/state", timeout=10)
         assert e.value.code == 401
+        children = [p for p in os.listdir("/proc") if p.isdigit() and _parent(p) == proc.pid]
+        assert children == []  # the server and the simulation are threads of softtip live, nothing else
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(20) == 143
         assert not os.path.exists(f"/proc/{proc.pid}")
+        with socket.socket() as s:  # and nothing listens on its port any more
+            assert s.connect_ex(("127.0.0.1", int(m.group(1)))) != 0
     finally:
         if proc.poll() is None:
             proc.kill()
