@@ -243,7 +243,9 @@ class LiveServer:
         try:
             asyncio.set_event_loop(asyncio.new_event_loop())
             self._loop = tornado.ioloop.IOLoop.current()
-            app = tornado.web.Application(_routes(self), websocket_ping_interval=5.0, websocket_ping_timeout=15.0,
+            # a ping every 5 s; no pong within 5 s closes the connection (tornado >= 6.5 caps the timeout at
+            # the interval, and said so on stderr at every start when it was 15 s)
+            app = tornado.web.Application(_routes(self), websocket_ping_interval=5.0, websocket_ping_timeout=5.0,
                                           websocket_max_message_size=MAX_BODY, compress_response=False)
             self._http = tornado.httpserver.HTTPServer(app, max_body_size=MAX_BODY, max_buffer_size=1 << 20,
                                                        idle_connection_timeout=60)
