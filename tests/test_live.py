@@ -54,7 +54,8 @@ def test_nothing_of_a_bad_request_is_applied():
     with pytest.raises(ParameterError):
         s.request({"f_n_des": 2.0, "surface_tilt": 0.1, "ki": 1e9})
     s.step(600)
-    assert s.params["f_n_des"] == 1.0 and s.params["surface_tilt"] == 0.0 and s.params["ki"] == PAPER.prepared()[0].gains.ki_n
+    ki0 = PAPER.prepared()[0].gains.ki_n
+    assert s.params["f_n_des"] == 1.0 and s.params["surface_tilt"] == 0.0 and s.params["ki"] == ki0
     assert s.controller.setpoints.f_n == 1.0 and s.changes == 0
 
 

@@ -19,7 +19,6 @@ import urllib.request
 
 import numpy as np
 import pytest
-
 from cdp import Chrome, chromium
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.viz,

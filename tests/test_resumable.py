@@ -68,8 +68,8 @@ def _chunked(loop, sizes):
     rec = {k: np.concatenate([r[k] for r in recs]) for k in recs[0]}
     keys = set().union(*ints)
     # a signal a chunk did not log yet (the tangent loop's before touchdown) is NaN there, as in one run
-    internals = {k: np.concatenate([i[k] if k in i else np.full(len(r["t"]), np.nan) for i, r in zip(ints, recs)])
-                 for k in keys}
+    internals = {k: np.concatenate([i[k] if k in i else np.full(len(r["t"]), np.nan)
+                                    for i, r in zip(ints, recs, strict=True)]) for k in keys}
     return rec, internals
 
 

@@ -468,11 +468,12 @@ class KernelLoop:
         kk = int(res["k"])
         message, t_fail = self._message(status, res, rec, n_logged, kk)
         if n_logged:
-            self._last_contact, self._last_theta = bool(rec["contact"][n_logged - 1]), float(rec["theta_p"][n_logged - 1])
+            last = n_logged - 1
+            self._last_contact, self._last_theta = bool(rec["contact"][last]), float(rec["theta_p"][last])
         return LoopChunk(status, message, rec, internals, n_logged, kk, t_fail, float(res["loop_seconds"]))
 
     def _message(self, status: str, res: dict, rec: dict, n_logged: int, kk: int) -> tuple[str, float]:
-        """simulate's words for how a call stopped, and the time they name."""
+        """Simulate's words for how a call stopped, and the time they name."""
         dt, nv, tip = self.dt, self.arm.nv, self.plant.tip
         t = kk * dt
         if status == "ok":
@@ -505,8 +506,10 @@ class KernelLoop:
 
 def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
                     every, log_every, sensor, sensor_state, substep_tol) -> object:
-    """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there): one
-    :meth:`KernelLoop.advance` of the whole rollout with its final sample."""
+    """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there).
+
+    One :meth:`KernelLoop.advance` of the whole rollout with its final sample.
+    """
     from .rollout_log import build_rollout as _build
 
     tip, surface = plant.tip, plant.surface

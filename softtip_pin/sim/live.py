@@ -150,6 +150,7 @@ class LiveSession:
 
     Thread use: :meth:`step` from one thread (the pacing thread), :meth:`request`, :meth:`snapshot`,
     :meth:`chart_since` from any.
+
     """
 
     def __init__(self, scenario, controller: str = "mifrenn", *, arm=None, backend: str | None = None,

@@ -4,8 +4,9 @@ At each wake-up the thread advances the loop to the simulated time the wall cloc
 :math:`t^* = t_a + s\,(w - w_a)` (speed *s*, an anchor :math:`(w_a, t_a)` reset on a pause, a change
 of speed and a reset), a whole number of steps, then sleeps until the state *k* steps on is due, *k* the
 fewest steps that span :data:`TICK` of wall time (1 at real time with 1 ms steps; 10 at 10×). The
-wake-ups keep to that schedule: a late one does not delay the next. A session that cannot keep up (a slow robot at a high speed) gives up
-the missed time after :data:`MAX_BEHIND` and says so in its real-time factor; it never queues work.
+wake-ups keep to that schedule: a late one does not delay the next. A session that cannot keep up (a
+slow robot at a high speed) gives up the missed time after :data:`MAX_BEHIND` and says so in its
+real-time factor; it never queues work.
 
 **Lag** (the benchmark's measure, ``benchmarks/live_jitter.py``): the state after step *j* of a chunk
 stands for the wall time :math:`w(t_j) = w_a + (t_j - t_a)/s`; it exists from the moment the chunk

@@ -42,7 +42,8 @@ from .messages import V_MAX, angle_message, divergence_message
 from .rollout import Rollout
 from .rollout_log import RolloutLog, thinned
 
-__all__ = ["Sensors", "simulate", "start_loop", "PythonLoop", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque", "resolve_backend",
+__all__ = ["Sensors", "simulate", "start_loop", "PythonLoop", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque",
+           "resolve_backend",
            "SUBSTEPS", "SUBSTEP_TOL", "MAX_PIECES", "V_MAX"]
 
 BACKENDS = ("kernel", "python")
