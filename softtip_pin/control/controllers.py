@@ -324,9 +324,15 @@ class OracleController(ForceController):
     def __init__(self, arm: Arm, plant: Plant, **kw) -> None:
         self.plant = plant
         super().__init__(arm, **kw)
+        self.use_plant(plant)
+
+    def use_plant(self, plant: Plant) -> None:
+        """Know ``plant`` from now on (a live session changed the truth): its directions and its surface."""
+        self.plant = plant
         # the oracle knows the true surface: it splits the wrist reading along it (on a curved one, along the
         # normal and tangent at its current O4: _rigid)
         self.n_hat, self.t1_hat, self.t2_hat = plant.n, plant.surface.t1, plant.surface.t2
+        self._t1_nskew = tmv(skew(self.n_hat), self.t1_hat)
 
     def _rigid(self, q: np.ndarray):
         """The rigid kinematics, and on a curved surface the true normal and tangents at O4 (the local plane)."""
