@@ -201,6 +201,7 @@ class ForceController:
         self.targets = (math.nan, math.nan)  # the force set-points of the last call (logged by simulate)
         self._t_touch = None if self.setpoints.approach_speed > 0.0 else 0.0
         self._theta_hold = None
+        self.f_n_meas, self.f_t_meas, self.in_contact = 0.0, 0.0, False  # the last reading (measure)
 
     # --- rigid-body quantities the controllers may use -------------------------------------
     def _rigid(self, q: np.ndarray):
