@@ -88,7 +88,8 @@ nanobind_add_module(_kernel NB_STATIC
   kernel/src/model.cpp
   kernel/src/plant.cpp
   kernel/src/controllers.cpp
-  kernel/src/simulate.cpp)
+  kernel/src/simulate.cpp
+  kernel/src/batch.cpp)
 # nanobind's own 11 sources as one translation unit: each re-reads Python.h and nanobind's headers
 # (17 s of CPU as 11 files, 6 s as one).
 if(TARGET nanobind-static)
@@ -106,7 +107,8 @@ else()
     <pinocchio/algorithm/joint-configuration.hpp> <pinocchio/algorithm/rnea.hpp>)
 endif()
 target_include_directories(_kernel SYSTEM PRIVATE "${_pin_inc}" "${_eigen_inc}")
-target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_python_lib}")
+find_package(Threads REQUIRED)  # run_batch's thread pool (kernel/include/softtip/batch.hpp)
+target_link_libraries(_kernel PRIVATE "${_pin_lib}" "${_boost_python_lib}" Threads::Threads)
 target_compile_definitions(_kernel PRIVATE
   PINOCCHIO_ENABLE_TEMPLATE_INSTANTIATION
   BOOST_MPL_LIMIT_LIST_SIZE=30

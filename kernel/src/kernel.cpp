@@ -9,4 +9,5 @@ NB_MODULE(_kernel, m) {
   py::expose_plant(m);
   py::expose_controllers(m);
   py::expose_simulate(m);
+  py::expose_batch(m);
 }
