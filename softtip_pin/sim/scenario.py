@@ -15,14 +15,16 @@ from ..control.controllers import ForceGains, MiFRENNSettings, NominalContact, S
 from ..control.factory import make_controller
 from ..exceptions import ParameterError
 from ..physics.contact import SoftTip, Surface
+from ..physics.events import SUBSTEP_TOL
 from ..physics.plant import Plant
 from ..physics.sensors import WristSensor
 from ..physics.surface import SURFACE_KINDS
 from ..robot.model import Arm
+from .batch import BatchRun
 from .rollout import Rollout
 from .simulate import DEFAULT_DT, simulate
 
-__all__ = ["Scenario", "PAPER", "SCENARIOS", "run_scenario", "ScenarioTask", "controller_name"]
+__all__ = ["Scenario", "PAPER", "SCENARIOS", "run_scenario", "scenario_run", "ScenarioTask", "controller_name"]
 
 
 @dataclass(frozen=True)
@@ -274,6 +276,23 @@ def run_scenario(scenario: Scenario, controller="mifrenn", *, arm: Arm | None = 
     ``scenario.initial_state(arm)`` returns ``(q0, v0)``.
 
     """
+    run = scenario_run(scenario, controller, arm=arm, duration=duration, dt=dt, integrator=integrator,
+                       substep_tol=substep_tol, log_every=log_every, **controller_kw)
+    return simulate(run.arm, run.tip, run.surface, run.controller, run.q0, run.v0, run.duration, run.dt,
+                    plant=run.plant, progress=progress, raise_on_error=raise_on_error, integrator=run.integrator,
+                    control_period=run.control_period, sensor=run.sensor, substep_tol=run.substep_tol,
+                    backend=backend, log_every=run.log_every, meta=run.meta)
+
+
+def scenario_run(scenario: Scenario, controller="mifrenn", *, arm: Arm | None = None, duration: float | None = None,
+                 dt: float | None = None, integrator: str = "heun", substep_tol: float | None = None,
+                 log_every: int = 1, **controller_kw) -> BatchRun:
+    """The :func:`~softtip_pin.simulate` call :func:`run_scenario` makes, not run: a :class:`BatchRun`.
+
+    The arguments are :func:`run_scenario`'s; the scenario is fitted to its robot, the plant and the
+    controller are built (a new controller object each call). ``simulate_batch([scenario_run(...), ...])``
+    runs many at once.
+    """
     from .prepare import changed_parameters, robot_label
 
     if not isinstance(controller, str) and not callable(controller):
@@ -299,12 +318,10 @@ def run_scenario(scenario: Scenario, controller="mifrenn", *, arm: Arm | None = 
         elif scenario.setpoints.approach_speed != 0.0:
             notes = [*notes, "set-points not logged: with an approach, only the controller knows when it touched"]
     q0, v0 = scenario.initial_state(arm)
-    return simulate(arm, scenario.tip, scenario.surface(), ctrl, q0, v0,
+    return BatchRun(arm, scenario.tip, plant.surface, ctrl, q0, v0,
                     duration if duration is not None else scenario.duration,
-                    dt if dt is not None else scenario.dt, plant=plant, progress=progress,
-                    raise_on_error=raise_on_error, integrator=integrator,
+                    dt if dt is not None else scenario.dt, integrator, plant=plant,
                     control_period=scenario.control_period, sensor=scenario.sensor,
-                    **({} if substep_tol is None else {"substep_tol": substep_tol}), backend=backend,
-                    log_every=log_every, meta={"scenario": scenario.as_dict(),
-                                               "controller": controller_name(controller), "notes": notes,
-                                               "robot": robot_label(scenario), "changed": changed})
+                    substep_tol=SUBSTEP_TOL if substep_tol is None else substep_tol, log_every=log_every,
+                    meta={"scenario": scenario.as_dict(), "controller": controller_name(controller), "notes": notes,
+                          "robot": robot_label(scenario), "changed": changed})

@@ -298,7 +298,9 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
     tasks = [(j, su) for j, su in todo]
     if backend == "processes":
         n = processes or os.cpu_count() or 1
-        if n <= 1 or len(todo) <= 1:
+        if _threads_can_run(tasks):  # compiled controllers: C++ threads in this process (sim/batch.py)
+            _run_threads(tasks, n, collect)
+        elif n <= 1 or len(todo) <= 1:
             collect(_run_cell(t) for t in tasks)
         else:
             _run_pool(tasks, n, collect)
@@ -321,6 +323,58 @@ def _run_cells(tasks: list[tuple[Job, dict]]) -> list[dict]:
 def _run_cell(task: tuple[Job, dict]) -> dict:
     job, setup = task
     row = run_job(job)
+    row.update(cell=cell_id(setup), setup=setup)
+    return row
+
+
+BUILT_IN = ("mifrenn", "adaptive", "oracle", "nominal", "damping")
+"""The controllers the kernel runs compiled: a sweep of these runs on C++ threads, in this process."""
+
+
+def _threads_can_run(tasks) -> bool:
+    """True when every cell's controller is a built-in one and the kernel runs the cells' robots."""
+    from ..sim import kernel
+
+    if not tasks or not kernel.available():
+        return False
+    if any(not isinstance(job.controller, str) or job.controller not in BUILT_IN for job, _ in tasks):
+        return False
+    robots = {(job.scenario.robot, job.scenario.urdf, job.scenario.tip_frame): job.scenario for job, _ in tasks}
+    return all(not kernel.unsupported_reason(_arm(sc)) for sc in robots.values())
+
+
+def _run_threads(tasks, n: int, collect) -> None:
+    """Run ``tasks`` with :func:`~softtip_pin.sim.batch.simulate_batch` on ``n`` C++ threads.
+
+    The rows are those :func:`run_job` gives (the same rollout, :func:`~softtip_pin.studies.metrics.summarize`),
+    each appended as its cell finishes; a cell whose preparation fails is a result row, as in a worker.
+    Ctrl-C/SIGTERM: the finished cells are on disk, then the interruption propagates (the sweep resumes).
+    """
+    from ..sim.batch import simulate_batch
+    from ..sim.scenario import scenario_run
+
+    runs, owners = [], []
+    for job, setup in tasks:
+        try:
+            run = scenario_run(job.scenario, job.controller, arm=_arm(job.scenario), integrator=job.integrator)
+        except SofttipError as e:
+            collect([_row(job, setup, {"converged": False, "success": False, "message": str(e),
+                                       "settling": math.inf})])
+            continue
+        runs.append(run)
+        owners.append((job, setup))
+
+    def on_result(i: int, r) -> None:
+        job, setup = owners[i]
+        collect([_row(job, setup, summarize(r))])
+
+    simulate_batch(runs, threads=n, on_result=on_result)
+
+
+def _row(job: Job, setup: dict, s: dict) -> dict:
+    """A results line: a summary with the job's label, controller, parameters, cell hash and setup (run_job's)."""
+    s.update(label=job.label, controller=job.controller, **dict(job.params))
+    row = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()}
     row.update(cell=cell_id(setup), setup=setup)
     return row
 
