@@ -41,6 +41,24 @@ def test_parallel_equals_serial(tmp_path):
     assert strip == [{k: v for k, v in r.items() if k not in ("real_time_factor",)} for r in parallel]
 
 
+@pytest.mark.parametrize("backend", ["threads", "processes"])
+def test_threads_equal_processes(tmp_path, backend):
+    rows = run_jobs(_jobs(), tmp_path / "t.jsonl", processes=2, backend=backend)
+    ref = run_jobs(_jobs(), tmp_path / "s.jsonl", processes=1, backend="processes")
+    strip = [{k: v for k, v in r.items() if k not in ("real_time_factor",)} for r in ref]
+    assert strip == [{k: v for k, v in r.items() if k not in ("real_time_factor",)} for r in rows]
+
+
+def test_python_controller_is_refused_on_threads(tmp_path):
+    from softtip_pin.exceptions import ParameterError
+    from softtip_pin.studies.sweep import _threads_cannot_run
+
+    job = Job("own", PAPER.with_(duration=0.1), "mine", "heun")
+    assert "built-in" in _threads_cannot_run([(job, None)])
+    with pytest.raises(ParameterError, match="processes"):
+        run_jobs([job], tmp_path / "r.jsonl", backend="threads")
+
+
 def test_failing_cell_is_a_result(tmp_path):
     # (an x0 out of reach is no longer a failure: the plane goes under the tip, docs/robots.md)
     bad = Job("missing robot", PAPER.with_(urdf=str(tmp_path / "missing.urdf"), duration=0.1), "mifrenn", "heun")
@@ -163,7 +181,7 @@ def _sweep_process(tmp_path):
     # 40 rollouts of 60 s: several seconds of work on the kernel (about 0.25 s a rollout here), so
     # the signal lands while the workers are in their rollouts, not after the sweep has ended
     proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "sweep", "--knowledge", "0:1:20", "--kv", "1,2",
-                             "--duration", "60", "--processes", "2", "--out", str(tmp_path)],
+                             "--duration", "60", "--processes", "2", "--backend", "processes", "--out", str(tmp_path)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 60
     workers = []
@@ -233,3 +251,32 @@ def test_second_ctrl_c_does_not_hang(tmp_path):
         assert _all_gone(workers)
     finally:
         _reap(proc, workers)
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_threaded_sweep_promptly_and_keeps_its_cells(tmp_path):
+    """Issue 22: the default sweep runs on the kernel's threads; SIGTERM still ends it at once (143), the cells
+    finished are in results.jsonl, and a re-run runs only the others."""
+    import signal
+    import subprocess
+    import sys
+
+    argv = [sys.executable, "-m", "softtip_pin", "sweep", "--knowledge", "0:1:20", "--kv", "1,2", "--duration", "3",
+            "--out", str(tmp_path)]
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    results = tmp_path / "results.jsonl"
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (results.exists() and results.read_text().count("\n") >= 2):
+        time.sleep(0.05)
+    assert not psutil.Process(proc.pid).children(recursive=True)  # no worker processes: threads
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 143 and "Traceback" not in err, err
+    assert time.monotonic() - t0 < 3.0  # a 3 s cell takes about 1 s of CPU: it was not waited for
+    kept = read_results(results)
+    assert 2 <= len(kept) < 40
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert f"{len(kept)} already in" in again.stdout
+    assert len(read_results(results)) == 40

@@ -43,7 +43,12 @@ def _cmd_sweep(args) -> int:
         print(f"  [{done:3d}/{total}] {row['label']:24s} {state:24s} (wall clock {el:.0f} s since the start)",
               file=sys.stderr, flush=True)
 
-    workers = f"{args.processes or os.cpu_count()} {'Dask workers' if args.backend == 'dask' else 'processes'}"
+    from ..studies.sweep import _threads_can_run
+
+    n_workers = args.processes or os.cpu_count()
+    threads = args.backend == "threads" or (args.backend == "auto" and _threads_can_run([(j, None) for j in jobs]))
+    kind = "Dask workers" if args.backend == "dask" else "threads (in this process)" if threads else "processes"
+    workers = f"{n_workers} {kind}"
 
     def announce(to_run, total):
         done = total - to_run
@@ -113,11 +118,12 @@ softtip stability measures the spectral radius).
                    "contact stiffness, at most 4)")
     p.add_argument("--integrator", default="heun", choices=("euler", "heun", "rk4"),
                    help="default: heun (within 2e-4 of f_d of rk4 at 1 ms: docs/integrator.md)")
-    p.add_argument("--processes", type=int, metavar="N", help="worker processes (default: all cores, "
+    p.add_argument("--processes", type=int, metavar="N", help="worker processes, or threads (default: all cores, "
                    f"{os.cpu_count()} here)")
-    p.add_argument("--backend", default="processes", choices=("processes", "dask"),
-                   help="processes: a local pool (default); dask: a dask.distributed cluster "
-                   "(pip install 'softtip-pin[dask]')")
+    p.add_argument("--backend", default="auto", choices=("auto", "threads", "processes", "dask"),
+                   help="auto (default): threads when the kernel runs the controller compiled, else processes; "
+                   "threads: the kernel's C++ threads in this process (no workers to start); processes: a local "
+                   "pool; dask: a dask.distributed cluster (pip install 'softtip-pin[dask]')")
     p.add_argument("--out", default="results/stability_map", metavar="DIR",
                    help="folder of results.jsonl, stability_map.csv and .png (default: results/stability_map)")
     add_robot_flags(p)

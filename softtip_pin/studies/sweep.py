@@ -26,7 +26,10 @@ from ..sim.scenario import Scenario
 from .metrics import summarize
 
 __all__ = ["Job", "run_job", "run_batch", "batches", "run_jobs", "stability_map_jobs", "read_results", "job_setup",
-           "cell_id", "SweepBusyError", "StaleResultsError"]
+           "cell_id", "SweepBusyError", "StaleResultsError", "BACKENDS"]
+
+BACKENDS = ("auto", "threads", "processes", "dask")
+"""Where :func:`run_jobs` runs the cells."""
 
 MAX_GRID = 10000
 """Most values in one axis of a grid."""
@@ -233,7 +236,7 @@ def _refuse_other_parameters(results: Path, rows: list[dict], jobs: Sequence[Job
             "give this sweep another --out, or delete that file to start afresh")
 
 
-def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None = None, backend: str = "processes",
+def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None = None, backend: str = "auto",
              progress: Callable[[int, int, dict], None] | None = None, scheduler: str | None = None,
              announce: Callable[[int, int], None] | None = None) -> list[dict]:
     """Run ``jobs`` (skipping those already in ``results``) and return all summaries.
@@ -247,16 +250,19 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
     Args:
         jobs: The jobs (labels unique).
         results: The ``results.jsonl`` file, appended to as jobs finish.
-        processes: Worker processes (default: all cores); 1 runs in this process.
-        backend: ``"processes"`` or ``"dask"``.
+        processes: Worker processes or threads (default: all cores); 1 runs in this process.
+        backend: ``"auto"`` (default: ``"threads"`` when every cell's controller is a built-in one the kernel
+            runs compiled, else ``"processes"``), ``"threads"`` (:func:`~softtip_pin.sim.batch.simulate_batch`:
+            C++ threads in this process, no worker to start, nothing pickled), ``"processes"`` (a local pool;
+            any controller) or ``"dask"``.
         progress: Called as ``progress(done, total, summary)`` after each job.
         scheduler: Address of a Dask scheduler (default: a local cluster).
         announce: Called once as ``announce(to_run, total)`` before any job runs (a resumed sweep runs
             only the jobs not yet in ``results``).
 
     """
-    if backend not in ("processes", "dask"):
-        raise ParameterError("backend", backend, "'processes' or 'dask'")
+    if backend not in BACKENDS:
+        raise ParameterError("backend", backend, " or ".join(f"'{b}'" for b in BACKENDS))
     labels = [j.label for j in jobs]
     if len(set(labels)) != len(labels):
         raise ParameterError("jobs", sorted({x for x in labels if labels.count(x) > 1})[:5], "unique labels")
@@ -296,11 +302,16 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
                 progress(finished, total, row)
 
     tasks = [(j, su) for j, su in todo]
-    if backend == "processes":
+    if backend == "auto":
+        backend = "threads" if _threads_can_run(tasks) else "processes"
+    if backend == "threads":  # compiled controllers: C++ threads in this process (sim/batch.py)
+        why = _threads_cannot_run(tasks)
+        if why:
+            raise ParameterError("backend", "threads", f"'processes' ({why})")
+        _run_threads(tasks, processes or os.cpu_count() or 1, collect)
+    elif backend == "processes":
         n = processes or os.cpu_count() or 1
-        if _threads_can_run(tasks):  # compiled controllers: C++ threads in this process (sim/batch.py)
-            _run_threads(tasks, n, collect)
-        elif n <= 1 or len(todo) <= 1:
+        if n <= 1 or len(todo) <= 1:
             collect(_run_cell(t) for t in tasks)
         else:
             _run_pool(tasks, n, collect)
@@ -331,16 +342,28 @@ BUILT_IN = ("mifrenn", "adaptive", "oracle", "nominal", "damping")
 """The controllers the kernel runs compiled: a sweep of these runs on C++ threads, in this process."""
 
 
-def _threads_can_run(tasks) -> bool:
-    """True when every cell's controller is a built-in one and the kernel runs the cells' robots."""
+def _threads_cannot_run(tasks) -> str:
+    """Why the cells cannot run on the kernel's threads ("" when they can: built-in controllers, kernel robots)."""
     from ..sim import kernel
 
-    if not tasks or not kernel.available():
-        return False
-    if any(not isinstance(job.controller, str) or job.controller not in BUILT_IN for job, _ in tasks):
-        return False
+    if not kernel.available():
+        return kernel.unavailable_reason()
+    for job, _ in tasks:
+        if not isinstance(job.controller, str) or job.controller not in BUILT_IN:
+            return f"the controller of cell '{job.label}' is not one of the built-in {', '.join(BUILT_IN)}"
     robots = {(job.scenario.robot, job.scenario.urdf, job.scenario.tip_frame): job.scenario for job, _ in tasks}
-    return all(not kernel.unsupported_reason(_arm(sc)) for sc in robots.values())
+    for sc in robots.values():
+        try:
+            why = kernel.unsupported_reason(_arm(sc))
+        except SofttipError as e:  # a robot that does not load: each cell's row says so, in a worker
+            return str(e)
+        if why:
+            return why
+    return ""
+
+
+def _threads_can_run(tasks) -> bool:
+    return bool(tasks) and not _threads_cannot_run(tasks)
 
 
 def _run_threads(tasks, n: int, collect) -> None:
