@@ -27,7 +27,29 @@ def test_bench_json_has_exactly_the_keys():
     except ImportError:
         assert out["ratio_to_mujoco"] is None and "MuJoCo is not installed" in res.stderr
     else:
-        assert out["ratio_to_mujoco"] > 0
+        assert out["ratio_to_mujoco"] > 0 and out["ratio_to_mujoco_native"] > 0
+    assert out["contact_fraction"] >= 0.95  # case (c) presses the tip on the plane (issue 22)
+
+
+def test_contact_push_presses_the_tip_at_one_newton(arm):
+    """Case (c)'s law (gravity compensation, damping, J^T(q0)(0, -1 N)) ends at rest pressing ~1 N on both backends."""
+    import numpy as np
+
+    from softtip_pin.physics.plant import Plant
+    from softtip_pin.sim.scenario import PAPER
+    from softtip_pin.sim.simulate import simulate
+    from softtip_pin.studies.bench import contact_push
+
+    sc, arm, _ = PAPER.prepared(arm)
+    q0, v0 = sc.initial_state(arm)
+    push = contact_push(arm, q0)
+    np.testing.assert_allclose(push, arm.tip_jacobian(q0)[:3].T @ [0.0, 0.0, -1.0], rtol=0, atol=1e-15)
+    plant = Plant(arm, sc.tip, sc.surface())
+    for backend in ("kernel", "python"):
+        r = simulate(arm, sc.tip, sc.surface(), CheapController(arm, push=push), q0, v0, 3.0, plant=plant,
+                     backend=backend)
+        assert np.mean(r.contact) >= 0.99
+        assert r.f_n[-1] == pytest.approx(1.0, abs=0.1)  # the push is along the normal at q0; the arm rolls a bit
 
 
 def test_cheap_controller_holds_the_arm(arm):
