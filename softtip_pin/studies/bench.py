@@ -169,6 +169,7 @@ def mujoco_static_curve(arm, q0, forces, solref: str, solimp: str, settle: float
     f6 = np.zeros(6)
     for i, st in enumerate(states[:, -1]):
         mujoco.mj_setState(model, data, st, spec)
+        data.ctrl[:] = ctrl[i, 0]  # the state holds no ctrl; the force balances the push
         mujoco.mj_forward(model, data)
         if data.ncon:
             mujoco.mj_contactForce(model, data, 0, f6)
