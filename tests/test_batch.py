@@ -63,16 +63,19 @@ def test_batch_is_bit_identical_to_one_at_a_time(threads):
             assert run_b.controller.network.beta.tobytes() == run_a.controller.network.beta.tobytes()
 
 
-def test_more_runs_than_a_chunk_in_order():
-    from softtip_pin.sim import batch
-
-    n = batch.CHUNK_PER_THREAD * 2 + 3  # three chunks at 1 thread... and ragged at 2
+def test_many_runs_from_a_generator_in_order():
+    n = 21
     sc = PAPER.with_(duration=0.05)
     runs = [scenario_run(sc.with_(**{"gains.kv": 0.1 + 0.05 * i}), "mifrenn", arm=ARM) for i in range(n)]
     ref = [scenario_run(sc.with_(**{"gains.kv": 0.1 + 0.05 * i}), "mifrenn", arm=ARM).simulate_alone()
            for i in range(n)]
-    for rb, ra in zip(simulate_batch(runs, threads=2), ref, strict=True):
+    for rb, ra in zip(simulate_batch(iter(runs), threads=2), ref, strict=True):
         _same(rb, ra)
+    got = {}
+    again = [scenario_run(sc.with_(**{"gains.kv": 0.1 + 0.05 * i}), "mifrenn", arm=ARM) for i in range(n)]
+    assert simulate_batch(again, threads=2, keep=False, on_result=got.__setitem__) is None
+    for i, ra in enumerate(ref):
+        _same(got[i], ra)
 
 
 def test_a_failing_run_has_its_alone_message_and_the_others_run():

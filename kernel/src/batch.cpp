@@ -3,6 +3,7 @@
 // simulate.cpp's `run` for a compiled controller; the calling thread keeps the GIL only to report
 // finished jobs to Python (`on_done`) and to check for Ctrl-C/SIGTERM, every 20 ms.
 #include <string>
+#include <unordered_set>
 #include <vector>
 
 #include <nanobind/eigen/dense.h>
@@ -138,48 +139,67 @@ nb::dict outcome(const BatchJob &j) {
   return out;
 }
 
-// run_batch(specs, threads, on_done): on_done(i, outcome) for each job that ran to its end (ok or failed),
-// in the order they finish. A Python exception (Ctrl-C, SIGTERM's, or on_done's own) stops the batch:
-// the jobs running are interrupted, those finished meanwhile are still reported, then it is raised.
-void run_batch(nb::list specs, int threads, nb::object on_done) {
-  std::vector<BatchJob> jobs;
-  jobs.reserve(nb::len(specs));
-  std::vector<const void *> owners;  // each job its own plant and controller data: no two threads share one
-  for (nb::handle h : specs) {
-    jobs.push_back(make_job(nb::cast<nb::dict>(h)));
-    owners.push_back(jobs.back().pd);
-    owners.push_back(jobs.back().cd);
-  }
-  std::sort(owners.begin(), owners.end());
-  if (std::adjacent_find(owners.begin(), owners.end()) != owners.end())
-    throw nb::value_error("two jobs of a batch share a plant or a controller; give each job its own");
+// run_batch(supply, threads, on_done): supply() returns the next job's dict, or None when there are no more
+// (called in this thread while the others run); on_done(i, outcome) for each job that ran to its end (ok
+// or failed), i its place in supply's order, in the order they finish. A Python exception (Ctrl-C,
+// SIGTERM's handler, supply's or on_done's own) stops the batch: the jobs running are interrupted, those
+// finished meanwhile are still reported, then it is raised.
+void run_batch(nb::object supply, int threads, nb::object on_done) {
+  std::deque<BatchJob> jobs;
+  std::vector<nb::object> keep;               // each job's dict: its arrays stay alive while it runs
+  std::unordered_set<const void *> owners;  // each job its own plant and controller data: no two share one
   PyObject *err_type = nullptr, *err_value = nullptr, *err_tb = nullptr;
+  auto hold_error = [&]() {  // with the GIL, a Python error set: keep the first, drop the others
+    if (err_type == nullptr)
+      PyErr_Fetch(&err_type, &err_value, &err_tb);
+    else
+      PyErr_Clear();
+  };
+  auto next_job = [&](BatchJob &out) -> int {
+    nb::gil_scoped_acquire locked;
+    try {
+      nb::object spec = supply();
+      if (spec.is_none()) return 0;
+      out = make_job(nb::cast<nb::dict>(spec));
+      if (!owners.insert(out.pd).second || !owners.insert(out.cd).second)
+        throw nb::value_error("two jobs of a batch share a plant or a controller; give each job its own");
+      keep.push_back(spec);
+      return 1;
+    } catch (nb::python_error &e) {
+      e.restore();
+    } catch (nb::builtin_exception &e) {
+      PyErr_SetString(e.type() == nb::exception_type::type_error ? PyExc_TypeError : PyExc_ValueError, e.what());
+    } catch (std::bad_cast &e) {
+      PyErr_SetString(PyExc_TypeError, "a batch job's field has the wrong type");
+    } catch (std::exception &e) {
+      PyErr_SetString(PyExc_RuntimeError, e.what());
+    }
+    hold_error();
+    return -1;
+  };
   auto report = [&](const std::vector<long> &done) {
+    nb::gil_scoped_acquire locked;
+    bool go = true;
     for (long i : done) {
       if (jobs[i].result.status == INTERRUPTED) continue;
       try {
         on_done(i, outcome(jobs[i]));
       } catch (nb::python_error &e) {
         e.restore();
-        return false;
+        hold_error();
+        go = false;
       }
+      keep[i] = nb::object();  // its arrays are the caller's now (or garbage)
     }
-    return true;
+    if (go && PyErr_CheckSignals() != 0) {  // Ctrl-C, or SIGTERM's handler raising
+      hold_error();
+      go = false;
+    }
+    return go && err_type == nullptr;
   };
   {
     nb::gil_scoped_release unlocked;
-    run_batch_jobs(jobs, threads, [&](const std::vector<long> &done) {
-      nb::gil_scoped_acquire locked;
-      const bool first_error = err_type == nullptr;
-      bool go = report(done);
-      if (go && PyErr_CheckSignals() != 0) go = false;  // Ctrl-C, or SIGTERM's handler raising
-      if (!go && first_error) {
-        PyErr_Fetch(&err_type, &err_value, &err_tb);
-      } else if (!go) {
-        PyErr_Clear();  // a second error while stopping: the first is raised
-      }
-      return go && err_type == nullptr;
-    });
+    run_batch_jobs(jobs, threads, next_job, report);
   }
   if (err_type) {
     PyErr_Restore(err_type, err_value, err_tb);
@@ -190,7 +210,7 @@ void run_batch(nb::list specs, int threads, nb::object on_done) {
 }  // namespace
 
 void expose_batch(nb::module_ &m) {
-  m.def("run_batch", &run_batch, "specs"_a, "threads"_a, "on_done"_a,
+  m.def("run_batch", &run_batch, "supply"_a, "threads"_a, "on_done"_a,
         "Run many rollouts with compiled controllers on C++ threads, the GIL released (softtip_pin/sim/batch.py).");
 }
 

@@ -15,7 +15,9 @@ rollout: failures are rare, and their messages stay in one place. A Python contr
 a thread without the GIL: :func:`~softtip_pin.studies.sweep.run_jobs` keeps its process pool (and Dask)
 for those.
 
-Ctrl-C or SIGTERM stops a batch within about 20 ms: the runs in progress are dropped, those finished
+The runs are prepared one by one (their log arrays allocated) while the threads run the previous ones:
+about two a thread wait at any time, so a batch's memory is that of the rollouts kept (none with
+``keep=False``, as a sweep runs it), not of the whole batch. Ctrl-C or SIGTERM stops a batch within about 20 ms: the runs in progress are dropped, those finished
 have been handed to ``on_result``, and the interruption is raised.
 """
 
@@ -23,7 +25,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,11 +39,6 @@ from ..physics.sensors import SensorState, WristSensor
 from .rollout import Rollout
 
 __all__ = ["BatchRun", "simulate_batch", "batch_supported"]
-
-CHUNK_PER_THREAD = 8
-"""Runs handed to the kernel at a time, per thread: their log arrays are allocated per chunk (a 5 s
-rollout's log is about 2.4 MB), so memory stays bounded whatever the batch's length."""
-
 
 @dataclass
 class BatchRun:
@@ -186,15 +183,18 @@ class _Prepared:
         return r
 
 
-def simulate_batch(runs: Sequence[BatchRun], *, threads: int | None = None,
-                   on_result: Callable[[int, Rollout], None] | None = None) -> list[Rollout]:
+def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
+                   on_result: Callable[[int, Rollout], None] | None = None, keep: bool = True) -> list[Rollout] | None:
     """Run every :class:`BatchRun` on ``threads`` C++ threads (default: all cores); return the rollouts in order.
 
     Args:
-        runs: The rollouts; each its own controller object and plant (none shared between two runs).
+        runs: The rollouts (any iterable: each is prepared, in this thread, while the previous ones run);
+            each its own controller object and plant (none shared between two runs).
         threads: Threads (default ``os.cpu_count()``).
         on_result: Called as ``on_result(i, rollout)`` in this thread as each run finishes (in the order they
             finish): a sweep writes each result as it arrives.
+        keep: False: return None and keep no rollout (each goes to ``on_result`` only): a long batch's memory
+            is then a few rollouts' whatever its length.
 
     A run that fails returns its partial rollout with ``success=False`` (as ``simulate(...,
     raise_on_error=False)``). Ctrl-C/SIGTERM: the runs finished have been given to ``on_result``, then the
@@ -202,39 +202,43 @@ def simulate_batch(runs: Sequence[BatchRun], *, threads: int | None = None,
 
     Example::
 
-        runs = [BatchRun(arm, tip, surface, make_controller("mifrenn", arm, plant_i, ...), q0, plant=plant_i,
-                         duration=5.0) for plant_i in plants]
+        runs = [scenario_run(PAPER.with_(**{"gains.kv": kv}), "mifrenn") for kv in (0.1, 0.3, 1.0, 3.0)]
         rollouts = simulate_batch(runs)
 
     """
     from . import kernel
 
-    runs = list(runs)
     if not kernel.available():
         raise ParameterError("backend", "kernel", f"'python' here: {kernel.unavailable_reason()}")
     threads = int(threads or os.cpu_count() or 1)
     if threads < 1:
         raise ParameterError("threads", threads, "an integer >= 1")
+    source = iter(runs)
     seen: set[int] = set()
-    for run in runs:
+    pending: dict[int, _Prepared] = {}
+    out: list = []
+
+    def supply():
+        run = next(source, None)
+        if run is None:
+            return None
         for obj, what in ((run.controller, "controller"), (run.plant, "plant")):
             if obj is None:
                 continue
             if id(obj) in seen:
                 raise ParameterError(what, type(obj).__name__, f"one {what} object per run (a batch runs them at once)")
             seen.add(id(obj))
-    out: list = [None] * len(runs)
-    chunk = max(1, CHUNK_PER_THREAD * threads)
-    k = kernel._load()
-    for start in range(0, len(runs), chunk):
-        prepared = [_Prepared(run) for run in runs[start:start + chunk]]
+        prep = _Prepared(run)
+        pending[len(out)] = prep
+        out.append(None)
+        return prep.spec
 
-        def done(i: int, res: dict, prepared=prepared, start=start) -> None:
-            r = prepared[i].finish(res)
-            prepared[i] = None  # its arrays now belong to the rollout only
-            out[start + i] = r
-            if on_result is not None:
-                on_result(start + i, r)
+    def done(i: int, res: dict) -> None:
+        r = pending.pop(i).finish(res)
+        if keep:
+            out[i] = r
+        if on_result is not None:
+            on_result(i, r)
 
-        k.run_batch([p.spec for p in prepared], threads, done)
-    return out
+    kernel._load().run_batch(supply, threads, done)
+    return out if keep else None

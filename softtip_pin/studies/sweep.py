@@ -376,22 +376,24 @@ def _run_threads(tasks, n: int, collect) -> None:
     from ..sim.batch import simulate_batch
     from ..sim.scenario import scenario_run
 
-    runs, owners = [], []
-    for job, setup in tasks:
-        try:
-            run = scenario_run(job.scenario, job.controller, arm=_arm(job.scenario), integrator=job.integrator)
-        except SofttipError as e:
-            collect([_row(job, setup, {"converged": False, "success": False, "message": str(e),
-                                       "settling": math.inf})])
-            continue
-        runs.append(run)
-        owners.append((job, setup))
+    owners = []
+
+    def runs():  # each cell built while the threads run the previous ones
+        for job, setup in tasks:
+            try:
+                run = scenario_run(job.scenario, job.controller, arm=_arm(job.scenario), integrator=job.integrator)
+            except SofttipError as e:
+                collect([_row(job, setup, {"converged": False, "success": False, "message": str(e),
+                                           "settling": math.inf})])
+                continue
+            owners.append((job, setup))
+            yield run
 
     def on_result(i: int, r) -> None:
         job, setup = owners[i]
         collect([_row(job, setup, summarize(r))])
 
-    simulate_batch(runs, threads=n, on_result=on_result)
+    simulate_batch(runs(), threads=n, on_result=on_result, keep=False)
 
 
 def _row(job: Job, setup: dict, s: dict) -> dict:

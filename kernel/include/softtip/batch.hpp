@@ -79,68 +79,109 @@ inline void run_batch_job(BatchJob &j, const std::atomic<bool> &stop) {
   j.loop_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-// Runs `jobs` on `threads` threads (jobs taken in order, each by the first free thread). The calling
-// thread runs none: it waits, and calls `poll(finished)` every `poll_ms` milliseconds and whenever jobs
-// finish, with the indices finished since its last call (in the order they finished). `poll` returning
-// false stops the batch: the running jobs end INTERRUPTED, the jobs not started are not run (their
-// result.status stays -2), and `poll` is called once more with the jobs that finished meanwhile.
-template <class Poll>
-void run_batch_jobs(std::vector<BatchJob> &jobs, int threads, Poll &&poll, int poll_ms = 20) {
-  const long n = static_cast<long>(jobs.size());
-  for (BatchJob &j : jobs) j.result.status = -2;  // not run
-  std::atomic<long> next{0};
+// Runs the jobs `supply` gives on `threads` threads, each job taken by the first free thread. The calling
+// thread runs none: it keeps up to `threads` jobs waiting (`supply(job)` fills one and returns 1, returns
+// 0 when there are no more, -1 on an error, which stops the batch), and calls `poll(finished)` every
+// `poll_ms` milliseconds and whenever jobs finish, with the indices (into `jobs`, in the order supplied)
+// finished since its last call, in the order they finished. So a job is prepared while the others run.
+// `poll` returning false stops the batch: the running jobs end INTERRUPTED, those waiting are not run
+// (status -2), and `poll` is called once more with the jobs that finished meanwhile. A std::deque, grown
+// under the lock: appending keeps the jobs already running in place.
+template <class Supply, class Poll>
+void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Poll &&poll, int poll_ms = 20) {
+  jobs.clear();
   std::atomic<bool> stop{false};
   std::mutex mu;
-  std::condition_variable cv;
-  std::deque<long> finished;
-  long running = 0;
+  std::condition_variable work_cv, done_cv;
+  std::deque<long> waiting, finished;
+  bool supplied_all = false;
+  const int n_threads = std::max(1, threads);
+  long running = n_threads;
   auto worker = [&]() {
-    while (!stop.load(std::memory_order_relaxed)) {
-      const long i = next.fetch_add(1);
-      if (i >= n) break;
-      run_batch_job(jobs[i], stop);
+    for (;;) {
+      long i;
+      BatchJob *job;
+      {
+        std::unique_lock<std::mutex> lock(mu);
+        work_cv.wait(lock, [&] { return stop.load() || !waiting.empty() || supplied_all; });
+        if (stop.load() || waiting.empty()) break;
+        i = waiting.front();
+        waiting.pop_front();
+        job = &jobs[i];  // under the lock: the caller appends to the deque
+      }
+      done_cv.notify_one();  // one fewer waiting: the caller may supply another
+      run_batch_job(*job, stop);
       {
         std::lock_guard<std::mutex> lock(mu);
         finished.push_back(i);
       }
-      cv.notify_one();
+      done_cv.notify_one();
     }
     {
       std::lock_guard<std::mutex> lock(mu);
       --running;
     }
-    cv.notify_one();
+    done_cv.notify_one();
   };
-  const int n_threads = static_cast<int>(std::max(1L, std::min<long>(threads, n)));
   std::vector<std::thread> pool;
-  running = n_threads;
   pool.reserve(n_threads);
   for (int t = 0; t < n_threads; ++t) pool.emplace_back(worker);
   std::vector<long> batch;
   bool go = true;
   for (;;) {
+    // keep `threads` jobs waiting; supply() runs while the workers run (jobs.size() grows only here)
+    while (go && !supplied_all) {
+      long n_waiting;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        n_waiting = static_cast<long>(waiting.size());
+      }
+      if (n_waiting >= n_threads) break;
+      BatchJob next;
+      int got = 0;
+      try {
+        got = supply(next);  // 1: a job; 0: no more; -1: an error (stop)
+      } catch (...) {
+        got = -1;
+      }
+      std::lock_guard<std::mutex> lock(mu);
+      if (got == 1) {
+        next.result.status = -2;  // not run (yet)
+        jobs.push_back(std::move(next));
+        waiting.push_back(static_cast<long>(jobs.size()) - 1);
+      } else {
+        supplied_all = true;
+        if (got < 0) {
+          go = false;
+          stop.store(true);
+        }
+      }
+      work_cv.notify_all();
+    }
     bool all_done;
     {
       std::unique_lock<std::mutex> lock(mu);
-      cv.wait_for(lock, std::chrono::milliseconds(poll_ms), [&] { return !finished.empty() || running == 0; });
+      done_cv.wait_for(lock, std::chrono::milliseconds(poll_ms), [&] {
+        return !finished.empty() || running == 0 || (!supplied_all && static_cast<long>(waiting.size()) < n_threads);
+      });
       batch.assign(finished.begin(), finished.end());
       finished.clear();
       all_done = running == 0;
     }
     if (go) {
       go = poll(batch);
-      if (!go) stop.store(true);
+      if (!go) {
+        std::lock_guard<std::mutex> lock(mu);
+        stop.store(true);
+        supplied_all = true;
+        work_cv.notify_all();
+      }
     } else if (!batch.empty()) {
       poll(batch);  // after a stop: report what finished meanwhile
     }
     if (all_done) break;
   }
   for (std::thread &t : pool) t.join();
-  std::lock_guard<std::mutex> lock(mu);
-  if (!finished.empty()) {
-    batch.assign(finished.begin(), finished.end());
-    poll(batch);
-  }
 }
 
 }  // namespace softtip
