@@ -147,7 +147,7 @@ nb::dict outcome(const BatchJob &j) {
 void run_batch(nb::object supply, int threads, nb::object on_done) {
   std::deque<BatchJob> jobs;
   std::vector<nb::object> keep;               // each job's dict: its arrays stay alive while it runs
-  std::unordered_set<const void *> owners;  // each job its own plant and controller data: no two share one
+  std::unordered_set<const void *> owners;  // the running jobs' plant and controller data: no two share one
   PyObject *err_type = nullptr, *err_value = nullptr, *err_tb = nullptr;
   auto hold_error = [&]() {  // with the GIL, a Python error set: keep the first, drop the others
     if (err_type == nullptr)
@@ -190,6 +190,8 @@ void run_batch(nb::object supply, int threads, nb::object on_done) {
         go = false;
       }
       keep[i] = nb::object();  // its arrays are the caller's now (or garbage)
+      owners.erase(jobs[i].pd);  // a finished job's data may be freed, and its address reused
+      owners.erase(jobs[i].cd);
     }
     if (go && PyErr_CheckSignals() != 0) {  // Ctrl-C, or SIGTERM's handler raising
       hold_error();

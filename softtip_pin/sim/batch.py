@@ -234,7 +234,9 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
         return prep.spec
 
     def done(i: int, res: dict) -> None:
-        r = pending.pop(i).finish(res)
+        prep = pending.pop(i)
+        seen.difference_update((id(prep.run.controller), id(prep.run.plant)))  # ids of the runs in flight only
+        r = prep.finish(res)
         if keep:
             out[i] = r
         if on_result is not None:
