@@ -44,6 +44,7 @@ from .robot.model import Arm, load_arm
 from .robot.resources import example_robot_data_share, example_robot_urdf, shipped_urdf_path
 from .robot.robots import ROBOTS, load_robot, parse_tip_axis
 from .robot.urdf_check import URDFSummary, validate_urdf
+from .sim.batch import BatchRun, simulate_batch
 from .sim.rollout import Rollout
 from .sim.simulate import DEFAULT_DT, INTEGRATORS, simulate, zero_torque
 
@@ -68,6 +69,8 @@ __all__ = [
     "planar_ik",
     "restitution_force",
     "simulate",
+    "simulate_batch",
+    "BatchRun",
     "zero_torque",
     "ArmParams",
     "DEFAULT_ARM",
