@@ -68,3 +68,16 @@ def test_stability_command_writes_the_map(tmp_path):
     rho = {float(r["kv"]): float(r["rho"]) for r in rows}
     assert rho[1.0] < 1.0 < rho[20.0]
     assert (tmp_path / "spectral.png").stat().st_size > 0
+
+
+def test_spectral_grid_on_threads_equals_the_process_pool():
+    """Issue 22: the spectral map's equilibrium rollouts run on the kernel's threads; the map is unchanged."""
+    from softtip_pin.sim import kernel
+    from softtip_pin.studies.stability import run_grid
+
+    if not kernel.available():
+        pytest.skip("compiled kernel unavailable")
+    args = (PAPER, "mifrenn", "spectral", [0.0, 1.0], [1.0, 20.0])
+    threads = run_grid(*args, settle=1.0, processes=2, backend="auto")
+    pool = run_grid(*args, settle=1.0, processes=2, backend="processes")
+    assert threads == pool  # every value, rho included, to the bit

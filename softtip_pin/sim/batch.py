@@ -17,7 +17,9 @@ for those.
 
 The runs are prepared one by one (their log arrays allocated) while the threads run the previous ones:
 about two a thread wait at any time, so a batch's memory is that of the rollouts kept (none with
-``keep=False``, as a sweep runs it), not of the whole batch. Ctrl-C or SIGTERM stops a batch within about 20 ms: the runs in progress are dropped, those finished
+``keep=False``, as a sweep runs it), not of the whole batch.
+
+Ctrl-C or SIGTERM stops a batch within about 20 ms: the runs in progress are dropped, those finished
 have been handed to ``on_result``, and the interruption is raised.
 """
 

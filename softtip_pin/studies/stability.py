@@ -79,10 +79,10 @@ class _Map:
         return np.concatenate([q_next, v_next, w_next, [c.I_n, c.I_t]])
 
 
-def _equilibrium(scenario: Scenario, controller: str, arm, settle: float):
-    """Run ``settle`` seconds; return (rollout, controller, plant, x*) with the learning frozen."""
+def _equilibrium_run(scenario: Scenario, controller: str, arm, settle: float):
+    """The equilibrium's rollout, not run: ``(BatchRun, controller)`` (the scenario fitted to ``arm``)."""
     from ..control.factory import make_controller
-    from ..sim.simulate import simulate
+    from ..sim.batch import BatchRun
 
     scenario, arm, _ = scenario.prepared(arm)  # the robot's tip, start pose by IK and gains from the model
     plant = Plant(arm, scenario.tip, scenario.surface())
@@ -92,12 +92,29 @@ def _equilibrium(scenario: Scenario, controller: str, arm, settle: float):
     ctrl = make_controller(controller, arm, plant, **kw)
     q0, v0 = scenario.initial_state(arm)
     T = scenario.control_period
-    r = simulate(arm, scenario.tip, scenario.surface(), ctrl, q0, v0, settle, T, plant=plant,
-                 control_period=T, meta={"scenario": scenario.as_dict()})
+    run = BatchRun(arm, scenario.tip, plant.surface, ctrl, q0, v0, settle, T, plant=plant, control_period=T,
+                   meta={"scenario": scenario.as_dict()})
+    return run, ctrl
+
+
+def _frozen(run, ctrl, r, controller: str):
+    """After the equilibrium's rollout ``r``: the learning frozen, and ``(phi, x*)``."""
     if hasattr(ctrl, "settings") and controller in ("mifrenn", "adaptive"):
         ctrl.settings = replace(ctrl.settings, learn=False)
     x = np.concatenate([r.q[-1], r.v[-1], r.wrench[-1], [ctrl.I_n, ctrl.I_t]])
-    return r, ctrl, plant, x
+    T = run.control_period
+    return _Map(run.plant, ctrl, float(r.t[-1]) + T, T), x
+
+
+def _equilibrium(scenario: Scenario, controller: str, arm, settle: float):
+    """Run ``settle`` seconds; return (rollout, controller, plant, x*) with the learning frozen."""
+    from ..sim.simulate import simulate
+
+    run, ctrl = _equilibrium_run(scenario, controller, arm, settle)
+    r = simulate(run.arm, run.tip, run.surface, ctrl, run.q0, run.v0, settle, run.dt, plant=run.plant,
+                 control_period=run.control_period, meta=run.meta)
+    phi, x = _frozen(run, ctrl, r, controller)
+    return r, ctrl, run.plant, x
 
 
 def period_map(scenario: Scenario, controller: str, arm, settle: float = 5.0):
@@ -154,13 +171,27 @@ def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, s
     kv = scenario.gains.kv
     settle_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
     phi, x, r = period_map(settle_sc, controller, arm, settle)
-    phi.ctrl.gains = replace(phi.ctrl.gains, kv=kv)
+    return _spectral_at(scenario, phi, x, r, kv, h, neutral_tol)
+
+
+def _spectral_setup(scenario: Scenario, controller: str, arm, settle: float, settle_kv: float | None):
+    """:func:`spectral_radius`'s equilibrium rollout, not run: ``(scenario, kv, run, controller)``."""
+    scenario, arm, _ = scenario.prepared(arm)
+    kv = scenario.gains.kv
+    settle_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
+    run, ctrl = _equilibrium_run(settle_sc, controller, arm, settle)
+    return scenario, kv, run, ctrl
+
+
+def _spectral_at(scenario: Scenario, phi, x, r, kv, h: float, neutral_tol: float) -> dict:
+    """ρ from the equilibrium's rollout ``r`` and its map ``phi`` at ``x`` (the rest of :func:`spectral_radius`)."""
     s = summarize(r)
     out = {"settled": bool(s.get("converged")), "success": bool(r.success), "settling": s.get("settling"),
            "final_e_n": s.get("final_e_n"), "final_e_t": s.get("final_e_t")}
     if not r.success or not bool(r.contact[-1]) or bool(r.slip[-1]):
         out.update(rho=math.nan, equilibrium=False, why=r.message if not r.success else "not rolling at the end")
         return out
+    phi.ctrl.gains = replace(phi.ctrl.gains, kv=kv)
     Jm = fd_jacobian(phi, x, h)
     N = _neutral_basis(phi, x, scenario.gains.ki_n == 0.0 and scenario.gains.ki_t == 0.0)
     # the orthogonal complement of N
@@ -240,10 +271,58 @@ def _cell(args: tuple) -> dict:
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
 
 
+def _spectral_grid_on_threads(cells: list[tuple], threads: int, progress=None) -> list[dict]:
+    """The spectral cells with their equilibrium rollouts on the kernel's threads (simulate_batch).
+
+    Each cell's rollout is the one :func:`spectral_radius` runs (the same bits); its Jacobian is taken
+    in this thread as soon as the rollout ends, while the other rollouts run.
+    """
+    from ..sim.batch import simulate_batch
+    from .sweep import _arm
+
+    rows: list = [None] * len(cells)
+    setups: list = []
+
+    def runs():
+        for scenario, controller, _, w, k, settle in cells:
+            sc = scenario.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(k)})
+            prepared, kv, run, ctrl = _spectral_setup(sc, controller, _arm(sc), settle, 1.0)
+            setups.append((prepared, kv, run, ctrl, controller, w, k))
+            yield run
+
+    done = [0]
+
+    def on_result(i: int, r) -> None:
+        prepared, kv, run, ctrl, controller, w, k = setups[i]
+        phi, x = _frozen(run, ctrl, r, controller) if len(r) else (None, None)  # a failed one: no map
+        out = _spectral_at(prepared, phi, x, r, kv, 1e-7, 1e-5)
+        out.update(knowledge=float(w), kv=float(k), controller=controller, measure="spectral")
+        rows[i] = {key: (None if isinstance(v, float) and not math.isfinite(v) else v) for key, v in out.items()}
+        setups[i] = None
+        done[0] += 1
+        if progress:
+            progress(done[0], len(cells), rows[i])
+
+    simulate_batch(runs(), threads=threads, on_result=on_result, keep=False)
+    return rows
+
+
 def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: float = 5.0,
-             processes: int = 2, progress=None) -> list[dict]:
-    """Every cell of knowledge × Kv for one measure, in ``processes`` workers (at most 2 by default)."""
+             processes: int = 2, progress=None, backend: str = "auto") -> list[dict]:
+    """Every cell of knowledge × Kv for one measure, in ``processes`` workers or threads (at most 2 by default).
+
+    ``backend="auto"``: the spectral map of a built-in controller runs its equilibrium rollouts on the
+    kernel's threads (:func:`~softtip_pin.sim.batch.simulate_batch`, ``processes`` threads) and its
+    Jacobians in this process; everything else (the basin's bisections) goes to a process pool.
+    ``"processes"`` always uses the pool.
+    """
+    from ..sim import kernel
+    from .sweep import BUILT_IN, _arm
+
     cells = [(scenario, controller, measure, w, k, settle) for w in knowledge for k in kv]
+    if (backend == "auto" and measure == "spectral" and controller in BUILT_IN and cells and kernel.available()
+            and not kernel.unsupported_reason(_arm(scenario))):
+        return _spectral_grid_on_threads(cells, max(1, processes), progress)
     if processes <= 1:
         rows = []
         for c in cells:
