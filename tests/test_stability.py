@@ -81,3 +81,17 @@ def test_spectral_grid_on_threads_equals_the_process_pool():
     threads = run_grid(*args, settle=1.0, processes=2, backend="auto")
     pool = run_grid(*args, settle=1.0, processes=2, backend="processes")
     assert threads == pool  # every value, rho included, to the bit
+
+
+def test_basin_grid_on_threads_equals_the_process_pool():
+    """Issue 22: the basin map's bisections run in lockstep on the kernel's threads; the map is unchanged."""
+    from softtip_pin.sim import kernel
+    from softtip_pin.studies.stability import run_grid
+
+    if not kernel.available():
+        pytest.skip("compiled kernel unavailable")
+    args = (PAPER, "mifrenn", "basin", [1.0], [1.0, 0.1, 20.0])
+    threads = run_grid(*args, settle=2.0, processes=2, backend="auto")
+    pool = run_grid(*args, settle=2.0, processes=2, backend="processes")
+    assert threads == pool
+    assert len({r["basin"] for r in pool}) > 1  # the cells differ: the comparison has something to compare

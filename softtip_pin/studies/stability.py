@@ -307,14 +307,101 @@ def _spectral_grid_on_threads(cells: list[tuple], threads: int, progress=None) -
     return rows
 
 
+def _basin_grid_on_threads(cells: list[tuple], threads: int, progress=None, duration: float = 3.0,
+                           iterations: int = 5) -> list[dict]:
+    """The basin cells in lockstep, each round's rollouts on the kernel's threads (simulate_batch).
+
+    :func:`basin_radius`'s decisions exactly (the same rollouts, the same bisection), one round at a time
+    over all the cells still searching: their references, then s = 1, then s = 0, then ``iterations``
+    bisection steps.
+    """
+    from ..sim.batch import simulate_batch
+    from ..sim.scenario import scenario_run
+    from .sweep import _arm
+
+    n = len(cells)
+    state: list[dict] = []
+    for scenario, controller, _, w, k, settle in cells:
+        sc = scenario.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(k)})
+        arm = _arm(sc)
+        sc, arm, _ = sc.prepared(arm)
+        state.append({"sc": sc, "arm": arm, "controller": controller, "w": w, "k": k, "settle": settle})
+
+    def converged(r) -> bool:
+        return bool(r.success and summarize(r).get("converged"))
+
+    def round_of(jobs: list[tuple[int, object]]) -> dict[int, object]:
+        """{cell: rollout} of one scenario a cell (None where the start is refused)."""
+        runs, owners, out = [], [], {}
+        for i, sc in jobs:
+            try:
+                runs.append(scenario_run(sc, state[i]["controller"], arm=state[i]["arm"]))
+                owners.append(i)
+            except SofttipError:  # a start the model refuses (out of reach, past 75 deg): outside the basin
+                out[i] = None
+        simulate_batch(runs, threads=threads, keep=False, on_result=lambda j, r: out.__setitem__(owners[j], r))
+        return out
+
+    done = [0]
+    rows: list = [None] * n
+
+    def finish(i: int, result: dict) -> None:
+        st = state[i]
+        result.update(knowledge=float(st["w"]), kv=float(st["k"]), controller=st["controller"], measure="basin")
+        rows[i] = {key: (None if isinstance(v, float) and not math.isfinite(v) else v) for key, v in result.items()}
+        done[0] += 1
+        if progress:
+            progress(done[0], n, rows[i])
+
+    refs = round_of([(i, st["sc"].with_(**{"gains.kv": 1.0}).with_(duration=st["settle"]))
+                     for i, st in enumerate(state)])
+    active = []
+    for i, st in enumerate(state):
+        ref = refs[i]
+        if ref is None or not converged(ref):
+            why = "no convergence" if ref is not None and ref.success else (ref.message if ref else "refused")
+            finish(i, {"basin": math.nan, "equilibrium": False, "why": why})
+            continue
+        st["theta_star"] = -math.pi / 2 - float(np.sum(ref.q[-1]))
+        st["p_star"] = float(ref.p[-1])
+        st["lo"], st["hi"] = 0.0, 1.0
+        active.append(i)
+
+    def trial(ids: list[int], s_of) -> dict[int, bool]:
+        got = round_of([(i, _start(state[i]["sc"], s_of(i), state[i]["theta_star"], state[i]["p_star"])
+                         .with_(duration=duration)) for i in ids])
+        return {i: got[i] is not None and converged(got[i]) for i in ids}
+
+    def eq(i: int, basin: float) -> dict:
+        return {"basin": basin, "equilibrium": True, "theta_star": state[i]["theta_star"],
+                "p_star": state[i]["p_star"]}
+
+    ok1 = trial(active, lambda i: 1.0)
+    for i in [i for i in active if ok1[i]]:
+        finish(i, eq(i, 1.0))
+    active = [i for i in active if not ok1[i]]
+    ok0 = trial(active, lambda i: 0.0)
+    for i in [i for i in active if not ok0[i]]:
+        finish(i, eq(i, 0.0))
+    active = [i for i in active if ok0[i]]
+    for _ in range(iterations):
+        mids = {i: 0.5 * (state[i]["lo"] + state[i]["hi"]) for i in active}
+        res = trial(active, mids.__getitem__)
+        for i in active:
+            state[i]["lo" if res[i] else "hi"] = mids[i]
+    for i in active:
+        finish(i, eq(i, state[i]["lo"]))
+    return rows
+
+
 def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: float = 5.0,
              processes: int = 2, progress=None, backend: str = "auto") -> list[dict]:
     """Every cell of knowledge × Kv for one measure, in ``processes`` workers or threads (at most 2 by default).
 
     ``backend="auto"``: the spectral map of a built-in controller runs its equilibrium rollouts on the
     kernel's threads (:func:`~softtip_pin.sim.batch.simulate_batch`, ``processes`` threads) and its
-    Jacobians in this process; everything else (the basin's bisections) goes to a process pool.
-    ``"processes"`` always uses the pool.
+    Jacobians in this process; the basin map runs its cells' bisections in lockstep, each round's
+    rollouts on the threads. ``"processes"`` always uses the pool (as any other controller does).
     """
     from ..sim import kernel
     from .sweep import BUILT_IN, _arm
@@ -323,6 +410,9 @@ def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: flo
     if (backend == "auto" and measure == "spectral" and controller in BUILT_IN and cells and kernel.available()
             and not kernel.unsupported_reason(_arm(scenario))):
         return _spectral_grid_on_threads(cells, max(1, processes), progress)
+    if (backend == "auto" and measure == "basin" and controller in BUILT_IN and cells and kernel.available()
+            and not kernel.unsupported_reason(_arm(scenario))):
+        return _basin_grid_on_threads(cells, max(1, processes), progress)
     if processes <= 1:
         rows = []
         for c in cells:
