@@ -173,7 +173,8 @@ constant -T / ln(rho): rho = 0.9993 is 1.4 s, slow but stable. The figure colour
     p.add_argument("--law", choices=("seed", "energy"), help="true contact law (default: the scenario's, seed)")
     p.add_argument("--settle", type=float, default=5.0, metavar="S", help="simulated time [s] of the rollout that "
                    "finds the equilibrium (with Kv = 1) before each cell is measured (default 5)")
-    p.add_argument("--processes", type=int, metavar="N", help="threads (built-in controllers, the kernel) or worker processes (default 2)")
+    p.add_argument("--processes", type=int, metavar="N",
+                   help="threads (a built-in controller: the kernel's) or worker processes (default 2)")
     p.add_argument("--out", default="results/stability", metavar="DIR", help="folder of <measure>.csv and "
                    "<measure>.png (default: results/stability)")
     p.set_defaults(func=_cmd_stability)
