@@ -198,6 +198,9 @@ def _flat(d: dict, head: str = "") -> dict:
     return out
 
 
+_BASE_FLAT: dict = {}
+
+
 def changed_parameters(base, scenario) -> list[str]:
     """``key=value`` for every parameter of ``scenario`` that differs from ``base`` (robot fields aside).
 
@@ -206,7 +209,10 @@ def changed_parameters(base, scenario) -> list[str]:
         scenario: The scenario as run (before :func:`prepare` fills in what it chooses).
 
     """
-    a, b = _flat(base.as_dict()), _flat(scenario.as_dict())
+    cached = _BASE_FLAT.get(id(base))
+    if cached is None or cached[0] is not base:  # the named scenarios are constants: flattened once each
+        cached = _BASE_FLAT[id(base)] = (base, _flat(base.as_dict()))
+    a, b = cached[1], _flat(scenario.as_dict())
     out = []
     for key, val in b.items():
         if key.split(".")[0] in _ROBOT_FIELDS or key in ("tip.axis", "nominal.axis") or a.get(key) == val:

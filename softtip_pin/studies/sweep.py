@@ -182,7 +182,19 @@ def read_results(path: str | Path) -> list[dict]:
     return _read_lines(Path(path))[0]
 
 
-def _append(path: Path, row: dict) -> None:
+SYNC_EVERY = 0.5
+"""[s] On the kernel's threads, results.jsonl is fsynced at most this often (and at the end, interrupted or
+not): each line is written and flushed at once (a killed sweep loses none: the OS holds it), and one
+fsync a cell (about 10 ms here) would stall the thread that feeds the others."""
+
+
+def _fsync(path: Path) -> None:
+    if path.is_file():
+        with open(path, "rb") as fh:
+            os.fsync(fh.fileno())
+
+
+def _append(path: Path, row: dict, sync: bool = True) -> None:
     line = json.dumps(row) + "\n"
     if path.is_file() and path.stat().st_size:
         with open(path, "rb") as fh:  # a torn last line from an interruption: start on a fresh line
@@ -192,7 +204,8 @@ def _append(path: Path, row: dict) -> None:
     with open(path, "a", encoding="utf-8") as fh:  # one write per line, then fsync: a crash loses at most it
         fh.write(line)
         fh.flush()
-        os.fsync(fh.fileno())
+        if sync:
+            os.fsync(fh.fileno())
 
 
 @contextlib.contextmanager
@@ -292,10 +305,18 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
     if announce:
         announce(len(todo), total)
 
+    import time
+
+    last_sync = [time.monotonic()]
+
     def collect(rows) -> None:  # every backend: append each summary as it arrives, then report
         nonlocal finished
         for row in rows:
-            _append(results, row)
+            now = time.monotonic()
+            sync = backend != "threads" or now - last_sync[0] >= SYNC_EVERY
+            _append(results, row, sync)
+            if sync:
+                last_sync[0] = now
             latest[(row["label"], row["cell"])] = row
             finished += 1
             if progress:
@@ -308,7 +329,10 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
         why = _threads_cannot_run(tasks)
         if why:
             raise ParameterError("backend", "threads", f"'processes' ({why})")
-        _run_threads(tasks, processes or os.cpu_count() or 1, collect)
+        try:
+            _run_threads(tasks, processes or os.cpu_count() or 1, collect)
+        finally:
+            _fsync(results)  # the lines since the last fsync, interrupted or not
     elif backend == "processes":
         n = processes or os.cpu_count() or 1
         if n <= 1 or len(todo) <= 1:
