@@ -26,7 +26,10 @@ from ..sim.scenario import Scenario
 from .metrics import summarize
 
 __all__ = ["Job", "run_job", "run_batch", "batches", "run_jobs", "stability_map_jobs", "read_results", "job_setup",
-           "cell_id", "SweepBusyError", "StaleResultsError"]
+           "cell_id", "SweepBusyError", "StaleResultsError", "BACKENDS"]
+
+BACKENDS = ("auto", "threads", "processes", "dask")
+"""Where :func:`run_jobs` runs the cells."""
 
 MAX_GRID = 10000
 """Most values in one axis of a grid."""
@@ -179,7 +182,19 @@ def read_results(path: str | Path) -> list[dict]:
     return _read_lines(Path(path))[0]
 
 
-def _append(path: Path, row: dict) -> None:
+SYNC_EVERY = 0.5
+"""[s] On the kernel's threads, results.jsonl is fsynced at most this often (and at the end, interrupted or
+not): each line is written and flushed at once (a killed sweep loses none: the OS holds it), and one
+fsync a cell (about 10 ms here) would stall the thread that feeds the others."""
+
+
+def _fsync(path: Path) -> None:
+    if path.is_file():
+        with open(path, "rb") as fh:
+            os.fsync(fh.fileno())
+
+
+def _append(path: Path, row: dict, sync: bool = True) -> None:
     line = json.dumps(row) + "\n"
     if path.is_file() and path.stat().st_size:
         with open(path, "rb") as fh:  # a torn last line from an interruption: start on a fresh line
@@ -189,7 +204,8 @@ def _append(path: Path, row: dict) -> None:
     with open(path, "a", encoding="utf-8") as fh:  # one write per line, then fsync: a crash loses at most it
         fh.write(line)
         fh.flush()
-        os.fsync(fh.fileno())
+        if sync:
+            os.fsync(fh.fileno())
 
 
 @contextlib.contextmanager
@@ -233,7 +249,7 @@ def _refuse_other_parameters(results: Path, rows: list[dict], jobs: Sequence[Job
             "give this sweep another --out, or delete that file to start afresh")
 
 
-def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None = None, backend: str = "processes",
+def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None = None, backend: str = "auto",
              progress: Callable[[int, int, dict], None] | None = None, scheduler: str | None = None,
              announce: Callable[[int, int], None] | None = None) -> list[dict]:
     """Run ``jobs`` (skipping those already in ``results``) and return all summaries.
@@ -247,16 +263,19 @@ def run_jobs(jobs: Sequence[Job], results: str | Path, *, processes: int | None 
     Args:
         jobs: The jobs (labels unique).
         results: The ``results.jsonl`` file, appended to as jobs finish.
-        processes: Worker processes (default: all cores); 1 runs in this process.
-        backend: ``"processes"`` or ``"dask"``.
+        processes: Worker processes or threads (default: all cores); 1 runs in this process.
+        backend: ``"auto"`` (default: ``"threads"`` when every cell's controller is a built-in one the kernel
+            runs compiled, else ``"processes"``), ``"threads"`` (:func:`~softtip_pin.sim.batch.simulate_batch`:
+            C++ threads in this process, no worker to start, nothing pickled), ``"processes"`` (a local pool;
+            any controller) or ``"dask"``.
         progress: Called as ``progress(done, total, summary)`` after each job.
         scheduler: Address of a Dask scheduler (default: a local cluster).
         announce: Called once as ``announce(to_run, total)`` before any job runs (a resumed sweep runs
             only the jobs not yet in ``results``).
 
     """
-    if backend not in ("processes", "dask"):
-        raise ParameterError("backend", backend, "'processes' or 'dask'")
+    if backend not in BACKENDS:
+        raise ParameterError("backend", backend, " or ".join(f"'{b}'" for b in BACKENDS))
     labels = [j.label for j in jobs]
     if len(set(labels)) != len(labels):
         raise ParameterError("jobs", sorted({x for x in labels if labels.count(x) > 1})[:5], "unique labels")
@@ -286,17 +305,35 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
     if announce:
         announce(len(todo), total)
 
+    import time
+
+    last_sync = [time.monotonic()]
+
     def collect(rows) -> None:  # every backend: append each summary as it arrives, then report
         nonlocal finished
         for row in rows:
-            _append(results, row)
+            now = time.monotonic()
+            sync = backend != "threads" or now - last_sync[0] >= SYNC_EVERY
+            _append(results, row, sync)
+            if sync:
+                last_sync[0] = now
             latest[(row["label"], row["cell"])] = row
             finished += 1
             if progress:
                 progress(finished, total, row)
 
     tasks = [(j, su) for j, su in todo]
-    if backend == "processes":
+    if backend == "auto":
+        backend = "threads" if _threads_can_run(tasks) else "processes"
+    if backend == "threads":  # compiled controllers: C++ threads in this process (sim/batch.py)
+        why = _threads_cannot_run(tasks)
+        if why:
+            raise ParameterError("backend", "threads", f"'processes' ({why})")
+        try:
+            _run_threads(tasks, processes or os.cpu_count() or 1, collect)
+        finally:
+            _fsync(results)  # the lines since the last fsync, interrupted or not
+    elif backend == "processes":
         n = processes or os.cpu_count() or 1
         if n <= 1 or len(todo) <= 1:
             collect(_run_cell(t) for t in tasks)
@@ -321,6 +358,72 @@ def _run_cells(tasks: list[tuple[Job, dict]]) -> list[dict]:
 def _run_cell(task: tuple[Job, dict]) -> dict:
     job, setup = task
     row = run_job(job)
+    row.update(cell=cell_id(setup), setup=setup)
+    return row
+
+
+BUILT_IN = ("mifrenn", "adaptive", "oracle", "nominal", "damping")
+"""The controllers the kernel runs compiled: a sweep of these runs on C++ threads, in this process."""
+
+
+def _threads_cannot_run(tasks) -> str:
+    """Why the cells cannot run on the kernel's threads ("" when they can: built-in controllers, kernel robots)."""
+    from ..sim import kernel
+
+    if not kernel.available():
+        return kernel.unavailable_reason()
+    for job, _ in tasks:
+        if not isinstance(job.controller, str) or job.controller not in BUILT_IN:
+            return f"the controller of cell '{job.label}' is not one of the built-in {', '.join(BUILT_IN)}"
+    robots = {(job.scenario.robot, job.scenario.urdf, job.scenario.tip_frame): job.scenario for job, _ in tasks}
+    for sc in robots.values():
+        try:
+            why = kernel.unsupported_reason(_arm(sc))
+        except SofttipError as e:  # a robot that does not load: each cell's row says so, in a worker
+            return str(e)
+        if why:
+            return why
+    return ""
+
+
+def _threads_can_run(tasks) -> bool:
+    return bool(tasks) and not _threads_cannot_run(tasks)
+
+
+def _run_threads(tasks, n: int, collect) -> None:
+    """Run ``tasks`` with :func:`~softtip_pin.sim.batch.simulate_batch` on ``n`` C++ threads.
+
+    The rows are those :func:`run_job` gives (the same rollout, :func:`~softtip_pin.studies.metrics.summarize`),
+    each appended as its cell finishes; a cell whose preparation fails is a result row, as in a worker.
+    Ctrl-C/SIGTERM: the finished cells are on disk, then the interruption propagates (the sweep resumes).
+    """
+    from ..sim.batch import simulate_batch
+    from ..sim.scenario import scenario_run
+
+    owners = []
+
+    def runs():  # each cell built while the threads run the previous ones
+        for job, setup in tasks:
+            try:
+                run = scenario_run(job.scenario, job.controller, arm=_arm(job.scenario), integrator=job.integrator)
+            except SofttipError as e:
+                collect([_row(job, setup, {"converged": False, "success": False, "message": str(e),
+                                           "settling": math.inf})])
+                continue
+            owners.append((job, setup))
+            yield run
+
+    def on_result(i: int, r) -> None:
+        job, setup = owners[i]
+        collect([_row(job, setup, summarize(r))])
+
+    simulate_batch(runs(), threads=n, on_result=on_result, keep=False)
+
+
+def _row(job: Job, setup: dict, s: dict) -> dict:
+    """A results line: a summary with the job's label, controller, parameters, cell hash and setup (run_job's)."""
+    s.update(label=job.label, controller=job.controller, **dict(job.params))
+    row = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()}
     row.update(cell=cell_id(setup), setup=setup)
     return row
 
