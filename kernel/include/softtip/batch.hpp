@@ -71,7 +71,9 @@ inline void run_batch_job(BatchJob &j, const std::atomic<bool> &stop) {
   TickFn tick = [&stop](long) { return !stop.load(std::memory_order_relaxed); };
   const auto t0 = std::chrono::steady_clock::now();
   try {
-    j.result = run_loop(*j.pm, *j.pd, j.cfg, j.q0, j.v0, L, j.sm, j.sd, control, log_control, tick, {});
+    LoopState st(j.q0, j.v0);  // a fresh loop, run whole in one call (cfg.final_sample: simulate's last row)
+    st.sensor = j.sd;
+    j.result = run_loop(*j.pm, *j.pd, j.cfg, st, L, j.sm, control, log_control, tick, {});
   } catch (const std::exception &e) {
     j.error = e.what();
     j.result.status = -1;
