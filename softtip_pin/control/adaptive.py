@@ -61,6 +61,7 @@ class GeometryLearningController(ForceController):
         self._m_hold = 0.0
         self._p_hat: float | None = None  # the nominal depth at the last sliding step
         self._path = 0.0  # the path input: the tip centre's travel along the estimated tangent, in contact [m]
+        self._travel = 0.0  # the normal travel the rolling learning has seen, sum of |s_psi| dt [m] (the cone hold's)
         self.reset_estimate()
         self._apply(*self.estimate(np.zeros(len(self.settings.inputs))))
 
@@ -159,6 +160,31 @@ class GeometryLearningController(ForceController):
                 or abs(self.f_t_meas) > st.friction * self.f_n_meas):
             return
         self._eta = self.step_estimate(self._x, eps, (s_psi, s_delta))
+        self._travel += abs(s_psi) * dt
+
+    def plane_uncertainty(self) -> float:
+        """How far the learned normal may still be from the true one [rad] (the cone hold's u).
+
+        ``prior_tilt`` before any learning, falling linearly to 0 as the rolling learning sees
+        ``learn_travel`` of motion along the learned normal (pressing in is what identifies it).
+        """
+        st = self.settings
+        return st.prior_tilt * max(0.0, 1.0 - self._travel / st.learn_travel)
+
+    def tangent_target(self, f_d: float, l_d: float) -> float:
+        r"""The tangential set-point held inside the cone of the worst-case prior until the plane is learned.
+
+        A plane within u of the learned one (:meth:`plane_uncertainty`) with friction at least the
+        nominal :math:`\hat\mu` (``friction``) keeps a force at angle α from the learned normal inside
+        its cone iff :math:`|\alpha| + u \le \arctan\hat\mu`; so :math:`|\lambda| \le f_d
+        \tan(\max(0, \arctan\hat\mu - u))` (docs/mifrenn.md §9). ``prior_tilt = 0``: no hold.
+        """
+        st = self.settings
+        if st.prior_tilt <= 0.0:
+            return l_d
+        margin = math.atan(st.friction) - self.plane_uncertainty()
+        k = math.tan(margin) * f_d if margin > 0.0 else 0.0
+        return min(max(l_d, -k), k)
 
     def learn_sliding(self, t, q, sensors, e_n, F, Lam, J, u, dt) -> None:
         """While exploring: one bounded descent step on the sliding residual n̂·v_O4 (contact_id.sliding_residual).

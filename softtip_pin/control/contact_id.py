@@ -97,6 +97,10 @@ class MiFRENNSettings:
     path_range: float = 0.06  # [m] ... over [-range, range] from where it started
     slide_learning: bool = True  # while exploring (sliding): learn the normal from n_hat . v_O4 = 0
     slide_time: float = 0.15  # [s] ... removing T / slide_time of its residual a control period T (normalised)
+    # the cone hold (docs/mifrenn.md §9): the tangential set-point kept inside the friction cone (nominal mu:
+    # `friction`) of every plane within prior_tilt of the learned one, until learn_travel of pressing is learned
+    prior_tilt: float = 0.8  # [rad] the largest error of the assumed normal designed for (0: no hold)
+    learn_travel: float = 2e-4  # [m] the normal travel after which the plane counts as learned
 
     def __post_init__(self) -> None:
         check_range("knowledge", self.knowledge, -3.0, 3.0)
@@ -118,6 +122,8 @@ class MiFRENNSettings:
         object.__setattr__(self, "inputs", inputs)
         check_range("path_range", self.path_range, 1e-4, 10.0, unit="m")
         check_range("slide_time", self.slide_time, 1e-4, 1e3, unit="s")
+        check_range("prior_tilt", self.prior_tilt, 0.0, 1.5, unit="rad")
+        check_range("learn_travel", self.learn_travel, 0.0, 1.0, low_open=True, unit="m")
         for name in ("angle_sets", "force_sets", "path_sets"):
             if int(getattr(self, name)) < 2:
                 raise ParameterError(name, getattr(self, name), "an integer >= 2")

@@ -236,6 +236,10 @@ class ForceController:
         """``(j_n_hat, a_hat)``: estimated generalized directions of the normal and tangent forces."""
         raise NotImplementedError
 
+    def tangent_target(self, f_d: float, l_d: float) -> float:
+        """The tangential set-point the loop regulates at this instant [N]: ``l_d`` itself by default."""
+        return l_d
+
     def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
         """Online adaptation hook (MiFRENN); nothing by default."""
 
@@ -267,6 +271,8 @@ class ForceController:
         f_d, l_d = sp(ts)
         self.targets = (f_d, l_d)
         exploring = math.isnan(l_d)
+        if not exploring:
+            l_d = self.tangent_target(f_d, l_d)  # the learners hold it inside the prior's cone until they know
         e_n = f_d - f_n
         e_t = 0.0 if exploring else l_d - f_t
         if not self.force_loop:
