@@ -101,6 +101,9 @@ class MiFRENNSettings:
     # `friction`) of every plane within prior_tilt of the learned one, until learn_travel of pressing is learned
     prior_tilt: float = 0.8  # [rad] the largest error of the assumed normal designed for (0: no hold)
     learn_travel: float = 2e-4  # [m] the normal travel after which the plane counts as learned
+    # the inputs the plane angle psi_hat reads (of `inputs`; docs/mifrenn.md §9): geometry, where the contact is, not
+    # how hard it is pressed; the lever delta_hat reads every input (the penetration grows with the force)
+    plane_inputs: tuple[str, ...] = ("angle", "path")
 
     def __post_init__(self) -> None:
         check_range("knowledge", self.knowledge, -3.0, 3.0)
@@ -120,6 +123,10 @@ class MiFRENNSettings:
         if not inputs or len(set(inputs)) != len(inputs) or not set(inputs) <= set(INPUTS):
             raise ParameterError("mifrenn inputs", self.inputs, f"distinct names of {INPUTS}")
         object.__setattr__(self, "inputs", inputs)
+        plane = tuple(self.plane_inputs)
+        if len(set(plane)) != len(plane) or not set(plane) <= set(INPUTS):
+            raise ParameterError("mifrenn plane_inputs", self.plane_inputs, f"distinct names of {INPUTS}")
+        object.__setattr__(self, "plane_inputs", plane)
         check_range("path_range", self.path_range, 1e-4, 10.0, unit="m")
         check_range("slide_time", self.slide_time, 1e-4, 1e3, unit="s")
         check_range("prior_tilt", self.prior_tilt, 0.0, 1.5, unit="rad")
@@ -134,8 +141,11 @@ class MiFRENNSettings:
                 "force": (np.linspace(0.0, 2.0 * f_d, self.force_sets), "force"),
                 "path": (np.linspace(-self.path_range, self.path_range, self.path_sets), "path")}
         centers = [sets[k][0] for k in self.inputs]
+        # psi_hat ignores the inputs not in plane_inputs (its consequents tied along them), delta_hat none
+        ignores = [[i for i, k in enumerate(self.inputs) if k not in self.plane_inputs], []]
         net = MiFRENN(centers, n_outputs=2, beta_bounds=(-self.psi_max, self.psi_max), rate_safety=self.rate_safety,
-                      labels=[[f"{sets[k][1]}{j}" for j in range(len(sets[k][0]))] for k in self.inputs])
+                      labels=[[f"{sets[k][1]}{j}" for j in range(len(sets[k][0]))] for k in self.inputs],
+                      ignores=ignores)
         w, E = self.knowledge, self.young_modulus
         ia = self.inputs.index("angle") if "angle" in self.inputs else None
         iF = self.inputs.index("force") if "force" in self.inputs else None

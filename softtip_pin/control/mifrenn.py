@@ -22,6 +22,17 @@ It knows no robot. Layers, for an input :math:`x\in\mathbb R^{m}`:
 **decreases iff** :math:`0<\eta<2/\|\bar\phi\|^2` (:meth:`MiFRENN.rate_bound`); updates clip η
 to ``rate_safety`` times that bound. After each step β is **projected** on the box
 ``[beta_min, beta_max]`` (element-wise clipping, the Euclidean projection on a box).
+
+**An output that ignores inputs** (``ignores``): with normalised firing,
+:math:`\bar\phi_k = \prod_i \bar\mu_{ik_i}` (each input's memberships normalised on their own), so
+an output whose consequents do not vary along an input *i* (the same β for every set of *i*) does
+not depend on it: :math:`y = \sum_{k_S}\gamma_{k_S}\prod_{i\in S}\bar\mu_{ik_i}`. Its descent step
+keeps that tie: it moves each consequent along the *marginal* firing
+:math:`g_k = \sum_{k' : k'_S = k_S}\bar\phi_{k'}` (the firing summed over the ignored inputs' sets)
+instead of :math:`\bar\phi_k`; the output at x then changes by :math:`-\eta\,\varepsilon\,s\,(g\cdot\bar\phi)`,
+:math:`g\cdot\bar\phi = \sum_{k_S}(\prod_{i\in S}\bar\mu_{ik_i})^2`, and the decrease bound becomes
+:math:`2/\sum_j s_j^2\,(g_j\cdot\bar\phi)`. What it is for: docs/mifrenn.md §9 (the plane angle does
+not depend on how hard the tip presses).
 """
 
 from __future__ import annotations
@@ -71,12 +82,15 @@ class MiFRENN:
         beta_bounds: The box ``(beta_min, beta_max)`` that β is projected on.
         rate_safety: Fraction (0, 1) of the decrease bound 2/‖φ̄‖² that an update may use.
         labels: Optional names of each input's sets, for rule tables.
+        ignores: For each output, the inputs (indices) it does not depend on (module docstring);
+            None: every output reads every input. Needs ``normalize=True``.
 
     """
 
     def __init__(self, centers: Sequence[Sequence[float]], widths: Sequence[float] | None = None,
                  n_outputs: int = 1, *, normalize: bool = True, beta_bounds: tuple[float, float] = (-10.0, 10.0),
-                 rate_safety: float = 0.5, labels: Sequence[Sequence[str]] | None = None) -> None:
+                 rate_safety: float = 0.5, labels: Sequence[Sequence[str]] | None = None,
+                 ignores: Sequence[Sequence[int]] | None = None) -> None:
         self.centers = [np.array(c, dtype=float) for c in centers]
         if not self.centers:
             raise ParameterError("centers", centers, "at least one input")
@@ -115,8 +129,55 @@ class MiFRENN:
         self._ends = [(a, b - 1) for a, b in self._slices]
         self._inner = [j for a, b in self._slices for j in range(a + 1, b - 1)]  # the Gaussian (not end) sets
         self._cache_phi = np.zeros(0)
+        self.ignores, self.groups = self._groups(ignores)
         for a in (*self.centers, self.widths, self.rule_index, self.rule_centers, self._c_all, self._inv_s_all):
             a.setflags(write=False)  # fixed antecedents (copies share them); only beta is tuned
+
+    def _groups(self, ignores) -> tuple[tuple[tuple[int, ...], ...] | None, np.ndarray | None]:
+        """``(ignores, groups)``: per output, each rule's group (its indices on the inputs read), or None."""
+        if ignores is None or not any(len(ig) for ig in ignores):
+            return None, None
+        ign = tuple(tuple(sorted({int(i) for i in ig})) for ig in ignores)
+        if len(ign) != self.n_outputs or any(not 0 <= i < len(self.centers) for ig in ign for i in ig):
+            raise ParameterError("ignores", ignores, f"{self.n_outputs} lists of input indices in "
+                                 f"0..{len(self.centers) - 1}")
+        if not self.normalize:
+            raise ParameterError("ignores", ignores, "normalised firing (normalize=True): only then does an "
+                                 "output with consequents tied along an input not depend on it")
+        groups = np.zeros((self.n_outputs, self.n_rules), dtype=int)
+        for j, ig in enumerate(ign):
+            keep = [i for i in range(len(self.centers)) if i not in ig]
+            for k, idx in enumerate(self.rule_index):
+                g = 0
+                for i in keep:
+                    g = g * self.sizes[i] + int(idx[i])
+                groups[j, k] = g
+        groups.setflags(write=False)
+        return ign, groups
+
+    def descent_directions(self, x: Sequence[float]) -> list[list[float]]:
+        r"""Per output, the direction its consequents move in a descent step: :math:`\bar\phi`, or the marginal g.
+
+        g (module docstring) is summed in rule order, a running sum per group (the kernel's order).
+        """
+        phi = self.firing(x).tolist()
+        if self.groups is None:
+            return [phi] * self.n_outputs
+        out = []
+        for row in self.groups.tolist():
+            acc = [0.0] * (max(row) + 1)
+            for g, p in zip(row, phi, strict=True):
+                acc[g] += p
+            out.append([acc[g] for g in row])
+        return out
+
+    def _descent_norm(self, x, s: list[float]) -> float:
+        """The residual's first-order change per unit rate and residual: ``|s|²|φ̄|²``, or Σ s_j² (g_j·φ̄)."""
+        phi = self.firing(x).tolist()
+        if self.groups is None:
+            return _dot(s, s) * _dot(phi, phi)
+        q = [_dot(g, phi) for g in self.descent_directions(x)]
+        return _sum([s[j] * s[j] * q[j] for j in range(self.n_outputs)])
 
     @property
     def n_inputs(self) -> int:
@@ -255,10 +316,8 @@ class MiFRENN:
         :math:`0<\eta<2/(\|s\|^2\|\bar\phi\|^2)`. The bound is in the residual's own units, so it
         binds when the sensitivity is large, which is where a fixed rate overshoots.
         """
-        phi = self.firing(x)
-        s = np.asarray(sensitivity, float).reshape(self.n_outputs)
-        p = phi.tolist()
-        return 2.0 / max(_dot(s.tolist(), s.tolist()) * _dot(p, p), 1e-300)
+        s = np.asarray(sensitivity, float).reshape(self.n_outputs).tolist()
+        return 2.0 / max(self._descent_norm(x, s), 1e-300)
 
     def normalized_rate(self, x: Sequence[float], sensitivity: Sequence[float], fraction: float) -> float:
         r"""The rate that removes ``fraction`` of a residual at x in one :meth:`descend` step.
@@ -268,9 +327,8 @@ class MiFRENN:
         The network's form of a normalised (NLMS) step: the output at x moves by ``fraction`` of the
         first-order correction, as the one-parameter learner's does with ``fraction``/‖s‖².
         """
-        phi = self.firing(x).tolist()
         s = np.asarray(sensitivity, float).reshape(self.n_outputs).tolist()
-        return fraction / max(_dot(s, s) * _dot(phi, phi), 1e-300)
+        return fraction / max(self._descent_norm(x, s), 1e-300)
 
     def descend(self, x: Sequence[float], residual: float, sensitivity: Sequence[float], rate: float,
                 clip: bool = True) -> float:
@@ -286,11 +344,11 @@ class MiFRENN:
         s = np.asarray(sensitivity, float).reshape(self.n_outputs)
         eta = float(rate)
         if clip:
-            p = phi.tolist()
-            eta = min(eta, self.rate_safety * 2.0 / max(_dot(s.tolist(), s.tolist()) * _dot(p, p), 1e-300))
+            eta = min(eta, self.rate_safety * 2.0 / max(self._descent_norm(x, s.tolist()), 1e-300))
         r = float(residual)
         if math.isfinite(r) and np.all(np.isfinite(s)):
-            self.beta -= eta * r * np.outer(s, phi)
+            g = phi if self.groups is None else np.array(self.descent_directions(x))
+            self.beta -= eta * r * (np.outer(s, phi) if self.groups is None else s[:, None] * g)
             np.clip(self.beta, *self.beta_bounds, out=self.beta)
         return eta
 
@@ -318,6 +376,8 @@ class MiFRENN:
         arrays = {f"center_{i}": c for i, c in enumerate(self.centers)}
         arrays.update(widths=self.widths, beta=self.beta, bounds=np.array(self.beta_bounds),
                       flags=np.array([self.normalize, self.rate_safety, self.n_outputs], float))
+        if self.ignores is not None:  # per output, a 0/1 mask of the inputs it ignores
+            arrays["ignores"] = np.array([[i in ig for i in range(self.n_inputs)] for ig in self.ignores], float)
 
         def write(tmp: Path) -> None:
             with open(tmp, "wb") as fh:
@@ -332,8 +392,10 @@ class MiFRENN:
             with np.load(Path(path), allow_pickle=False) as z:
                 centers = [z[f"center_{i}"] for i in range(sum(k.startswith("center_") for k in z.files))]
                 flags = z["flags"]
+                ignores = ([np.flatnonzero(row).tolist() for row in z["ignores"]] if "ignores" in z.files
+                           else None)
                 net = cls(centers, z["widths"], int(flags[2]), normalize=bool(flags[0]),
-                          beta_bounds=tuple(z["bounds"]), rate_safety=float(flags[1]))
+                          beta_bounds=tuple(z["bounds"]), rate_safety=float(flags[1]), ignores=ignores)
                 net.beta = z["beta"].copy()
         except (OSError, KeyError, ValueError) as e:
             raise SofttipError(f"{path}: not a saved MiFRENN ({e})") from None
