@@ -78,6 +78,9 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
     g.slide_learning = nb::cast<bool>(geo["slide_learning"]);
     g.slide_time = num("slide_time");
     g.young_modulus = num("young_modulus");
+    g.prior_tilt = num("prior_tilt");
+    g.learn_travel = num("learn_travel");
+    m.travel0 = num("travel");
     const auto inputs = nb::cast<std::vector<int>>(geo["inputs"]);
     if (inputs.empty() || inputs.size() > 3) throw nb::value_error("one to three network inputs");
     m.n_inputs = static_cast<int>(inputs.size());
@@ -111,6 +114,18 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
       throw nb::value_error("MiFRENN sizes do not match its centres and beta");
     m.net.n_rules = static_cast<int>(n);
     m.beta0 = beta0;
+    if (geo.contains("groups")) {  // MiFRENN.groups: per output, each rule's group (an output ignoring inputs)
+      m.net.groups = nb::cast<std::vector<int>>(geo["groups"]);
+      if (static_cast<long>(m.net.groups.size()) != n * n_outputs)
+        throw nb::value_error("MiFRENN groups do not match its rules and outputs");
+      m.net.n_groups.assign(n_outputs, 0);
+      for (int j = 0; j < n_outputs; ++j)
+        for (long r = 0; r < n; ++r) {
+          const int gr = m.net.groups[j * n + r];
+          if (gr < 0 || gr >= n) throw nb::value_error("a MiFRENN group outside 0..n_rules-1");
+          m.net.n_groups[j] = std::max(m.net.n_groups[j], gr + 1);
+        }
+    }
   }
   c->d = std::make_unique<ControllerData>(m);
   return c;
@@ -139,6 +154,7 @@ void expose_controllers(nb::module_ &m) {
         g["m_hold"] = d.m_hold;
         g["hold"] = d.holding_posture ? nb::cast(d.hold) : nb::none();
         g["path"] = d.path;
+        g["travel"] = d.travel;
         g["p_hat"] = std::isnan(d.p_hat) ? nb::none() : nb::cast(d.p_hat);
         return g;
       })

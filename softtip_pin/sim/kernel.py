@@ -146,14 +146,17 @@ def _compiled_controller(ctrl, plant, kp):
         theta = ctrl._theta if kind == 4 else (0.0, 0.0)
         geo = {k: getattr(st, k) for k in ("rate", "rate_safety", "psi_max", "min_speed", "learn_force", "friction",
                                            "consistency", "posture_gain", "clip", "learn", "slide_learning",
-                                           "slide_time", "young_modulus")}
+                                           "slide_time", "young_modulus", "prior_tilt", "learn_travel")}
         geo["inputs"] = [{"angle": 0, "force": 1, "path": 2}[name] for name in st.inputs]
         geo["path"] = float(ctrl._path)
+        geo["travel"] = float(ctrl._travel)
         geo.update(n_hat=f64(ctrl.n_hat, float), t1_hat=f64(ctrl.t1_hat, float), t1_nskew=f64(ctrl._t1_nskew, float),
                    psi=float(ctrl._psi), delta=float(ctrl._delta), d_hat=float(ctrl._d_hat), theta0=float(theta[0]),
                    theta1=float(theta[1]))
         if kind == 3:
             net = ctrl.network
+            if net.groups is not None:  # an output that ignores inputs (MiFRENN.ignores)
+                geo["groups"] = [int(g) for g in net.groups.reshape(-1)]
             mif = ([int(x) for x in net.sizes], f64(net._c_all, float), f64(net._inv_s_all, float),
                    bool(net.normalize), float(net.beta_bounds[0]), float(net.beta_bounds[1]), float(net.rate_safety),
                    f64(net.beta.reshape(-1), float), int(net.n_outputs))
@@ -196,6 +199,7 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
         ctrl.t2_hat = cross3(ctrl.n_hat, ctrl.t1_hat)
         ctrl._eps, ctrl._eta, ctrl._m_hold, ctrl._hold = float(g["eps"]), float(g["eta"]), float(g["m_hold"]), g["hold"]
         ctrl._path, ctrl._p_hat = float(g["path"]), g["p_hat"]
+        ctrl._travel = float(g["travel"])
         if _kind(ctrl) == 4:
             ctrl._theta[:] = g["theta"]
     if n_rules:

@@ -58,6 +58,9 @@ struct GeometrySettings {
   bool slide_learning = true;  // while exploring: the sliding residual n_hat . v_O4 + pdot_hat ...
   double slide_time = 0.15;    // [s] ... removing dt / slide_time of it a period (normalised step)
   double young_modulus = 1e5;  // [Pa] the nominal modulus (the depth's rate from the measured force)
+  // the cone hold (GeometryLearningController.tangent_target): the tangential set-point kept inside the
+  // friction cone of every plane within prior_tilt of the learned one until learn_travel of pressing is learned
+  double prior_tilt = 0.0, learn_travel = 2e-4;
 };
 
 // The network's inputs (MiFRENNSettings.inputs): 0 the angle against the assumed normal, 1 |F|, 2 the path:
@@ -82,6 +85,7 @@ struct ControllerModel {
   int inputs[3] = {INPUT_ANGLE, INPUT_FORCE, INPUT_ANGLE};
   int n_inputs = 2;
   double path0 = 0.0;  // the path input after reset (the Python object's)
+  double travel0 = 0.0;  // the cone hold's learned normal travel after reset
 };
 
 // What a controller logs each sample (Rollout.internals).
@@ -108,6 +112,7 @@ struct ControllerData {
   double theta_hat = 0.0;  // the tip's angle against the assumed normal (the posture hold's)
   double path = 0.0;       // the path input [m]
   double p_hat = NaN;      // the nominal depth at the last sliding step (NaN: none yet)
+  double travel = 0.0;     // the normal travel the rolling learning has seen, sum of |s_psi| dt [m] (the cone hold's)
   // the geometry-learning state (GeometryLearningController)
   Vec3 n_l, t1_l, t1_nskew_l, v4 = Vec3::Zero();
   double psi = 0.0, delta = 0.0, d_hat = 0.0, theta[2] = {0.0, 0.0};
@@ -130,6 +135,7 @@ struct ControllerData {
     psi = cm.psi0;
     delta = cm.delta0;
     path = cm.path0;
+    travel = cm.travel0;
     d_hat = cm.d_hat0;
     theta[0] = cm.theta0[0];
     theta[1] = cm.theta0[1];
@@ -181,8 +187,20 @@ inline void geometry_apply(const ControllerModel &cm, ControllerData &cd, double
   cd.d_hat = cm.radius * (1.0 + delta);
 }
 
+// GeometryLearningController.tangent_target: the tangential set-point held inside the cone of the worst-case
+// prior, |lambda| <= f_d tan(max(0, atan(mu_hat) - u)), u = prior_tilt max(0, 1 - travel / learn_travel).
+inline double geometry_tangent_target(const ControllerModel &cm, const ControllerData &cd, double f_d, double l_d) {
+  const GeometrySettings &st = cm.geo;
+  if (st.prior_tilt <= 0.0) return l_d;
+  const double u = st.prior_tilt * std::max(0.0, 1.0 - cd.travel / st.learn_travel);
+  const double margin = std::atan(st.friction) - u;
+  const double k = margin > 0.0 ? std::tan(margin) * f_d : 0.0;
+  return std::min(std::max(l_d, -k), k);
+}
+
 // One bounded descent step on the rolling residual (GeometryLearningController.learn).
-inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double f_n_meas, double f_t_meas) {
+inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double f_n_meas, double f_t_meas,
+                           double dt) {
   const GeometrySettings &st = cm.geo;
   const Vec3 &n = cd.n_l, &t1 = cd.t1_l, &v4 = cd.v4;
   const double d_hat = cm.radius * (1.0 + cd.delta);
@@ -202,10 +220,11 @@ inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double
     cd.theta[1] = cd.theta[1] - eta * eps * s_delta;
     for (double &th : cd.theta) th = std::min(std::max(th, -st.psi_max), st.psi_max);
     cd.eta = eta;
-    return;
+  } else {
+    const double sens[2] = {s_psi, s_delta};
+    cd.eta = mifrenn_descend(cm.net, cd.net, cd.x, eps, sens, st.rate, st.clip);
   }
-  const double sens[2] = {s_psi, s_delta};
-  cd.eta = mifrenn_descend(cm.net, cd.net, cd.x, eps, sens, st.rate, st.clip);
+  cd.travel += std::abs(s_psi) * dt;
 }
 
 // While exploring: one bounded descent step on the sliding residual (GeometryLearningController.learn_sliding).
@@ -334,6 +353,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
   cd.targets[0] = f_d;
   cd.targets[1] = l_d;
   const bool exploring = std::isnan(l_d);
+  if (geometry && !exploring) l_d = geometry_tangent_target(cm, cd, f_d, l_d);  // inside the prior's cone
   const double e_n = f_d - f_n;
   const double e_t = exploring ? 0.0 : l_d - f_t;
   cd.log.e_n = e_n;
@@ -398,7 +418,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
         cd.j_n[j] = col_dot3(cd.J.topRows<3>(), j, cd.n_l);
       }
       if (in_contact && !exploring)
-        geometry_learn(cm, cd, f_n, f_t);
+        geometry_learn(cm, cd, f_n, f_t, dt);
       else if (in_contact)
         geometry_learn_slide(cm, cd, f_n, dt, ts);
       break;

@@ -21,13 +21,18 @@ struct MiFRENNModel {
   double beta_lo = -10.0, beta_hi = 10.0, rate_safety = 0.5;
   int n_rules = 0;
   int n_outputs = 1;  // MISO networks sharing their antecedents: beta is n_outputs x n_rules (row-major)
+  // MiFRENN.groups: per output, each rule's group on the inputs the output reads (n_outputs x n_rules,
+  // row-major); empty: every output reads every input. n_groups: per output, 1 + its largest group.
+  std::vector<int> groups, n_groups;
 };
 
 struct MiFRENNData {
   Eigen::VectorXd beta, phi, mu, d, x_cache, tmp;
+  Eigen::VectorXd g, acc;  // the descent directions (n_outputs x n_rules) and a group sum's scratch
   bool cached = false;
   explicit MiFRENNData(const MiFRENNModel &m, const Eigen::VectorXd &beta0)
-      : beta(beta0), phi(m.n_rules), mu(m.c_all.size()), d(m.c_all.size()), x_cache(m.sizes.size()), tmp(m.n_rules) {}
+      : beta(beta0), phi(m.n_rules), mu(m.c_all.size()), d(m.c_all.size()), x_cache(m.sizes.size()), tmp(m.n_rules),
+        g(m.groups.empty() ? 0 : m.n_outputs * m.n_rules), acc(m.groups.empty() ? 0 : m.n_rules) {}
   // beta(j, k): output j, rule k
   MiFRENNData() = default;
 };
@@ -102,30 +107,53 @@ inline void mifrenn_outputs(const MiFRENNModel &m, MiFRENNData &d, const double 
   for (int j = 0; j < m.n_outputs; ++j) y[j] = seq_dot(d.beta.data() + j * m.n_rules, phi.data(), m.n_rules);
 }
 
+// MiFRENN.descent_directions (with groups): per output, the firing summed over the ignored inputs' sets,
+// a running sum per group in rule order, into d.g (row-major)
+inline void mifrenn_directions(const MiFRENNModel &m, MiFRENNData &d) {
+  for (int j = 0; j < m.n_outputs; ++j) {
+    const int *grp = m.groups.data() + j * m.n_rules;
+    for (int k = 0; k < m.n_groups[j]; ++k) d.acc[k] = 0.0;
+    for (int r = 0; r < m.n_rules; ++r) d.acc[grp[r]] += d.phi[r];
+    for (int r = 0; r < m.n_rules; ++r) d.g[j * m.n_rules + r] = d.acc[grp[r]];
+  }
+}
+
+// MiFRENN._descent_norm: |s|^2 |phi|^2, or with groups sum_j s_j^2 (g_j . phi) (in index order)
+inline double mifrenn_descent_norm(const MiFRENNModel &m, MiFRENNData &d, const double *s) {
+  const Eigen::VectorXd &phi = d.phi;
+  if (m.groups.empty()) return seq_dot(s, s, m.n_outputs) * seq_dot(phi.data(), phi.data(), m.n_rules);
+  mifrenn_directions(m, d);
+  double total = 0.0;
+  for (int j = 0; j < m.n_outputs; ++j)
+    total += s[j] * s[j] * seq_dot(d.g.data() + j * m.n_rules, phi.data(), m.n_rules);
+  return total;
+}
+
 // MiFRENN.normalized_rate: fraction / (|s|^2 |phi|^2), the rate that removes that fraction of a residual at x.
 inline double mifrenn_normalized_rate(const MiFRENNModel &m, MiFRENNData &d, const double *x, const double *s,
                                       double fraction) {
-  const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
-  return fraction / std::max(seq_dot(s, s, m.n_outputs) * seq_dot(phi.data(), phi.data(), m.n_rules), 1e-300);
+  mifrenn_firing(m, d, x);
+  return fraction / std::max(mifrenn_descent_norm(m, d, s), 1e-300);
 }
 
-// MiFRENN.descend: beta_j <- clip(beta_j - eta r s_j phi), eta = min(rate, safety 2 / (|s|^2 |phi|^2)).
+// MiFRENN.descend: beta_j <- clip(beta_j - eta r s_j phi), eta = min(rate, safety 2 / (|s|^2 |phi|^2)); with
+// groups, phi replaced by each output's marginal firing g_j and the bound by safety 2 / sum_j s_j^2 (g_j . phi).
 inline double mifrenn_descend(const MiFRENNModel &m, MiFRENNData &d, const double *x, double residual,
                               const double *s, double rate, bool clip) {
   const Eigen::VectorXd &phi = mifrenn_firing(m, d, x);
   double eta = rate;
-  if (clip) {
-    const double ss = seq_dot(s, s, m.n_outputs), pp = seq_dot(phi.data(), phi.data(), m.n_rules);
-    eta = std::min(eta, m.rate_safety * 2.0 / std::max(ss * pp, 1e-300));
-  }
+  if (clip) eta = std::min(eta, m.rate_safety * 2.0 / std::max(mifrenn_descent_norm(m, d, s), 1e-300));
   bool finite = std::isfinite(residual);
   for (int j = 0; j < m.n_outputs; ++j) finite = finite && std::isfinite(s[j]);
   if (finite) {
+    const bool grouped = !m.groups.empty();
+    if (grouped) mifrenn_directions(m, d);
     const double k = eta * residual;
     for (int j = 0; j < m.n_outputs; ++j)
       for (int r = 0; r < m.n_rules; ++r) {
         double &b = d.beta[j * m.n_rules + r];
-        b = std::min(std::max(b - k * (s[j] * phi[r]), m.beta_lo), m.beta_hi);
+        const double dir = grouped ? d.g[j * m.n_rules + r] : phi[r];
+        b = std::min(std::max(b - k * (s[j] * dir), m.beta_lo), m.beta_hi);
       }
   }
   return eta;
