@@ -84,8 +84,27 @@ def test_network_descent_uses_the_same_bound(arm):
     x = np.array([0.2, 0.8])
     s = (0.003, -0.002)
     phi = ctrl.network.firing(x)
+    # the plane angle ignores the force (plane_inputs): its share of the bound is the angle's memberships alone,
+    # sum_i abar_i^2 (abar: the angle's memberships normalised), the lever's the whole |phi|^2
+    mu = ctrl.network.memberships(x)[0]
+    q_psi = float(np.sum((mu / mu.sum()) ** 2))
     used = ctrl.step_estimate(x, 1e-3, s)
-    assert used == pytest.approx(0.5 * 2.0 / ((s[0] ** 2 + s[1] ** 2) * float(phi @ phi)))
+    assert used == pytest.approx(0.5 * 2.0 / (s[0] ** 2 * q_psi + s[1] ** 2 * float(phi @ phi)), rel=1e-12)
+    # reading the force too: the plain bound 2 / (|s|^2 |phi|^2)
+    ctrl = MiFRENNController(arm, MiFRENNSettings(rate=1e9, plane_inputs=("angle", "force")))
+    used = ctrl.step_estimate(x, 1e-3, s)
+    assert used == pytest.approx(0.5 * 2.0 / ((s[0] ** 2 + s[1] ** 2) * float(phi @ phi)), rel=1e-12)
+
+
+def test_the_learned_plane_angle_does_not_depend_on_the_force(arm):
+    # learning at the pressing forces (0.5-1 f_d) must carry to f_d unchanged: the plane is geometry
+    ctrl = MiFRENNController(arm, MiFRENNSettings())
+    for f in (0.5, 0.7, 0.9):
+        ctrl.step_estimate(np.array([0.3, f]), 2e-4, (-1e-3, 0.0), fraction=0.5)
+    psi = [ctrl.estimate(np.array([0.3, f]))[0] for f in (0.0, 0.6, 1.04, 2.0, 5.0)]
+    assert psi[0] != 0.0 and max(psi) - min(psi) <= 1e-15 * abs(psi[0])
+    beta = ctrl.network.beta[0].reshape(ctrl.network.sizes)
+    assert np.all(beta == beta[:, :1])  # tied along the force's sets
 
 
 def test_knowledge_is_the_inverse_of_eq_2_at_each_rule_centre():

@@ -159,3 +159,58 @@ def test_bad_construction():
         MiFRENN([[0.0, 1.0]], widths=[-1.0])
     with pytest.raises(ParameterError, match="rate"):
         _net().update([0, 0], 1.0, -1.0)
+
+
+def _tied(rng, ignores):
+    """A two-output network whose output 0 ignores ``ignores``, its consequents tied along them."""
+    net = MiFRENN([np.linspace(-1, 1, 5), np.linspace(-2, 2, 4)], n_outputs=2, rate_safety=0.999999,
+                  beta_bounds=(-100, 100), ignores=[ignores, []])
+    b0 = rng.uniform(-1, 1, (5, 4))
+    if 1 in ignores:
+        b0[:] = b0[:, :1]
+    if 0 in ignores:
+        b0[:] = b0[:1, :]
+    net.beta = np.stack([b0.reshape(-1), rng.uniform(-1, 1, 20)])
+    return net
+
+
+@pytest.mark.parametrize("ignores", [[1], [0], [0, 1]])
+def test_an_output_that_ignores_inputs_stays_independent_and_its_bound_is_exact(ignores):
+    # with normalised firing a consequent row tied along input i makes the output independent of it;
+    # eps = s . y - c is linear in beta, so one step multiplies it by 1 - eta sum_j s_j^2 (g_j . phi), g_0
+    # the firing summed over the ignored inputs' sets: derived here from the memberships, not the network
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        net = _tied(rng, ignores)
+        x, s, c = rng.uniform(-2, 2, 2), rng.uniform(-1, 1, 2), rng.uniform(-1, 1)
+        mu = [m / m.sum() for m in net.memberships(x)]
+        kept = [mu[i] if i not in ignores else np.array([1.0]) for i in range(2)]
+        q0 = float(np.sum(np.outer(*kept) ** 2))
+        phi = net.firing(x)
+        bound = net.descent_bound(x, s)
+        assert bound == pytest.approx(2.0 / (s[0] ** 2 * q0 + s[1] ** 2 * float(phi @ phi)), rel=1e-12)
+        eps = float(s @ net(x)) - c
+        half = net.copy()
+        half.descend(x, eps, s, 0.5 * bound)  # half the bound removes the linear residual
+        assert abs(float(s @ half(x)) - c) < 1e-9 * max(1.0, abs(eps))
+        # output 0 still ignores the inputs: moving them changes nothing (to rounding)
+        for xi in rng.uniform(-3, 3, (5, 2)):
+            moved = x.copy()
+            for i in ignores:
+                moved[i] = xi[i]
+            assert half(moved)[0] == pytest.approx(half(x)[0], rel=1e-12, abs=1e-12)
+        rate = net.normalized_rate(x, s, 0.25)  # the NLMS step: a quarter of the residual removed
+        quarter = net.copy()
+        quarter.descend(x, eps, s, rate)
+        assert float(s @ quarter(x)) - c == pytest.approx(0.75 * eps, rel=1e-9, abs=1e-12)
+
+
+def test_ignores_round_trip_and_refusals(tmp_path):
+    net = _tied(np.random.default_rng(2), [1])
+    back = MiFRENN.load(net.save(tmp_path / "tied.npz"))
+    assert back.ignores == ((1,), ())
+    np.testing.assert_array_equal(back.groups, net.groups)
+    with pytest.raises(ParameterError, match="ignores"):
+        MiFRENN([np.linspace(-1, 1, 3)], n_outputs=2, ignores=[[3], []])
+    with pytest.raises(ParameterError, match="normalised"):
+        MiFRENN([np.linspace(-1, 1, 3), np.linspace(-1, 1, 3)], normalize=False, ignores=[[1]])
