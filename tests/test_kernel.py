@@ -171,6 +171,25 @@ def test_ur5_slip_in_3d(ur5):
     assert_agree(out[0], out[1], 1e-9)
 
 
+@pytest.mark.parametrize("ki", [None, 0.0])
+@pytest.mark.parametrize("tilt", [-0.8, 0.7])
+@pytest.mark.parametrize("controller", ["mifrenn", "adaptive"])
+def test_the_learners_at_the_oracles_edge(monkeypatch, controller, tilt, ki):
+    """The cone hold (tangent_target) and the plane angle tied along the force, compiled as in Python."""
+    sc = PAPER.with_(surface_tilt=tilt)
+    if ki is not None:
+        sc = sc.with_(**{"gains.ki_n": ki, "gains.ki_t": ki})
+    a, b = both(monkeypatch, sc, controller, duration=1.5)
+    assert_agree(a, b, 1e-9)
+    # the hold was active (the regulated tangent set-point, f_t_meas + e_t, below the scenario's) and released
+    for r in (a, b):
+        held = r.f_t_des - (r.internals["f_t_meas"] + r.internals["e_t"])
+        assert np.nanmax(held) > 0.05 and np.all(np.abs(held[-100:]) < 1e-12)
+    for bk in ("kernel", "python"):  # the plane is learned: psi_hat near -tilt (the assumed plane turned onto the true)
+        r = a if bk == "kernel" else b
+        assert abs(r.internals["psi_hat"][-1] + tilt) < 0.01, bk
+
+
 def test_controller_state_copied_back(monkeypatch):
     a, b = both(monkeypatch, PAPER, "mifrenn", duration=0.3)
     sc, arm, _ = PAPER.prepared(st.load_arm())  # gains from the model, start pose by IK
@@ -183,6 +202,7 @@ def test_controller_state_copied_back(monkeypatch):
         st.simulate(arm, sc.tip, sc.surface(), c, q0, v0, duration=0.3, backend=bk)
     assert np.allclose(ctrl_k.network.beta, ctrl_p.network.beta, rtol=0, atol=1e-12)
     assert ctrl_k.I_n == pytest.approx(ctrl_p.I_n, rel=1e-9) and ctrl_k._t_last == ctrl_p._t_last
+    assert ctrl_p._travel > 0 and ctrl_k._travel == pytest.approx(ctrl_p._travel, rel=1e-9)  # the cone hold's state
     assert ctrl_k.targets == pytest.approx(ctrl_p.targets)
     rk, rp = ctrl_k.record(), ctrl_p.record()
     assert sorted(rk) == sorted(rp)
