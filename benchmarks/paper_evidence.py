@@ -35,6 +35,8 @@ HARD = [  # (label, base scenario, changes): the plant differs from what the con
      {"tip.young_modulus": 0.5e5, "tip.radius": 0.018, "surface_height": 0.002, "surface_tilt": 0.3}),
     ("noisy wrist sensor", SCENARIOS["noisy"], {}),
 ]
+EDGE_TILTS = tuple(round(-0.8 + 0.1 * i, 1) for i in range(17))  # the unknown tilt e [rad] (issue 18)
+EDGE_CONTROLLERS = ("oracle", "nominal", "adaptive", "mifrenn")
 KNOWLEDGE = (-1.0, 0.0, 1.0, 2.0)
 KV_SPECTRAL = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 15.0, 20.0)
 KV_BASIN = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
@@ -124,6 +126,48 @@ def adds_over_adaptive(rows):
     return both, only_m, only_a, neither, faster, slower, oracle_not_m
 
 
+def e_star(mu: float, f_d: float = 1.0, l_d: float = 0.3) -> float:
+    """The tilt past which the prior's command f_d n_hat + l_d t_hat leaves the true cone (issue 18)."""
+    return math.atan((mu * f_d - l_d) / (f_d + mu * l_d))
+
+
+def edge_section(rows) -> str:
+    """The unknown tilt e over [-0.8, 0.8]: who converges, with and without integral action."""
+    by = {r["label"]: r for r in rows}
+    out = []
+    for integral in ("ki = 4", "P+FF"):
+        out.append(f"\n**{integral}**\n")
+        head = ["tilt e [rad]"] + list(EDGE_CONTROLLERS)
+        out += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for e in EDGE_TILTS:
+            cells = [f"{e:+.1f}"]
+            for c in EDGE_CONTROLLERS:
+                r = by[f"{c} | {e:+.1f} | {integral}"]
+                cells.append(f"yes, {fmt(r.get('final_e_t'), '{:.0e}')} N" if r["converged"] else
+                             f"**no**, {fmt(r.get('final_e_n'), '{:.2g}')} / {fmt(r.get('final_e_t'), '{:.2g}')} N")
+            out.append("| " + " | ".join(cells) + " |")
+    gaps = [f"{c} at {e:+.1f} ({integral})" for e in EDGE_TILTS for integral in ("ki = 4", "P+FF")
+            for c in ("adaptive", "mifrenn") if by[f"oracle | {e:+.1f} | {integral}"]["converged"]
+            and not by[f"{c} | {e:+.1f} | {integral}"]["converged"]]
+    same = all(by[f"adaptive | {e:+.1f} | {i}"]["converged"] == by[f"mifrenn | {e:+.1f} | {i}"]["converged"]
+               for e in EDGE_TILTS for i in ("ki = 4", "P+FF"))
+    heading = ("## The unknown tilt: both learners converge wherever the oracle does"
+               if not gaps else "## The unknown tilt: the learners converge wherever the oracle does, except "
+               + ", ".join(gaps))
+    lines = [heading, "",
+             "The true plane tilted by e about the nominal contact point, the controllers assuming it flat "
+             "(μ = 1, f_d = 1 N, λ_d = 0.3 N). Cell: `yes, final |e_t|` or `no, final |e_n| / |e_t|`. "
+             f"The prior's command f_d n̂ + λ_d t̂ leaves the true cone past e* = {e_star(1.0):.2f} rad "
+             f"(μ = 1; {e_star(0.8):.2f} at μ = 0.8); a force along the assumed normal alone past atan μ = "
+             f"{math.atan(1.0):.3f} rad. The learners hold their tangential set-point inside the cone of every "
+             "plane within `prior_tilt` = 0.8 rad of the learned one until the plane is learned, and the "
+             "network's plane angle does not read the force (docs/mifrenn.md §9).", *out, ""]
+    lines.append("`adaptive` and `mifrenn` converge on the same cells: on a plane the network's extra inputs "
+                 "have nothing to represent, so the edge is not the network's merit." if same else
+                 "`adaptive` and `mifrenn` differ on some cells (above).")
+    return "\n".join(lines) + "\n"
+
+
 def spectral_heading(rows):
     kvs = sorted({r["kv"] for r in rows})
     moves = []
@@ -155,6 +199,10 @@ def main():
     steps = {"setpoints.steps": ((2.0, 1.5, 0.45), (3.5, 0.8, -0.2)), "duration": 5.0}
     groups["steps"] = [Job(f"{c}, ki={ki:g}", PAPER.with_(**steps, **{"gains.ki_n": ki, "gains.ki_t": ki}), c, I)
                        for ki in (4.0, 0.0) for c in ("oracle", "nominal", "adaptive", "mifrenn")]
+    groups["edge"] = [Job(f"{c} | {e:+.1f} | {integral}", PAPER.with_(surface_tilt=e, **gains), c, I,
+                          (("tilt", e),))
+                      for e in EDGE_TILTS for integral, gains in (("ki = 4", {}), ("P+FF", PFF))
+                      for c in EDGE_CONTROLLERS]
     out = Path(args.out)
     t0 = time.monotonic()
     results = {}
@@ -246,6 +294,7 @@ Full numbers:
 
 ![energy law, tilt +0.3, P+FF](figures/energy_tilt_pff.png)
 
+{edge_section(results["edge"])}
 ## What MiFRENN adds over the two-parameter `adaptive` baseline
 
 {adds}
