@@ -68,3 +68,46 @@ def test_stability_command_writes_the_map(tmp_path):
     rho = {float(r["kv"]): float(r["rho"]) for r in rows}
     assert rho[1.0] < 1.0 < rho[20.0]
     assert (tmp_path / "spectral.png").stat().st_size > 0
+
+
+def test_the_sensor_filter_and_bias_are_in_the_map(arm):
+    # off the surface the true wrench is 0, so the filter's own step is w+ = w + alpha (b - w): its block of
+    # the Jacobian is (1 - alpha) I whatever the rest does, and w = b is its fixed point
+    alpha, b = 0.3, np.array([0.01, -0.02, 0.03, 1e-4, 0.0, -2e-4])
+    plant = st.Plant(arm, st.SoftTip(), st.Surface.planar(height=-2.0))
+    ctrl = make_controller("damping", arm, gains=ForceGains(kv=2.0))
+    phi = _Map(plant, ctrl, 1.0, 1e-3, alpha, b)
+    x = np.concatenate([[0.3, -0.4, -1.0], np.zeros(3), b, [0.0, 0.0]])
+    np.testing.assert_allclose(phi(x)[6:12], b, rtol=0, atol=1e-15)
+    Jm = fd_jacobian(phi, x, 1e-6)
+    np.testing.assert_allclose(Jm[6:12, 6:12], (1 - alpha) * np.eye(6), atol=1e-9)
+    # the scenario's filter: alpha = 1 - exp(-2 pi f_c T) (physics.sensors), the settle run's reading as x*
+    sc = PAPER.with_(**{"sensor.cutoff": 100.0, "sensor.bias": 0.01, "sensor.seed": 1})
+    phi, x, r = period_map(sc.prepared(arm)[0], "mifrenn", arm, settle=2.0)
+    assert phi.alpha == pytest.approx(1 - np.exp(-2 * np.pi * 100.0 * 1e-3), rel=1e-14)
+    assert np.linalg.norm(phi.bias[:3]) == pytest.approx(0.01, rel=1e-12)
+    assert np.max(np.abs(phi(x) - x)) < 1e-4  # the settled reading, bias included, is (nearly) a fixed point
+
+
+def test_only_stable_side_near_one_eigenvalues_are_dropped():
+    from softtip_pin.studies.stability import neutral_eigenvalues
+
+    eig = np.array([1 - 5e-6, 1 + 5e-6, 1 + 2e-6j, 0.5, 1 - 2e-5])
+    np.testing.assert_array_equal(neutral_eigenvalues(eig, 1e-5), [True, False, False, False, False])
+
+
+def test_no_equilibrium_is_a_cell_not_an_exception(arm):
+    # mifrenn diverges at tilt +0.8 (past atan mu, issue 18): the cell says so
+    out = spectral_radius(PAPER.with_(surface_tilt=0.8), "mifrenn", arm, settle=2.0)
+    assert out["equilibrium"] is False and np.isnan(out["rho"]) and out["why"].startswith("no equilibrium")
+    assert "diverged" in out["why"]
+    # a settle run cut short is not at rest: refused, its speed and residual recorded
+    out = spectral_radius(PAPER, "mifrenn", arm, settle=0.3)
+    assert out["equilibrium"] is False and "not at rest" in out["why"] and out["max_speed"] > 1e-3
+    assert out["fixed_point_residual"] > 0
+    # a sensor that does not sample once a control period: refused in one line
+    out = spectral_radius(PAPER.with_(**{"sensor.rate": 500.0}), "mifrenn", arm, settle=0.3)
+    assert out["equilibrium"] is False and "500 Hz" in out["why"]
+    # at rest: the residual and the speed are recorded with rho
+    ok = spectral_radius(PAPER, "mifrenn", arm, settle=2.0)
+    assert ok["equilibrium"] and ok["max_speed"] <= 1e-3 and ok["fixed_point_residual"] < 1e-4

@@ -5,10 +5,12 @@ one control period T through the map :math:`x_{k+1} = \Phi(x_k)` with the state
 
 .. math:: x = (q,\ \dot q,\ w,\ I_n,\ I_t)
 
-(w the wrist reading the controller will use next: the sensor's one-period delay). Φ is what
+(w the wrist reading the controller will use next: the sensor's one-period delay, and with a
+low-pass the filter's state: :math:`w_{k+1} = w_k + \alpha(f_{\text{true},k} + b - w_k)`, α = 1
+without a filter, b the sensor's bias; its noise is left out, the map is the mean loop). Φ is what
 :func:`~softtip_pin.simulate` does in one rolling step: the controller's torque from
 :math:`(q,\dot q,w,I)`, the plant's Heun step with the mode held at stick, the sensor's sample of
-the true wrench at the step's start. The equilibrium :math:`x^*` is where a rollout of
+the true wrench at the step's start. The sensor must sample once a control period. The equilibrium :math:`x^*` is where a rollout of
 ``settle`` seconds ends; the controller's learned geometry is then frozen (at the equilibrium the
 tip does not move, the rolling residual and its gradient are zero, so the learned parameters are
 neutral: they add eigenvalues 1 and nothing else). The Jacobian :math:`\partial\Phi/\partial x`
@@ -17,6 +19,11 @@ is taken by central differences. Two more directions are neutral by symmetry and
 :math:`\rho = \max|\mathrm{eig}(N_\perp^\top \Phi_x N_\perp)|`): sliding the whole equilibrium
 along the plane (the tip can rest anywhere on it), and, without integral action (ki = 0), the
 integrator states. ρ < 1: locally asymptotically stable.
+
+What a cell can say instead of ρ: **no equilibrium** (``equilibrium = False`` and ``why``): the settle
+run diverged or was refused, it ends off the surface or slipping, or its end is not at rest
+(``max_speed``, the largest joint speed, above ``rest_speed``; ``fixed_point_residual``
+:math:`\|\Phi(x^*) - x^*\|_\infty` is recorded in every cell that has an x*).
 
 **Basin of attraction.** From rest at the equilibrium's posture perturbed by
 :math:`s\cdot(\Delta\theta, \Delta p)` (pose: the contact angle; force: the penetration), with the
@@ -35,11 +42,11 @@ import numpy as np
 
 from ..exceptions import SofttipError
 from ..physics.plant import STICK, Plant
-from ..physics.sensors import Sensors, true_wrench
+from ..physics.sensors import Sensors, SensorState, true_wrench
 from ..sim.scenario import Scenario, run_scenario
 from .metrics import summarize
 
-__all__ = ["period_map", "fd_jacobian", "spectral_radius", "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
+__all__ = ["period_map", "fd_jacobian", "spectral_radius", "neutral_eigenvalues", "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
 
 POSE_STEP = 0.5  # [rad] the contact-angle perturbation at s = 1
 PENETRATION_STEP = 0.002  # [m] the penetration perturbation at s = 1 (about 2.5 N more at 100 kPa)
@@ -48,11 +55,13 @@ PENETRATION_STEP = 0.002  # [m] the penetration perturbation at s = 1 (about 2.5
 class _Map:
     """Φ for one plant and one (frozen) controller at a time after the ramp."""
 
-    def __init__(self, plant: Plant, ctrl, t: float, T: float) -> None:
+    def __init__(self, plant: Plant, ctrl, t: float, T: float, alpha: float = 1.0, bias=None) -> None:
         self.plant, self.ctrl, self.t, self.T = plant, ctrl, t, T
         self.nq, self.nv = plant.model.nq, plant.nv
         self.sensors = Sensors()
         self._w = np.zeros(6)
+        self.alpha = float(alpha)  # the sensor's low-pass (1: none) and its bias, SensorState's
+        self.bias = np.zeros(6) if bias is None else np.asarray(bias, float)
 
     def split(self, x: np.ndarray):
         nq, nv = self.nq, self.nv
@@ -71,7 +80,8 @@ class _Map:
         o5 = o4 - (pl.r - ev.p) * pl.n
         true_wrench(pl.data.oMf[pl.fid].rotation, ev.force.copy(), ev.torque.copy(), pl.T, ev.lam.copy(),
                     o5 - o4, self._w)
-        w_next = self._w.copy()
+        # the sensor's sample (SensorState.sample without noise): y += alpha (true + bias - y)
+        w_next = w + self.alpha * (self._w + self.bias - w) if self.alpha != 1.0 else self._w + self.bias
         q2, v2 = q + T * v, v + T * a1  # Heun, as simulate (the arm's configuration space is a vector space)
         a2 = pl.evaluate(q2, v2, tau, STICK).qdd
         q_next = q + 0.5 * T * (v + v2)
@@ -92,18 +102,25 @@ def _equilibrium(scenario: Scenario, controller: str, arm, settle: float):
     ctrl = make_controller(controller, arm, plant, **kw)
     q0, v0 = scenario.initial_state(arm)
     T = scenario.control_period
+    sensor = scenario.sensor
+    if abs(1.0 / sensor.rate - T) > 1e-9 * T:
+        raise SofttipError(f"the sensor samples at {sensor.rate:g} Hz, not once a control period "
+                           f"({1 / T:g} Hz): the one-period map assumes it does")
     r = simulate(arm, scenario.tip, scenario.surface(), ctrl, q0, v0, settle, T, plant=plant,
-                 control_period=T, meta={"scenario": scenario.as_dict()})
+                 control_period=T, sensor=sensor, meta={"scenario": scenario.as_dict()})
     if hasattr(ctrl, "settings") and controller in ("mifrenn", "adaptive"):
         ctrl.settings = replace(ctrl.settings, learn=False)
+    state = SensorState(sensor, T)  # its bias (the seeded direction simulate drew) and its filter's alpha
+    # the reading as the controller got it (the filter's state, bias included)
     x = np.concatenate([r.q[-1], r.v[-1], r.wrench[-1], [ctrl.I_n, ctrl.I_t]])
-    return r, ctrl, plant, x
+    return r, ctrl, plant, x, state
 
 
 def period_map(scenario: Scenario, controller: str, arm, settle: float = 5.0):
     """``(Phi, x_star, rollout)``: the one-period map with the controller frozen after ``settle`` s."""
-    r, ctrl, plant, x = _equilibrium(scenario, controller, arm, settle)
-    return _Map(plant, ctrl, float(r.t[-1]) + scenario.control_period, scenario.control_period), x, r
+    r, ctrl, plant, x, state = _equilibrium(scenario, controller, arm, settle)
+    T = scenario.control_period
+    return _Map(plant, ctrl, float(r.t[-1]) + T, T, state.alpha, state.bias), x, r
 
 
 def fd_jacobian(phi, x: np.ndarray, h: float = 1e-7) -> np.ndarray:
@@ -136,16 +153,29 @@ def _neutral_basis(phi: _Map, x: np.ndarray, ki_zero: bool) -> np.ndarray:
     return Q
 
 
+def neutral_eigenvalues(eig: np.ndarray, tol: float = 1e-5) -> np.ndarray:
+    """The mask of the eigenvalues counted neutral: within ``tol`` of 1 and not outside the unit circle.
+
+    One just outside (|λ| > 1, however close to 1) is a slow instability: it is kept in ρ.
+    """
+    eig = np.asarray(eig)
+    return (np.abs(eig - 1.0) < tol) & (np.abs(eig) <= 1.0)
+
+
 def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, settle: float = 5.0,
-                    h: float = 1e-7, settle_kv: float | None = 1.0, neutral_tol: float = 1e-5) -> dict:
+                    h: float = 1e-7, settle_kv: float | None = 1.0, neutral_tol: float = 1e-5,
+                    rest_speed: float = 1e-3) -> dict:
     """ρ of the linearised one-period map at the equilibrium (module docstring), with what it rests on.
 
     The equilibrium does not depend on Kv (q̇ = 0 there), so it is found with ``settle_kv`` (a
     well-damped run from the scenario's start) and the map is linearised with the scenario's own
     Kv: ρ then measures the equilibrium's local stability even where the start does not reach it
     (that is the basin's job). Eigenvalues within ``neutral_tol`` of 1 beyond the symmetric ones
-    are further equilibria (a family of rolling postures): they are counted (``n_neutral``) and
-    left out of ``rho``; ``rho_full`` keeps everything.
+    are further equilibria (a family of rolling postures): those on the stable side (|λ| ≤ 1) are
+    counted (``n_neutral``) and left out of ``rho``, one just outside the unit circle is kept (it is
+    a slow instability, not a neutral direction); ``rho_full`` keeps everything. A settle run that
+    diverges or is refused, or ends off the surface, slipping or not at rest (a joint faster than
+    ``rest_speed`` [rad/s]), gives ``equilibrium = False``, ``rho`` NaN and ``why`` (module docstring).
     """
     from ..robot.model import load_arm
 
@@ -153,26 +183,48 @@ def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, s
     scenario, arm, _ = scenario.prepared(arm)  # gains from the model where the scenario leaves them None
     kv = scenario.gains.kv
     settle_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
-    phi, x, r = period_map(settle_sc, controller, arm, settle)
+    try:
+        phi, x, r = period_map(settle_sc, controller, arm, settle)
+    except SofttipError as e:  # a start the model refuses, a settle run that raises: no equilibrium to linearise
+        return {"settled": False, "success": False, "rho": math.nan, "equilibrium": False,
+                "why": f"no equilibrium: {e}"}
     phi.ctrl.gains = replace(phi.ctrl.gains, kv=kv)
     s = summarize(r)
     out = {"settled": bool(s.get("converged")), "success": bool(r.success), "settling": s.get("settling"),
            "final_e_n": s.get("final_e_n"), "final_e_t": s.get("final_e_t")}
     if not r.success or not bool(r.contact[-1]) or bool(r.slip[-1]):
-        out.update(rho=math.nan, equilibrium=False, why=r.message if not r.success else "not rolling at the end")
+        out.update(rho=math.nan, equilibrium=False,
+                   why="no equilibrium: " + (r.message if not r.success else "not rolling at the end"))
         return out
-    Jm = fd_jacobian(phi, x, h)
+    speed = float(np.max(np.abs(x[phi.nq:phi.nq + phi.nv])))
+    try:
+        drift = float(np.max(np.abs(phi(x) - x)))  # how far x* is from a fixed point
+    except SofttipError as e:
+        out.update(rho=math.nan, equilibrium=False, why=f"no equilibrium: the map fails at x* ({e})")
+        return out
+    out.update(max_speed=speed, fixed_point_residual=drift)
+    if not speed <= rest_speed:
+        out.update(rho=math.nan, equilibrium=False,
+                   why=f"no equilibrium: not at rest after {settle:g} s (joint speed {speed:.2g} rad/s)")
+        return out
+    try:
+        Jm = fd_jacobian(phi, x, h)
+    except SofttipError as e:
+        out.update(rho=math.nan, equilibrium=False, why=f"no equilibrium: the map fails near x* ({e})")
+        return out
+    if not np.all(np.isfinite(Jm)):
+        out.update(rho=math.nan, equilibrium=False, why="no equilibrium: the map is not finite near x*")
+        return out
     N = _neutral_basis(phi, x, scenario.gains.ki_n == 0.0 and scenario.gains.ki_t == 0.0)
     # the orthogonal complement of N
     U, _, _ = np.linalg.svd(N, full_matrices=True)
     Np = U[:, N.shape[1]:]
     eig = np.linalg.eigvals(Np.T @ Jm @ Np)
     eig_full = np.linalg.eigvals(Jm)
-    neutral = np.abs(eig - 1.0) < neutral_tol
+    neutral = neutral_eigenvalues(eig, neutral_tol)
     rest = np.abs(eig[~neutral])
-    drift = float(np.linalg.norm(phi(x) - x))  # how far x* is from a fixed point
     out.update(rho=float(rest.max()) if rest.size else math.nan, rho_full=float(np.max(np.abs(eig_full))),
-               n_neutral=int(neutral.sum()), equilibrium=True, fixed_point_residual=drift)
+               n_neutral=int(neutral.sum()), equilibrium=True)
     return out
 
 
