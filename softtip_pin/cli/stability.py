@@ -10,7 +10,19 @@ import sys
 import time
 from pathlib import Path
 
-from ..studies.stability import MEASURES, run_grid
+from ..studies.stability import MEASURES, PRIORS, run_grid
+
+DEFAULT_VALUES = {"lever": "-1,0,1,2", "normal": "-0.8:0.8:17", "normal-assumed": "-0.8:0.8:17",
+                  "curvature": "-20,-10,0,10,20"}
+"""The default values on each knowledge axis (``--knowledge``)."""
+
+
+def e_star(mu: float, f_d: float, l_d: float) -> float:
+    r"""The normal error past which the prior's command :math:`f_d\hat n + \lambda_d\hat t` leaves the true cone.
+
+    :math:`e^* = \arctan((\mu f_d - \lambda_d)/(f_d + \mu\lambda_d))` [rad] (issue 18; docs/results.md).
+    """
+    return math.atan2(mu * f_d - l_d, f_d + mu * l_d)
 from .flags import HelpFormatter
 
 
@@ -23,12 +35,15 @@ def time_constants(rho, period: float):
         return np.where((rho > 0) & (rho < 1), -period / np.log(np.where(rho > 0, rho, 1.0)), np.nan)
 
 
-def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: float = 1e-3) -> Path:
+def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: float = 1e-3,
+             edges: dict[str, float] | None = None) -> Path:
     """ρ (spectral) or the basin radius over knowledge × Kv; a cross where there is no equilibrium.
 
     The spectral map is coloured by what ρ means: a stable cell (ρ < 1) by its slowest mode's time
     constant −T/ln ρ on a log scale (ρ = 0.9993 at 1 ms is 1.4 s: slow, and stable), an unstable one
-    (ρ ≥ 1) in red; a linear scale around 1 made 0.9993 look like the boundary.
+    (ρ ≥ 1) in red; a linear scale around 1 made 0.9993 look like the boundary. The y axis is the
+    rows' knowledge axis (``prior``, :data:`~softtip_pin.studies.stability.PRIORS`); ``edges`` draws a
+    horizontal line at each named value on it (e* and atan μ on the normal axis).
     """
     import matplotlib
 
@@ -72,7 +87,16 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
     ax.set_xticks(range(len(kvs)), [f"{k:.3g}" for k in kvs])
     ax.set_yticks(range(len(ws)), [f"{w:+.2f}" for w in ws])
     ax.set_xlabel("damping injection $K_v$ [N·m·s/rad]")
-    ax.set_ylabel("knowledge w (lever prior: 0 rigid, 1 nominal soft)")
+    prior = rows[0].get("prior", "lever") if rows else "lever"
+    ax.set_ylabel(PRIORS.get(prior, prior), fontsize=8 if prior != "lever" else 10)
+    if len(ws) > 12:  # a dense axis: every other label
+        ax.set_yticks(range(len(ws)), [f"{w:+.2f}" if i % 2 == 0 else "" for i, w in enumerate(ws)])
+    for (name, val), style in zip((edges or {}).items(), ("-", "--", ":", "-."), strict=False):
+        if len(ws) > 1 and ws[0] <= val <= ws[-1]:  # the value's place between the cells (linear in between)
+            y = float(np.interp(val, ws, range(len(ws))))
+            ax.axhline(y, color="#d62728", lw=2, ls=style)
+            ax.text(len(kvs) - 0.5, y, f" {name}", color="#d62728", va="center", ha="left", fontsize=8,
+                    clip_on=False)
     fig.colorbar(im, ax=ax, label=label)
     if measure == "spectral":
         title += "\nstability domain: ρ < 1 (coloured by the slowest time constant); red: ρ ≥ 1, unstable"
@@ -104,32 +128,42 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     base = SCENARIOS[args.scenario]
     ch = {}
     for flag, keys in (("ki", ("gains.ki_n", "gains.ki_t")), ("kp", ("gains.kp_n", "gains.kp_t")),
-                       ("surface_tilt", ("surface_tilt",)), ("radius", ("tip.radius",)), ("law", ("tip.law",))):
+                       ("surface_tilt", ("surface_tilt",)), ("radius", ("tip.radius",)), ("law", ("tip.law",)),
+                       ("friction", ("tip.friction",))):
         val = getattr(args, flag, None)
         if val is not None:
             ch.update({k: val for k in keys})
     base = base.with_(**ch)
-    ws, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
+    prior = args.prior
+    ws = grid_values(args.knowledge if args.knowledge is not None else DEFAULT_VALUES[prior], "--knowledge")
+    kvs = grid_values(args.kv, "--kv")
     out = Path(args.out)
     t0 = time.monotonic()
     procs = args.processes or min(2, os.cpu_count() or 1)
-    print(f"softtip stability: {args.measure}, {args.controller}, {len(ws)} x {len(kvs)} cells on {procs} "
-          f"process(es)", flush=True)
+    print(f"softtip stability: {args.measure}, {args.controller}, {prior} prior, {len(ws)} x {len(kvs)} cells on "
+          f"{procs} process(es)", flush=True)
 
     def progress(done, total, row):
         key = "rho" if args.measure == "spectral" else "basin"
         val = row.get(key)
         shown = f"{val:.6g}" if isinstance(val, float) else ("no equilibrium" if val is None else str(val))
-        print(f"  [{done:3d}/{total}] w={row['knowledge']:+.2f} kv={row['kv']:.3g}: {key} = {shown}"
+        if val is None and row.get("why"):
+            shown = str(row["why"]).split(";")[0][:90]
+        print(f"  [{done:3d}/{total}] {prior}={row['knowledge']:+.3g} kv={row['kv']:.3g}: {key} = {shown}"
               f"   (wall clock {time.monotonic() - t0:.0f} s since the start)", file=sys.stderr, flush=True)
 
     rows = run_grid(base, args.controller, args.measure, ws, kvs, settle=args.settle, processes=procs,
-                    progress=progress)
+                    progress=progress, prior=prior)
     csv_path = write_csv(rows, args.measure, out / f"{args.measure}.csv")
     ki = "from the model" if base.gains.ki_n is None else f"{base.gains.ki_n:g}"
+    edges = None
+    if prior.startswith("normal"):
+        mu, sp = base.tip.friction, base.setpoints
+        edges = {f"e* = {e_star(mu, sp.f_n, sp.f_t):.2f} (μ = {mu:g})": e_star(mu, sp.f_n, sp.f_t),
+                 f"atan μ = {math.atan(mu):.2f}": math.atan(mu)}
     png = plot_map(rows, args.measure, out / f"{args.measure}.png",
-                   f"{args.controller}: {args.measure} ({base.name}, kp={base.gains.kp_n:g}, ki={ki})",
-                   period=base.control_period)
+                   f"{args.controller}: {args.measure} ({base.name}, kp={base.gains.kp_n:g}, ki={ki}, "
+                   f"μ={base.tip.friction:g})", period=base.control_period, edges=edges)
     print(f"wrote:\n  {csv_path}\n  {png}")
     return 0
 
@@ -150,6 +184,13 @@ examples:
   softtip stability --measure basin --knowledge 0,1 --kv 0.1,1,10 --out results/basin
   softtip stability --knowledge -1:2:4 --kv log:0.01:20:8 --ki 0 --out results/stability_pff
   softtip stability --scenario tilt --surface-tilt 0.3 --law energy --out results/stability_hard
+  softtip stability --prior normal --measure basin --kv 0.3,1,3 --friction 0.8 --out results/normal_mu08
+                                                     the basin over the normal error e (true plane tilted)
+  softtip stability --prior curvature --knowledge -20,0,20 --out results/curved
+                                                     assumed plane, true cylinder of radius 1/|k|
+
+knowledge axes (--prior): lever (MiFRENN's w), normal (e: the true plane tilted by e, the assumed flat),
+normal-assumed (the same e, the assumed plane turned by -e on a flat truth), curvature (1/R).
 
 rho < 1 is stable; rho is per control period T (1 ms), so the slowest mode decays with the time
 constant -T / ln(rho): rho = 0.9993 is 1.4 s, slow but stable. The figure colours stable cells by it.
@@ -162,8 +203,12 @@ constant -T / ln(rho): rho = 0.9993 is 1.4 s, slow but stable. The figure colour
     p.add_argument("--scenario", default="paper", choices=tuple(SCENARIOS), metavar="NAME",
                    help=f"the scenario whose equilibrium is measured, one of {', '.join(SCENARIOS)} (default: paper)")
     p.add_argument("--controller", default="mifrenn", choices=CONTROLLERS, help="default: mifrenn (the paper's)")
-    p.add_argument("--knowledge", default="-1,0,1,2", metavar="GRID", help="MiFRENN knowledge w: 'a:b:n' or "
-                   "'x,y,z' (default -1,0,1,2)")
+    p.add_argument("--prior", default="lever", choices=tuple(PRIORS), help="the knowledge axis: what the "
+                   "controller's prior gets wrong (default lever: MiFRENN's knowledge w; normal: the normal error "
+                   "e [rad]; normal-assumed: the same e, the assumed plane turned instead; curvature: 1/R [1/m] "
+                   "of a true cylinder under an assumed plane)")
+    p.add_argument("--knowledge", default=None, metavar="GRID", help="the values on the --prior axis: 'a:b:n' or "
+                   "'x,y,z' (default: lever -1,0,1,2; normal -0.8:0.8:17; curvature -20,-10,0,10,20)")
     p.add_argument("--kv", default="0.01,0.03,0.1,1,10,15,20", metavar="GRID", help="damping injection Kv "
                    "[N·m·s/rad]: 'log:a:b:n', 'a:b:n' or 'x,y,z' (default 0.01,0.03,0.1,1,10,15,20)")
     p.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s] (0: P+FF)")
@@ -171,6 +216,8 @@ constant -T / ln(rho): rho = 0.9993 is 1.4 s, slow but stable. The figure colour
     p.add_argument("--surface-tilt", type=float, metavar="RAD", help="true plane tilt [rad]")
     p.add_argument("--radius", type=float, metavar="M", help="true tip radius [m]")
     p.add_argument("--law", choices=("seed", "energy"), help="true contact law (default: the scenario's, seed)")
+    p.add_argument("--friction", type=float, metavar="MU", help="true Coulomb coefficient (default: the "
+                   "scenario's, 1)")
     p.add_argument("--settle", type=float, default=5.0, metavar="S", help="simulated time [s] of the rollout that "
                    "finds the equilibrium (with Kv = 1) before each cell is measured (default 5)")
     p.add_argument("--processes", type=int, metavar="N", help="worker processes (default 2)")

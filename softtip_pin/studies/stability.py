@@ -46,7 +46,7 @@ from ..physics.sensors import Sensors, SensorState, true_wrench
 from ..sim.scenario import Scenario, run_scenario
 from .metrics import summarize
 
-__all__ = ["period_map", "fd_jacobian", "spectral_radius", "neutral_eigenvalues", "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
+__all__ = ["period_map", "fd_jacobian", "spectral_radius", "neutral_eigenvalues", "prior_scenario", "PRIORS", "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
 
 POSE_STEP = 0.5  # [rad] the contact-angle perturbation at s = 1
 PENETRATION_STEP = 0.002  # [m] the penetration perturbation at s = 1 (about 2.5 N more at 100 kPa)
@@ -279,23 +279,68 @@ def basin_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, sett
 
 MEASURES = ("spectral", "basin")
 
+PRIORS = {
+    "lever": "knowledge w (lever prior: 0 rigid, 1 nominal soft)",
+    "normal": "normal error e [rad] (true plane tilted by e, assumed flat)",
+    "normal-assumed": "normal error e [rad] (assumed plane tilted by -e, true flat)",
+    "curvature": "true curvature 1/R [1/m] (assumed a plane; > 0 a cylinder, < 0 inside one)",
+}
+"""The knowledge axes of :func:`run_grid`: what the controller's prior gets wrong (docs/results.md).
+
+``lever``: MiFRENN's knowledge w of the rolling lever. ``normal``: the error e between the assumed
+and the true normal, as the true plane tilted by e (``surface_tilt``) under the assumed flat one;
+``normal-assumed``: the same e the other way round, the assumed normal turned by −e on a flat truth
+(the controllers' ``nominal.normal``), so that the true normal is e from the assumed one in both.
+``curvature``: the controller assumes a plane and the truth is a cylinder about the bend axis of
+radius 1/|κ| touching it at the contact point (κ < 0: the tip inside it); κ = 0 the plane."""
+
+
+def prior_scenario(scenario: Scenario, axis: str, value: float) -> Scenario:
+    """The scenario with the prior's error ``value`` on ``axis`` (:data:`PRIORS`)."""
+    v = float(value)
+    if axis == "lever":
+        return scenario.with_(**{"mifrenn.knowledge": v})
+    if axis == "normal":
+        return scenario.with_(surface_tilt=v)
+    if axis == "normal-assumed":  # the true normal at +e from the assumed one: the assumed turned by -e
+        return scenario.with_(**{"nominal.normal": (math.sin(v), 0.0, math.cos(v))})
+    if axis == "curvature":
+        if v == 0.0:
+            return scenario.with_(surface_shape="plane")
+        return scenario.with_(surface_shape="cylinder", surface_radius=1.0 / abs(v), surface_inside=v < 0.0)
+    from ..exceptions import ParameterError
+
+    raise ParameterError("prior axis", axis, f"one of {', '.join(PRIORS)}")
+
 
 def _cell(args: tuple) -> dict:
     """One grid cell of :func:`run_grid` (run in a worker)."""
-    scenario, controller, measure, w, kv, settle = args
+    scenario, controller, measure, w, kv, settle, axis = args
     from .sweep import _arm
 
-    sc = scenario.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(kv)})
+    sc = prior_scenario(scenario, axis, w).with_(**{"gains.kv": float(kv)})
     fn = spectral_radius if measure == "spectral" else basin_radius
-    out = fn(sc, controller, _arm(sc), settle=settle)
-    out.update(knowledge=float(w), kv=float(kv), controller=controller, measure=measure)
+    try:
+        out = fn(sc, controller, _arm(sc), settle=settle)
+    except SofttipError as e:  # a cell the model refuses (a start out of reach): marked, the grid goes on
+        out = {"rho" if measure == "spectral" else "basin": math.nan, "equilibrium": False,
+               "why": f"no equilibrium: {e}"}
+    out.update(knowledge=float(w), kv=float(kv), controller=controller, measure=measure, prior=axis)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
 
 
 def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: float = 5.0,
-             processes: int = 2, progress=None) -> list[dict]:
-    """Every cell of knowledge × Kv for one measure, in ``processes`` workers (at most 2 by default)."""
-    cells = [(scenario, controller, measure, w, k, settle) for w in knowledge for k in kv]
+             processes: int = 2, progress=None, prior: str = "lever") -> list[dict]:
+    """Every cell of knowledge × Kv for one measure, in ``processes`` workers (at most 2 by default).
+
+    ``knowledge`` are the values on the ``prior`` axis (:data:`PRIORS`); each row keeps it as
+    ``knowledge`` and the axis as ``prior``.
+    """
+    if prior not in PRIORS:
+        from ..exceptions import ParameterError
+
+        raise ParameterError("prior axis", prior, f"one of {', '.join(PRIORS)}")
+    cells = [(scenario, controller, measure, w, k, settle, prior) for w in knowledge for k in kv]
     if processes <= 1:
         rows = []
         for c in cells:
