@@ -111,3 +111,54 @@ def test_no_equilibrium_is_a_cell_not_an_exception(arm):
     # at rest: the residual and the speed are recorded with rho
     ok = spectral_radius(PAPER, "mifrenn", arm, settle=2.0)
     assert ok["equilibrium"] and ok["max_speed"] <= 1e-3 and ok["fixed_point_residual"] < 1e-4
+
+
+def test_the_normal_prior_either_way_round_is_the_same_error(arm):
+    # the true normal is e from the assumed one whether the truth or the assumption is turned
+    import math
+
+    from softtip_pin.studies.stability import prior_scenario
+
+    for e in (-0.6, 0.4):
+        a = prior_scenario(PAPER, "normal", e)
+        b = prior_scenario(PAPER, "normal-assumed", e)
+        n_true_a, n_hat_a = a.surface().n, np.asarray(a.nominal.normal)
+        n_true_b, n_hat_b = b.surface().n, np.asarray(b.nominal.normal)
+        bend = np.array([0.0, 1.0, 0.0])
+        for nt, nh in ((n_true_a, n_hat_a), (n_true_b, n_hat_b)):
+            signed = math.atan2(float(np.cross(nh, nt) @ bend), float(nh @ nt))
+            assert signed == pytest.approx(-e, abs=1e-12)  # the same turn from assumed to true (about +y)
+    # and the learner's convergence agrees (the table in docs/results.md): both converge at |e| <= 0.7
+    from softtip_pin.sim.scenario import run_scenario
+    from softtip_pin.studies.metrics import summarize
+
+    for e in (-0.7, 0.6):
+        got = [summarize(run_scenario(prior_scenario(PAPER, ax, e).with_(duration=3.0), "mifrenn", arm=arm))
+               for ax in ("normal", "normal-assumed")]
+        assert all(g["converged"] for g in got), [g["final_e_t"] for g in got]
+
+
+def test_prior_axes_in_the_grid_and_a_refused_name(arm):
+    from softtip_pin import ParameterError
+    from softtip_pin.studies.stability import prior_scenario, run_grid
+
+    cyl = prior_scenario(PAPER, "curvature", -10.0)
+    assert cyl.surface_shape == "cylinder" and cyl.surface_radius == pytest.approx(0.1) and cyl.surface_inside
+    assert prior_scenario(PAPER, "curvature", 0.0).surface_shape == "plane"
+    with pytest.raises(ParameterError, match="prior axis"):
+        run_grid(PAPER, "mifrenn", "spectral", [0.0], [1.0], prior="tilt")
+    rows = run_grid(PAPER, "mifrenn", "spectral", [0.8], [1.0], settle=1.5, processes=1, prior="normal")
+    assert rows[0]["prior"] == "normal" and rows[0]["rho"] is None and rows[0]["why"].startswith("no equilibrium")
+
+
+def test_stability_command_normal_prior_marks_no_equilibrium(tmp_path, capsys):
+    import csv
+
+    from softtip_pin.cli import main
+
+    assert main(["stability", "--prior", "normal", "--knowledge", "0,0.8", "--kv", "1", "--settle", "1.5",
+                 "--processes", "1", "--out", str(tmp_path)]) == 0
+    rows = {float(r["knowledge"]): r for r in csv.DictReader(open(tmp_path / "spectral.csv"))}
+    assert float(rows[0.0]["rho"]) < 1.0 and rows[0.8]["rho"] == ""
+    assert "diverged" in capsys.readouterr().err  # the cell's reason, in one line
+    assert (tmp_path / "spectral.png").stat().st_size > 0

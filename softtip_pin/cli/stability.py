@@ -77,7 +77,7 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
         for j in range(len(kvs)):
             v = grid[i, j]
             if not math.isfinite(v):
-                text = "x"
+                text = "no\nequilibrium"
             elif measure == "spectral":
                 text = f"{v:.5f}\n" + (f"τ {-period / math.log(v):.2g} s" if 0 < v < 1 else "unstable")
             else:
@@ -95,8 +95,8 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
         if len(ws) > 1 and ws[0] <= val <= ws[-1]:  # the value's place between the cells (linear in between)
             y = float(np.interp(val, ws, range(len(ws))))
             ax.axhline(y, color="#d62728", lw=2, ls=style)
-            ax.text(len(kvs) - 0.5, y, f" {name}", color="#d62728", va="center", ha="left", fontsize=8,
-                    clip_on=False)
+            ax.text(-0.45, y, name, color="#d62728", va="bottom", ha="left", fontsize=8,
+                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8})
     fig.colorbar(im, ax=ax, label=label)
     if measure == "spectral":
         title += "\nstability domain: ρ < 1 (coloured by the slowest time constant); red: ρ ≥ 1, unstable"
