@@ -40,6 +40,9 @@ EDGE_CONTROLLERS = ("oracle", "nominal", "adaptive", "mifrenn")
 KNOWLEDGE = (-1.0, 0.0, 1.0, 2.0)
 KV_SPECTRAL = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0, 15.0, 20.0)
 KV_BASIN = (0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
+KV_NORMAL = (0.3, 1.0, 3.0)
+NORMAL_MAPS = [(f"normal_mu{mu:g}_{tag}".replace(".", ""), mu, lab, PAPER.with_(**{"tip.friction": mu}, **g))
+               for mu in (1.0, 0.8) for tag, lab, g in (("ki4", "ki = 4", {}), ("pff", "P+FF", PFF))]
 MAP_CASES = [("paper", "the paper scenario (ki = 4)", PAPER),
              ("energy_tilt_pff", "energy law, unknown tilt +0.3, P+FF", PAPER.with_(
                  **PFF, **{"tip.law": "energy", "surface_tilt": 0.3}))]
@@ -168,6 +171,66 @@ def edge_section(rows) -> str:
     return "\n".join(lines) + "\n"
 
 
+def assumed_section(edge, assumed) -> str:
+    """The normal error either way round: the true plane tilted by e, or the assumed one turned by -e."""
+    by_t = {r["label"]: r for r in edge}
+    by_a = {r["label"]: r for r in assumed}
+    head = ["e [rad]"] + [f"{c}, {i}" for i in ("ki = 4", "P+FF") for c in ("adaptive", "mifrenn")]
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    differ = []
+    for e in EDGE_TILTS[::2]:
+        cells = [f"{e:+.1f}"]
+        for i in ("ki = 4", "P+FF"):
+            for c in ("adaptive", "mifrenn"):
+                a, t = by_a[f"{c} | {e:+.1f} | {i}"]["converged"], by_t[f"{c} | {e:+.1f} | {i}"]["converged"]
+                cells.append(f"{'yes' if t else '**no**'} / {'yes' if a else '**no**'}")
+                if a != t:
+                    differ.append(f"{c} at {e:+.1f} ({i})")
+        out.append("| " + " | ".join(cells) + " |")
+    heading = ("### The same error either way round: true plane tilted or assumed plane turned, the same cells converge"
+               if not differ else "### The same error either way round: the cells agree except " + ", ".join(differ))
+    note = ("" if not differ else "\n\nWhere they differ the two are not the same experiment: the start pose is placed "
+            "at θ₀ = 0.3 rad from the vertical in both, so its angle to the *true* normal differs by e, and at the "
+            "cone's edge the first touch decides.")
+    return (f"{heading}\n\nCell: converged with the true plane tilted by e / with the assumed normal turned by −e "
+            "on a flat truth (so the true normal is e from the assumed one in both).\n\n" + "\n".join(out) + note + "\n")
+
+
+def normal_map_section(maps) -> str:
+    """The basin over the normal error e × Kv, μ = 1 and 0.8, with and without integral action."""
+    text = ["\n## The stability domain over the normal prior: the basin over e × Kv, with e* drawn\n",
+            "The controller assumes the plane flat, the true one is tilted by e (`softtip stability --prior normal "
+            "--measure basin`). Basin: the largest s in [0, 1] for which a start at rest s·(0.5 rad, 2 mm) off the "
+            "equilibrium's contact angle and penetration still converges, the learning active from the prior "
+            "(ψ̂ = 0), no ramp; \"no equilibrium\": the Kv = 1 settle run from the scenario's start does not "
+            "settle (it diverges). Red lines: e* (solid), past which the prior's command f_d n̂ + λ_d t̂ leaves "
+            "the true cone, and atan μ (dashed), past which a force along the assumed normal alone does.\n"]
+    for key, mu, lab, _ in NORMAL_MAPS:
+        rows = maps[(key, "normal")]
+        full = [e for e in EDGE_TILTS if all((r.get("basin") or 0.0) >= 1.0 for r in rows if r["knowledge"] == e)]
+        none = [e for e in EDGE_TILTS if all(r.get("basin") is None for r in rows if r["knowledge"] == e)]
+        part = sorted({(r["knowledge"], r["kv"]) for r in rows if r.get("basin") is not None and r["basin"] < 1.0})
+        desc = (f"full (s = 1) at every Kv for e in {fmt(min(full), '{:+.1f}')} … {fmt(max(full), '{:+.1f}')}"
+                if full else "nowhere full at every Kv")
+        if none:
+            desc += f"; no equilibrium at e = {', '.join(f'{e:+.1f}' for e in none)}"
+        if part:
+            desc += "; smaller at " + ", ".join(f"(e {e:+.1f}, Kv {k:g})" for e, k in part)
+        text.append(f"### μ = {mu:g}, {lab}: the basin is {desc} (e* = {e_star(mu):.2f} rad, atan μ = "
+                    f"{math.atan(mu):.2f} rad)\n")
+        head = ["e \\ Kv"] + [f"{k:g}" for k in KV_NORMAL]
+        tab = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for e in EDGE_TILTS:
+            cells = []
+            for k in KV_NORMAL:
+                r = next(r for r in rows if r["knowledge"] == e and r["kv"] == k)
+                cells.append("no equilibrium" if r.get("basin") is None else f"{r['basin']:.2f}")
+            tab.append(f"| {e:+.1f} | " + " | ".join(cells) + " |")
+        text.append("\n".join(tab) + "\n")
+        text.append(f"![basin over the normal error, mu = {mu:g}, {lab}](figures/stability/{key}_basin.png)\n")
+    return "\n".join(text)
+
+
 def spectral_heading(rows):
     kvs = sorted({r["kv"] for r in rows})
     moves = []
@@ -203,6 +266,10 @@ def main():
                           (("tilt", e),))
                       for e in EDGE_TILTS for integral, gains in (("ki = 4", {}), ("P+FF", PFF))
                       for c in EDGE_CONTROLLERS]
+    # the same normal error the other way round: the assumed plane turned by -e on a flat truth
+    groups["edge_assumed"] = [Job(f"{c} | {e:+.1f} | {integral}", PAPER.with_(
+        **{"nominal.normal": (math.sin(e), 0.0, math.cos(e))}, **gains), c, I, (("tilt", e),))
+        for e in EDGE_TILTS[::2] for integral, gains in (("ki = 4", {}), ("P+FF", PFF)) for c in ("adaptive", "mifrenn")]
     out = Path(args.out)
     t0 = time.monotonic()
     results = {}
@@ -228,6 +295,20 @@ def main():
                 plot_map(rows, measure, FIG / "stability" / f"{key}_{measure}.png",
                          f"mifrenn {measure}: {key}")
                 maps[(key, measure)] = rows
+        for key, mu, lab, sc in NORMAL_MAPS:
+            cache = out / f"map_{key}_basin.json"
+            if cache.is_file():
+                rows = json.loads(cache.read_text())
+            else:
+                rows = run_grid(sc, "mifrenn", "basin", EDGE_TILTS, KV_NORMAL, processes=args.processes,
+                                prior="normal", progress=lambda d, n, r, k=key: print(f"  {k}: [{d}/{n}]", flush=True))
+                cache.parent.mkdir(parents=True, exist_ok=True)
+                cache.write_text(json.dumps(rows))
+            write_csv(rows, "basin", FIG / "stability" / f"{key}_basin.csv")
+            edges = {f"e* = {e_star(mu):.2f}": e_star(mu), f"atan μ = {math.atan(mu):.2f}": math.atan(mu)}
+            plot_map(rows, "basin", FIG / "stability" / f"{key}_basin.png",
+                     f"mifrenn basin over the normal error e: μ = {mu:g}, {lab}", edges=edges)
+            maps[(key, "normal")] = rows
         print(f"maps done at {time.monotonic() - t0:.0f} s", flush=True)
     import softtip_viz as sv
 
@@ -295,6 +376,7 @@ Full numbers:
 ![energy law, tilt +0.3, P+FF](figures/energy_tilt_pff.png)
 
 {edge_section(results["edge"])}
+{assumed_section(results["edge"], results["edge_assumed"])}
 ## What MiFRENN adds over the two-parameter `adaptive` baseline
 
 {adds}
@@ -306,6 +388,7 @@ Full numbers:
 """
     if maps:
         text += stability_section(maps)
+        text += normal_map_section(maps)
     return text
 
 
