@@ -158,3 +158,34 @@ def test_the_done_when_cases_converge(arm, changes):
     s = summarize(r)
     assert r.success and s["converged"], s
     assert s["max_e_n_tail"] < 0.02 and s["max_e_t_tail"] < 0.02
+
+
+@pytest.mark.parametrize("tilt,ki", [(0.6, 0.0), (-0.8, None)])
+@pytest.mark.parametrize("controller", ["adaptive", "mifrenn"])
+def test_the_learners_reach_the_oracles_edge(arm, controller, tilt, ki):
+    # issue 18: past e* = atan((mu f_d - l_d)/(f_d + mu l_d)) = 0.49 rad the prior's command leaves the true
+    # cone; held inside the worst-case prior's cone until the plane is learned, both converge, and the
+    # network's plane angle (not reading the force) reaches the true one at -0.8 (it stalled 40 mrad short)
+    sc = PAPER.with_(surface_tilt=tilt, duration=3.0, **({} if ki is None else {"gains.ki_n": ki, "gains.ki_t": ki}))
+    r = run_scenario(sc, controller, arm=arm, backend="python")
+    s = summarize(r)
+    assert s["converged"], (s["final_e_n"], s["final_e_t"])
+    assert abs(r.internals["psi_hat"][-1] + tilt) < 5e-3  # the assumed plane turned onto the true one
+    # the hold: the regulated tangent set-point (f_t_meas + e_t) held under lambda_d early, then released
+    held = r.f_t_des - (r.internals["f_t_meas"] + r.internals["e_t"])
+    assert np.nanmax(held) > 0.05 and np.all(np.abs(held[-100:]) < 1e-12)
+
+
+def test_the_cone_hold_in_closed_form(arm):
+    # |lambda| <= f_d tan(max(0, atan(mu_hat) - u)), u = prior_tilt max(0, 1 - travel / learn_travel)
+    st_ = MiFRENNSettings(prior_tilt=0.3, learn_travel=1e-3, friction=0.6)
+    c = AdaptiveController(arm, st_)
+    assert c.tangent_target(1.0, 0.3) == pytest.approx(math.tan(math.atan(0.6) - 0.3), rel=1e-14)
+    assert c.tangent_target(1.0, -0.3) == pytest.approx(-math.tan(math.atan(0.6) - 0.3), rel=1e-14)
+    assert c.tangent_target(1.0, 0.1) == 0.1  # inside: untouched
+    c._travel = 5e-4  # half learned: u = 0.15
+    assert c.tangent_target(2.0, 0.9) == pytest.approx(2.0 * math.tan(math.atan(0.6) - 0.15), rel=1e-14)
+    c._travel = 2e-3  # learned: no hold left but the nominal cone itself
+    assert c.tangent_target(1.0, 0.3) == 0.3
+    assert AdaptiveController(arm, MiFRENNSettings(prior_tilt=0.8)).tangent_target(1.0, 0.3) == 0.0  # no margin
+    assert AdaptiveController(arm, MiFRENNSettings(prior_tilt=0.0)).tangent_target(1.0, 0.3) == 0.3  # no hold
