@@ -81,7 +81,7 @@ class Mutant:
         """The test files this mutant runs (its area's list)."""
         if self.cxx:
             return KERNEL_TESTS
-        return CONTROL_TESTS if self.path.startswith("softtip_pin/control/") else PHYSICS_TESTS
+        return CONTROL_TESTS if self.path.startswith(("softtip_pin/control/", "softtip_pin/studies/")) else PHYSICS_TESTS
 
 
 C, E, P, I, S = ("softtip_pin/physics/contact.py", "softtip_pin/physics/events.py", "softtip_pin/physics/plant.py",
@@ -89,6 +89,7 @@ C, E, P, I, S = ("softtip_pin/physics/contact.py", "softtip_pin/physics/events.p
 CT, G, CI, AD, MF = ("softtip_pin/control/controllers.py", "softtip_pin/control/gains.py",
                      "softtip_pin/control/contact_id.py", "softtip_pin/control/adaptive.py",
                      "softtip_pin/control/mifrenn.py")
+ST = "softtip_pin/studies/stability.py"
 
 MUTANTS = (
     # --- the seven that the pure-Python suite missed (issue 18) ---------------------------------------
@@ -246,8 +247,31 @@ MUTANTS = (
            "mu_all[i0] = min(1.0, 2.0 / (1.0 + math.exp(min(700.0, -2.0 * float(d[i0])))))",
            "the low end set's sigmoid facing the wrong way"),
     Mutant("mifrenn-descent-sign", MF,
-           "self.beta -= eta * r * np.outer(s, phi)", "self.beta += eta * r * np.outer(s, phi)",
+           "self.beta -= eta * r * (np.outer(s, phi)", "self.beta += eta * r * (np.outer(s, phi)",
            "the network's consequents climbing the residual"),
+    # --- issue 18: the cone hold, the plane angle that ignores the force, the robust spectral radius -----
+    Mutant("adaptive-cone-hold-margin-plus", AD,
+           "margin = math.atan(st.friction) - self.plane_uncertainty()",
+           "margin = math.atan(st.friction) + self.plane_uncertainty()",
+           "the cone hold widening the cone by the prior's uncertainty instead of narrowing it"),
+    Mutant("adaptive-travel-never-learned", AD,
+           "self._travel += abs(s_psi) * dt", "self._travel += 0.0 * dt",
+           "the cone hold never released (the learned travel not counted)"),
+    Mutant("contact-id-plane-reads-force", CI,
+           'plane_inputs: tuple[str, ...] = ("angle", "path")', 'plane_inputs: tuple[str, ...] = ("angle", "force", "path")',
+           "the network's plane angle reading the force again (the -0.8 stall)"),
+    Mutant("mifrenn-marginal-not-summed", MF,
+           "acc[g] += p", "acc[g] = p",
+           "the marginal firing of an output that ignores inputs not summed over their sets"),
+    Mutant("mifrenn-descent-norm-phi", MF,
+           "q = [_dot(g, phi) for g in self.descent_directions(x)]", "q = [_dot(phi, phi) for g in self.descent_directions(x)]",
+           "the bound of a tied output from |phi|^2 instead of g . phi"),
+    Mutant("stability-neutral-both-sides", ST,
+           "return (np.abs(eig - 1.0) < tol) & (np.abs(eig) <= 1.0)", "return np.abs(eig - 1.0) < tol",
+           "a slightly unstable eigenvalue near 1 dropped as neutral"),
+    Mutant("stability-filter-dropped", ST,
+           "w_next = w + self.alpha * (self._w + self.bias - w)", "w_next = self._w + self.bias + 0.0 * w",
+           "the sensor's low-pass left out of the one-period map"),
 )
 
 KE, KC = "kernel/include/softtip/events.hpp", "kernel/include/softtip/contact.hpp"
