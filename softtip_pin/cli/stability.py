@@ -77,7 +77,7 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
         for j in range(len(kvs)):
             v = grid[i, j]
             if not math.isfinite(v):
-                text = "no\nequilibrium"
+                text = "no equilibrium" if len(ws) > 8 else "no\nequilibrium"
             elif measure == "spectral":
                 text = f"{v:.5f}\n" + (f"τ {-period / math.log(v):.2g} s" if 0 < v < 1 else "unstable")
             else:
