@@ -84,8 +84,27 @@ def test_network_descent_uses_the_same_bound(arm):
     x = np.array([0.2, 0.8])
     s = (0.003, -0.002)
     phi = ctrl.network.firing(x)
+    # the plane angle ignores the force (plane_inputs): its share of the bound is the angle's memberships alone,
+    # sum_i abar_i^2 (abar: the angle's memberships normalised), the lever's the whole |phi|^2
+    mu = ctrl.network.memberships(x)[0]
+    q_psi = float(np.sum((mu / mu.sum()) ** 2))
     used = ctrl.step_estimate(x, 1e-3, s)
-    assert used == pytest.approx(0.5 * 2.0 / ((s[0] ** 2 + s[1] ** 2) * float(phi @ phi)))
+    assert used == pytest.approx(0.5 * 2.0 / (s[0] ** 2 * q_psi + s[1] ** 2 * float(phi @ phi)), rel=1e-12)
+    # reading the force too: the plain bound 2 / (|s|^2 |phi|^2)
+    ctrl = MiFRENNController(arm, MiFRENNSettings(rate=1e9, plane_inputs=("angle", "force")))
+    used = ctrl.step_estimate(x, 1e-3, s)
+    assert used == pytest.approx(0.5 * 2.0 / ((s[0] ** 2 + s[1] ** 2) * float(phi @ phi)), rel=1e-12)
+
+
+def test_the_learned_plane_angle_does_not_depend_on_the_force(arm):
+    # learning at the pressing forces (0.5-1 f_d) must carry to f_d unchanged: the plane is geometry
+    ctrl = MiFRENNController(arm, MiFRENNSettings())
+    for f in (0.5, 0.7, 0.9):
+        ctrl.step_estimate(np.array([0.3, f]), 2e-4, (-1e-3, 0.0), fraction=0.5)
+    psi = [ctrl.estimate(np.array([0.3, f]))[0] for f in (0.0, 0.6, 1.04, 2.0, 5.0)]
+    assert psi[0] != 0.0 and max(psi) - min(psi) <= 1e-15 * abs(psi[0])
+    beta = ctrl.network.beta[0].reshape(ctrl.network.sizes)
+    assert np.all(beta == beta[:, :1])  # tied along the force's sets
 
 
 def test_knowledge_is_the_inverse_of_eq_2_at_each_rule_centre():
@@ -139,3 +158,34 @@ def test_the_done_when_cases_converge(arm, changes):
     s = summarize(r)
     assert r.success and s["converged"], s
     assert s["max_e_n_tail"] < 0.02 and s["max_e_t_tail"] < 0.02
+
+
+@pytest.mark.parametrize("tilt,ki", [(0.6, 0.0), (-0.8, None)])
+@pytest.mark.parametrize("controller", ["adaptive", "mifrenn"])
+def test_the_learners_reach_the_oracles_edge(arm, controller, tilt, ki):
+    # issue 18: past e* = atan((mu f_d - l_d)/(f_d + mu l_d)) = 0.49 rad the prior's command leaves the true
+    # cone; held inside the worst-case prior's cone until the plane is learned, both converge, and the
+    # network's plane angle (not reading the force) reaches the true one at -0.8 (it stalled 40 mrad short)
+    sc = PAPER.with_(surface_tilt=tilt, duration=3.0, **({} if ki is None else {"gains.ki_n": ki, "gains.ki_t": ki}))
+    r = run_scenario(sc, controller, arm=arm, backend="python")
+    s = summarize(r)
+    assert s["converged"], (s["final_e_n"], s["final_e_t"])
+    assert abs(r.internals["psi_hat"][-1] + tilt) < 5e-3  # the assumed plane turned onto the true one
+    # the hold: the regulated tangent set-point (f_t_meas + e_t) held under lambda_d early, then released
+    held = r.f_t_des - (r.internals["f_t_meas"] + r.internals["e_t"])
+    assert np.nanmax(held) > 0.05 and np.all(np.abs(held[-100:]) < 1e-12)
+
+
+def test_the_cone_hold_in_closed_form(arm):
+    # |lambda| <= f_d tan(max(0, atan(mu_hat) - u)), u = prior_tilt max(0, 1 - travel / learn_travel)
+    st_ = MiFRENNSettings(prior_tilt=0.3, learn_travel=1e-3, friction=0.6)
+    c = AdaptiveController(arm, st_)
+    assert c.tangent_target(1.0, 0.3) == pytest.approx(math.tan(math.atan(0.6) - 0.3), rel=1e-14)
+    assert c.tangent_target(1.0, -0.3) == pytest.approx(-math.tan(math.atan(0.6) - 0.3), rel=1e-14)
+    assert c.tangent_target(1.0, 0.1) == 0.1  # inside: untouched
+    c._travel = 5e-4  # half learned: u = 0.15
+    assert c.tangent_target(2.0, 0.9) == pytest.approx(2.0 * math.tan(math.atan(0.6) - 0.15), rel=1e-14)
+    c._travel = 2e-3  # learned: no hold left but the nominal cone itself
+    assert c.tangent_target(1.0, 0.3) == 0.3
+    assert AdaptiveController(arm, MiFRENNSettings(prior_tilt=0.8)).tangent_target(1.0, 0.3) == 0.0  # no margin
+    assert AdaptiveController(arm, MiFRENNSettings(prior_tilt=0.0)).tangent_target(1.0, 0.3) == 0.3  # no hold

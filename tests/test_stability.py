@@ -95,3 +95,95 @@ def test_basin_grid_on_threads_equals_the_process_pool():
     pool = run_grid(*args, settle=2.0, processes=2, backend="processes")
     assert threads == pool
     assert len({r["basin"] for r in pool}) > 1  # the cells differ: the comparison has something to compare
+def test_the_sensor_filter_and_bias_are_in_the_map(arm):
+    # off the surface the true wrench is 0, so the filter's own step is w+ = w + alpha (b - w): its block of
+    # the Jacobian is (1 - alpha) I whatever the rest does, and w = b is its fixed point
+    alpha, b = 0.3, np.array([0.01, -0.02, 0.03, 1e-4, 0.0, -2e-4])
+    plant = st.Plant(arm, st.SoftTip(), st.Surface.planar(height=-2.0))
+    ctrl = make_controller("damping", arm, gains=ForceGains(kv=2.0))
+    phi = _Map(plant, ctrl, 1.0, 1e-3, alpha, b)
+    x = np.concatenate([[0.3, -0.4, -1.0], np.zeros(3), b, [0.0, 0.0]])
+    np.testing.assert_allclose(phi(x)[6:12], b, rtol=0, atol=1e-15)
+    Jm = fd_jacobian(phi, x, 1e-6)
+    np.testing.assert_allclose(Jm[6:12, 6:12], (1 - alpha) * np.eye(6), atol=1e-9)
+    # the scenario's filter: alpha = 1 - exp(-2 pi f_c T) (physics.sensors), the settle run's reading as x*
+    sc = PAPER.with_(**{"sensor.cutoff": 100.0, "sensor.bias": 0.01, "sensor.seed": 1})
+    phi, x, r = period_map(sc.prepared(arm)[0], "mifrenn", arm, settle=2.0)
+    assert phi.alpha == pytest.approx(1 - np.exp(-2 * np.pi * 100.0 * 1e-3), rel=1e-14)
+    assert np.linalg.norm(phi.bias[:3]) == pytest.approx(0.01, rel=1e-12)
+    assert np.max(np.abs(phi(x) - x)) < 1e-4  # the settled reading, bias included, is (nearly) a fixed point
+
+
+def test_only_stable_side_near_one_eigenvalues_are_dropped():
+    from softtip_pin.studies.stability import neutral_eigenvalues
+
+    eig = np.array([1 - 5e-6, 1 + 5e-6, 1 + 2e-6j, 0.5, 1 - 2e-5])
+    np.testing.assert_array_equal(neutral_eigenvalues(eig, 1e-5), [True, False, False, False, False])
+
+
+def test_no_equilibrium_is_a_cell_not_an_exception(arm):
+    # mifrenn diverges at tilt +0.8 (past atan mu, issue 18): the cell says so
+    out = spectral_radius(PAPER.with_(surface_tilt=0.8), "mifrenn", arm, settle=2.0)
+    assert out["equilibrium"] is False and np.isnan(out["rho"]) and out["why"].startswith("no equilibrium")
+    assert "diverged" in out["why"]
+    # a settle run cut short is not at rest: refused, its speed and residual recorded
+    out = spectral_radius(PAPER, "mifrenn", arm, settle=0.3)
+    assert out["equilibrium"] is False and "not at rest" in out["why"] and out["max_speed"] > 1e-3
+    assert out["fixed_point_residual"] > 0
+    # a sensor that does not sample once a control period: refused in one line
+    out = spectral_radius(PAPER.with_(**{"sensor.rate": 500.0}), "mifrenn", arm, settle=0.3)
+    assert out["equilibrium"] is False and "500 Hz" in out["why"]
+    # at rest: the residual and the speed are recorded with rho
+    ok = spectral_radius(PAPER, "mifrenn", arm, settle=2.0)
+    assert ok["equilibrium"] and ok["max_speed"] <= 1e-3 and ok["fixed_point_residual"] < 1e-4
+
+
+def test_the_normal_prior_either_way_round_is_the_same_error(arm):
+    # the true normal is e from the assumed one whether the truth or the assumption is turned
+    import math
+
+    from softtip_pin.studies.stability import prior_scenario
+
+    for e in (-0.6, 0.4):
+        a = prior_scenario(PAPER, "normal", e)
+        b = prior_scenario(PAPER, "normal-assumed", e)
+        n_true_a, n_hat_a = a.surface().n, np.asarray(a.nominal.normal)
+        n_true_b, n_hat_b = b.surface().n, np.asarray(b.nominal.normal)
+        bend = np.array([0.0, 1.0, 0.0])
+        for nt, nh in ((n_true_a, n_hat_a), (n_true_b, n_hat_b)):
+            signed = math.atan2(float(np.cross(nh, nt) @ bend), float(nh @ nt))
+            assert signed == pytest.approx(-e, abs=1e-12)  # the same turn from assumed to true (about +y)
+    # and the learner's convergence agrees (the table in docs/results.md): both converge at |e| <= 0.7
+    from softtip_pin.sim.scenario import run_scenario
+    from softtip_pin.studies.metrics import summarize
+
+    for e in (-0.7, 0.6):
+        got = [summarize(run_scenario(prior_scenario(PAPER, ax, e).with_(duration=3.0), "mifrenn", arm=arm))
+               for ax in ("normal", "normal-assumed")]
+        assert all(g["converged"] for g in got), [g["final_e_t"] for g in got]
+
+
+def test_prior_axes_in_the_grid_and_a_refused_name(arm):
+    from softtip_pin import ParameterError
+    from softtip_pin.studies.stability import prior_scenario, run_grid
+
+    cyl = prior_scenario(PAPER, "curvature", -10.0)
+    assert cyl.surface_shape == "cylinder" and cyl.surface_radius == pytest.approx(0.1) and cyl.surface_inside
+    assert prior_scenario(PAPER, "curvature", 0.0).surface_shape == "plane"
+    with pytest.raises(ParameterError, match="prior axis"):
+        run_grid(PAPER, "mifrenn", "spectral", [0.0], [1.0], prior="tilt")
+    rows = run_grid(PAPER, "mifrenn", "spectral", [0.8], [1.0], settle=1.5, processes=1, prior="normal")
+    assert rows[0]["prior"] == "normal" and rows[0]["rho"] is None and rows[0]["why"].startswith("no equilibrium")
+
+
+def test_stability_command_normal_prior_marks_no_equilibrium(tmp_path, capsys):
+    import csv
+
+    from softtip_pin.cli import main
+
+    assert main(["stability", "--prior", "normal", "--knowledge", "0,0.8", "--kv", "1", "--settle", "1.5",
+                 "--processes", "1", "--out", str(tmp_path)]) == 0
+    rows = {float(r["knowledge"]): r for r in csv.DictReader(open(tmp_path / "spectral.csv"))}
+    assert float(rows[0.0]["rho"]) < 1.0 and rows[0.8]["rho"] == ""
+    assert "diverged" in capsys.readouterr().err  # the cell's reason, in one line
+    assert (tmp_path / "spectral.png").stat().st_size > 0

@@ -5,18 +5,25 @@ one control period T through the map :math:`x_{k+1} = \Phi(x_k)` with the state
 
 .. math:: x = (q,\ \dot q,\ w,\ I_n,\ I_t)
 
-(w the wrist reading the controller will use next: the sensor's one-period delay). Φ is what
+(w the wrist reading the controller will use next: the sensor's one-period delay, and with a
+low-pass the filter's state: :math:`w_{k+1} = w_k + \alpha(f_{\text{true},k} + b - w_k)`, α = 1
+without a filter, b the sensor's bias; its noise is left out, the map is the mean loop). Φ is what
 :func:`~softtip_pin.simulate` does in one rolling step: the controller's torque from
 :math:`(q,\dot q,w,I)`, the plant's Heun step with the mode held at stick, the sensor's sample of
-the true wrench at the step's start. The equilibrium :math:`x^*` is where a rollout of
-``settle`` seconds ends; the controller's learned geometry is then frozen (at the equilibrium the
-tip does not move, the rolling residual and its gradient are zero, so the learned parameters are
-neutral: they add eigenvalues 1 and nothing else). The Jacobian :math:`\partial\Phi/\partial x`
-is taken by central differences. Two more directions are neutral by symmetry and are removed
-(the quotient by an invariant subspace N keeps the other eigenvalues:
-:math:`\rho = \max|\mathrm{eig}(N_\perp^\top \Phi_x N_\perp)|`): sliding the whole equilibrium
-along the plane (the tip can rest anywhere on it), and, without integral action (ki = 0), the
-integrator states. ρ < 1: locally asymptotically stable.
+the true wrench at the step's start. The sensor must sample once a control period. The equilibrium
+:math:`x^*` is where a rollout of ``settle`` seconds ends; the controller's learned geometry is then
+frozen (at the equilibrium the tip does not move, the rolling residual and its gradient are zero, so
+the learned parameters are neutral: they add eigenvalues 1 and nothing else). The Jacobian
+:math:`\partial\Phi/\partial x` is taken by central differences. Two more directions are neutral by
+symmetry and are removed (the quotient by an invariant subspace N keeps the other eigenvalues:
+:math:`\rho = \max|\mathrm{eig}(N_\perp^\top \Phi_x N_\perp)|`): sliding the whole equilibrium along
+the plane (the tip can rest anywhere on it), and, without integral action (ki = 0), the integrator
+states. ρ < 1: locally asymptotically stable.
+
+What a cell can say instead of ρ: **no equilibrium** (``equilibrium = False`` and ``why``): the settle
+run diverged or was refused, it ends off the surface or slipping, or its end is not at rest
+(``max_speed``, the largest joint speed, above ``rest_speed``; ``fixed_point_residual``
+:math:`\|\Phi(x^*) - x^*\|_\infty` is recorded in every cell that has an x*).
 
 **Basin of attraction.** From rest at the equilibrium's posture perturbed by
 :math:`s\cdot(\Delta\theta, \Delta p)` (pose: the contact angle; force: the penetration), with the
@@ -35,11 +42,12 @@ import numpy as np
 
 from ..exceptions import SofttipError
 from ..physics.plant import STICK, Plant
-from ..physics.sensors import Sensors, true_wrench
+from ..physics.sensors import Sensors, SensorState, true_wrench
 from ..sim.scenario import Scenario, run_scenario
 from .metrics import summarize
 
-__all__ = ["period_map", "fd_jacobian", "spectral_radius", "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
+__all__ = ["period_map", "fd_jacobian", "spectral_radius", "neutral_eigenvalues", "prior_scenario", "PRIORS",
+           "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
 
 POSE_STEP = 0.5  # [rad] the contact-angle perturbation at s = 1
 PENETRATION_STEP = 0.002  # [m] the penetration perturbation at s = 1 (about 2.5 N more at 100 kPa)
@@ -48,11 +56,13 @@ PENETRATION_STEP = 0.002  # [m] the penetration perturbation at s = 1 (about 2.5
 class _Map:
     """Φ for one plant and one (frozen) controller at a time after the ramp."""
 
-    def __init__(self, plant: Plant, ctrl, t: float, T: float) -> None:
+    def __init__(self, plant: Plant, ctrl, t: float, T: float, alpha: float = 1.0, bias=None) -> None:
         self.plant, self.ctrl, self.t, self.T = plant, ctrl, t, T
         self.nq, self.nv = plant.model.nq, plant.nv
         self.sensors = Sensors()
         self._w = np.zeros(6)
+        self.alpha = float(alpha)  # the sensor's low-pass (1: none) and its bias, SensorState's
+        self.bias = np.zeros(6) if bias is None else np.asarray(bias, float)
 
     def split(self, x: np.ndarray):
         nq, nv = self.nq, self.nv
@@ -71,7 +81,8 @@ class _Map:
         o5 = o4 - (pl.r - ev.p) * pl.n
         true_wrench(pl.data.oMf[pl.fid].rotation, ev.force.copy(), ev.torque.copy(), pl.T, ev.lam.copy(),
                     o5 - o4, self._w)
-        w_next = self._w.copy()
+        # the sensor's sample (SensorState.sample without noise): y += alpha (true + bias - y)
+        w_next = w + self.alpha * (self._w + self.bias - w) if self.alpha != 1.0 else self._w + self.bias
         q2, v2 = q + T * v, v + T * a1  # Heun, as simulate (the arm's configuration space is a vector space)
         a2 = pl.evaluate(q2, v2, tau, STICK).qdd
         q_next = q + 0.5 * T * (v + v2)
@@ -92,8 +103,12 @@ def _equilibrium_run(scenario: Scenario, controller: str, arm, settle: float):
     ctrl = make_controller(controller, arm, plant, **kw)
     q0, v0 = scenario.initial_state(arm)
     T = scenario.control_period
+    sensor = scenario.sensor
+    if abs(1.0 / sensor.rate - T) > 1e-9 * T:
+        raise SofttipError(f"the sensor samples at {sensor.rate:g} Hz, not once a control period "
+                           f"({1 / T:g} Hz): the one-period map assumes it does")
     run = BatchRun(arm, scenario.tip, plant.surface, ctrl, q0, v0, settle, T, plant=plant, control_period=T,
-                   meta={"scenario": scenario.as_dict()})
+                   sensor=sensor, meta={"scenario": scenario.as_dict()})
     return run, ctrl
 
 
@@ -101,26 +116,22 @@ def _frozen(run, ctrl, r, controller: str):
     """After the equilibrium's rollout ``r``: the learning frozen, and ``(phi, x*)``."""
     if hasattr(ctrl, "settings") and controller in ("mifrenn", "adaptive"):
         ctrl.settings = replace(ctrl.settings, learn=False)
-    x = np.concatenate([r.q[-1], r.v[-1], r.wrench[-1], [ctrl.I_n, ctrl.I_t]])
     T = run.control_period
-    return _Map(run.plant, ctrl, float(r.t[-1]) + T, T), x
-
-
-def _equilibrium(scenario: Scenario, controller: str, arm, settle: float):
-    """Run ``settle`` seconds; return (rollout, controller, plant, x*) with the learning frozen."""
-    from ..sim.simulate import simulate
-
-    run, ctrl = _equilibrium_run(scenario, controller, arm, settle)
-    r = simulate(run.arm, run.tip, run.surface, ctrl, run.q0, run.v0, settle, run.dt, plant=run.plant,
-                 control_period=run.control_period, meta=run.meta)
-    phi, x = _frozen(run, ctrl, r, controller)
-    return r, ctrl, run.plant, x
+    state = SensorState(run.sensor, T)  # its bias (the seeded direction simulate drew) and its filter's alpha
+    # the reading as the controller got it (the filter's state, bias included)
+    x = np.concatenate([r.q[-1], r.v[-1], r.wrench[-1], [ctrl.I_n, ctrl.I_t]])
+    return _Map(run.plant, ctrl, float(r.t[-1]) + T, T, state.alpha, state.bias), x
 
 
 def period_map(scenario: Scenario, controller: str, arm, settle: float = 5.0):
     """``(Phi, x_star, rollout)``: the one-period map with the controller frozen after ``settle`` s."""
-    r, ctrl, plant, x = _equilibrium(scenario, controller, arm, settle)
-    return _Map(plant, ctrl, float(r.t[-1]) + scenario.control_period, scenario.control_period), x, r
+    from ..sim.simulate import simulate
+
+    run, ctrl = _equilibrium_run(scenario, controller, arm, settle)
+    r = simulate(run.arm, run.tip, run.surface, ctrl, run.q0, run.v0, settle, run.dt, plant=run.plant,
+                 control_period=run.control_period, sensor=run.sensor, meta=run.meta)
+    phi, x = _frozen(run, ctrl, r, controller)
+    return phi, x, r
 
 
 def fd_jacobian(phi, x: np.ndarray, h: float = 1e-7) -> np.ndarray:
@@ -153,16 +164,29 @@ def _neutral_basis(phi: _Map, x: np.ndarray, ki_zero: bool) -> np.ndarray:
     return Q
 
 
+def neutral_eigenvalues(eig: np.ndarray, tol: float = 1e-5) -> np.ndarray:
+    """The mask of the eigenvalues counted neutral: within ``tol`` of 1 and not outside the unit circle.
+
+    One just outside (|λ| > 1, however close to 1) is a slow instability: it is kept in ρ.
+    """
+    eig = np.asarray(eig)
+    return (np.abs(eig - 1.0) < tol) & (np.abs(eig) <= 1.0)
+
+
 def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, settle: float = 5.0,
-                    h: float = 1e-7, settle_kv: float | None = 1.0, neutral_tol: float = 1e-5) -> dict:
+                    h: float = 1e-7, settle_kv: float | None = 1.0, neutral_tol: float = 1e-5,
+                    rest_speed: float = 1e-3) -> dict:
     """ρ of the linearised one-period map at the equilibrium (module docstring), with what it rests on.
 
     The equilibrium does not depend on Kv (q̇ = 0 there), so it is found with ``settle_kv`` (a
     well-damped run from the scenario's start) and the map is linearised with the scenario's own
     Kv: ρ then measures the equilibrium's local stability even where the start does not reach it
     (that is the basin's job). Eigenvalues within ``neutral_tol`` of 1 beyond the symmetric ones
-    are further equilibria (a family of rolling postures): they are counted (``n_neutral``) and
-    left out of ``rho``; ``rho_full`` keeps everything.
+    are further equilibria (a family of rolling postures): those on the stable side (|λ| ≤ 1) are
+    counted (``n_neutral``) and left out of ``rho``, one just outside the unit circle is kept (it is
+    a slow instability, not a neutral direction); ``rho_full`` keeps everything. A settle run that
+    diverges or is refused, or ends off the surface, slipping or not at rest (a joint faster than
+    ``rest_speed`` [rad/s]), gives ``equilibrium = False``, ``rho`` NaN and ``why`` (module docstring).
     """
     from ..robot.model import load_arm
 
@@ -170,8 +194,12 @@ def spectral_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, s
     scenario, arm, _ = scenario.prepared(arm)  # gains from the model where the scenario leaves them None
     kv = scenario.gains.kv
     settle_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
-    phi, x, r = period_map(settle_sc, controller, arm, settle)
-    return _spectral_at(scenario, phi, x, r, kv, h, neutral_tol)
+    try:
+        phi, x, r = period_map(settle_sc, controller, arm, settle)
+    except SofttipError as e:  # a start the model refuses, a settle run that raises: no equilibrium to linearise
+        return {"settled": False, "success": False, "rho": math.nan, "equilibrium": False,
+                "why": f"no equilibrium: {e}"}
+    return _spectral_at(scenario, phi, x, r, kv, h, neutral_tol, settle, rest_speed)
 
 
 def _spectral_setup(scenario: Scenario, controller: str, arm, settle: float, settle_kv: float | None):
@@ -183,27 +211,46 @@ def _spectral_setup(scenario: Scenario, controller: str, arm, settle: float, set
     return scenario, kv, run, ctrl
 
 
-def _spectral_at(scenario: Scenario, phi, x, r, kv, h: float, neutral_tol: float) -> dict:
+def _spectral_at(scenario: Scenario, phi, x, r, kv, h: float, neutral_tol: float, settle: float,
+                 rest_speed: float) -> dict:
     """ρ from the equilibrium's rollout ``r`` and its map ``phi`` at ``x`` (the rest of :func:`spectral_radius`)."""
     s = summarize(r)
     out = {"settled": bool(s.get("converged")), "success": bool(r.success), "settling": s.get("settling"),
            "final_e_n": s.get("final_e_n"), "final_e_t": s.get("final_e_t")}
     if not r.success or not bool(r.contact[-1]) or bool(r.slip[-1]):
-        out.update(rho=math.nan, equilibrium=False, why=r.message if not r.success else "not rolling at the end")
+        out.update(rho=math.nan, equilibrium=False,
+                   why="no equilibrium: " + (r.message if not r.success else "not rolling at the end"))
         return out
     phi.ctrl.gains = replace(phi.ctrl.gains, kv=kv)
-    Jm = fd_jacobian(phi, x, h)
+    speed = float(np.max(np.abs(x[phi.nq:phi.nq + phi.nv])))
+    try:
+        drift = float(np.max(np.abs(phi(x) - x)))  # how far x* is from a fixed point
+    except SofttipError as e:
+        out.update(rho=math.nan, equilibrium=False, why=f"no equilibrium: the map fails at x* ({e})")
+        return out
+    out.update(max_speed=speed, fixed_point_residual=drift)
+    if not speed <= rest_speed:
+        out.update(rho=math.nan, equilibrium=False,
+                   why=f"no equilibrium: not at rest after {settle:g} s (joint speed {speed:.2g} rad/s)")
+        return out
+    try:
+        Jm = fd_jacobian(phi, x, h)
+    except SofttipError as e:
+        out.update(rho=math.nan, equilibrium=False, why=f"no equilibrium: the map fails near x* ({e})")
+        return out
+    if not np.all(np.isfinite(Jm)):
+        out.update(rho=math.nan, equilibrium=False, why="no equilibrium: the map is not finite near x*")
+        return out
     N = _neutral_basis(phi, x, scenario.gains.ki_n == 0.0 and scenario.gains.ki_t == 0.0)
     # the orthogonal complement of N
     U, _, _ = np.linalg.svd(N, full_matrices=True)
     Np = U[:, N.shape[1]:]
     eig = np.linalg.eigvals(Np.T @ Jm @ Np)
     eig_full = np.linalg.eigvals(Jm)
-    neutral = np.abs(eig - 1.0) < neutral_tol
+    neutral = neutral_eigenvalues(eig, neutral_tol)
     rest = np.abs(eig[~neutral])
-    drift = float(np.linalg.norm(phi(x) - x))  # how far x* is from a fixed point
     out.update(rho=float(rest.max()) if rest.size else math.nan, rho_full=float(np.max(np.abs(eig_full))),
-               n_neutral=int(neutral.sum()), equilibrium=True, fixed_point_residual=drift)
+               n_neutral=int(neutral.sum()), equilibrium=True)
     return out
 
 
@@ -258,16 +305,53 @@ def basin_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, sett
 
 MEASURES = ("spectral", "basin")
 
+PRIORS = {
+    "lever": "knowledge w (lever prior: 0 rigid, 1 nominal soft)",
+    "normal": "normal error e [rad] (true plane tilted by e, assumed flat)",
+    "normal-assumed": "normal error e [rad] (assumed plane tilted by -e, true flat)",
+    "curvature": "true curvature 1/R [1/m] (assumed a plane; > 0 a cylinder, < 0 inside one)",
+}
+"""The knowledge axes of :func:`run_grid`: what the controller's prior gets wrong (docs/results.md).
+
+``lever``: MiFRENN's knowledge w of the rolling lever. ``normal``: the error e between the assumed
+and the true normal, as the true plane tilted by e (``surface_tilt``) under the assumed flat one;
+``normal-assumed``: the same e the other way round, the assumed normal turned by −e on a flat truth
+(the controllers' ``nominal.normal``), so that the true normal is e from the assumed one in both.
+``curvature``: the controller assumes a plane and the truth is a cylinder about the bend axis of
+radius 1/|κ| touching it at the contact point (κ < 0: the tip inside it); κ = 0 the plane."""
+
+
+def prior_scenario(scenario: Scenario, axis: str, value: float) -> Scenario:
+    """The scenario with the prior's error ``value`` on ``axis`` (:data:`PRIORS`)."""
+    v = float(value)
+    if axis == "lever":
+        return scenario.with_(**{"mifrenn.knowledge": v})
+    if axis == "normal":
+        return scenario.with_(surface_tilt=v)
+    if axis == "normal-assumed":  # the true normal at +e from the assumed one: the assumed turned by -e
+        return scenario.with_(**{"nominal.normal": (math.sin(v), 0.0, math.cos(v))})
+    if axis == "curvature":
+        if v == 0.0:
+            return scenario.with_(surface_shape="plane")
+        return scenario.with_(surface_shape="cylinder", surface_radius=1.0 / abs(v), surface_inside=v < 0.0)
+    from ..exceptions import ParameterError
+
+    raise ParameterError("prior axis", axis, f"one of {', '.join(PRIORS)}")
+
 
 def _cell(args: tuple) -> dict:
     """One grid cell of :func:`run_grid` (run in a worker)."""
-    scenario, controller, measure, w, kv, settle = args
+    scenario, controller, measure, w, kv, settle, axis = args
     from .sweep import _arm
 
-    sc = scenario.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(kv)})
+    sc = prior_scenario(scenario, axis, w).with_(**{"gains.kv": float(kv)})
     fn = spectral_radius if measure == "spectral" else basin_radius
-    out = fn(sc, controller, _arm(sc), settle=settle)
-    out.update(knowledge=float(w), kv=float(kv), controller=controller, measure=measure)
+    try:
+        out = fn(sc, controller, _arm(sc), settle=settle)
+    except SofttipError as e:  # a cell the model refuses (a start out of reach): marked, the grid goes on
+        out = {"rho" if measure == "spectral" else "basin": math.nan, "equilibrium": False,
+               "why": f"no equilibrium: {e}"}
+    out.update(knowledge=float(w), kv=float(kv), controller=controller, measure=measure, prior=axis)
     return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in out.items()}
 
 
@@ -284,24 +368,31 @@ def _spectral_grid_on_threads(cells: list[tuple], threads: int, progress=None) -
     setups: list = []
 
     def runs():
-        for scenario, controller, _, w, k, settle in cells:
-            sc = scenario.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(k)})
-            prepared, kv, run, ctrl = _spectral_setup(sc, controller, _arm(sc), settle, 1.0)
-            setups.append((prepared, kv, run, ctrl, controller, w, k))
+        for ci, (scenario, controller, _, w, k, settle, axis) in enumerate(cells):
+            sc = prior_scenario(scenario, axis, w).with_(**{"gains.kv": float(k)})
+            try:
+                prepared, kv, run, ctrl = _spectral_setup(sc, controller, _arm(sc), settle, 1.0)
+            except SofttipError as e:  # a start the model refuses, a sensor off the control period: marked
+                finish(ci, {"rho": math.nan, "equilibrium": False, "why": f"no equilibrium: {e}"})
+                continue
+            setups.append((ci, prepared, kv, run, ctrl, controller, settle))
             yield run
 
     done = [0]
 
-    def on_result(i: int, r) -> None:
-        prepared, kv, run, ctrl, controller, w, k = setups[i]
-        phi, x = _frozen(run, ctrl, r, controller) if len(r) else (None, None)  # a failed one: no map
-        out = _spectral_at(prepared, phi, x, r, kv, 1e-7, 1e-5)
-        out.update(knowledge=float(w), kv=float(k), controller=controller, measure="spectral")
-        rows[i] = {key: (None if isinstance(v, float) and not math.isfinite(v) else v) for key, v in out.items()}
-        setups[i] = None
+    def finish(ci: int, out: dict) -> None:
+        _, controller, _, w, k, _, axis = cells[ci]
+        out.update(knowledge=float(w), kv=float(k), controller=controller, measure="spectral", prior=axis)
+        rows[ci] = {key: (None if isinstance(v, float) and not math.isfinite(v) else v) for key, v in out.items()}
         done[0] += 1
         if progress:
-            progress(done[0], len(cells), rows[i])
+            progress(done[0], len(cells), rows[ci])
+
+    def on_result(i: int, r) -> None:
+        ci, prepared, kv, run, ctrl, controller, settle = setups[i]
+        phi, x = _frozen(run, ctrl, r, controller) if len(r) else (None, None)  # a failed one: no map
+        finish(ci, _spectral_at(prepared, phi, x, r, kv, 1e-7, 1e-5, settle, 1e-3))
+        setups[i] = None
 
     simulate_batch(runs(), threads=threads, on_result=on_result, keep=False)
     return rows
@@ -321,11 +412,16 @@ def _basin_grid_on_threads(cells: list[tuple], threads: int, progress=None, dura
 
     n = len(cells)
     state: list[dict] = []
-    for scenario, controller, _, w, k, settle in cells:
-        sc = scenario.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(k)})
+    refused: dict[int, str] = {}
+    for i, (scenario, controller, _, w, k, settle, axis) in enumerate(cells):
+        sc = prior_scenario(scenario, axis, w).with_(**{"gains.kv": float(k)})
         arm = _arm(sc)
-        sc, arm, _ = sc.prepared(arm)
-        state.append({"sc": sc, "arm": arm, "controller": controller, "w": w, "k": k, "settle": settle})
+        try:
+            sc, arm, _ = sc.prepared(arm)
+        except SofttipError as e:  # a start the model refuses: marked, the grid goes on
+            refused[i] = f"no equilibrium: {e}"
+        state.append({"sc": sc, "arm": arm, "controller": controller, "w": w, "k": k, "settle": settle,
+                      "prior": axis})
 
     def converged(r) -> bool:
         return bool(r.success and summarize(r).get("converged"))
@@ -347,16 +443,21 @@ def _basin_grid_on_threads(cells: list[tuple], threads: int, progress=None, dura
 
     def finish(i: int, result: dict) -> None:
         st = state[i]
-        result.update(knowledge=float(st["w"]), kv=float(st["k"]), controller=st["controller"], measure="basin")
+        result.update(knowledge=float(st["w"]), kv=float(st["k"]), controller=st["controller"], measure="basin",
+                      prior=st["prior"])
         rows[i] = {key: (None if isinstance(v, float) and not math.isfinite(v) else v) for key, v in result.items()}
         done[0] += 1
         if progress:
             progress(done[0], n, rows[i])
 
+    for i, why in refused.items():
+        finish(i, {"basin": math.nan, "equilibrium": False, "why": why})
     refs = round_of([(i, st["sc"].with_(**{"gains.kv": 1.0}).with_(duration=st["settle"]))
-                     for i, st in enumerate(state)])
+                     for i, st in enumerate(state) if i not in refused])
     active = []
     for i, st in enumerate(state):
+        if i in refused:
+            continue
         ref = refs[i]
         if ref is None or not converged(ref):
             why = "no convergence" if ref is not None and ref.success else (ref.message if ref else "refused")
@@ -395,8 +496,11 @@ def _basin_grid_on_threads(cells: list[tuple], threads: int, progress=None, dura
 
 
 def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: float = 5.0,
-             processes: int = 2, progress=None, backend: str = "auto") -> list[dict]:
+             processes: int = 2, progress=None, prior: str = "lever", backend: str = "auto") -> list[dict]:
     """Every cell of knowledge × Kv for one measure, in ``processes`` workers or threads (at most 2 by default).
+
+    ``knowledge`` are the values on the ``prior`` axis (:data:`PRIORS`); each row keeps it as
+    ``knowledge`` and the axis as ``prior``.
 
     ``backend="auto"``: the spectral map of a built-in controller runs its equilibrium rollouts on the
     kernel's threads (:func:`~softtip_pin.sim.batch.simulate_batch`, ``processes`` threads) and its
@@ -406,7 +510,11 @@ def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: flo
     from ..sim import kernel
     from .sweep import BUILT_IN, _arm
 
-    cells = [(scenario, controller, measure, w, k, settle) for w in knowledge for k in kv]
+    if prior not in PRIORS:
+        from ..exceptions import ParameterError
+
+        raise ParameterError("prior axis", prior, f"one of {', '.join(PRIORS)}")
+    cells = [(scenario, controller, measure, w, k, settle, prior) for w in knowledge for k in kv]
     if (backend == "auto" and measure == "spectral" and controller in BUILT_IN and cells and kernel.available()
             and not kernel.unsupported_reason(_arm(scenario))):
         return _spectral_grid_on_threads(cells, max(1, processes), progress)
