@@ -339,6 +339,7 @@ class LiveSession:
         f_d, l_d = new.setpoints(t - new._t_touch)
         if math.isnan(l_d):  # exploring: the tangent loop regulates a speed; carry the normal one only
             return
+        l_d = new.tangent_target(f_d, l_d)  # what its tangent loop regulates (a learner's cone hold: issue 18)
         j_n, a = new.directions(t, q, v, sensors, J, u)
         G = new.gains
         kv = G.kv if np.isscalar(G.kv) else np.asarray(G.kv, float)
