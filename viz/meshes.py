@@ -26,9 +26,14 @@ FACE_BUDGET = 120_000
 
 def load_mesh_arrays(path: str | Path) -> tuple[np.ndarray, np.ndarray, int | None]:
     """Vertices (V, 3) [file units], faces (F, 3) and the main colour (0xRRGGBB or None) of a mesh file."""
-    import trimesh
+    from softtip_pin._interrupts import raise_pending
 
-    mesh = trimesh.load(str(path), force="mesh", process=True)
+    try:
+        import trimesh
+
+        mesh = trimesh.load(str(path), force="mesh", process=True)
+    finally:  # trimesh catches BaseException (imports, materials): a signal it swallowed is raised here
+        raise_pending()
     v = np.asarray(mesh.vertices, float)
     f = np.asarray(mesh.faces, np.int64)
     color = None

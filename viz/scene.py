@@ -225,6 +225,26 @@ def _tf(R=None, p=(0.0, 0.0, 0.0)) -> np.ndarray:
     return T
 
 
+def rollout_arm(rollout: Rollout):
+    """The robot a rollout's scene draws: its URDF and tip frame from ``rollout.meta`` (the shipped arm if gone)."""
+    meta = rollout.meta if isinstance(rollout.meta, dict) else {}
+    urdf = meta.get("urdf")
+    if not isinstance(urdf, str) or not urdf or not Path(urdf).is_file():
+        urdf = None  # the rollout came from another machine: use the shipped arm
+    tip = meta.get("tip_frame", "tip")
+    return load_arm(urdf, tip_frame=tip if isinstance(tip, str) else "tip")
+
+
+def check_meshes(rollout: Rollout) -> None:
+    """Check every mesh of a rollout's scene and every file it names (``softtip_pin.robot.mesh_paths``).
+
+    No mesh is read into a library: a command calls this before it writes anything.
+    """
+    from softtip_pin.robot.mesh_paths import check_viewer_meshes
+
+    check_viewer_meshes(rollout_arm(rollout))
+
+
 class Viewer:
     """A Meshcat visualizer of a rollout's robot; use as a context manager so the server stops.
 
@@ -243,10 +263,7 @@ class Viewer:
         except ImportError as e:  # pragma: no cover
             raise SofttipError(f"the viewer needs meshcat and pinocchio: pip install meshcat pin ({e})") from None
         self.rollout = rollout
-        urdf = rollout.meta.get("urdf")
-        if not urdf or not Path(urdf).is_file():
-            urdf = None  # the rollout came from another machine: use the shipped arm
-        self.arm = load_arm(urdf, tip_frame=rollout.meta.get("tip_frame", "tip"))
+        self.arm = rollout_arm(rollout)
         import contextlib
         import io
 
@@ -508,24 +525,34 @@ def export_html(rollout: Rollout, path: str | Path, fps: int = FPS) -> Path:
 
 
 def serve(rollout: Rollout, seconds: float | None = None, fps: int = FPS, out=sys.stdout) -> None:
-    """Replay ``rollout`` on a live local server (127.0.0.1) until Ctrl-C or ``seconds`` pass."""
-    import signal
-    import threading
+    """Replay ``rollout`` on a live local server (127.0.0.1) until Ctrl-C or ``seconds`` pass.
 
-    def _stop(signum, frame):  # SIGTERM ends the replay like Ctrl-C, so the server is stopped too
-        raise KeyboardInterrupt
+    Ctrl-C ends the replay (it returns); SIGTERM stops the server too and is raised on as
+    :class:`softtip_pin._interrupts.Terminated` (``softtip view`` exits 143). A signal a library
+    swallowed while the scene was built (trimesh catches ``BaseException``) is seen by the loop.
+    """
+    from softtip_pin._interrupts import Terminated, acknowledge, install, raise_pending, restore
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _stop)
-    with Viewer(rollout, live=True) as v:
-        print(f"Meshcat viewer at {v.url}  (open it in a browser; Ctrl-C to stop)", file=out, flush=True)
-        n = v.animate(fps=fps, repetitions=1000)
-        print(f"replaying {n} frames at {fps} fps, {rollout.duration:.2f} s of simulation", file=out, flush=True)
-        t0 = time.monotonic()
-        try:
-            while seconds is None or time.monotonic() - t0 < seconds:
-                time.sleep(0.1)
-        except KeyboardInterrupt:
-            print("stopping the viewer", file=out, flush=True)
-        finally:
-            v.close()
+    previous = install()  # SIGTERM and Ctrl-C recorded, so none is lost (main thread only)
+    try:
+        with Viewer(rollout, live=True) as v:
+            try:
+                raise_pending()
+                print(f"Meshcat viewer at {v.url}  (open it in a browser; Ctrl-C to stop)", file=out, flush=True)
+                n = v.animate(fps=fps, repetitions=1000)
+                print(f"replaying {n} frames at {fps} fps, {rollout.duration:.2f} s of simulation", file=out,
+                      flush=True)
+                t0 = time.monotonic()
+                while seconds is None or time.monotonic() - t0 < seconds:
+                    time.sleep(0.1)
+                    raise_pending()
+            except Terminated:
+                print("stopping the viewer (terminated)", file=out, flush=True)
+                raise
+            except KeyboardInterrupt:
+                acknowledge()  # Ctrl-C is how a replay ends
+                print("stopping the viewer", file=out, flush=True)
+            finally:
+                v.close()
+    finally:
+        restore(previous)

@@ -1,26 +1,13 @@
 """SIGTERM handled like Ctrl-C: the command keeps its partial results, then exits 143.
 
-Shared by :mod:`softtip_pin.cli` (which installs the handler) and :mod:`softtip_pin.cli.commands`
-(which picks the exit status), so neither imports the other.
+The bookkeeping lives beneath every layer, in :mod:`softtip_pin._interrupts` (the viewer and the
+studies check it too); this module keeps the names the CLI uses.
 """
 
 from __future__ import annotations
 
-__all__ = ["Terminated", "was_terminated"]
+from .._interrupts import Terminated, acknowledge, on_signal, pending, raise_pending, was_terminated
 
+__all__ = ["Terminated", "was_terminated", "acknowledge", "pending", "raise_pending", "_on_sigterm"]
 
-class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where the program is, so it ends as Ctrl-C does (partial results kept), exit 143."""
-
-
-_TERMINATED: list[int] = []
-
-
-def was_terminated() -> bool:
-    """True once SIGTERM has arrived (a command that kept partial results exits 143, not 130)."""
-    return bool(_TERMINATED)
-
-
-def _on_sigterm(signum, frame):
-    _TERMINATED.append(signum)
-    raise Terminated
+_on_sigterm = on_signal

@@ -10,9 +10,11 @@ from .flags import HelpFormatter
 
 
 def _cmd_check_urdf(args: argparse.Namespace) -> int:
+    from ..robot.mesh_paths import check_viewer_meshes
     from ..robot.model import load_arm
 
     arm = load_arm(args.path, tip_frame=args.tip_frame)
+    check_viewer_meshes(arm)  # what softtip run's page would read: every mesh and every file it names
     s = arm.summary
     print(f"OK  {shown(args.path, 400)}: robot '{shown(s.robot_name)}', root link '{shown(s.root_link)}'")
     rows = [(j.name, j.type, j.parent, j.child) for j in s.joints]

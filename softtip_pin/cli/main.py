@@ -15,12 +15,11 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import signal
 import sys
 
+from .._interrupts import acknowledge, install, pending, restore, was_terminated
 from ..exceptions import SofttipError
 from . import bench, check_urdf, compare, info, plot, robots, run, stability, sweep, urdf, view
-from ._signals import Terminated, _on_sigterm
 from ._table import MAX_MESSAGE, shown
 
 COMMANDS = (info, check_urdf, urdf, bench, run, robots, plot, view, compare, sweep, stability)
@@ -95,32 +94,42 @@ def _error_line(message: object) -> str:
     return f"softtip: error: {shown(message, MAX_MESSAGE)}"
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the ``softtip`` command; return its exit status."""
-    import threading
+def _interrupted() -> int:
+    acknowledge()
+    if was_terminated():
+        print("softtip: terminated", file=sys.stderr)
+        return 143
+    print("softtip: interrupted", file=sys.stderr)
+    return 130
 
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the ``softtip`` command; return its exit status.
+
+    SIGTERM and Ctrl-C are recorded by :mod:`softtip_pin._interrupts` before they raise: one that a
+    library swallowed (trimesh catches ``BaseException``) still ends the command, with 143 or 130.
+    """
     _tolerant_streams()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    previous = None
-    if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    previous = install()
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        if pending() is not None:  # a signal swallowed on the way: the command did not stop for it
+            return _interrupted()
+        return status
     except SofttipError as e:
         if os.environ.get("SOFTTIP_DEBUG"):
             raise
+        if pending() is not None:
+            return _interrupted()
         print(_error_line(e), file=sys.stderr)
         return 2
-    except Terminated:
-        print("softtip: terminated", file=sys.stderr)
-        return 143
-    except KeyboardInterrupt:
-        print("softtip: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt:  # Terminated (SIGTERM) too
+        return _interrupted()
     except OSError as e:
         if os.environ.get("SOFTTIP_DEBUG"):
             raise
@@ -139,5 +148,4 @@ def main(argv: list[str] | None = None) -> int:
                           "and report it"), file=sys.stderr)
         return 1
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        restore(previous)

@@ -2,27 +2,33 @@
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 
 from .flags import HelpFormatter
-from .output import folder_lock, load_rollout, prepare_out
+from .output import MANIFEST, OutputRecord, folder_lock, load_rollout, prepare_out
 
 
 def _cmd_plot(args) -> int:
     import softtip_viz as sv
 
     r, p = load_rollout(args.path)
+    if args.html:  # every mesh the page would draw, checked before anything is written
+        from softtip_viz.scene import check_meshes
+
+        check_meshes(r)
     out = prepare_out(args.out) if args.out else p.parent
     with folder_lock(out):
-        written = sv.plot_rollout(r, out)
+        from .._io import remove_stale_temporaries
+
+        remove_stale_temporaries(out, (*sv.FIGURES, "rollout.html", MANIFEST))
+        record = OutputRecord(out)
+        written = [record.add(w) for w in sv.plot_rollout(r, out)]
         for path in written:
             print(f"wrote {path}")
-        for name in set(sv.FIGURES) - {Path(w).name for w in written}:  # another rollout's figure
-            with contextlib.suppress(FileNotFoundError):
-                (out / name).unlink()
+        # another rollout's figure (mifrenn.png beside an oracle run): removed only if softtip wrote it
+        record.clear(set(sv.FIGURES) - {Path(w).name for w in written})
         if args.html:
-            print(f"wrote {sv.export_html(r, out / 'rollout.html')}")
+            print(f"wrote {record.add(sv.export_html(r, out / 'rollout.html'))}")
     return 0
 
 

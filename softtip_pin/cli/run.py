@@ -21,7 +21,7 @@ from .flags import (
     scenario_from_args,
     scenario_listing,
 )
-from .output import clear_previous_run, folder_lock, prepare_out, print_table, progress_printer
+from .output import RUN_OUTPUTS, clear_previous_run, folder_lock, not_ours, prepare_out, print_table, progress_printer
 
 RUN_EPILOG = """\
 what it writes to --out DIR:
@@ -238,17 +238,55 @@ def _cmd_run(args: argparse.Namespace) -> int:
     unseeded = changed if args.seed is None else changed_parameters(base, scenario_from_args(
         argparse.Namespace(**{**vars(args), "seed": None})))
     sc, arm, notes = sc.prepared()  # robot, IK start pose, gains: these can fail too
+    if not args.no_html or args.view:  # every mesh the page would draw, checked before anything is written
+        from ..robot.mesh_paths import check_viewer_meshes
+
+        check_viewer_meshes(arm)
     robot = robot_label(sc)
     identity = run_identity(args, sc, changed)
     out = prepare_out(args.out or default_folder(identity, unseeded))
     with folder_lock(out):
         check_folder_run(out, identity, args.force)
-        clear_previous_run(out)
-        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity)
+        check_foreign_files(out, args)
+        record = clear_previous_run(out)
+        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity, record)
 
 
-def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity) -> int:
-    from ._signals import was_terminated
+def _is_softtip_run(out: Path) -> bool:
+    """A folder a softtip before the manifest wrote: its summary.json is a softtip summary."""
+    try:
+        s = json.loads((out / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError, UnicodeDecodeError):
+        return False
+    return isinstance(s, dict) and isinstance(s.get("controller"), str) and ("run" in s or "scenario" in s)
+
+
+def check_foreign_files(out: Path, args) -> None:
+    """Refuse to overwrite files softtip did not write (a user's summary.json, figures) unless ``--force``.
+
+    Files the folder's manifest records as softtip's are replaced as usual, and so are those of a folder an
+    older softtip wrote (no manifest, a softtip summary.json): that is how a run is refreshed.
+    """
+    from softtip_viz.figures import FIGURES
+
+    from ..exceptions import SofttipError
+    from .output import MANIFEST, OutputRecord
+
+    record = OutputRecord(out)
+    recorded = record.recorded()
+    legacy = not (out / MANIFEST).exists() and _is_softtip_run(out)
+    names = [n for n in (*RUN_OUTPUTS, *FIGURES) if not (n == "rollout.html" and args.no_html)]
+    foreign = [n for n in names if (out / n).exists() or (out / n).is_symlink()]
+    foreign = [n for n in foreign if not record.ours(n, recorded)]
+    if foreign and not legacy and not args.force:
+        from ._table import shown
+
+        raise SofttipError(f"{out} holds files softtip did not write ({shown(', '.join(foreign), 200)}); this run "
+                           "would replace them. Choose another --out, or add --force to replace them")
+
+
+def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity, record) -> int:
+    from ._signals import acknowledge, was_terminated
 
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
           f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
@@ -263,6 +301,8 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     except SimulationError as e:  # a diverged or interrupted rollout: save what there is
         failed = e
         r = e.rollout
+        if isinstance(e, SimulationInterrupted):
+            acknowledge()  # the signal is acted on: the partial results are saved, then exit 130/143
     r.meta["changed"] = changed
     r.meta["notes"] = notes
     s = summarize(r)
@@ -271,23 +311,27 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
              tip_frame=arm.tip_frame, robot_line=_robot_line(sc, arm), changed=changed, notes=notes, run=identity)
     if failed is not None:
         s["real_time_factor"] = None
-    paths = [r.save(out / "rollout.npz")]
+    paths = [record.add(r.save(out / "rollout.npz"))]
     from .._io import atomic_write_text
     from ..sim.rollout import _jsonable
 
-    paths.append(atomic_write_text(out / "summary.json", json.dumps(
+    paths.append(record.add(atomic_write_text(out / "summary.json", json.dumps(
         {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in s.items()},
-        indent=2, default=_jsonable) + "\n"))
+        indent=2, default=_jsonable) + "\n")))
     import softtip_viz as sv
 
-    paths += sv.plot_rollout(r, out)
+    paths += [record.add(p) for p in sv.plot_rollout(r, out)]
     if not args.no_html:
-        paths.append(sv.export_html(r, out / "rollout.html"))
+        paths.append(record.add(sv.export_html(r, out / "rollout.html")))
     print()
     print_table(_summary_rows(s))
     print("\nwrote:")
     for p in paths:
         print(f"  {p}")
+    left = not_ours(out, (*RUN_OUTPUTS, *sv.FIGURES), paths)
+    if left:
+        print(f"note: {', '.join(left)} in {out} were not written by this run (an earlier run's, or yours): left "
+              "as they are")
     if failed is not None:
         print(f"softtip: error: the rollout stopped early: {failed} (the partial rollout and its figures "
               "were written)", file=sys.stderr)

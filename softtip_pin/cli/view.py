@@ -22,9 +22,16 @@ def _cmd_view(args) -> int:
         from ..sim.scenario import PAPER, run_scenario
 
         # the start pose the IK finds, held for a moment by the damping controller
-        r = run_scenario(PAPER.with_(duration=0.05, **robot_flags), "damping")
+        sc, arm, _ = PAPER.with_(duration=0.05, **robot_flags).prepared()
+        from ..robot.mesh_paths import check_viewer_meshes
+
+        check_viewer_meshes(arm)  # before the simulation: the page's meshes and all they name
+        r = run_scenario(sc, "damping", arm=arm)
     else:
         r, _ = load_rollout(args.path)
+        from softtip_viz.scene import check_meshes
+
+        check_meshes(r)
     sv.serve(r, seconds=args.seconds)
     return 0
 
