@@ -122,7 +122,11 @@ void expose_plant(nb::module_ &m) {
              VecX out = v;
              project_to_rolling(p.m, *p.d, q, out);
              return out;
-           });
+           })
+      // True while the copy is the pin.Model field for field (pinocchio::Model::operator==): the Python side
+      // rebuilds the plant when the arm's model was changed since (gravity, an inertia, a limit...)
+      .def("same_model", [](const Plant &p, nb::handle model) { return p.m.model == robot_model(model); },
+           "model"_a);
   m.def("make_plant", &make_plant);
 }
 

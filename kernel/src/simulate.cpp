@@ -174,10 +174,14 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
           bad_tau = arr;
           return 1;
         }
-        if (has_hook) {
-          nb::tuple sp = nb::cast<nb::tuple>(hook(k, t));
-          fn = nb::cast<double>(sp[0]);
-          ft = nb::cast<double>(sp[1]);
+        if (has_hook) {  // the set-points, checked by softtip_pin/sim/kernel.py's hook: (f_n, f_t) or None
+          nb::object sp = hook(k, t);
+          if (!PyTuple_CheckExact(sp.ptr()) || PyTuple_GET_SIZE(sp.ptr()) != 2)
+            return 3;  // never indexed unchecked: a tuple shorter than 2 used to be read past its end
+          nb::handle a = PyTuple_GET_ITEM(sp.ptr(), 0), b = PyTuple_GET_ITEM(sp.ptr(), 1);
+          if (!PyFloat_CheckExact(a.ptr()) || !PyFloat_CheckExact(b.ptr())) return 3;
+          fn = PyFloat_AS_DOUBLE(a.ptr());
+          ft = PyFloat_AS_DOUBLE(b.ptr());
         }
       } catch (nb::python_error &e) {
         if (e.matches(PyExc_KeyboardInterrupt)) {
@@ -195,8 +199,17 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
   const long report_every = std::max(1L, n_steps / 100);
   TickFn tick = [&](long k) {
     if (has_progress && k >= next_report) {
-      progress(static_cast<double>(k) / static_cast<double>(n_steps));
       next_report = k + report_every;
+      try {
+        progress(static_cast<double>(k) / static_cast<double>(n_steps));
+      } catch (nb::python_error &e) {
+        if (e.matches(PyExc_KeyboardInterrupt)) {  // Ctrl-C in the callback: the partial rollout is kept
+          e.restore();
+          PyErr_Clear();
+          return false;
+        }
+        throw;
+      }
     }
     if ((k & 255) == 0 && PyErr_CheckSignals() != 0) {
       if (PyErr_ExceptionMatches(PyExc_KeyboardInterrupt)) {
@@ -207,11 +220,15 @@ nb::dict run(Plant &plant, const VecX &q0, const VecX &v0, double dt, long n_ste
     }
     return true;
   };
-  // a Python controller's Sensors object: its read-only reading buffer is written here at each sample
+  // a Python controller's Sensors object: its read-only reading buffer is written here at each sample. The
+  // buffer is one the controller cannot reallocate (softtip_pin.physics.sensors.pinned_array: it owns no
+  // data, and the bytes under it cannot be resized while it exists), held here for the whole rollout.
   std::function<void(double)> on_sample;
   double *w_py = nullptr;
+  nb::object w_obj;
   if (!compiled) {
-    auto w = nb::cast<nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>>(sensors_obj.attr("_w"));
+    w_obj = sensors_obj.attr("_w");
+    auto w = nb::cast<nb::ndarray<const double, nb::ndim<1>, nb::c_contig, nb::device::cpu>>(w_obj);
     if (w.shape(0) != 6) throw nb::value_error("Sensors._w must be (6,)");
     w_py = const_cast<double *>(w.data());
   }
@@ -287,7 +304,7 @@ double floor_us_per_step(Plant &plant, const VecX &q, const VecX &v, int stages,
 }  // namespace
 
 void expose_simulate(nb::module_ &m) {
-  m.attr("STATUS") = nb::make_tuple("ok", "bad_tau", "nonfinite", "through", "diverged", "interrupted");
+  m.attr("STATUS") = nb::make_tuple("ok", "bad_tau", "nonfinite", "through", "diverged", "interrupted", "bad_targets");
   // a method of the plant's class (plant.cpp, exposed before this file)
   nb::cpp_function_def(&floor_us_per_step, nb::scope(nb::type<Plant>()), nb::name("floor_us_per_step"), nb::is_method(),
                        "q"_a, "v"_a, "stages"_a, "reps"_a, "logged"_a = true, "trials"_a = 5);

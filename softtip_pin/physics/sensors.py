@@ -38,7 +38,21 @@ import numpy as np
 from .._validate import check_range
 from ..exceptions import ParameterError
 
-__all__ = ["WristSensor", "Sensors", "SensorState", "true_wrench"]
+__all__ = ["WristSensor", "Sensors", "SensorState", "true_wrench", "pinned_array"]
+
+
+def pinned_array(n: int) -> np.ndarray:
+    """A read-only float64 vector of ``n`` zeros whose memory nobody can reallocate while it exists.
+
+    What a controller is handed (the encoders' copies, the sensor's reading): numpy's ``resize`` refuses
+    an array that does not own its data, and the ``bytearray`` under this one refuses to be resized
+    while the array exports it. The compiled kernel writes into it through a raw pointer, so a
+    controller that tried to resize or replace what it was given could otherwise make the kernel write
+    into freed memory.
+    """
+    a = np.frombuffer(bytearray(8 * n), dtype=np.float64)
+    a.setflags(write=False)
+    return a
 
 
 @dataclass(frozen=True)
@@ -76,17 +90,21 @@ class Sensors:
 
     """
 
-    __slots__ = ("_w", "t")
+    __slots__ = ("_buf", "t")
 
     def __init__(self) -> None:
-        self._w = np.zeros(6)
-        self._w.setflags(write=False)
+        self._buf = pinned_array(6)  # the simulator writes it in place (the kernel through a raw pointer)
         self.t = -math.inf
+
+    @property
+    def _w(self) -> np.ndarray:
+        """The reading buffer (no setter: a controller cannot replace what the simulator writes into)."""
+        return self._buf
 
     @property
     def wrench(self) -> np.ndarray:
         """The reading (6,), read-only: copy it to keep it."""
-        return self._w
+        return self._buf
 
     @property
     def force(self) -> np.ndarray:
@@ -98,9 +116,10 @@ class Sensors:
         return rotation_tip_to_world @ self._w[:3]
 
     def _set(self, w: np.ndarray, t: float) -> None:
-        self._w.setflags(write=True)
-        self._w[:] = w
-        self._w.setflags(write=False)
+        b = self._buf
+        b.setflags(write=True)
+        b[:] = w
+        b.setflags(write=False)
         self.t = t
 
     def __repr__(self) -> str:

@@ -33,7 +33,7 @@ import numpy as np
 from .._linalg import cross3
 from ..exceptions import ParameterError, SimulationError, SimulationInterrupted
 from ..physics.contact import COS_THETA_MIN
-from .messages import angle_message, divergence_message
+from .messages import angle_message, divergence_message, final_progress, setpoint_pair, setpoints_message
 
 __all__ = ["available", "unavailable_reason", "unsupported_reason", "kernel_plant", "simulate_kernel"]
 
@@ -73,8 +73,8 @@ def unavailable_reason() -> str:
     return _REASON
 
 
-# built once per Python object, forgotten with it (weak keys: nothing added to the objects' state,
-# which stay picklable for worker processes)
+# built once per Python object and rebuilt when what it was built from changed, forgotten with it
+# (weak keys: nothing added to the objects' state, which stay picklable for worker processes)
 _PLANTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -84,24 +84,43 @@ def unsupported_reason(arm) -> str:
     return _REASON if k is None else k.unsupported_joint(arm.model)
 
 
+def _plant_numbers(plant) -> tuple:
+    """What the kernel's plant is built from, besides the robot model (``make_plant``'s arguments)."""
+    f64 = np.ascontiguousarray
+    return (int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float), f64(plant.s0, float),
+            f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float), [int(r) for r in plant.rows],
+            float(plant._c0), float(plant.E), float(plant.xi), float(plant.mu), float(plant.r),
+            float(plant.drift_gain), float(plant.stick_velocity), 0 if plant.law == "seed" else 1)
+
+
+def _numbers_key(numbers: tuple) -> tuple:
+    return tuple(x.tobytes() + str(x.shape).encode() if isinstance(x, np.ndarray) else
+                 tuple(x) if isinstance(x, list) else x for x in numbers)
+
+
 def kernel_plant(plant):
-    """The kernel's plant for a :class:`~softtip_pin.physics.plant.Plant` (built once, cached for it)."""
-    kp = _PLANTS.get(plant)
-    if kp is not None:
-        return kp
+    """The kernel's plant for a :class:`~softtip_pin.physics.plant.Plant`, cached for it while it is current.
+
+    The kernel copies the robot model (C++) and the plant's numbers when it builds its plant. The copy is
+    reused only while both are what they were: the ``pin.Model`` equal to the copy field for field
+    (``pinocchio::Model::operator==``: gravity, inertias, placements, limits, frames...) and every number the
+    Python plant evaluates with (tip, surface, friction, gains of the constraint) unchanged; otherwise it is
+    rebuilt, so a change to ``arm.model`` or to the plant between two ``simulate()`` calls is seen by the kernel
+    exactly as by the Python backend.
+    """
+    numbers = _plant_numbers(plant)
+    key = _numbers_key(numbers)
+    hit = _PLANTS.get(plant)
+    if hit is not None and hit[1] == key and hit[0].same_model(plant.model):
+        return hit[0]
     k = _load()
     if k is None:
         raise ParameterError("backend", "kernel", f"'python' ({_REASON})")
     why = unsupported_reason(plant.arm)
     if why:
         raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
-    f64 = np.ascontiguousarray
-    kp = k.make_plant(plant.arm.model, int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float),
-                      f64(plant.s0, float), f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float),
-                      [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
-                      float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),
-                      0 if plant.law == "seed" else 1)
-    _PLANTS[plant] = kp
+    kp = k.make_plant(plant.model, *numbers)
+    _PLANTS[plant] = (kp, key)
     return kp
 
 
@@ -193,7 +212,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
                     every, log_every, sensor, sensor_state, substep_tol) -> object:
     """The kernel backend of :func:`~softtip_pin.simulate` (arguments already validated there)."""
     from ..physics.integrators import INTEGRATORS
-    from ..physics.sensors import Sensors
+    from ..physics.sensors import Sensors, pinned_array
     from .rollout_log import build_rollout as _build
 
     k = _load()
@@ -245,11 +264,15 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
                             arr = internals[key] = np.full((rows,) + np.shape(val), np.nan)
                         arr[lo:hi + 1] = val
                 if has_targets:
-                    return controller.targets
-                return setpoints(t) if setpoints is not None else (math.nan, math.nan)
-    q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
-    q_ro.setflags(write=False)
-    v_ro.setflags(write=False)
+                    sp = controller.targets
+                else:
+                    sp = setpoints(t) if setpoints is not None else (math.nan, math.nan)
+                pair = setpoint_pair(sp)  # the Python path's check: a pair of real numbers, or the rollout stops
+                if pair is None:
+                    bad_setpoints[:] = [sp]
+                return pair
+    bad_setpoints: list = []
+    q_ro, v_ro = pinned_array(nq), pinned_array(nv)  # the controller's read-only copies of the encoders
     wall = time.perf_counter()
     res = k.run(kp, q, v, dt, n_steps, every, log_every, INTEGRATORS[integrator], logs, target, sensors, hook,
                 progress, float(ss.period), np.ascontiguousarray(ss.bias, float),
@@ -278,8 +301,6 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
 
     t = kk * dt
     if status == "ok":
-        if progress is not None:
-            progress(1.0)
         out = _build(rec, internals, n_logged, True, "ok", *args)
         out.meta["backend"] = "kernel"
         out.meta["controller_compiled"] = kc is not None  # False: the controller was called back from C++
@@ -287,10 +308,13 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
         out.meta["wall_time"] = time.perf_counter() - wall
         out.meta["loop_time"] = float(res["loop_seconds"])  # the compiled loop alone
         out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
+        final_progress(progress, out, duration)
         return out
     qf, vf = res["q"], res["v"]
     if status == "bad_tau":
         return fail(f"t = {t:.4f} s: the controller returned tau = {res['tau']!r}; expected {nv} finite torques")
+    if status == "bad_targets":
+        return fail(setpoints_message(t, bad_setpoints[0] if bad_setpoints else None))
     if status == "nonfinite":
         last = n_logged - 1
         jumped = kk > 0 and last >= 0 and bool(rec["contact"][last]) and abs(rec["theta_p"][last]) < 1.2

@@ -36,9 +36,9 @@ from ..physics.contact import COS_THETA_MIN, SoftTip, Surface, contact_points
 from ..physics.events import MAX_PIECES, SUBSTEP_TOL, SUBSTEPS, start_of_step, step_with_events
 from ..physics.integrators import INTEGRATORS
 from ..physics.plant import FREE, Plant
-from ..physics.sensors import Sensors, SensorState, WristSensor, true_wrench
+from ..physics.sensors import Sensors, SensorState, WristSensor, pinned_array, true_wrench
 from ..robot.model import Arm
-from .messages import V_MAX, angle_message, divergence_message
+from .messages import V_MAX, angle_message, divergence_message, final_progress, setpoint_pair, setpoints_message
 from .rollout import Rollout
 from .rollout_log import RolloutLog, thinned
 
@@ -132,7 +132,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     sensor_state = SensorState(sensor, dt)
     sensors = Sensors()
     w_true = np.zeros(6)
-    q_ro, v_ro = np.empty(nq), np.empty(nv)  # the controller's read-only copies of the encoders
+    q_ro, v_ro = pinned_array(nq), pinned_array(nv)  # the controller's read-only copies of the encoders
     mode, slip_dir = FREE, np.zeros(2)
     build_args = (arm, tip, surface, dt, integrator, meta, controller, every, sensor)
 
@@ -163,9 +163,13 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                                    f"expected {nv} finite torques")
                 controls = record() if record is not None else None
                 if hasattr(controller, "targets"):
-                    set_fn, set_ft = controller.targets
+                    sp = controller.targets
                 else:
-                    set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+                    sp = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+                pair = setpoint_pair(sp)  # two real numbers, the same check as the kernel's
+                if pair is None:
+                    return fail(k, setpoints_message(t, sp))
+                set_fn, set_ft = pair
             # --- tangential mode at the start of the step (events.py) -------------------------
             ev, v, mode, slip_dir = start_of_step(plant, q, v, tau, mode, slip_dir)
             if not math.isfinite(float(ev.qdd @ ev.qdd)):
@@ -211,8 +215,6 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         # Ctrl-C: keep what was simulated; the caller decides whether to save it
         part = log.rollout(k, False, f"interrupted at t = {k * dt:.3f} s", *build_args)
         raise SimulationInterrupted(f"interrupted by the user at t = {k * dt:.3f} s", k * dt, part) from None
-    if progress is not None:
-        progress(1.0)
     out = log.rollout(N, True, "ok", *build_args)
     if log_every > 1:
         out = thinned(out, int(log_every))
@@ -220,6 +222,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["extra_pieces"] = n_pieces
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
+    final_progress(progress, out, duration)
     return out
 
 

@@ -31,7 +31,7 @@ struct Log {
   long n_beta = 0;
 };
 
-enum Status { OK = 0, BAD_TAU = 1, NONFINITE = 2, THROUGH = 3, DIVERGED = 4, INTERRUPTED = 5 };
+enum Status { OK = 0, BAD_TAU = 1, NONFINITE = 2, THROUGH = 3, DIVERGED = 4, INTERRUPTED = 5, BAD_TARGETS = 6 };
 
 struct Result {
   int status = OK;
@@ -52,7 +52,7 @@ struct LoopConfig {
   double substep_tol = 3e-4;  // [rad/s] simulate's SUBSTEP_TOL (inf: no pieces)
 };
 
-// ControlFn(k, t, q, v, sensors, tau, f_n_des, f_t_des) -> 0 ok, 1 bad tau, 2 interrupted
+// ControlFn(k, t, q, v, sensors, tau, f_n_des, f_t_des) -> 0 ok, 1 bad tau, 2 interrupted, 3 bad set-points
 using ControlFn = std::function<int(long, double, const VecX &, const VecX &, const Sensors &, VecX &, double &, double &)>;
 using LogControlFn = std::function<void(long row)>;  // writes a compiled controller's internals
 using TickFn = std::function<bool(long k)>;          // progress and Ctrl-C; false: interrupted
@@ -129,6 +129,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
       const int st = control(k, t, q, v, sensors, tau, fn_des, ft_des);
       if (st == 1) return stop(BAD_TAU, k);
       if (st == 2) return stop(INTERRUPTED, k);
+      if (st == 3) return stop(BAD_TARGETS, k);
     }
     start_of_step(c, q, v, tau);
     const PlantState &ev = pd.s;
