@@ -39,8 +39,7 @@ BYTES_PER_SAMPLE = 1024
 3-DoF arm and a controller's internals), the copies made while saving and plotting."""
 
 
-MAX_ROLLOUT_MEMORY = 4 * 1024**3
-"""Most memory a rollout may take [bytes] (also at most half of the memory available)."""
+from ..sim.rollout_log import MAX_ROLLOUT_MEMORY  # noqa: E402 - the budget simulate() checks too
 
 
 def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", log_every: int | None = None,
@@ -51,7 +50,7 @@ def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", lo
     the whole rollout up front (6 numbers a sensor sample); the Python backend logs every step and
     thins at the end. ``log_every=None``: the command has no ``--log-every`` (the remedy omits it).
     """
-    from ..robot.model import _available_memory
+    from ..sim.rollout_log import rollout_budget
     from ..sim.simulate import resolve_backend
 
     samples = duration / dt + 1
@@ -62,7 +61,7 @@ def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", lo
     if kernel and sensor is not None and sensor.noise > 0.0:
         need += (duration * min(sensor.rate, 1.0 / dt) + 2) * 6 * 8
     remedy = "shorten --duration or raise --dt" + (" or --log-every" if log_every is not None else "")
-    budget = min(MAX_ROLLOUT_MEMORY, _available_memory() // 2)
+    budget = rollout_budget()
     if not math.isfinite(need) or need > budget:
         raise ParameterError("--duration / --dt", f"{duration:g} s / {dt:g} s",
                              f"at most {budget / BYTES_PER_SAMPLE:.3g} samples ({budget / 1e9:.1f} GB) for {what}, "

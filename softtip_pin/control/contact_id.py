@@ -52,6 +52,7 @@ w = 0 the rigid tip, w = 1 the nominal soft tip, w < 0 a wrong belief).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,7 +61,12 @@ from .._validate import check_range
 from ..exceptions import ParameterError
 from .mifrenn import MiFRENN
 
-__all__ = ["MiFRENNSettings", "plane_from_angle", "rolling_residual", "nominal_lever"]
+__all__ = ["MiFRENNSettings", "plane_from_angle", "rolling_residual", "nominal_lever", "MAX_SETS", "MAX_RULES"]
+
+MAX_SETS = 100
+"""Most linguistic sets on one input of the MiFRENN (the paper uses 3)."""
+MAX_RULES = 1000
+"""Most rules (angle_sets × force_sets): every rule's consequents are logged at every sample."""
 
 
 @dataclass(frozen=True)
@@ -103,8 +109,12 @@ class MiFRENNSettings:
         if self.rate_safety >= 1.0:
             raise ParameterError("rate_safety", self.rate_safety, "a value in (0, 1)")
         for name in ("angle_sets", "force_sets"):
-            if int(getattr(self, name)) < 2:
-                raise ParameterError(name, getattr(self, name), "an integer >= 2")
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not 2 <= n <= MAX_SETS:
+                raise ParameterError(name, n, f"an integer in [2, {MAX_SETS}]")
+        if self.angle_sets * self.force_sets > MAX_RULES:
+            raise ParameterError("angle_sets × force_sets", f"{self.angle_sets} × {self.force_sets}",
+                                 f"at most {MAX_RULES} rules (each rule's two consequents are logged every sample)")
 
     def build(self, radius: float, f_d: float) -> MiFRENN:
         """The network, its consequents set from the knowledge at each rule's centre."""

@@ -37,7 +37,10 @@ import numpy as np
 from .._io import atomic_write
 from ..exceptions import ParameterError, SofttipError
 
-__all__ = ["MiFRENN"]
+__all__ = ["MiFRENN", "MAX_CONSEQUENTS"]
+
+MAX_CONSEQUENTS = 100_000
+"""Most rules × outputs of a network (its rule table, and the consequents a rollout logs every sample)."""
 
 
 
@@ -89,8 +92,8 @@ class MiFRENN:
         if self.widths.shape != (len(self.centers),) or not np.all(self.widths > 0) or not np.all(
                 np.isfinite(self.widths)):
             raise ParameterError("widths", widths, f"{len(self.centers)} positive spreads")
-        if int(n_outputs) < 1:
-            raise ParameterError("n_outputs", n_outputs, "an integer >= 1")
+        if isinstance(n_outputs, bool) or not isinstance(n_outputs, (int, np.integer)) or not 1 <= n_outputs <= 1000:
+            raise ParameterError("n_outputs", n_outputs, "an integer in [1, 1000]")
         lo, hi = (float(b) for b in beta_bounds)
         if not (lo < hi):
             raise ParameterError("beta_bounds", beta_bounds, "(beta_min, beta_max) with beta_min < beta_max")
@@ -101,7 +104,11 @@ class MiFRENN:
         self.beta_bounds = (lo, hi)
         self.rate_safety = float(rate_safety)
         self.sizes = tuple(c.size for c in self.centers)
-        self.n_rules = int(np.prod(self.sizes))
+        self.n_rules = math.prod(self.sizes)
+        if self.n_rules * self.n_outputs > MAX_CONSEQUENTS:  # before the rule table is built
+            raise ParameterError("centers", f"{' × '.join(map(str, self.sizes))} sets, {self.n_outputs} outputs",
+                                 f"at most {MAX_CONSEQUENTS} rules × outputs (the network's table and its logged "
+                                 "consequents grow with the product)")
         self.rule_index = np.array(list(itertools.product(*[range(k) for k in self.sizes])), dtype=int)
         self.rule_centers = np.array([[self.centers[i][j] for i, j in enumerate(idx)] for idx in self.rule_index])
         self.labels = [list(lab) for lab in labels] if labels is not None else [

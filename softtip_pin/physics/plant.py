@@ -35,17 +35,64 @@ Rows of *A* that vanish identically (the out-of-plane tangent of a planar arm) a
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._linalg import cross3, skew
 from .._validate import check_range
+from ..exceptions import SofttipError
 from ..robot.model import Arm
 from .contact import COS_THETA_MIN, SoftTip, Surface, contact_geometry, contact_wrench
 
-__all__ = ["Plant", "PlantState", "FREE", "STICK", "SLIP", "MODE_NAMES"]
+__all__ = ["Plant", "PlantState", "PlantBusyError", "FREE", "STICK", "SLIP", "MODE_NAMES"]
+
+
+class PlantBusyError(SofttipError, RuntimeError):
+    """A second thread used a :class:`Plant` while another was inside it (a Plant is one thread's)."""
+
+
+def one_thread(method):
+    """Refuse a second thread inside a Plant's evaluation at once, with :class:`PlantBusyError`.
+
+    A Plant computes in one Pinocchio ``Data`` and one ``PlantState``: two threads interleaving in
+    them gave wrong results silently (q off by 1e-5 after 0.5 s). The guard is a re-entrant lock taken
+    without waiting: the thread inside (and a rollout that claimed the plant, :func:`claimed`) goes on,
+    another is refused.
+    """
+    @functools.wraps(method)
+    def guarded(self, *args, **kwargs):
+        guard = self._guard
+        if not guard.acquire(blocking=False):
+            raise _busy(self)
+        try:
+            return method(self, *args, **kwargs)
+        finally:
+            guard.release()
+
+    return guarded
+
+
+def _busy(plant) -> PlantBusyError:
+    return PlantBusyError("this Plant is in use by another thread; a Plant computes in one Pinocchio Data and is "
+                          "not thread-safe: give each thread its own (Plant(arm, tip, surface), or simulate() "
+                          "without plant=, which builds one)")
+
+
+@contextlib.contextmanager
+def claimed(plant):
+    """Hold ``plant`` for this thread for a whole rollout (``simulate`` does): another thread is refused."""
+    guard = plant._guard
+    if not guard.acquire(blocking=False):
+        raise _busy(plant)
+    try:
+        yield plant
+    finally:
+        guard.release()
 
 FREE, STICK, SLIP = 0, 1, 2
 MODE_NAMES = ("free", "stick", "slip")
@@ -81,6 +128,11 @@ class Plant:
         stick_velocity: Slip speed [m/s] under which touchdown starts rolling at once
             (the residual is removed by an energy-decreasing M-orthogonal projection).
 
+    **Not thread-safe.** A Plant computes in one Pinocchio ``Data`` and one :class:`PlantState`
+    (and the kernel's twin in one C++ data): use one Plant per thread. A second thread that enters
+    it while another is inside (its methods, or a ``simulate()`` that was given it) is refused at
+    once with :class:`PlantBusyError`, never given a result computed from the other thread's state.
+
     """
 
     def __init__(self, arm: Arm, tip: SoftTip, surface: Surface, *, drift_gain: float = 20.0,
@@ -88,6 +140,7 @@ class Plant:
         import pinocchio as pin
 
         self._pin = pin
+        self._guard = threading.RLock()  # one thread at a time (one_thread, claimed)
         self.arm, self.tip, self.surface = arm, tip, surface
         self.model = arm.model
         self.data = arm.model.createData()
@@ -146,6 +199,7 @@ class Plant:
         TNx = self._TNx_act if TNx is None else TNx
         return T @ J[:3] + dist * (TNx @ J[3:])
 
+    @one_thread
     def contact_geometry(self, q: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
         """``(p, theta_p, O5, Op)`` for a configuration (world frame)."""
         self._pin.framesForwardKinematics(self.model, self.data, q)
@@ -153,6 +207,7 @@ class Plant:
         g = contact_geometry(np.array(oMf.translation), oMf.rotation @ self.axis_local, self.tip, self.surface)
         return g.p, g.theta_p, g.o5, g.op
 
+    @one_thread
     def evaluate(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, mode: int,
                  slip_dir: np.ndarray | None = None) -> PlantState:
         r"""Accelerations and contact forces at (q, v) under torque ``tau`` in ``mode``.
@@ -252,6 +307,7 @@ class Plant:
         s.mode = STICK
         return s
 
+    @one_thread
     def contact_directions(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         r"""The true generalized directions at q: ``(g_n, A)``, per newton of N and of T.
 
@@ -281,6 +337,7 @@ class Plant:
         s = self._T_act @ F_hat
         return per_n * (j - A.T @ s), A
 
+    @one_thread
     def project_to_rolling(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         r"""Remove the slip velocity with the M-orthogonal projection, which never adds kinetic energy.
 

@@ -12,10 +12,28 @@ from ..physics.events import cone_ratio
 from ..physics.plant import SLIP
 from .rollout import Rollout, init_fields
 
-__all__ = ["RolloutLog", "build_rollout", "thinned"]
+__all__ = ["RolloutLog", "build_rollout", "thinned", "MAX_ROLLOUT_MEMORY", "rollout_memory", "rollout_budget"]
 
 SCALARS = ("t", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c", "cone_ratio", "f_n_des", "f_t_des", "kinetic",
            "potential", "elastic")
+
+MAX_ROLLOUT_MEMORY = 4 * 1024**3
+"""Most memory a rollout may take [bytes] (also at most half of the memory available)."""
+
+
+def rollout_budget() -> int:
+    """The memory a rollout may take here [bytes]: min(:data:`MAX_ROLLOUT_MEMORY`, half the free memory)."""
+    from ..robot.model import _available_memory
+
+    return min(MAX_ROLLOUT_MEMORY, _available_memory() // 2)
+
+
+def rollout_memory(rows: int, nq: int, nv: int, n_internal: int = 16, copies: float = 2.0) -> float:
+    """Memory [bytes] of ``rows`` logged samples: the arrays of :class:`RolloutLog` (and the kernel's), the
+    controller's ``n_internal`` logged signals, times ``copies`` (the rollout built from them, a thinned or
+    saved copy)."""
+    per_row = 8 * (len(SCALARS) + nq + 2 * nv + 2 + 6 + 9 + n_internal) + 2
+    return float(rows) * per_row * copies
 
 
 class RolloutLog:

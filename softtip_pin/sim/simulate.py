@@ -35,7 +35,7 @@ from ..exceptions import ParameterError, SimulationError, SimulationInterrupted
 from ..physics.contact import COS_THETA_MIN, SoftTip, Surface, contact_points
 from ..physics.events import MAX_PIECES, SUBSTEP_TOL, SUBSTEPS, start_of_step, step_with_events
 from ..physics.integrators import INTEGRATORS
-from ..physics.plant import FREE, Plant
+from ..physics.plant import FREE, Plant, claimed
 from ..physics.sensors import Sensors, SensorState, WristSensor, pinned_array, true_wrench
 from ..robot.model import Arm
 from .messages import V_MAX, angle_message, divergence_message, final_progress, setpoint_pair, setpoints_message
@@ -110,10 +110,59 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     q = as_vector("q0", q0, arm.nq)
     v = np.zeros(arm.nv) if v0 is None else as_vector("v0", v0, arm.nv)
     plant = plant or Plant(arm, tip, surface)
-    tip, surface = plant.tip, plant.surface
     if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
         raise ParameterError("log_every", log_every, "an integer >= 1")
-    if resolve_backend(backend, arm) == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
+    backend = resolve_backend(backend, arm)
+    _check_memory(arm, controller, duration, dt, int(log_every), backend, sensor)
+    with claimed(plant):  # one thread's for the whole rollout: another thread is refused (PlantBusyError)
+        return _rollout(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
+                        every, int(log_every), sensor, substep_tol, backend)
+
+
+def _logged_width(controller) -> int:
+    """The controller's logged signals a sample (the built-ins' internals; a network's consequents)."""
+    net = getattr(controller, "network", None)
+    rules = getattr(net, "n_rules", 0) * getattr(net, "n_outputs", 1) if net is not None else 0
+    return 16 + (int(rules) if isinstance(rules, (int, np.integer)) else 0)
+
+
+def _check_memory(arm, controller, duration, dt, log_every, backend, sensor) -> None:
+    """Refuse a rollout whose log would not fit in memory, before anything is allocated (one sentence, a remedy)."""
+    from .rollout_log import MAX_ROLLOUT_MEMORY, rollout_budget, rollout_memory
+
+    samples = int(round(duration / dt)) + 1
+    kept = -(-samples // log_every)
+    width = _logged_width(controller)
+    if backend == "kernel":  # only the kept samples are allocated; a noisy sensor's noise is drawn up front
+        need = rollout_memory(kept, arm.nq, arm.nv, width)
+        if sensor is not None and sensor.noise > 0.0:
+            need += (duration * min(sensor.rate, 1.0 / dt) + 2) * 6 * 8
+    else:  # every step is logged, then thinned
+        need = rollout_memory(samples, arm.nq, arm.nv, width, copies=1.0) + rollout_memory(kept, arm.nq, arm.nv,
+                                                                                               width, copies=1.0)
+    budget = rollout_budget()
+    if need <= budget:
+        return
+    per = rollout_memory(1, arm.nq, arm.nv, width)
+    if backend == "kernel":
+        every = int(-(-need // budget)) * log_every
+        remedy = (f"keep fewer samples with log_every={every} or more (the kernel allocates only the kept ones), "
+                  "or shorten the duration / raise dt")
+    else:
+        remedy = ("the Python backend logs every step before thinning: use backend='kernel' with log_every, or "
+                  "shorten the duration / raise dt")
+    raise ParameterError("duration", duration,
+                         f"a rollout that fits in memory: {duration:g} s at dt = {dt:g} s logs {kept:.3g} samples of "
+                         f"about {per:.0f} bytes (nq = {arm.nq}, nv = {arm.nv}), about {need / 1e9:.3g} GB, over the "
+                         f"{budget / 1e9:.2g} GB budget (min of {MAX_ROLLOUT_MEMORY / 1e9:.2g} GB and half the free "
+                         f"memory); {remedy}")
+
+
+def _rollout(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta, every,
+             log_every, sensor, substep_tol, backend) -> Rollout:
+    """The rollout of :func:`simulate` (arguments checked there), on ``backend``."""
+    tip, surface = plant.tip, plant.surface
+    if backend == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
         from .kernel import simulate_kernel
 
         sensor_k = sensor if sensor is not None else WristSensor(rate=min(1000.0, 1.0 / dt))
