@@ -1,0 +1,156 @@
+"""Issue 20 (reliability, third round): each test names its item; each failed on the code before the fix.
+
+The "before" runs: the branch point (45b77b3) exported with its own kernel, the tests run against it
+(docs/reliability.md, "How the tests were checked against the unfixed code").
+"""
+
+import json
+import os
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import softtip_pin as st
+from softtip_pin.cli import main
+from softtip_pin.sim import kernel
+
+SECRET = b"softtip-test-secret: never in a page, 36+ bytes of it......\n"
+BACKENDS = ["python"] + (["kernel"] if kernel.available() else [])
+
+
+def _one_line_error(err: str) -> None:
+    assert err.startswith("softtip: error: ") and err.strip().count("\n") == 0, err
+    assert "Traceback" not in err
+
+
+@pytest.fixture(scope="module")
+def short_rollout(arm):
+    from softtip_pin.sim.scenario import PAPER, run_scenario
+
+    return run_scenario(PAPER.with_(duration=0.05), "damping", arm=arm)
+
+
+# --- item 1: no local file in the page, through any mesh format; refused before anything is written ---------
+def _robot_with_mesh(tmp_path: Path, mesh_name: str, files: dict) -> Path:
+    """The shipped arm's URDF in tmp_path/robot, its tip's sphere drawn by ``meshes/<mesh_name>``."""
+    d = tmp_path / "robot"
+    (d / "meshes").mkdir(parents=True)
+    text = st.arm_urdf_string().replace('<sphere radius="0.015"/>', f'<mesh filename="meshes/{mesh_name}"/>', 1)
+    assert mesh_name in text
+    (d / "robot.urdf").write_text(text)
+    for name, data in files.items():
+        (d / "meshes" / name).write_bytes(data if isinstance(data, bytes) else data.encode())
+    return d / "robot.urdf"
+
+
+def _gltf(buffer_uri: str, image_uri: str | None = None) -> dict:
+    doc = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+           "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+           "buffers": [{"uri": buffer_uri, "byteLength": 36}],
+           "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 36}],
+           "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                          "max": [1, 1, 1], "min": [0, 0, 0]}]}
+    if image_uri is not None:
+        doc["images"] = [{"uri": image_uri}]
+    return doc
+
+
+def _glb(doc: dict) -> bytes:
+    js = json.dumps(doc).encode()
+    js += b" " * (-len(js) % 4)
+    return b"glTF" + struct.pack("<II", 2, 12 + 8 + len(js)) + struct.pack("<II", len(js), 0x4E4F534A) + js
+
+
+TRIANGLE = struct.pack("<9f", 0, 0, 0, 0.01, 0, 0, 0, 0.01, 0)
+
+
+def _hostile_mesh(kind: str, secret: Path) -> tuple[str, dict]:
+    rel = os.path.relpath(secret, secret.parent.parent / "robot" / "meshes")  # ../../outside/secret.bin
+    if kind == "gltf_buffer_up":
+        return "m.gltf", {"m.gltf": json.dumps(_gltf(rel))}
+    if kind == "gltf_buffer_absolute":
+        return "m.gltf", {"m.gltf": json.dumps(_gltf(str(secret)))}
+    if kind == "gltf_buffer_file_url":
+        return "m.gltf", {"m.gltf": json.dumps(_gltf(f"file://{secret}"))}
+    if kind == "gltf_buffer_percent":
+        return "m.gltf", {"m.gltf": json.dumps(_gltf(rel.replace("/", "%2F").replace(".", "%2E")))}
+    if kind == "gltf_image":
+        import base64
+
+        inline = "data:application/octet-stream;base64," + base64.b64encode(TRIANGLE).decode()
+        return "m.gltf", {"m.gltf": json.dumps(_gltf(inline, image_uri=rel))}
+    if kind == "glb_json_chunk":
+        return "m.glb", {"m.glb": _glb(_gltf(rel))}
+    if kind == "obj_mtllib":
+        return "m.obj", {"m.obj": f"mtllib {rel}\nv 0 0 0\nv 0.01 0 0\nv 0 0.01 0\nf 1 2 3\n"}
+    if kind == "obj_texture":
+        return "m.obj", {"m.obj": "mtllib m.mtl\nusemtl a\nv 0 0 0\nv 0.01 0 0\nv 0 0.01 0\nf 1 2 3\n",
+                         "m.mtl": f"newmtl a\nKd 1 1 1\nmap_Kd {rel}\n"}
+    if kind == "ply_texture":
+        return "m.ply", {"m.ply": (f"ply\nformat ascii 1.0\ncomment TextureFile {rel}\nelement vertex 3\n"
+                                   "property float x\nproperty float y\nproperty float z\nelement face 1\n"
+                                   "property list uchar int vertex_indices\nend_header\n0 0 0\n0.01 0 0\n0 0.01 0\n"
+                                   "3 0 1 2\n")}
+    raise AssertionError(kind)
+
+
+HOSTILE_MESHES = ["gltf_buffer_up", "gltf_buffer_absolute", "gltf_buffer_file_url", "gltf_buffer_percent",
+                  "gltf_image", "glb_json_chunk", "obj_mtllib", "obj_texture", "ply_texture"]
+
+
+def _secret(tmp_path: Path) -> Path:
+    p = tmp_path / "outside" / "secret.bin"
+    p.parent.mkdir(exist_ok=True)
+    p.write_bytes(SECRET)
+    return p
+
+
+@pytest.mark.parametrize("kind", HOSTILE_MESHES)
+def test_mesh_reference_outside_the_robot_refused_before_run_writes(kind, tmp_path, capsys):
+    mesh, files = _hostile_mesh(kind, _secret(tmp_path))
+    urdf = _robot_with_mesh(tmp_path, mesh, files)
+    out = tmp_path / "o"
+    code = main(["run", "--urdf", str(urdf), "--duration", "0.05", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    _one_line_error(err)
+    assert "outside the robot's folder" in err or "URL scheme" in err
+    assert not out.exists() or not any(out.iterdir()), sorted(os.listdir(out))  # nothing written
+
+
+@pytest.mark.parametrize("kind", ["gltf_buffer_up", "obj_texture"])
+@pytest.mark.parametrize("command", ["plot", "view"])
+def test_mesh_reference_outside_refused_by_plot_html_and_view(kind, command, short_rollout, tmp_path, capsys):
+    mesh, files = _hostile_mesh(kind, _secret(tmp_path))
+    urdf = _robot_with_mesh(tmp_path, mesh, files)
+    r = short_rollout.truncated(len(short_rollout))
+    r.meta["urdf"] = str(urdf)
+    run = tmp_path / "run"
+    run.mkdir()
+    r.save(run / "rollout.npz")
+    argv = ["plot", str(run), "--html"] if command == "plot" else ["view", str(run), "--seconds", "0.1"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    _one_line_error(err)
+    assert "outside the robot's folder" in err
+    assert sorted(os.listdir(run)) == ["rollout.npz"]  # no figure, no page
+
+
+def test_gltf_inline_and_inside_references_are_drawn(short_rollout, tmp_path):
+    import base64
+
+    import softtip_viz as sv
+
+    inline = "data:application/octet-stream;base64," + base64.b64encode(TRIANGLE).decode()
+    urdf = _robot_with_mesh(tmp_path, "m.gltf", {"m.gltf": json.dumps(_gltf(inline)), "b.bin": TRIANGLE})
+    r = short_rollout.truncated(len(short_rollout))
+    r.meta["urdf"] = str(urdf)
+    assert sv.export_html(r, tmp_path / "p.html").stat().st_size > 0
+    (urdf.parent / "meshes" / "m.gltf").write_text(json.dumps(_gltf("b.bin")))  # a buffer beside the mesh
+    assert sv.export_html(r, tmp_path / "q.html").stat().st_size > 0
