@@ -154,3 +154,106 @@ def test_gltf_inline_and_inside_references_are_drawn(short_rollout, tmp_path):
     assert sv.export_html(r, tmp_path / "p.html").stat().st_size > 0
     (urdf.parent / "meshes" / "m.gltf").write_text(json.dumps(_gltf("b.bin")))  # a buffer beside the mesh
     assert sv.export_html(r, tmp_path / "q.html").stat().st_size > 0
+
+
+# --- item 2: user code cannot crash or corrupt the kernel; both backends agree -------------------------------
+class _Holds:
+    """Gravity compensation and damping (it rests above the plate), with the set-points it is given."""
+
+    def __init__(self, arm, targets=..., setpoints=None):
+        self.arm = arm
+        if targets is not ...:
+            self.targets = targets
+        if setpoints is not None:
+            self.setpoints = setpoints
+
+    def __call__(self, t, q, v, sensors):
+        return self.arm.gravity(q) - 0.5 * v
+
+
+def _run(controller, backend, duration=0.05, **kw):
+    from softtip_pin.sim.scenario import PAPER, run_scenario
+
+    kw.setdefault("raise_on_error", True)
+    return run_scenario(PAPER, controller, duration=duration, backend=backend, **kw)
+
+
+BAD_TARGETS = [(1.0,), (), (1.0, 0.3, 0.0), "ab", (1.0, "x"), (True, 0.0), None, 3.0, (1.0, None), {"a": 1, "b": 2}]
+
+
+@pytest.mark.parametrize("bad", BAD_TARGETS, ids=repr)
+def test_bad_targets_same_project_error_on_both_backends(arm, bad):
+    messages = {}
+    for backend in BACKENDS:
+        with pytest.raises(st.SimulationError, match="not two real numbers") as e:
+            _run(_Holds(arm, targets=bad), backend)
+        messages[backend] = str(e.value)
+        assert e.value.rollout is not None
+    assert len(set(messages.values())) == 1, messages
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_setpoints_of_three_refused_and_a_list_accepted(arm, backend):
+    with pytest.raises(st.SimulationError, match="not two real numbers"):
+        _run(_Holds(arm, setpoints=lambda t: (1.0, 0.3, 0.0)), backend)
+    r = _run(_Holds(arm, targets=[1.0, 0.25]), backend)  # a list of two: accepted on both
+    assert r.success and np.all(r.f_n_des == 1.0) and np.all(r.f_t_des == 0.25)
+    r = _run(_Holds(arm, targets=np.array([1.0, 0.25])), backend)
+    assert r.success and np.all(r.f_t_des == 0.25)
+
+
+class _Reallocates(_Holds):
+    """Tries to resize or replace every buffer it is handed, at every call, and counts what was allowed."""
+
+    def __init__(self, arm):
+        super().__init__(arm)
+        self.allowed = []
+
+    def __call__(self, t, q, v, sensors):
+        attacks = {
+            "q.resize": lambda: q.resize(4096, refcheck=False),
+            "v.resize": lambda: v.resize(4096, refcheck=False),
+            "wrench.resize": lambda: sensors.wrench.resize(4096, refcheck=False),
+            "_w.resize": lambda: sensors._w.resize(4096, refcheck=False),
+            "_w replaced": lambda: setattr(sensors, "_w", np.zeros(6)),
+            "q.base shrunk": lambda: q.base.__delitem__(slice(None)),
+            "wrench.base shrunk": lambda: sensors.wrench.base.__delitem__(slice(None)),
+        }
+        for name, attack in attacks.items():
+            try:
+                attack()
+            except (ValueError, BufferError, AttributeError, TypeError):
+                continue
+            self.allowed.append(name)
+        return super().__call__(t, q, v, sensors)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_controller_cannot_reallocate_what_it_is_handed(arm, backend):
+    from softtip_pin.sim.scenario import PAPER
+
+    c = _Reallocates(arm)
+    r = _run(c, backend, duration=0.2)
+    assert not c.allowed, sorted(set(c.allowed))
+    ref = _run(_Holds(arm), backend, duration=0.2)
+    np.testing.assert_array_equal(r.q, ref.q)
+    np.testing.assert_array_equal(r.wrench, ref.wrench)
+    assert PAPER.duration > 0.2
+
+
+@pytest.mark.parametrize("at", [0.3, 1.0])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_ctrl_c_in_progress_keeps_the_partial_rollout(arm, backend, at):
+    def progress(f):
+        if f >= at:
+            raise KeyboardInterrupt
+
+    try:
+        with pytest.raises(st.SimulationInterrupted) as e:
+            _run(_Holds(arm), backend, duration=0.5, progress=progress)
+    except KeyboardInterrupt:
+        pytest.fail("the KeyboardInterrupt raised in progress escaped raw: the partial rollout is lost")
+    r = e.value.rollout
+    assert r is not None and len(r) > 10 and np.isfinite(r.q).all()
+    # stopped at the first report at or after the fraction (the kernel reports every 64 steps: 64 ms here)
+    assert 0.5 * at - 0.011 <= r.t[-1] <= 0.5 * at + 64e-3 + 1e-9
