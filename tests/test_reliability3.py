@@ -257,3 +257,43 @@ def test_ctrl_c_in_progress_keeps_the_partial_rollout(arm, backend, at):
     assert r is not None and len(r) > 10 and np.isfinite(r.q).all()
     # stopped at the first report at or after the fraction (the kernel reports every 64 steps: 64 ms here)
     assert 0.5 * at - 0.011 <= r.t[-1] <= 0.5 * at + 64e-3 + 1e-9
+
+
+# --- item 3: the kernel never uses a stale robot ---------------------------------------------------------------
+def _both_backends(arm, sc, plant, controller, duration=0.3):
+    q0, v0 = sc.initial_state(arm)
+    return {b: st.simulate(arm, sc.tip, sc.surface(), controller, q0, v0, duration, sc.dt, plant=plant, backend=b)
+            for b in BACKENDS}
+
+
+@pytest.mark.skipif(not kernel.available(), reason="the compiled kernel is not installed")
+@pytest.mark.parametrize("change", ["gravity", "mass", "armature"])
+def test_kernel_sees_a_model_changed_between_two_calls(change):
+    import pinocchio as pin
+
+    from softtip_pin.physics.plant import Plant
+    from softtip_pin.sim.scenario import PAPER
+
+    arm = st.load_arm()  # its own: changed below
+    sc, arm, _ = PAPER.prepared(arm)
+    plant = Plant(arm, sc.tip, sc.surface())
+
+    tau0 = arm.gravity(sc.initial_state(arm)[0])  # held fixed: what the model change moves is then seen
+
+    def falls(t, q, v, sensors):
+        return 0.8 * tau0 - 0.5 * v
+
+    first = _both_backends(arm, sc, plant, falls)
+    assert first["python"].success
+    np.testing.assert_allclose(first["kernel"].q, first["python"].q, atol=1e-9)
+    m = arm.model
+    if change == "gravity":
+        m.gravity = pin.Motion.Zero()  # switched off
+    elif change == "mass":
+        inertia = m.inertias[2]
+        m.inertias[2] = pin.Inertia(3.0 * inertia.mass, inertia.lever, inertia.inertia)
+    else:
+        m.armature = np.full(arm.nv, 0.05)  # rotor inertia on every joint
+    second = _both_backends(arm, sc, plant, falls)
+    assert np.abs(second["python"].q[-1] - first["python"].q[-1]).max() > 1e-3  # the change matters
+    np.testing.assert_allclose(second["kernel"].q, second["python"].q, atol=1e-9)  # and the kernel saw it
