@@ -297,3 +297,91 @@ def test_kernel_sees_a_model_changed_between_two_calls(change):
     second = _both_backends(arm, sc, plant, falls)
     assert np.abs(second["python"].q[-1] - first["python"].q[-1]).max() > 1e-3  # the change matters
     np.testing.assert_allclose(second["kernel"].q, second["python"].q, atol=1e-9)  # and the kernel saw it
+
+
+# --- item 4: output folders: never through a link, never a user's file deleted --------------------------------
+VICTIM = "the user's precious file\n"
+
+
+def _plant_link(folder: Path, name: str, tmp_path: Path) -> Path:
+    victim = tmp_path / f"victim-{name.strip('.')}"
+    victim.write_text(VICTIM)
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / name).symlink_to(victim)
+    return victim
+
+
+@pytest.mark.parametrize("name", [".softtip.lock", ".softtip-write-test"])
+def test_run_never_writes_through_a_link_in_out(name, tmp_path, capsys):
+    out = tmp_path / "o"
+    victim = _plant_link(out, name, tmp_path)
+    code = main(["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert victim.read_text() == VICTIM
+    if name == ".softtip.lock":
+        assert code == 2 and "symbolic link" in err
+        _one_line_error(err)
+    else:
+        assert code == 0, err  # the probe is a fresh unique name: the link is not touched
+        assert (out / name).is_symlink()
+
+
+SWEEP = ["sweep", "--knowledge", "1", "--kv", "1", "--duration", "0.1", "--processes", "1"]
+
+
+@pytest.mark.parametrize("name", ["results.jsonl", "results.jsonl.lock"])
+def test_sweep_never_reads_or_writes_through_a_link(name, tmp_path, capsys):
+    out = tmp_path / "o"
+    victim = _plant_link(out, name, tmp_path)
+    code = main([*SWEEP, "--out", str(out)])
+    err = capsys.readouterr().err
+    assert victim.read_text() == VICTIM
+    assert code == 2 and "symbolic link" in err, err
+    _one_line_error(err)
+
+
+@pytest.mark.parametrize("name", ["spectral.csv", "spectral.png"])
+def test_stability_outputs_replace_a_link_never_write_through_it(name, tmp_path, capsys):
+    out = tmp_path / "o"
+    victim = _plant_link(out, name, tmp_path)
+    code = main(["stability", "--knowledge", "1", "--kv", "1", "--processes", "1", "--out", str(out)])
+    assert code == 0, capsys.readouterr().err
+    assert victim.read_text() == VICTIM
+    assert not (out / name).is_symlink() and (out / name).stat().st_size > 0
+
+
+def test_run_deletes_no_file_it_did_not_write(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()
+    mine = {"summary.json": '{"my": "own summary"}\n', "mifrenn.png": "my figure", "rollout.html": "my page",
+            "notes.txt": "my notes"}
+    for name, text in mine.items():
+        (out / name).write_text(text)
+    argv = ["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out)]
+    assert main(argv) == 2  # it would replace summary.json, which softtip did not write
+    err = capsys.readouterr().err
+    _one_line_error(err)
+    assert "--force" in err
+    assert {n: (out / n).read_text() for n in mine} == mine
+    assert main([*argv, "--force"]) == 0  # replaces summary.json, as asked; deletes nothing else
+    for name in ("mifrenn.png", "rollout.html", "notes.txt"):
+        assert (out / name).read_text() == mine[name]
+    assert json.loads((out / "summary.json").read_text())["controller"] == "oracle"
+
+
+def test_rerun_clears_only_what_the_previous_run_recorded(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["run", "--controller", "mifrenn", "--duration", "0.05", "--out", str(out)]) == 0
+    assert (out / "mifrenn.png").is_file() and (out / "rollout.html").is_file()
+    (out / "notes.txt").write_text("my notes")
+    # an oracle run draws no mifrenn.png and, with --no-html, no page: the earlier run's are removed
+    assert main(["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out),
+                 "--force"]) == 0  # other parameters than the folder's run: --force
+    assert not (out / "mifrenn.png").exists() and not (out / "rollout.html").exists()
+    assert (out / "notes.txt").read_text() == "my notes"
+    # a figure the user replaced after the run is theirs now: kept
+    assert main(["run", "--controller", "mifrenn", "--duration", "0.05", "--no-html", "--out", str(out), "--force"]) == 0
+    (out / "mifrenn.png").write_bytes(b"edited by the user")
+    assert main(["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out),
+                 "--force"]) == 0
+    assert (out / "mifrenn.png").read_bytes() == b"edited by the user"

@@ -79,8 +79,12 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from .._io import atomic_write
+
+    try:  # a temporary renamed over the name: a link planted there is replaced, never written through
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -88,13 +92,17 @@ def write_csv(rows: list[dict], measure: str, path: Path) -> Path:
     """The grid as CSV."""
     key = "rho" if measure == "spectral" else "basin"
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["knowledge", "kv", key, "settled", "settling_s"])
-        for r in rows:
-            w.writerow([r["knowledge"], r["kv"], r.get(key), r.get("settled", r.get("equilibrium")),
-                        r.get("settling")])
-    return path
+    from .._io import atomic_write
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["knowledge", "kv", key, "settled", "settling_s"])
+            for r in rows:
+                w.writerow([r["knowledge"], r["kv"], r.get(key), r.get("settled", r.get("equilibrium")),
+                            r.get("settling")])
+
+    return atomic_write(path, write)  # never through a link planted at the name
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:

@@ -122,10 +122,11 @@ def _read_lines(path: Path) -> tuple[list[dict], int]:
     """The parsed lines of a results file and the number that could not be trusted."""
     from .._io import read_regular_file
 
-    if not path.exists():
+    if not os.path.lexists(path):
         return [], 0
     data = read_regular_file(path, MAX_RESULTS_BYTES, lambda fault: SofttipError(f"{path}: {fault}"),
-                             "a results.jsonl file written by a sweep", " for a sweep's results")
+                             "a results.jsonl file written by a sweep", " for a sweep's results",
+                             follow_symlinks=False)  # a sweep's own file: a link planted there is refused
     rows, damaged = [], 0
     for raw in data.split(b"\n"):
         if not raw.strip():
@@ -180,16 +181,10 @@ def read_results(path: str | Path) -> list[dict]:
 
 
 def _append(path: Path, row: dict) -> None:
-    line = json.dumps(row) + "\n"
-    if path.is_file() and path.stat().st_size:
-        with open(path, "rb") as fh:  # a torn last line from an interruption: start on a fresh line
-            fh.seek(-1, os.SEEK_END)
-            if fh.read(1) != b"\n":
-                line = "\n" + line
-    with open(path, "a", encoding="utf-8") as fh:  # one write per line, then fsync: a crash loses at most it
-        fh.write(line)
-        fh.flush()
-        os.fsync(fh.fileno())
+    """One row, one write, then fsync (a crash loses at most it); never through a link at ``path``."""
+    from .._io import append_line
+
+    append_line(path, json.dumps(row) + "\n", "remove it, or give the sweep another --out")
 
 
 @contextlib.contextmanager
