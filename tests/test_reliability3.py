@@ -385,3 +385,135 @@ def test_rerun_clears_only_what_the_previous_run_recorded(tmp_path, capsys):
     assert main(["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out),
                  "--force"]) == 0
     assert (out / "mifrenn.png").read_bytes() == b"edited by the user"
+
+
+# --- item 6: signals are never lost ----------------------------------------------------------------------------
+def test_a_signal_swallowed_by_a_library_is_raised_again():
+    """trimesh wraps imports in ``except BaseException``: the recorded signal is raised at the next checkpoint."""
+    import signal
+
+    from softtip_pin import _interrupts
+
+    previous = _interrupts.install()
+    try:
+        try:  # what trimesh does around its optional imports
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.5)
+        except BaseException:  # noqa: BLE001
+            pass
+        with pytest.raises(_interrupts.Terminated):
+            _interrupts.raise_pending()
+        assert _interrupts.pending() is None and _interrupts.was_terminated()
+    finally:
+        _interrupts.restore(previous)
+        _interrupts._RECEIVED.clear()
+        _interrupts.acknowledge()
+
+
+def test_main_exits_143_when_a_library_swallowed_sigterm(tmp_path, monkeypatch, capsys):
+    """A command that finished although SIGTERM came (swallowed on the way) still exits 143, not 0."""
+    import signal
+
+    from softtip_pin import _interrupts
+    from softtip_pin.cli import info
+
+    real = info._cmd_info
+
+    def swallowing(args):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.5)
+        except BaseException:  # noqa: BLE001 - as trimesh does
+            pass
+        return real(args)
+
+    monkeypatch.setattr(info, "_cmd_info", swallowing)
+    try:
+        code = main(["info"])
+    finally:
+        _interrupts._RECEIVED.clear()
+        _interrupts.acknowledge()
+    assert code == 143, capsys.readouterr().err
+
+
+def _softtip_proc(*argv):
+    return subprocess.Popen([sys.executable, "-m", "softtip_pin", *argv], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def test_sigterm_during_the_replay_exits_143(tmp_path, short_rollout):
+    short_rollout.save(tmp_path / "rollout.npz")
+    proc = _softtip_proc("view", str(tmp_path), "--seconds", "60")
+    try:
+        for line in proc.stdout:
+            if line.startswith("replaying"):
+                break
+        time.sleep(0.3)
+        proc.send_signal(__import__("signal").SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+
+
+def test_stale_temporaries_of_a_killed_run_are_removed(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out)]) == 0
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True).stdout.strip()  # a pid that has exited
+    stale = [out / f".errors.png.{dead}.abcd1234.tmp", out / f".rollout.npz.{dead}.zz_99xyz.tmp",
+             out / ".summary.json.k3j4h5g6.tmp"]
+    live = out / f".forces.png.{os.getpid()}.abcd1234.tmp"  # a live writer's (this process): kept
+    for p in [*stale, live]:
+        p.write_bytes(b"half-written")
+    assert main(["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out)]) == 0
+    assert not any(p.exists() for p in stale), [p.name for p in stale if p.exists()]
+    assert live.exists()
+    assert not [n for n in os.listdir(out) if n.endswith(".tmp") and n != live.name]
+
+
+SIGNAL_TRIALS = int(os.environ.get("SOFTTIP_SIGNAL_TRIALS", "20"))
+
+
+@pytest.mark.slow
+def test_sigterm_at_random_moments_is_never_lost(tmp_path):
+    """SIGTERM at a random moment of a whole ``softtip run`` (imports, simulation, figures, page): exit 143."""
+    import signal
+
+    rng = np.random.default_rng(20)
+    t0 = time.monotonic()
+    probe = subprocess.run([sys.executable, "-m", "softtip_pin", "run", "--duration", "0.5", "--out",
+                            str(tmp_path / "probe")], capture_output=True, text=True, timeout=300)
+    assert probe.returncode == 0, probe.stderr
+    whole = time.monotonic() - t0
+    counts = {"143": 0, "finished first": 0, "lost": 0, "other": 0}
+    for i in range(SIGNAL_TRIALS):
+        proc = _softtip_proc("run", "--duration", "0.5", "--out", str(tmp_path / f"t{i}"))
+        time.sleep(float(rng.uniform(0.05, 0.95 * whole)))
+        if proc.poll() is not None:
+            proc.communicate()
+            counts["finished first"] += 1
+            continue
+        proc.send_signal(signal.SIGTERM)
+        try:
+            _, err = proc.communicate(timeout=120)
+        except subprocess.TimeoutExpired:  # went on serving or hung: lost
+            proc.kill()
+            _, err = proc.communicate()
+            counts["lost"] += 1
+            continue
+        if proc.returncode == 143 and "Traceback" not in err:
+            counts["143"] += 1
+        elif proc.returncode == 0:
+            counts["lost"] += 1
+        else:
+            counts["other"] += 1
+            print(proc.returncode, err[-500:])
+        assert not [n for n in os.listdir(tmp_path / f"t{i}") if n.endswith(".tmp")] \
+            if (tmp_path / f"t{i}").exists() else True
+    print(f"SIGTERM trials ({SIGNAL_TRIALS}, run of {whole:.1f} s): {counts}")
+    assert counts["lost"] == 0 and counts["other"] == 0, counts
+    assert counts["143"] >= SIGNAL_TRIALS // 2
