@@ -517,3 +517,145 @@ def test_sigterm_at_random_moments_is_never_lost(tmp_path):
     print(f"SIGTERM trials ({SIGNAL_TRIALS}, run of {whole:.1f} s): {counts}")
     assert counts["lost"] == 0 and counts["other"] == 0, counts
     assert counts["143"] >= SIGNAL_TRIALS // 2
+
+
+# --- items 8 and 9: one clear line instead of an internal error; degenerate values refused ---------------------
+def _same_names_urdf(tmp_path: Path) -> Path:
+    import re
+
+    text = st.arm_urdf_string()
+    joints = re.findall(r'<joint name="([^"]+)"', text)
+    links = re.findall(r'<link name="([^"]+)"', text)
+    # the first joint renamed after a link that is not its own child or parent
+    text = text.replace(f'<joint name="{joints[0]}"', f'<joint name="{links[-1]}"', 1)
+    p = tmp_path / "same.urdf"
+    p.write_text(text)
+    return p
+
+
+BAD_COMMANDS = [
+    (["run", "--z0", "nan"], "--z0"),
+    (["run", "--z0", "inf"], "--z0"),
+    (["run", "--z0", "1e308"], "--z0"),
+    (["run", "--tip-frame", "joint1"], "joint1"),
+    (["run", "--tip-axis", "1e308 1e308 0"], "--tip-axis"),
+    (["run", "--tip-axis", "0 0 0"], "--tip-axis"),
+    (["stability", "--scenario", "foo"], "--scenario"),
+    (["stability", "--processes", "-1"], "--processes"),
+    (["stability", "--settle", "1e5"], "--settle"),
+    (["stability", "--knowledge", "0:1:10000", "--kv", "0:1:10000"], "grid"),
+    (["sweep", "--knowledge", "0:1:10000", "--kv", "0:1:10000"], "grid"),
+    (["bench", "--duration", "nan"], "--duration"),
+    (["info", "--robot", ""], "--robot"),
+    (["run", "--robot", ""], "--robot"),
+]
+
+
+@pytest.mark.parametrize("argv,needle", BAD_COMMANDS, ids=lambda a: " ".join(a) if isinstance(a, list) else a)
+def test_bad_input_one_clear_line(argv, needle, tmp_path, capsys):
+    if "joint1" in argv and "joint1" not in st.arm_urdf_string():
+        pytest.skip("the shipped arm has no frame joint1")
+    out = ["--out", str(tmp_path / "o")] if argv[0] in ("run", "stability", "sweep") else []
+    t0 = time.monotonic()
+    code = main([*argv, *out])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    _one_line_error(err)
+    assert needle in err, err
+    assert "internal error" not in err
+    assert time.monotonic() - t0 < 20
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_link_and_joint_with_one_name_refused(tmp_path, capsys):
+    p = _same_names_urdf(tmp_path)
+    assert main(["check-urdf", str(p)]) == 2
+    err = capsys.readouterr().err
+    _one_line_error(err)
+    assert "same name" in err or "both a link and a joint" in err, err
+
+
+def _rollout_arrays(short_rollout, tmp_path) -> dict:
+    p = short_rollout.save(tmp_path / "good.npz")
+    with np.load(p) as z:
+        return {k: z[k] for k in z.files}
+
+
+def _hostile_rollout(kind: str, a: dict) -> dict:
+    a = dict(a)
+    if kind == "q_columns":
+        a["q"] = np.hstack([a["q"], a["q"]])
+    elif kind == "q_float16":
+        a["q"] = a["q"].astype(np.float16)
+    elif kind == "q_nan":
+        a["q"] = a["q"].copy()
+        a["q"][5, 1] = np.nan
+    elif kind == "surface_string":
+        h = json.loads(str(a["header_json"]))
+        h["meta"]["surface"] = "plane"
+        a["header_json"] = np.array(json.dumps(h))
+    elif kind == "zero_samples":
+        for k, v in a.items():
+            if isinstance(v, np.ndarray) and v.ndim >= 1 and len(v) == len(a["t"]) and k != "header_json":
+                a[k] = v[:0]
+        a["t"] = a["t"][:0]
+    elif kind == "t_huge":
+        a["t"] = np.linspace(0, 1e308, len(a["t"]))
+    elif kind == "controller_huge":
+        h = json.loads(str(a["header_json"]))
+        h["meta"]["controller"] = "x" * 5_000_000
+        a["header_json"] = np.array(json.dumps(h))
+    return a
+
+
+HOSTILE_ROLLOUTS = ["q_columns", "q_float16", "q_nan", "surface_string", "zero_samples", "t_huge", "controller_huge"]
+
+
+@pytest.mark.parametrize("kind", HOSTILE_ROLLOUTS)
+@pytest.mark.parametrize("command", ["plot", "compare"])
+def test_hostile_rollout_one_line(kind, command, short_rollout, tmp_path, capsys):
+    import io
+
+    a = _hostile_rollout(kind, _rollout_arrays(short_rollout, tmp_path))
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **a)
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "rollout.npz").write_bytes(buf.getvalue())
+    t0 = time.monotonic()
+    code = main([command, str(d)])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    _one_line_error(err)
+    assert "rollout" in err and "internal error" not in err
+    assert time.monotonic() - t0 < 10  # a 5 MB controller name: refused at once, not minutes at 3 GB
+
+
+def test_degenerate_python_values_refused():
+    from softtip_pin.control.controllers import Setpoints
+
+    with pytest.raises(st.ParameterError, match="radius"):
+        st.SoftTip(radius="0.015")
+    tip = st.SoftTip(radius=0.015)
+    assert isinstance(tip.radius, float)
+    for bad in [((math_nan := float("nan")), 1.0, 0.3), (float("inf"), 1.0, 0.3), (0.5, math_nan, 0.3)]:
+        with pytest.raises(st.ParameterError, match="steps"):
+            Setpoints(steps=(bad,))
+
+
+def test_log_every_larger_than_the_rollout_still_sees_the_contact(tmp_path, capsys):
+    out = tmp_path / "o"
+    code = main(["run", "--duration", "1", "--log-every", "1000000", "--no-html", "--out", str(out)])
+    text = capsys.readouterr()
+    assert "never touched" not in text.out + text.err, text.err
+    assert code == 0, text.err
+
+
+def test_sweep_labels_do_not_collide_when_w_rounds_alike():
+    from softtip_pin.sim.scenario import PAPER
+    from softtip_pin.studies.sweep import stability_map_jobs
+
+    jobs = stability_map_jobs(PAPER, knowledge=[0.1231, 0.1234, 0.5], kv=[1.0, 1.00001])
+    labels = [j.label for j in jobs]
+    assert len(set(labels)) == 6, labels
+    assert "w=+0.500,kv=1" in labels  # a value that does not collide keeps its short label (results resume)

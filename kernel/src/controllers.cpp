@@ -30,7 +30,7 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
                                             Arr1 n_hat, Arr1 t1_hat, Arr1 b_hat, Arr1 axis, Arr1 t1_nskew,
                                             double radius, nb::dict geo, std::vector<int> sizes, Arr1 c_all,
                                             Arr1 inv_s, bool normalize, double beta_lo, double beta_hi,
-                                            double rate_safety, const VecX &beta0, int n_outputs) {
+                                            double rate_safety, Arr1 beta0, int n_outputs) {
   Plant &plant = nb::cast<Plant &>(plant_obj);
   auto c = std::make_unique<Controller>();
   c->plant_ref = plant_obj;
@@ -98,10 +98,13 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
       n *= s;
       total += s;
     }
-    if (total != m.net.c_all.size() || total != m.net.inv_s.size() || n * n_outputs != beta0.size())
+    if (total != m.net.c_all.size() || total != m.net.inv_s.size() || n * n_outputs != static_cast<long>(beta0.shape(0)))
       throw nb::value_error("MiFRENN sizes do not match its centres and beta");
     m.net.n_rules = static_cast<int>(n);
-    m.beta0 = beta0;
+    // copied here, not by nanobind's Eigen caster: for the empty beta of a controller without a network that
+    // caster memcpy'd from a null pointer (UBSan, .ci/sanitize)
+    m.beta0.resize(static_cast<Eigen::Index>(beta0.shape(0)));
+    if (beta0.shape(0) > 0) std::copy(beta0.data(), beta0.data() + beta0.shape(0), m.beta0.data());
   }
   c->d = std::make_unique<ControllerData>(m);
   return c;
