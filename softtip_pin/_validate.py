@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 
 import numpy as np
 
@@ -19,7 +20,15 @@ def check_range(
     high_open: bool = False,
     unit: str = "",
 ) -> float:
-    """Return ``float(value)`` or raise :class:`ParameterError` naming the range."""
+    """Return ``float(value)`` or raise :class:`ParameterError` naming the range.
+
+    ``value`` must be a real number (a Python or numpy int or float, a 0-d numeric array): a string such as
+    ``"0.015"`` or a bool is refused, never converted.
+    """
+    if isinstance(value, np.ndarray) and value.shape == () and value.dtype.kind in "iuf":
+        value = value[()]
+    if isinstance(value, (str, bytes, bool, np.bool_)) or not isinstance(value, numbers.Real):
+        raise ParameterError(name, value, "a real number")
     try:
         x = float(value)
     except (TypeError, ValueError):

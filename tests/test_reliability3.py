@@ -557,7 +557,10 @@ def test_bad_input_one_clear_line(argv, needle, tmp_path, capsys):
         pytest.skip("the shipped arm has no frame joint1")
     out = ["--out", str(tmp_path / "o")] if argv[0] in ("run", "stability", "sweep") else []
     t0 = time.monotonic()
-    code = main([*argv, *out])
+    try:
+        code = main([*argv, *out])
+    except SystemExit as e:  # argparse's refusal of a choice
+        code = e.code
     err = capsys.readouterr().err
     assert code == 2, err
     _one_line_error(err)

@@ -77,6 +77,7 @@ def check_run_flags(args) -> None:
     float_flag(args, "surface_height", -1.0, 1.0, "m")
     float_flag(args, "surface_tilt", -1.5, 1.5, "rad")
     float_flag(args, "theta0", -1.5, 1.5, "rad")
+    float_flag(args, "z0", 0.0, 2.0, "m", low_open=True)  # the tip centre's start distance from the surface
     for flag in ("kv", "kp", "ki"):
         float_flag(args, flag, 0.0, 1e6)
     float_flag(args, "knowledge", -1e3, 1e3)

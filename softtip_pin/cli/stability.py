@@ -107,8 +107,15 @@ def write_csv(rows: list[dict], measure: str, path: Path) -> Path:
 
 def _cmd_stability(args: argparse.Namespace) -> int:
     from ..sim.scenario import SCENARIOS
-    from ..studies.sweep import grid_values
+    from ..studies.sweep import check_cells, grid_values
+    from .flags import check_rollout_fits, float_flag
 
+    from ..exceptions import ParameterError
+
+    if args.scenario not in SCENARIOS:
+        raise ParameterError("--scenario", args.scenario, f"one of {', '.join(SCENARIOS)}")
+    if args.processes is not None and not 1 <= args.processes <= 1024:
+        raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
     base = SCENARIOS[args.scenario]
     ch = {}
     for flag, keys in (("ki", ("gains.ki_n", "gains.ki_t")), ("kp", ("gains.kp_n", "gains.kp_t")),
@@ -118,6 +125,10 @@ def _cmd_stability(args: argparse.Namespace) -> int:
             ch.update({k: val for k in keys})
     base = base.with_(**ch)
     ws, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
+    check_cells(ws, kvs)
+    float_flag(args, "settle", 0.0, 1e5, "s", low_open=True)
+    # each cell's settling rollout is one rollout at the control period (studies/stability.py)
+    check_rollout_fits(args.settle, base.control_period, "each settling rollout (--settle)")
     out = Path(args.out)
     t0 = time.monotonic()
     procs = args.processes or min(2, os.cpu_count() or 1)

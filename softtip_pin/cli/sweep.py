@@ -14,7 +14,7 @@ from .output import prepare_out
 def _cmd_sweep(args) -> int:
     from ..sim.prepare import robot_label
     from ..sim.scenario import SCENARIOS
-    from ..studies.sweep import grid_values, run_jobs, stability_map_jobs
+    from ..studies.sweep import check_cells, grid_values, run_jobs, stability_map_jobs
 
     if args.scenario not in SCENARIOS:
         raise ParameterError("--scenario", args.scenario, f"one of {sorted(SCENARIOS)}")
@@ -26,6 +26,7 @@ def _cmd_sweep(args) -> int:
     base = SCENARIOS[args.scenario].with_(**robot_changes(args))
     check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
     knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
+    check_cells(knowledge, kvs)  # before the folder is made
     out = prepare_out(args.out)
     if args.duration is not None:
         base = base.with_(duration=args.duration)

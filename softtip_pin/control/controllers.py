@@ -113,8 +113,13 @@ class Setpoints:
         if not (self.slide_start >= 0.0):
             raise ParameterError("slide_start", self.slide_start, "a time >= 0 [s] (inf: never)")
         for st in self.steps:
-            if len(st) != 3 or st[1] <= 0:
-                raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])")
+            try:
+                t0, fn_k, ft_k = (float(x) for x in st)
+            except (TypeError, ValueError):
+                raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])") from None
+            # a NaN t0 would never start (t >= nan is False): refused like any other non-finite number
+            if not (math.isfinite(t0) and t0 >= 0.0 and math.isfinite(fn_k) and fn_k > 0 and math.isfinite(ft_k)):
+                raise ParameterError("steps", self.steps, "tuples (t0 >= 0 [s], f_n > 0 [N], f_t [N]) of finite numbers")
 
     def __call__(self, t: float) -> tuple[float, float]:
         """``(f_n, f_t)`` at time ``t`` [s] (since touchdown with an approach) [N]; f_t is NaN while exploring."""

@@ -140,7 +140,14 @@ def model_gains(arm: Arm, q0, *, young_modulus: float, f_d: float, theta_p: floa
     n = np.asarray(normal, float) / np.linalg.norm(normal)
     Jv = arm.tip_jacobian(q0)[:3]
     Minv_Jt_n = np.linalg.solve(M, Jv.T @ n)
-    m_n = 1.0 / float(n @ Jv @ Minv_Jt_n)
+    inv_m = float(n @ Jv @ Minv_Jt_n)
+    if not 1e-12 < inv_m < math.inf:  # 1/m_n [1/kg]: an effective mass over 1e12 kg, or none
+        from ..exceptions import ParameterError  # a frame the joints cannot move along the normal
+
+        raise ParameterError("tip frame", arm.tip_frame, "a frame the joints move along the surface normal at the "
+                             "start pose (the one at the tip's centre, at the end of the chain); this one does not "
+                             "move along it, so it can press on nothing (choose another --tip-frame)")
+    m_n = 1.0 / inv_m
     d_n = m_n * m_n * float(Minv_Jt_n @ (K * Minv_Jt_n))
     k_c = contact_stiffness(young_modulus, f_d, theta_p)
     pole = min(d_n / (2.0 * m_n), k_c / d_n) if d_n > 0 else 0.0  # [1/s]

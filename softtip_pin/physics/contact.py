@@ -128,11 +128,13 @@ class SoftTip:
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)  # [-] tip axis in the tip frame
 
     def __post_init__(self) -> None:
-        check_range("radius", self.radius, 1e-4, 0.5, unit="m")
-        check_range("young_modulus", self.young_modulus, 1e2, 1e10, unit="Pa")
-        check_range("damping", self.damping, 0.0, 1e4, unit="N·s/m")
+        # stored as the floats they were checked as (SoftTip(radius="0.015") is refused, never kept a string)
+        object.__setattr__(self, "radius", check_range("radius", self.radius, 1e-4, 0.5, unit="m"))
+        object.__setattr__(self, "young_modulus", check_range("young_modulus", self.young_modulus, 1e2, 1e10,
+                                                              unit="Pa"))
+        object.__setattr__(self, "damping", check_range("damping", self.damping, 0.0, 1e4, unit="N·s/m"))
         if self.friction != math.inf:  # inf: a perfectly rough surface, the tip never slips
-            check_range("friction", self.friction, 0.0, 100.0)
+            object.__setattr__(self, "friction", check_range("friction", self.friction, 0.0, 100.0))
         if self.law not in CONTACT_LAWS:
             raise ParameterError("law", self.law, f"one of {CONTACT_LAWS}")
         a = np.asarray(self.axis, float)

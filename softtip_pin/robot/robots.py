@@ -133,7 +133,7 @@ def load_robot(name: str | None = None, *, urdf=None, tip_frame: str | None = No
         spec = RobotSpec(arm.summary.robot_name or "urdf", None, str(urdf), frame, (1.0, 0.0, 0.0),
                          title=f"{arm.summary.robot_name or 'robot'} from {urdf}")
         return arm, spec
-    spec = robot_spec(name or DEFAULT_ROBOT)
+    spec = robot_spec(DEFAULT_ROBOT if name is None else name)  # "" is a name, not the default: refused
     frame = tip_frame or spec.tip_frame
     try:
         arm = load_arm(robot_urdf(spec), tip_frame=frame)

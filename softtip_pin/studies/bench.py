@@ -92,7 +92,15 @@ def _mujoco_run(arm, duration: float, q0: np.ndarray) -> float:
 def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | None = None,
               progress=None) -> tuple[dict, dict]:
     """Measure (a)–(d); returns ``(result, notes)``: the six keys, and what was run (for the table)."""
+    from .._validate import check_range
     from ..control.factory import make_controller
+    from ..exceptions import ParameterError
+
+    duration = check_range("--duration", duration, 0.0, 3600.0, low_open=True, unit="s")
+    if isinstance(repeat, bool) or not isinstance(repeat, int) or not 1 <= repeat <= 1000:
+        raise ParameterError("--repeat", repeat, "an integer in [1, 1000]")
+    if python_duration is not None:
+        python_duration = check_range("python_duration", python_duration, 0.0, 3600.0, low_open=True, unit="s")
     from ..physics.plant import Plant
     from ..robot.model import load_arm
     from ..sim import kernel

@@ -243,6 +243,10 @@ def _cell(args: tuple) -> dict:
 def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: float = 5.0,
              processes: int = 2, progress=None) -> list[dict]:
     """Every cell of knowledge × Kv for one measure, in ``processes`` workers (at most 2 by default)."""
+    from .sweep import check_cells
+
+    knowledge, kv = list(knowledge), list(kv)
+    check_cells(knowledge, kv)
     cells = [(scenario, controller, measure, w, k, settle) for w in knowledge for k in kv]
     if processes <= 1:
         rows = []

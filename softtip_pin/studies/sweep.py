@@ -29,6 +29,18 @@ __all__ = ["Job", "run_job", "run_batch", "batches", "run_jobs", "stability_map_
            "cell_id", "SweepBusyError", "StaleResultsError"]
 
 MAX_GRID = 10000
+MAX_CELLS = 10000
+"""Most cells of a grid (the product of its axes): each cell is a rollout, and its summary is kept in memory."""
+
+
+def check_cells(*axes, names: str = "--knowledge × --kv") -> int:
+    """The number of cells of the grid ``axes`` span, refused over :data:`MAX_CELLS` before any job is built."""
+    n = math.prod(len(a) for a in axes)
+    if n > MAX_CELLS:
+        raise ParameterError(names, " × ".join(str(len(a)) for a in axes),
+                             f"a grid of at most {MAX_CELLS} cells, not {n} (each cell is a rollout, its summary kept "
+                             "in memory); use fewer values, or split the grid into several --out folders")
+    return n
 """Most values in one axis of a grid."""
 MAX_RESULTS_BYTES = 256 * 1024 * 1024
 """Largest ``results.jsonl`` read back [bytes]."""
@@ -386,14 +398,28 @@ def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[
     The base is fitted to its robot once, here (start pose by IK, the gains it leaves to the model):
     every cell then starts from the same pose with the same other gains, and varies w and Kv only.
     """
+    knowledge, kv = [float(w) for w in knowledge], [float(k) for k in kv]
+    check_cells(knowledge, kv)
     base = base.prepared(_arm(base))[0]
+    w_text, kv_text = _labels(knowledge, "+.3f"), _labels(kv, ".4g")
     jobs = []
     for w in knowledge:
         for k in kv:
-            sc = base.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(k)})
-            jobs.append(Job(f"w={w:+.3f},kv={k:.4g}", sc, "mifrenn", integrator,
-                            (("knowledge", float(w)), ("kv", float(k)))))
+            sc = base.with_(**{"mifrenn.knowledge": w, "gains.kv": k})
+            jobs.append(Job(f"w={w_text[w]},kv={kv_text[k]}", sc, "mifrenn", integrator,
+                            (("knowledge", w), ("kv", k))))
     return jobs
+
+
+def _labels(values: list[float], short: str) -> dict[float, str]:
+    """Each value's text in a label: ``short`` (the labels of earlier sweeps, so they resume), or the exact
+    value (``repr``) for values that ``short`` would print alike (w = 0.1231 and 0.1234 both "+0.123")."""
+    texts = {v: format(v, short) for v in values}
+    seen: dict[str, set] = {}
+    for v, t in texts.items():
+        seen.setdefault(t, set()).add(v)
+    return {v: (t if len(seen[t]) == 1 else ("+" if short.startswith("+") and v >= 0 else "") + repr(v))
+            for v, t in texts.items()}
 
 
 def grid_values(spec: str, name: str) -> list[float]:
