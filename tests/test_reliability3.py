@@ -628,6 +628,9 @@ def test_hostile_rollout_one_line(kind, command, short_rollout, tmp_path, capsys
     t0 = time.monotonic()
     code = main([command, str(d)])
     err = capsys.readouterr().err
+    if (command, kind) == ("compare", "q_columns"):  # compare reads forces and times only: the q columns
+        assert code == 0 and "Traceback" not in err, err  # do not enter it, and it does not fail on them
+        return
     assert code == 2, err
     _one_line_error(err)
     assert "rollout" in err and "internal error" not in err
@@ -661,4 +664,7 @@ def test_sweep_labels_do_not_collide_when_w_rounds_alike():
     jobs = stability_map_jobs(PAPER, knowledge=[0.1231, 0.1234, 0.5], kv=[1.0, 1.00001])
     labels = [j.label for j in jobs]
     assert len(set(labels)) == 6, labels
-    assert "w=+0.500,kv=1" in labels  # a value that does not collide keeps its short label (results resume)
+    # a value that does not collide keeps its short label (earlier results resume); kv 1 and 1.00001 do collide
+    assert "w=+0.500,kv=1.0" in labels and "w=+0.1231,kv=1.00001" in labels
+    labels = [j.label for j in stability_map_jobs(PAPER, knowledge=[0.5, -1.0], kv=[1.0, 0.03])]
+    assert labels == ["w=+0.500,kv=1", "w=+0.500,kv=0.03", "w=-1.000,kv=1", "w=-1.000,kv=0.03"]

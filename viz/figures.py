@@ -59,6 +59,11 @@ def _joint_offsets(r: Rollout) -> np.ndarray:
     from softtip_pin import load_arm
 
     arm = load_arm(r.meta.get("urdf"), tip_frame=r.meta.get("tip_frame", "tip"))
+    if (arm.nq, arm.nv) != (r.q.shape[1], r.v.shape[1]):
+        from softtip_pin.exceptions import SofttipError
+
+        raise SofttipError(f"the rollout has {r.q.shape[1]} q and {r.v.shape[1]} v columns, its robot "
+                           f"{Path(arm.urdf_path).name} has nq = {arm.nq}, nv = {arm.nv}: not a rollout of this robot")
     return np.array([pin.difference(arm.model, r.q[0], q) for q in r.q])
 
 

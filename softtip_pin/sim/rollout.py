@@ -190,6 +190,7 @@ class Rollout:
             if arr.dtype.kind not in "biuf" or arr.ndim not in (1, 2) or arr.shape[0] != t.shape[0]:
                 raise damaged(f"'{name[:60]}' has shape {arr.shape} and type {arr.dtype}, not one numeric row "
                               f"per sample of {t.shape[0]}")
+        _check_content(arrays, meta, damaged)
         kw = {f: arrays[f] for f in ARRAY_FIELDS}
         return cls(**kw, internals=internals, success=success, message=message, meta=meta)
 
@@ -202,6 +203,38 @@ class Rollout:
             np.array_equal(v, other.internals[k], equal_nan=True) for k, v in self.internals.items())
         return bool(same and self.success == other.success and self.message == other.message
                     and _normalised(self.meta) == _normalised(other.meta))
+
+
+MAX_TIME = 1e6
+"""Latest time a rollout file may hold [s] (simulate() runs at most 1e5 s)."""
+MAX_META_TEXT = 100_000
+"""Longest text a rollout's header may hold in one field [characters] (a controller's name, a URDF path)."""
+
+
+def _check_content(arrays: dict, meta: dict, damaged) -> None:
+    """What a rollout file must hold beyond its shapes: float64 states, finite q and v, times a simulation can
+    have, one q column per configuration coordinate, and a header whose fields have their types."""
+    t = arrays["t"]
+    if len(t) == 0:
+        raise damaged("no samples")
+    if t[0] < 0.0 or t[-1] > MAX_TIME:
+        raise damaged(f"times from {t[0]:.3g} s to {t[-1]:.3g} s, outside [0, {MAX_TIME:g}] s")
+    for name in ("t", "q", "v", "tau", "p", "f_n", "f_t", "wrench"):
+        if name in arrays and arrays[name].dtype != np.float64:
+            raise damaged(f"'{name}' is {arrays[name].dtype}, not float64")
+    q, v, tau = arrays["q"], arrays["v"], arrays["tau"]
+    if q.ndim != 2 or v.ndim != 2 or tau.ndim != 2 or v.shape[1] != tau.shape[1] or not \
+            v.shape[1] <= q.shape[1] <= 2 * v.shape[1] + 1:
+        raise damaged(f"q, v and tau of {q.shape[1:]}, {v.shape[1:]} and {tau.shape[1:]} columns do not describe "
+                      "one robot")
+    if not (np.isfinite(q).all() and np.isfinite(v).all()):
+        raise damaged("q or v is not finite (NaN or inf)")
+    for key in ("surface", "tip", "sensor", "scenario"):
+        if key in meta and not isinstance(meta[key], dict):
+            raise damaged(f"meta '{key}' is a {type(meta[key]).__name__}, not a description")
+    for key, val in meta.items():
+        if isinstance(val, str) and len(val) > MAX_META_TEXT:
+            raise damaged(f"meta '{str(key)[:40]}' is {len(val)} characters long, over {MAX_META_TEXT}")
 
 
 def _normalised(meta: dict) -> dict:
