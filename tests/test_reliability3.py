@@ -668,3 +668,131 @@ def test_sweep_labels_do_not_collide_when_w_rounds_alike():
     assert "w=+0.500,kv=1.0" in labels and "w=+0.1231,kv=1.00001" in labels
     labels = [j.label for j in stability_map_jobs(PAPER, knowledge=[0.5, -1.0], kv=[1.0, 0.03])]
     assert labels == ["w=+0.500,kv=1", "w=+0.500,kv=0.03", "w=-1.000,kv=1", "w=-1.000,kv=0.03"]
+
+
+# --- item 5: memory bounded everywhere --------------------------------------------------------------------------
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_simulate_refuses_a_rollout_that_cannot_fit_up_front(arm, backend):
+    from softtip_pin.sim.scenario import PAPER
+
+    sc, arm_, _ = PAPER.prepared(arm)
+    q0, v0 = sc.initial_state(arm_)
+    t0 = time.monotonic()
+    with pytest.raises(st.ParameterError, match="GB") as e:
+        st.simulate(arm_, sc.tip, sc.surface(), _Holds(arm_), q0, v0, duration=1e5, dt=1e-4, backend=backend)
+    assert time.monotonic() - t0 < 2  # refused before anything is allocated
+    assert "log_every" in str(e.value) if backend == "kernel" else "backend='kernel'" in str(e.value)
+    # the remedy works: what it names fits (the kernel allocates only the kept samples)
+    if backend == "kernel":
+        import re
+
+        every = int(re.search(r"log_every=(\d+)", str(e.value)).group(1))
+        from softtip_pin.sim.simulate import _check_memory
+
+        _check_memory(arm_, _Holds(arm_), 1e5, 1e-4, every, "kernel", None)
+
+
+def test_mifrenn_sizes_bounded():
+    from softtip_pin.control.contact_id import MiFRENNSettings
+    from softtip_pin.control.mifrenn import MiFRENN
+
+    t0 = time.monotonic()
+    for kw in ({"angle_sets": 10**5, "force_sets": 10**5}, {"angle_sets": 50, "force_sets": 50},
+               {"angle_sets": 2.5}, {"angle_sets": True}, {"angle_sets": 1}):
+        with pytest.raises(st.ParameterError):
+            MiFRENNSettings(**kw)
+    with pytest.raises(st.ParameterError, match="rules"):
+        MiFRENN(centers=[np.linspace(0, 1, 400)] * 2, widths=[0.1, 0.1], n_outputs=2)
+    assert time.monotonic() - t0 < 2
+    MiFRENNSettings(angle_sets=5, force_sets=5)  # legitimate sizes still build
+
+
+def test_zipped_collada_that_inflates_past_the_budget_refused(tmp_path, capsys):
+    import zipfile
+
+    from softtip_pin.robot.mesh_paths import MAX_MESH_BYTES
+
+    d = tmp_path / "robot"
+    (d / "meshes").mkdir(parents=True)
+    with zipfile.ZipFile(d / "meshes" / "m.zae", "w", zipfile.ZIP_DEFLATED) as z:
+        with z.open("m.dae", "w", force_zip64=True) as fh:
+            chunk = b"\0" * (1 << 20)
+            for _ in range(MAX_MESH_BYTES // len(chunk) + 1):
+                fh.write(chunk)
+    assert (d / "meshes" / "m.zae").stat().st_size < 2e6  # small on disk
+    text = st.arm_urdf_string().replace('<sphere radius="0.015"/>', '<mesh filename="meshes/m.zae"/>', 1)
+    (d / "robot.urdf").write_text(text)
+    t0 = time.monotonic()
+    assert main(["check-urdf", str(d / "robot.urdf")]) == 2
+    err = capsys.readouterr().err
+    _one_line_error(err)
+    assert "unpacks to" in err and time.monotonic() - t0 < 10
+
+
+def test_chain_whose_run_needs_several_data_refused(tmp_path):
+    from softtip_pin.robot.model import DATA_PER_RUN, MAX_DATA_BYTES, data_memory_estimate
+
+    assert data_memory_estimate(280) < MAX_DATA_BYTES < DATA_PER_RUN * data_memory_estimate(280)
+    links = "".join(f'<link name="l{i}"><inertial><mass value="0.1"/><inertia ixx="1e-4" iyy="1e-4" izz="1e-4" '
+                    'ixy="0" ixz="0" iyz="0"/></inertial></link>' for i in range(281))
+    joints = "".join(f'<joint name="j{i}" type="revolute"><parent link="l{i}"/><child link="l{i + 1}"/>'
+                     '<origin xyz="0 0 0.01"/><axis xyz="0 1 0"/><limit lower="-1" upper="1" effort="1" '
+                     'velocity="1"/></joint>' for i in range(280))
+    p = tmp_path / "chain.urdf"
+    p.write_text(f'<robot name="c">{links}<link name="tip"/>{joints}<joint name="jt" type="fixed"><parent '
+                 'link="l280"/><child link="tip"/></joint></robot>')
+    t0 = time.monotonic()
+    with pytest.raises(st.URDFError, match="copies"):
+        st.load_arm(p)
+    assert time.monotonic() - t0 < 5
+
+
+# --- item 10: one Plant, two threads ----------------------------------------------------------------------------
+def test_a_second_thread_in_a_plant_is_refused(arm):
+    from softtip_pin.physics.plant import FREE, Plant, PlantBusyError, claimed
+    from softtip_pin.sim.scenario import PAPER
+
+    sc, arm_, _ = PAPER.prepared(arm)
+    plant = Plant(arm_, sc.tip, sc.surface())
+    q0, v0 = sc.initial_state(arm_)
+    ref = plant.evaluate(q0, v0, np.zeros(arm_.nv), FREE).qdd.copy()
+    seen = []
+    with claimed(plant):  # this thread is inside (a rollout holds it so)
+        th = threading.Thread(target=lambda: seen.append(_try(lambda: plant.evaluate(q0, v0, np.zeros(arm_.nv),
+                                                                                      FREE))))
+        th.start()
+        th.join()
+        np.testing.assert_array_equal(plant.evaluate(q0, v0, np.zeros(arm_.nv), FREE).qdd, ref)  # re-entrant
+    assert isinstance(seen[0], PlantBusyError) and "not thread-safe" in str(seen[0])
+    np.testing.assert_array_equal(plant.evaluate(q0, v0, np.zeros(arm_.nv), FREE).qdd, ref)  # released
+
+
+def _try(fn):
+    try:
+        return fn()
+    except Exception as e:  # noqa: BLE001
+        return e
+
+
+def test_two_threads_simulating_on_one_plant_never_get_a_wrong_rollout(arm):
+    from softtip_pin.physics.plant import Plant, PlantBusyError
+    from softtip_pin.sim.scenario import PAPER
+
+    sc, arm_, _ = PAPER.prepared(arm)
+    plant = Plant(arm_, sc.tip, sc.surface())
+    q0, v0 = sc.initial_state(arm_)
+
+    def one():
+        return st.simulate(arm_, sc.tip, sc.surface(), _Holds(arm_), q0, v0, 0.3, sc.dt, plant=plant,
+                           backend="python")
+
+    ref = one()
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(_try(one))) for _ in range(2)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    done = [r for r in results if not isinstance(r, Exception)]
+    assert all(isinstance(r, PlantBusyError) for r in results if isinstance(r, Exception)), results
+    assert done and all(np.array_equal(r.q, ref.q) for r in done)  # each finished rollout is the right one

@@ -57,13 +57,22 @@ def _available_memory() -> int:
     return 1 << 62
 
 
+DATA_PER_RUN = 4
+"""Pinocchio ``Data`` a command holds at once for one robot: the Arm's, the Plant's, the kernel's copy (C++)
+and the viewer's (a controller that builds its own Plant adds none: it shares the simulation's)."""
+
+
 def check_data_memory(where: str, nv: int) -> None:
-    """Refuse a model whose ``Data`` would not fit, before building it (in microseconds, not an OOM kill)."""
-    need = data_memory_estimate(nv)
+    """Refuse a model whose ``Data`` would not fit, before building it (in microseconds, not an OOM kill).
+
+    The estimate counts the :data:`DATA_PER_RUN` copies a ``softtip run`` builds, not one: a 280-joint
+    chain passes the one-Data bound (1.5 GB) and needs more than 4 GB in a run.
+    """
+    need = DATA_PER_RUN * data_memory_estimate(nv)
     budget = min(MAX_DATA_BYTES, _available_memory() // 2)
     if need > budget:
         raise URDFError(
-            where, f"has {nv} degrees of freedom: Pinocchio's data for it needs about {need / 1e9:.1f} GB, over the "
+            where, f"has {nv} degrees of freedom: Pinocchio's data for it ({DATA_PER_RUN} copies: the model's, the plant's, the kernel's and the viewer's) needs about {need / 1e9:.1f} GB, over the "
             f"{budget / 1e9:.1f} GB this machine can give (min of {MAX_DATA_BYTES / 1e9:.1f} GB and half the free "
             "memory); use a robot with fewer joints."
         )
