@@ -649,12 +649,16 @@ def test_degenerate_python_values_refused():
             Setpoints(steps=(bad,))
 
 
-def test_log_every_larger_than_the_rollout_still_sees_the_contact(tmp_path, capsys):
+def test_log_every_larger_than_the_rollout_refused_not_never_touched(tmp_path, capsys):
     out = tmp_path / "o"
-    code = main(["run", "--duration", "1", "--log-every", "1000000", "--no-html", "--out", str(out)])
-    text = capsys.readouterr()
-    assert "never touched" not in text.out + text.err, text.err
-    assert code == 0, text.err
+    argv = ["run", "--scenario", "touchdown", "--duration", "1", "--no-html", "--out", str(out)]
+    code = main([*argv, "--log-every", "1000000"])
+    err = capsys.readouterr().err
+    assert "never touched" not in err
+    assert code == 2 and "--log-every" in err and "at most 10" in err, err
+    _one_line_error(err)
+    assert main([*argv, "--log-every", "10"]) == 0  # 100 of 1001 samples kept: the touchdown is seen
+    assert json.loads((out / "summary.json").read_text())["touched"] is True
 
 
 def test_sweep_labels_do_not_collide_when_w_rounds_alike():

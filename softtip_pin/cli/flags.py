@@ -34,6 +34,9 @@ def float_flag(args, flag: str, low: float, high: float, unit: str = "", **kw) -
         check_range(f"--{flag.replace('_', '-')}", val, low, high, unit=unit, **kw)
 
 
+MIN_KEPT = 100
+"""Fewest samples ``--log-every`` may keep (the summary and the figures are measured on them)."""
+
 BYTES_PER_SAMPLE = 1024
 """Memory a rollout sample needs, generously [bytes]: the logged arrays (about 40 floats for the
 3-DoF arm and a controller's internals), the copies made while saving and plotting."""
@@ -152,6 +155,13 @@ def scenario_from_args(args):
         raise ParameterError("--dt", sc.dt, f"a step that divides the control period {sc.control_period:g} s")
     check_rollout_fits(sc.duration, sc.dt, log_every=getattr(args, "log_every", None),
                        backend=getattr(args, "backend", None), sensor=sc.sensor)
+    log_every = getattr(args, "log_every", None)
+    steps = int(round(sc.duration / sc.dt)) + 1
+    if log_every is not None and log_every > 1 and -(-steps // log_every) < min(MIN_KEPT, steps):
+        # the summary (touched, pressed, settling) is read from the kept samples: with a handful of them a
+        # touchdown between two is not seen, and the run would report "never touched"
+        raise ParameterError("--log-every", log_every, f"at most {max(1, steps // MIN_KEPT)} for {steps} samples "
+                             f"(keep at least {MIN_KEPT}: the summary is measured on the kept samples)")
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
         sc = sc.with_(x0=sc.x0 + rng.uniform(-0.01, 0.01), theta_p0=sc.theta_p0 + rng.uniform(-0.05, 0.05))
