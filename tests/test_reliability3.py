@@ -489,7 +489,7 @@ def test_sigterm_at_random_moments_is_never_lost(tmp_path):
                             str(tmp_path / "probe")], capture_output=True, text=True, timeout=300)
     assert probe.returncode == 0, probe.stderr
     whole = time.monotonic() - t0
-    counts = {"143": 0, "finished first": 0, "lost": 0, "other": 0}
+    counts = {"143": 0, "finished first": 0, "killed before the handler": 0, "lost": 0, "other": 0}
     for i in range(SIGNAL_TRIALS):
         proc = _softtip_proc("run", "--duration", "0.5", "--out", str(tmp_path / f"t{i}"))
         time.sleep(float(rng.uniform(0.05, 0.95 * whole)))
@@ -507,6 +507,9 @@ def test_sigterm_at_random_moments_is_never_lost(tmp_path):
             continue
         if proc.returncode == 143 and "Traceback" not in err:
             counts["143"] += 1
+        elif proc.returncode == -signal.SIGTERM:  # during the interpreter's start, before main() installs the
+            counts["killed before the handler"] += 1  # handler: the default action ended it, nothing begun
+            assert not (tmp_path / f"t{i}").exists()
         elif proc.returncode == 0:
             counts["lost"] += 1
         else:
