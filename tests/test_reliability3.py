@@ -803,3 +803,34 @@ def test_two_threads_simulating_on_one_plant_never_get_a_wrong_rollout(arm):
     done = [r for r in results if not isinstance(r, Exception)]
     assert all(isinstance(r, PlantBusyError) for r in results if isinstance(r, Exception)), results
     assert done and all(np.array_equal(r.q, ref.q) for r in done)  # each finished rollout is the right one
+
+
+# --- item 7: Dask on loopback ------------------------------------------------------------------------------------
+def test_scheduler_flag_needs_the_dask_backend(tmp_path, capsys):
+    assert main([*SWEEP, "--scheduler", "tcp://127.0.0.1:1", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    _one_line_error(err)
+    assert "--scheduler" in err and not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_dask_local_cluster_listens_on_loopback_only(tmp_path):
+    pytest.importorskip("distributed")
+    psutil = pytest.importorskip("psutil")
+    from softtip_pin.sim.scenario import PAPER
+    from softtip_pin.studies.sweep import run_jobs, stability_map_jobs
+
+    jobs = stability_map_jobs(PAPER.with_(duration=0.1), knowledge=[1.0], kv=[1.0, 2.0])
+    seen = []
+
+    def progress(done, total, row):
+        me = psutil.Process()
+        for p in [me, *me.children(recursive=True)]:
+            try:
+                seen.extend(c.laddr for c in p.net_connections(kind="inet") if c.status == psutil.CONN_LISTEN)
+            except psutil.NoSuchProcess:
+                pass
+
+    rows = run_jobs(jobs, tmp_path / "results.jsonl", processes=1, backend="dask", progress=progress)
+    assert len(rows) == 2 and seen
+    assert {a.ip for a in seen} <= {"127.0.0.1", "::1"}, seen  # the dashboard too (0.0.0.0:8787 before)

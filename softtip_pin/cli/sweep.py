@@ -23,6 +23,9 @@ def _cmd_sweep(args) -> int:
         float_flag(args, flag, 0.0, 1e6)
     if args.processes is not None and not 1 <= args.processes <= 1024:
         raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
+    if args.scheduler is not None and args.backend != "dask":
+        raise ParameterError("--scheduler", args.scheduler, "given with --backend dask (the processes backend has no "
+                             "scheduler)")
     base = SCENARIOS[args.scenario].with_(**robot_changes(args))
     check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
     knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
@@ -55,7 +58,7 @@ def _cmd_sweep(args) -> int:
               "to resume)", flush=True)
 
     rows = run_jobs(jobs, out / "results.jsonl", processes=args.processes, backend=args.backend, progress=progress,
-                    announce=announce)
+                    scheduler=args.scheduler, announce=announce)
     import csv
 
     from .._io import atomic_write
@@ -116,6 +119,8 @@ softtip stability measures the spectral radius).
                    help="default: heun (within 2e-4 of f_d of rk4 at 1 ms: docs/integrator.md)")
     p.add_argument("--processes", type=int, metavar="N", help="worker processes (default: all cores, "
                    f"{os.cpu_count()} here)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="with --backend dask: run on an existing cluster, e.g. "
+                   "tcp://127.0.0.1:8786 (default: a local cluster, all of it on 127.0.0.1)")
     p.add_argument("--backend", default="processes", choices=("processes", "dask"),
                    help="processes: a local pool (default); dask: a dask.distributed cluster "
                    "(pip install 'softtip-pin[dask]')")

@@ -315,7 +315,16 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
             from dask.distributed import as_completed as dask_completed
         except ImportError:
             raise BackendNotFoundError("the dask backend", "dask[distributed]", "dask") from None
-        client = Client(scheduler) if scheduler else Client(processes=True, n_workers=processes or os.cpu_count())
+        try:
+            # a local cluster on loopback only: scheduler, workers and the dashboard (distributed serves the
+            # dashboard on 0.0.0.0:8787 otherwise; dashboard_address=None does not turn it off through Client)
+            client = Client(scheduler) if scheduler else Client(
+                processes=True, n_workers=processes or os.cpu_count(), host="127.0.0.1",
+                dashboard_address="127.0.0.1:0")
+        except (OSError, TimeoutError, ValueError) as e:
+            where = f"the Dask scheduler at {scheduler}" if scheduler else "a local Dask cluster"
+            raise SofttipError(f"cannot connect to {where} ({type(e).__name__}: {str(e)[:160]}); check the address "
+                               "(tcp://HOST:PORT), or leave --scheduler out for a local cluster") from None
         with client:
             collect(fut.result() for fut in dask_completed(client.map(_run_cell, tasks, pure=False)))
     return [latest[(j.label, cells[j.label])] for j in jobs]
