@@ -834,3 +834,49 @@ def test_dask_local_cluster_listens_on_loopback_only(tmp_path):
     rows = run_jobs(jobs, tmp_path / "results.jsonl", processes=1, backend="dask", progress=progress)
     assert len(rows) == 2 and seen
     assert {a.ip for a in seen} <= {"127.0.0.1", "::1"}, seen  # the dashboard too (0.0.0.0:8787 before)
+
+
+@pytest.mark.slow
+def test_sweep_on_a_real_dask_cluster_equals_the_local_pool(tmp_path, capsys):
+    """A real ``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1: the same rows as the local pool."""
+    pytest.importorskip("distributed")
+    from softtip_pin.studies.sweep import read_results
+
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                               "--port", "0", "--dashboard-address", "127.0.0.1:0", "--scheduler-file",
+                               str(sched_file)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        time.sleep(0.5)
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        for _ in range(2):
+            procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--host",
+                                           "127.0.0.1", "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        grid = ["sweep", "--knowledge", "0,1", "--kv", "1", "--duration", "0.2"]
+        assert main([*grid, "--backend", "dask", "--scheduler", address, "--out", str(tmp_path / "dask")]) == 0
+        assert main([*grid, "--processes", "2", "--out", str(tmp_path / "pool")]) == 0
+    finally:
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    capsys.readouterr()
+
+    def numbers(folder):
+        rows = read_results(tmp_path / folder / "results.jsonl")
+        return {r["label"]: {k: v for k, v in r.items() if isinstance(v, (int, float)) and "wall" not in k
+                             and "time" not in k} for r in rows}
+
+    dask_rows, pool_rows = numbers("dask"), numbers("pool")
+    assert len(dask_rows) == 2 and all("final_e_n" in r for r in dask_rows.values())
+    assert dask_rows == pool_rows
+    assert all(p.poll() is not None for p in procs)  # the cluster is gone
