@@ -184,10 +184,13 @@ def test_saved_rollout_still_loads(rollout, good_npz):
 
 # --- hole 7: an output folder is one run ----------------------------------------------------------------
 def test_no_html_run_leaves_nothing_of_the_previous_run(tmp_path):
-    for name in ("rollout.html", "mifrenn.png", "summary.json", "forces.png"):
-        (tmp_path / name).write_text("from the previous run")
+    # the previous run is softtip's (its manifest records its files); issue 20: files softtip did not write
+    # are never removed (tests/test_reliability3.py)
+    assert main(["run", "--controller", "mifrenn", "--duration", "0.3", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "rollout.html").exists() and (tmp_path / "mifrenn.png").exists()
     (tmp_path / "notes.txt").write_text("the user's own file")
-    assert main(["run", "--controller", "oracle", "--duration", "0.3", "--no-html", "--out", str(tmp_path)]) == 0
+    assert main(["run", "--controller", "oracle", "--duration", "0.3", "--no-html", "--force", "--out",
+                 str(tmp_path)]) == 0
     assert not (tmp_path / "rollout.html").exists() and not (tmp_path / "mifrenn.png").exists()
     assert (tmp_path / "forces.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads((tmp_path / "summary.json").read_text())["controller"] == "oracle"
