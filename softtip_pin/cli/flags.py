@@ -42,7 +42,6 @@ BYTES_PER_SAMPLE = 1024
 3-DoF arm and a controller's internals), the copies made while saving and plotting."""
 
 
-from ..sim.rollout_log import MAX_ROLLOUT_MEMORY  # noqa: E402 - the budget simulate() checks too
 
 
 def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", log_every: int | None = None,

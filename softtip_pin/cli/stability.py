@@ -106,11 +106,10 @@ def write_csv(rows: list[dict], measure: str, path: Path) -> Path:
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
+    from ..exceptions import ParameterError
     from ..sim.scenario import SCENARIOS
     from ..studies.sweep import check_cells, grid_values
     from .flags import check_rollout_fits, float_flag
-
-    from ..exceptions import ParameterError
 
     if args.scenario not in SCENARIOS:
         raise ParameterError("--scenario", args.scenario, f"one of {', '.join(SCENARIOS)}")

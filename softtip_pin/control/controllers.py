@@ -119,7 +119,8 @@ class Setpoints:
                 raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])") from None
             # a NaN t0 would never start (t >= nan is False): refused like any other non-finite number
             if not (math.isfinite(t0) and t0 >= 0.0 and math.isfinite(fn_k) and fn_k > 0 and math.isfinite(ft_k)):
-                raise ParameterError("steps", self.steps, "tuples (t0 >= 0 [s], f_n > 0 [N], f_t [N]) of finite numbers")
+                raise ParameterError("steps", self.steps,
+                                     "tuples (t0 >= 0 [s], f_n > 0 [N], f_t [N]) of finite numbers")
 
     def __call__(self, t: float) -> tuple[float, float]:
         """``(f_n, f_t)`` at time ``t`` [s] (since touchdown with an approach) [N]; f_t is NaN while exploring."""

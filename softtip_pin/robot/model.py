@@ -72,7 +72,8 @@ def check_data_memory(where: str, nv: int) -> None:
     budget = min(MAX_DATA_BYTES, _available_memory() // 2)
     if need > budget:
         raise URDFError(
-            where, f"has {nv} degrees of freedom: Pinocchio's data for it ({DATA_PER_RUN} copies: the model's, the plant's, the kernel's and the viewer's) needs about {need / 1e9:.1f} GB, over the "
+            where, f"has {nv} degrees of freedom: Pinocchio's data for it ({DATA_PER_RUN} copies: the model's, the "
+            f"plant's, the kernel's and the viewer's) needs about {need / 1e9:.1f} GB, over the "
             f"{budget / 1e9:.1f} GB this machine can give (min of {MAX_DATA_BYTES / 1e9:.1f} GB and half the free "
             "memory); use a robot with fewer joints."
         )

@@ -213,7 +213,8 @@ MAX_META_TEXT = 100_000
 
 def _check_content(arrays: dict, meta: dict, damaged) -> None:
     """What a rollout file must hold beyond its shapes: float64 states, finite q and v, times a simulation can
-    have, one q column per configuration coordinate, and a header whose fields have their types."""
+    have, one q column per configuration coordinate, and a header whose fields have their types.
+    """
     t = arrays["t"]
     if len(t) == 0:
         raise damaged("no samples")
