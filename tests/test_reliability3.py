@@ -380,7 +380,8 @@ def test_rerun_clears_only_what_the_previous_run_recorded(tmp_path, capsys):
     assert not (out / "mifrenn.png").exists() and not (out / "rollout.html").exists()
     assert (out / "notes.txt").read_text() == "my notes"
     # a figure the user replaced after the run is theirs now: kept
-    assert main(["run", "--controller", "mifrenn", "--duration", "0.05", "--no-html", "--out", str(out), "--force"]) == 0
+    assert main(["run", "--controller", "mifrenn", "--duration", "0.05", "--no-html", "--out", str(out),
+                 "--force"]) == 0
     (out / "mifrenn.png").write_bytes(b"edited by the user")
     assert main(["run", "--controller", "oracle", "--duration", "0.05", "--no-html", "--out", str(out),
                  "--force"]) == 0

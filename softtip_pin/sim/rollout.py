@@ -212,8 +212,10 @@ MAX_META_TEXT = 100_000
 
 
 def _check_content(arrays: dict, meta: dict, damaged) -> None:
-    """What a rollout file must hold beyond its shapes: float64 states, finite q and v, times a simulation can
-    have, one q column per configuration coordinate, and a header whose fields have their types.
+    """What a rollout file must hold beyond its shapes.
+
+    Float64 states, finite q and v, times a simulation can have, q/v/tau widths of one robot, and a header
+    whose fields have their types.
     """
     t = arrays["t"]
     if len(t) == 0:

@@ -29,7 +29,9 @@ def rollout_budget() -> int:
 
 
 def rollout_memory(rows: int, nq: int, nv: int, n_internal: int = 16, copies: float = 2.0) -> float:
-    """Memory [bytes] of ``rows`` logged samples: the arrays of :class:`RolloutLog` (and the kernel's), the
+    """Memory [bytes] of ``rows`` logged samples.
+
+    The arrays of :class:`RolloutLog` (and the kernel's), the
     controller's ``n_internal`` logged signals, times ``copies`` (the rollout built from them, a thinned or
     saved copy).
     """

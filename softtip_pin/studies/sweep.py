@@ -421,7 +421,9 @@ def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[
 
 
 def _labels(values: list[float], short: str) -> dict[float, str]:
-    """Each value's text in a label: ``short`` (the labels of earlier sweeps, so they resume), or the exact
+    """Each value's text in a label.
+
+    ``short`` (the labels of earlier sweeps, so they resume), or the exact
     value (``repr``) for values that ``short`` would print alike (w = 0.1231 and 0.1234 both "+0.123").
     """
     texts = {v: format(v, short) for v in values}
