@@ -100,6 +100,7 @@ examples:
   softtip sweep --knowledge 0,1 --kv log:0.1:10:5 --duration 3 --out results/map_small
   softtip sweep --knowledge -1:1.5:6 --robot ur5 --out results/map_ur5
   softtip sweep --out results/map_small              again: resumes, running only the missing cells
+  softtip sweep --backend dask --scheduler tcp://127.0.0.1:8786   on a running Dask cluster
 
 a cell is 'settled' when both force errors stay inside 2 % of f_d until the end of its rollout: a
 convergence map of that duration, not a stability test (slow but stable cells show as not settled;
