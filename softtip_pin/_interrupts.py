@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import signal
 
-__all__ = ["Terminated", "on_signal", "was_terminated", "pending", "acknowledge", "raise_pending", "install"]
+__all__ = ["Terminated", "on_signal", "was_terminated", "pending", "acknowledge", "raise_pending", "install",
+           "deferred"]
 
 
 class Terminated(KeyboardInterrupt):
@@ -75,3 +76,31 @@ def restore(previous: dict) -> None:
     """Put back the handlers :func:`install` replaced."""
     for sig, handler in previous.items():
         signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+
+
+def _record_only(signum, frame):
+    _RECEIVED.append(signum)
+
+
+class deferred:
+    """Within the block, SIGTERM and Ctrl-C are only recorded, never raised.
+
+    For a library that cannot take an exception anywhere (Dask's cluster start and its event-loop threads
+    printed a 27-line traceback): the block polls :func:`raise_pending` where it can stop, and leaving the
+    block raises a signal still pending. Main thread only (elsewhere it changes nothing).
+    """
+
+    def __enter__(self):
+        import threading
+
+        self._previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._previous[sig] = signal.signal(sig, _record_only)
+        return self
+
+    def __exit__(self, kind, value, tb):
+        restore(self._previous)
+        if kind is None:
+            raise_pending()
+        return False

@@ -881,3 +881,24 @@ def test_sweep_on_a_real_dask_cluster_equals_the_local_pool(tmp_path, capsys):
     assert len(dask_rows) == 2 and all("final_e_n" in r for r in dask_rows.values())
     assert dask_rows == pool_rows
     assert all(p.poll() is not None for p in procs)  # the cluster is gone
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.3, 1.2])
+def test_sigterm_while_the_dask_cluster_starts_is_one_line(tmp_path, delay):
+    import signal
+
+    pytest.importorskip("distributed")
+    proc = _softtip_proc("sweep", "--backend", "dask", "--knowledge", "1,2", "--kv", "1", "--duration", "0.5",
+                         "--processes", "1", "--out", str(tmp_path / "o"))
+    for line in proc.stdout:
+        if line.startswith("softtip sweep"):
+            break
+    time.sleep(delay)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    if proc.returncode == 0:
+        pytest.skip("the sweep finished before the signal")
+    assert proc.returncode == 143, err
+    assert err.strip() == "softtip: terminated" or err.strip().endswith("softtip: terminated"), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) <= 3, err

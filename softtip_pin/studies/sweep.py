@@ -312,22 +312,76 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
     elif backend == "dask":
         try:
             from dask.distributed import Client
-            from dask.distributed import as_completed as dask_completed
         except ImportError:
             raise BackendNotFoundError("the dask backend", "dask[distributed]", "dask") from None
-        try:
-            # a local cluster on loopback only: scheduler, workers and the dashboard (distributed serves the
-            # dashboard on 0.0.0.0:8787 otherwise; dashboard_address=None does not turn it off through Client)
-            client = Client(scheduler) if scheduler else Client(
-                processes=True, n_workers=processes or os.cpu_count(), host="127.0.0.1",
-                dashboard_address="127.0.0.1:0")
-        except (OSError, TimeoutError, ValueError) as e:
-            where = f"the Dask scheduler at {scheduler}" if scheduler else "a local Dask cluster"
-            raise SofttipError(f"cannot connect to {where} ({type(e).__name__}: {str(e)[:160]}); check the address "
-                               "(tcp://HOST:PORT), or leave --scheduler out for a local cluster") from None
-        with client:
-            collect(fut.result() for fut in dask_completed(client.map(_run_cell, tasks, pure=False)))
+        from .._interrupts import deferred, raise_pending
+
+        # signals recorded, not raised, while Dask runs (an exception inside its start or its event loop printed
+        # a 27-line traceback); the loop below polls them and ends cleanly: the cluster closed, exit 143/130
+        with deferred(), _quiet_dask():
+            try:
+                # a local cluster on loopback only: scheduler, workers and the dashboard (distributed serves the
+                # dashboard on 0.0.0.0:8787 otherwise; dashboard_address=None does not turn it off through Client)
+                client = Client(scheduler) if scheduler else Client(
+                    processes=True, n_workers=processes or os.cpu_count(), host="127.0.0.1",
+                    dashboard_address="127.0.0.1:0")
+            except (OSError, TimeoutError, ValueError) as e:
+                raise_pending()
+                where = f"the Dask scheduler at {scheduler}" if scheduler else "a local Dask cluster"
+                raise SofttipError(f"cannot connect to {where} ({type(e).__name__}: {str(e)[:160]}); check the "
+                                   "address (tcp://HOST:PORT), or leave --scheduler out for a local cluster") from None
+            from dask.distributed import wait
+
+            pending_futures: set = set()
+            interrupted = None
+            try:
+                pending_futures = set(client.map(_run_cell, tasks, pure=False))
+                while pending_futures:
+                    raise_pending()  # a signal: stop here, the client (and a local cluster) closed below
+                    try:
+                        done, pending_futures = wait(pending_futures, timeout=0.2, return_when="FIRST_COMPLETED")
+                    except TimeoutError:  # none finished in 0.2 s (distributed raises, not returns)
+                        continue
+                    collect(f.result() for f in done)
+                raise_pending()
+            except KeyboardInterrupt as e:  # Terminated (SIGTERM) too
+                interrupted = e
+            finally:
+                try:
+                    if pending_futures:
+                        client.cancel(list(pending_futures))
+                    client.close()
+                except Exception:  # noqa: BLE001 - a cluster closed while it was starting: nothing to keep
+                    if interrupted is None:
+                        raise
+            if interrupted is not None:
+                raise interrupted
     return [latest[(j.label, cells[j.label])] for j in jobs]
+
+
+@contextlib.contextmanager
+def _quiet_dask():
+    """Dask's own log lines kept off the terminal (a cancelled task's warning when a sweep is interrupted).
+
+    Here and in the local cluster's worker processes, which read ``DASK_LOGGING__DISTRIBUTED`` at start.
+    """
+    import logging
+
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    levels = [lg.level for lg in loggers]
+    env = os.environ.get("DASK_LOGGING__DISTRIBUTED")
+    os.environ["DASK_LOGGING__DISTRIBUTED"] = "critical"
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for lg, lev in zip(loggers, levels, strict=True):
+            lg.setLevel(lev)
+        if env is None:
+            os.environ.pop("DASK_LOGGING__DISTRIBUTED", None)
+        else:
+            os.environ["DASK_LOGGING__DISTRIBUTED"] = env
 
 
 def _run_cells(tasks: list[tuple[Job, dict]]) -> list[dict]:
