@@ -51,8 +51,9 @@ def test_older_summary_without_identity_is_compared_by_its_fields(tmp_path, caps
     out = tmp_path / "old"
     assert main(["run", "--no-html", "--duration", "0.2", "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
-    del s["run"]  # a summary.json written before the identity was recorded
+    del s["run"]  # a summary.json written before the identity was recorded (and before the manifest)
     (out / "summary.json").write_text(json.dumps(s))
+    (out / ".softtip-files.json").unlink()
     assert main(["run", "--no-html", "--duration", "0.2", "--out", str(out)]) == 0  # the same run
     assert main(["run", "--no-html", "--duration", "0.3", "--out", str(out)]) == 2
 

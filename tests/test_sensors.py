@@ -58,14 +58,14 @@ def test_controller_cannot_reach_the_plant(arm):
     r, spy, surface = _contact_run(arm, tilt=0.3)
     t, q, v, sensors, _, _ = spy.calls[5]
     # encoders come as read-only copies: editing them raises, and cannot change the trajectory
-    for a in (q, v):
-        assert not a.flags.writeable and a.base is None
+    for a in (q, v):  # copies in buffers of their own (issue 20: bytes nobody can reallocate, pinned_array)
+        assert not a.flags.writeable and isinstance(a.base, memoryview) and isinstance(a.base.obj, bytearray)
         with pytest.raises(ValueError):
             a[0] = 0.0
     with pytest.raises(ValueError):
         sensors.wrench[0] = 1.0
     # the sensor object holds a 6-vector and a time, nothing else: no surface, plant or true split
-    assert type(sensors) is Sensors and Sensors.__slots__ == ("_w", "t")
+    assert type(sensors) is Sensors and Sensors.__slots__ == ("_buf", "t")
     reachable = [o for o in gc.get_referents(sensors) if not isinstance(o, (float, type))]
     assert len(reachable) == 1 and isinstance(reachable[0], np.ndarray) and reachable[0].shape == (6,)
     assert not any(isinstance(o, (st.Surface, st.Plant, st.SoftTip)) for o in gc.get_referents(sensors, q, v))
