@@ -529,9 +529,8 @@ def _same_names_urdf(tmp_path: Path) -> Path:
 
     text = st.arm_urdf_string()
     joints = re.findall(r'<joint name="([^"]+)"', text)
-    links = re.findall(r'<link name="([^"]+)"', text)
-    # the first joint renamed after a link that is not its own child or parent
-    text = text.replace(f'<joint name="{joints[0]}"', f'<joint name="{links[-1]}"', 1)
+    # the first joint renamed after the tip link: the tip frame "tip" would then be a link and a joint
+    text = text.replace(f'<joint name="{joints[0]}"', '<joint name="tip"', 1)
     p = tmp_path / "same.urdf"
     p.write_text(text)
     return p
@@ -579,7 +578,8 @@ def test_link_and_joint_with_one_name_refused(tmp_path, capsys):
     assert main(["check-urdf", str(p)]) == 2
     err = capsys.readouterr().err
     _one_line_error(err)
-    assert "same name" in err or "both a link and a joint" in err, err
+    assert "both a link and a joint" in err, err
+    # a link and a joint of one name elsewhere (Unitree's z1 has one) still load: only the tip's is ambiguous
 
 
 def _rollout_arrays(short_rollout, tmp_path) -> dict:

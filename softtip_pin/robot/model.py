@@ -280,6 +280,10 @@ def load_arm(urdf: str | Path | None = None, *, tip_frame: str = "tip",
     summary = validate_urdf(text, str(path))
     if tip_frame not in summary.frame_names:
         raise FrameNotFoundError(str(path), tip_frame, summary.frame_names)
+    if tip_frame in {k.name for k in summary.links} and tip_frame in {j.name for j in summary.joints}:
+        # Pinocchio makes a frame of each (some robots do this, Unitree's z1): the tip would be either
+        raise URDFError(str(path), f"'{tip_frame}' names both a link and a joint, so the tip frame is ambiguous; "
+                        "rename one of them in the URDF, or choose another --tip-frame.")
     check_data_memory(str(path), len(summary.actuated_joints))
     on_chain = [j for j in summary.chain_to(tip_frame) if j.mimic is not None]
     if on_chain:

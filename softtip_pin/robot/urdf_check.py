@@ -262,9 +262,6 @@ def validate_urdf(text: str, where: str = "<string>") -> URDFSummary:
             raise URDFError(where, f"<joint> line {je.sourceline} has no name.")
         if name in seen:
             raise URDFError(where, f"joint '{name}' is defined twice (line {je.sourceline}).")
-        if name in links:  # Pinocchio makes a frame of each: --tip-frame NAME would mean either
-            raise URDFError(where, f"joint '{name}' (line {je.sourceline}) has the same name as a link; every link "
-                            "and joint needs its own name (frames are found by name).")
         seen.add(name)
         if jtype not in _KNOWN_TYPES:
             raise URDFError(where, f"joint '{name}' has unknown type '{jtype}'.")
