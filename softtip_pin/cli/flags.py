@@ -34,13 +34,14 @@ def float_flag(args, flag: str, low: float, high: float, unit: str = "", **kw) -
         check_range(f"--{flag.replace('_', '-')}", val, low, high, unit=unit, **kw)
 
 
+MIN_KEPT = 100
+"""Fewest samples ``--log-every`` may keep (the summary and the figures are measured on them)."""
+
 BYTES_PER_SAMPLE = 1024
 """Memory a rollout sample needs, generously [bytes]: the logged arrays (about 40 floats for the
 3-DoF arm and a controller's internals), the copies made while saving and plotting."""
 
 
-MAX_ROLLOUT_MEMORY = 4 * 1024**3
-"""Most memory a rollout may take [bytes] (also at most half of the memory available)."""
 
 
 def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", log_every: int | None = None,
@@ -51,7 +52,7 @@ def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", lo
     the whole rollout up front (6 numbers a sensor sample); the Python backend logs every step and
     thins at the end. ``log_every=None``: the command has no ``--log-every`` (the remedy omits it).
     """
-    from ..robot.model import _available_memory
+    from ..sim.rollout_log import rollout_budget
     from ..sim.simulate import resolve_backend
 
     samples = duration / dt + 1
@@ -62,7 +63,7 @@ def check_rollout_fits(duration: float, dt: float, what: str = "the rollout", lo
     if kernel and sensor is not None and sensor.noise > 0.0:
         need += (duration * min(sensor.rate, 1.0 / dt) + 2) * 6 * 8
     remedy = "shorten --duration or raise --dt" + (" or --log-every" if log_every is not None else "")
-    budget = min(MAX_ROLLOUT_MEMORY, _available_memory() // 2)
+    budget = rollout_budget()
     if not math.isfinite(need) or need > budget:
         raise ParameterError("--duration / --dt", f"{duration:g} s / {dt:g} s",
                              f"at most {budget / BYTES_PER_SAMPLE:.3g} samples ({budget / 1e9:.1f} GB) for {what}, "
@@ -79,6 +80,7 @@ def check_run_flags(args) -> None:
     float_flag(args, "surface_radius", 0.0, 1e6, "m", low_open=True)
     float_flag(args, "surface_tilt", -1.5, 1.5, "rad")
     float_flag(args, "theta0", -1.5, 1.5, "rad")
+    float_flag(args, "z0", 0.0, 2.0, "m", low_open=True)  # the tip centre's start distance from the surface
     for flag in ("kv", "kp", "ki"):
         float_flag(args, flag, 0.0, 1e6)
     float_flag(args, "knowledge", -1e3, 1e3)
@@ -161,6 +163,13 @@ def scenario_from_args(args):
         raise ParameterError("--dt", sc.dt, f"a step that divides the control period {sc.control_period:g} s")
     check_rollout_fits(sc.duration, sc.dt, log_every=getattr(args, "log_every", None),
                        backend=getattr(args, "backend", None), sensor=sc.sensor)
+    log_every = getattr(args, "log_every", None)
+    steps = int(round(sc.duration / sc.dt)) + 1
+    if log_every is not None and log_every > 1 and -(-steps // log_every) < min(MIN_KEPT, steps):
+        # the summary (touched, pressed, settling) is read from the kept samples: with a handful of them a
+        # touchdown between two is not seen, and the run would report "never touched"
+        raise ParameterError("--log-every", log_every, f"at most {max(1, steps // MIN_KEPT)} for {steps} samples "
+                             f"(keep at least {MIN_KEPT}: the summary is measured on the kept samples)")
     if args.seed is not None:
         rng = np.random.default_rng(args.seed)
         sc = sc.with_(x0=sc.x0 + rng.uniform(-0.01, 0.01), theta_p0=sc.theta_p0 + rng.uniform(-0.05, 0.05))

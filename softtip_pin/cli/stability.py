@@ -103,8 +103,12 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    from .._io import atomic_write
+
+    try:  # a temporary renamed over the name: a link planted there is replaced, never written through
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -112,19 +116,29 @@ def write_csv(rows: list[dict], measure: str, path: Path) -> Path:
     """The grid as CSV."""
     key = "rho" if measure == "spectral" else "basin"
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["knowledge", "kv", key, "settled", "settling_s"])
-        for r in rows:
-            w.writerow([r["knowledge"], r["kv"], r.get(key), r.get("settled", r.get("equilibrium")),
-                        r.get("settling")])
-    return path
+    from .._io import atomic_write
+
+    def write(tmp: Path) -> None:
+        with open(tmp, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["knowledge", "kv", key, "settled", "settling_s"])
+            for r in rows:
+                w.writerow([r["knowledge"], r["kv"], r.get(key), r.get("settled", r.get("equilibrium")),
+                            r.get("settling")])
+
+    return atomic_write(path, write)  # never through a link planted at the name
 
 
 def _cmd_stability(args: argparse.Namespace) -> int:
+    from ..exceptions import ParameterError
     from ..sim.scenario import SCENARIOS
-    from ..studies.sweep import grid_values
+    from ..studies.sweep import check_cells, grid_values
+    from .flags import check_rollout_fits, float_flag
 
+    if args.scenario not in SCENARIOS:
+        raise ParameterError("--scenario", args.scenario, f"one of {', '.join(SCENARIOS)}")
+    if args.processes is not None and not 1 <= args.processes <= 1024:
+        raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
     base = SCENARIOS[args.scenario]
     ch = {}
     for flag, keys in (("ki", ("gains.ki_n", "gains.ki_t")), ("kp", ("gains.kp_n", "gains.kp_t")),
@@ -137,6 +151,10 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     prior = args.prior
     ws = grid_values(args.knowledge if args.knowledge is not None else DEFAULT_VALUES[prior], "--knowledge")
     kvs = grid_values(args.kv, "--kv")
+    check_cells(ws, kvs)
+    float_flag(args, "settle", 0.0, 1e5, "s", low_open=True)
+    # each cell's settling rollout is one rollout at the control period (studies/stability.py)
+    check_rollout_fits(args.settle, base.control_period, "each settling rollout (--settle)")
     out = Path(args.out)
     t0 = time.monotonic()
     procs = args.processes or min(2, os.cpu_count() or 1)

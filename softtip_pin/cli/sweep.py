@@ -14,7 +14,7 @@ from .output import prepare_out
 def _cmd_sweep(args) -> int:
     from ..sim.prepare import robot_label
     from ..sim.scenario import SCENARIOS
-    from ..studies.sweep import grid_values, run_jobs, stability_map_jobs
+    from ..studies.sweep import check_cells, grid_values, run_jobs, stability_map_jobs
 
     if args.scenario not in SCENARIOS:
         raise ParameterError("--scenario", args.scenario, f"one of {sorted(SCENARIOS)}")
@@ -23,9 +23,13 @@ def _cmd_sweep(args) -> int:
         float_flag(args, flag, 0.0, 1e6)
     if args.processes is not None and not 1 <= args.processes <= 1024:
         raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
+    if args.scheduler is not None and args.backend != "dask":
+        raise ParameterError("--scheduler", args.scheduler, "given with --backend dask (the processes backend has no "
+                             "scheduler)")
     base = SCENARIOS[args.scenario].with_(**robot_changes(args))
     check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
     knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
+    check_cells(knowledge, kvs)  # before the folder is made
     out = prepare_out(args.out)
     if args.duration is not None:
         base = base.with_(duration=args.duration)
@@ -59,7 +63,7 @@ def _cmd_sweep(args) -> int:
               "to resume)", flush=True)
 
     rows = run_jobs(jobs, out / "results.jsonl", processes=args.processes, backend=args.backend, progress=progress,
-                    announce=announce)
+                    scheduler=args.scheduler, announce=announce)
     import csv
 
     from .._io import atomic_write
@@ -101,6 +105,7 @@ examples:
   softtip sweep --knowledge 0,1 --kv log:0.1:10:5 --duration 3 --out results/map_small
   softtip sweep --knowledge -1:1.5:6 --robot ur5 --out results/map_ur5
   softtip sweep --out results/map_small              again: resumes, running only the missing cells
+  softtip sweep --backend dask --scheduler tcp://127.0.0.1:8786   on a running Dask cluster
 
 a cell is 'settled' when both force errors stay inside 2 % of f_d until the end of its rollout: a
 convergence map of that duration, not a stability test (slow but stable cells show as not settled;
@@ -120,6 +125,8 @@ softtip stability measures the spectral radius).
                    help="default: heun (within 2e-4 of f_d of rk4 at 1 ms: docs/integrator.md)")
     p.add_argument("--processes", type=int, metavar="N", help="worker processes, or threads (default: all cores, "
                    f"{os.cpu_count()} here)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="with --backend dask: run on an existing cluster, e.g. "
+                   "tcp://127.0.0.1:8786 (default: a local cluster, all of it on 127.0.0.1)")
     p.add_argument("--backend", default="auto", choices=("auto", "threads", "processes", "dask"),
                    help="auto (default): threads when the kernel runs the controller compiled, else processes; "
                    "threads: the kernel's C++ threads in this process (no workers to start); processes: a local "

@@ -52,6 +52,7 @@ w = 0 the rigid tip, w = 1 the nominal soft tip, w < 0 a wrong belief).
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,10 +62,15 @@ from ..exceptions import ParameterError
 from .mifrenn import MiFRENN
 
 __all__ = ["MiFRENNSettings", "INPUTS", "plane_from_angle", "rolling_residual", "sliding_residual",
-           "nominal_lever"]
+           "nominal_lever", "MAX_SETS", "MAX_RULES"]
 
 INPUTS = ("angle", "force", "path")
 """The signals the network may read (docs/mifrenn.md §5, §8), all from the encoders and the wrist sensor."""
+
+MAX_SETS = 100
+"""Most linguistic sets on one input of the MiFRENN (the paper uses 3)."""
+MAX_RULES = 1000
+"""Most rules (the product of the inputs' sets): every rule's consequents are logged at every sample."""
 
 
 @dataclass(frozen=True)
@@ -132,8 +138,14 @@ class MiFRENNSettings:
         check_range("prior_tilt", self.prior_tilt, 0.0, 1.5, unit="rad")
         check_range("learn_travel", self.learn_travel, 0.0, 1.0, low_open=True, unit="m")
         for name in ("angle_sets", "force_sets", "path_sets"):
-            if int(getattr(self, name)) < 2:
-                raise ParameterError(name, getattr(self, name), "an integer >= 2")
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not 2 <= n <= MAX_SETS:
+                raise ParameterError(name, n, f"an integer in [2, {MAX_SETS}]")
+        sets = {"angle": self.angle_sets, "force": self.force_sets, "path": self.path_sets}
+        rules = math.prod(sets[i] for i in inputs)
+        if rules > MAX_RULES:
+            raise ParameterError("mifrenn sets", " × ".join(f"{sets[i]} {i}" for i in inputs),
+                                 f"at most {MAX_RULES} rules (each rule's consequents are logged every sample)")
 
     def build(self, radius: float, f_d: float) -> MiFRENN:
         """The network, its consequents set from the knowledge at each rule's centre."""

@@ -116,8 +116,14 @@ class Setpoints:
         if not (self.slide_period > 0.0):
             raise ParameterError("slide_period", self.slide_period, "a time > 0 [s] (inf: never reverse)")
         for st in self.steps:
-            if len(st) != 3 or st[1] <= 0:
-                raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])")
+            try:
+                t0, fn_k, ft_k = (float(x) for x in st)
+            except (TypeError, ValueError):
+                raise ParameterError("steps", self.steps, "tuples (t0 [s], f_n > 0 [N], f_t [N])") from None
+            # a NaN t0 would never start (t >= nan is False): refused like any other non-finite number
+            if not (math.isfinite(t0) and t0 >= 0.0 and math.isfinite(fn_k) and fn_k > 0 and math.isfinite(ft_k)):
+                raise ParameterError("steps", self.steps,
+                                     "tuples (t0 >= 0 [s], f_n > 0 [N], f_t [N]) of finite numbers")
 
     def slide_velocity(self, t: float) -> float:
         """The commanded tangential speed at ``t`` [s] while exploring [m/s]: reversed every ``slide_period``."""

@@ -33,7 +33,7 @@ import numpy as np
 from .._linalg import cross3
 from ..exceptions import ParameterError, SimulationError, SimulationInterrupted
 from ..physics.contact import COS_THETA_MIN
-from .messages import angle_message, divergence_message
+from .messages import angle_message, divergence_message, final_progress, setpoint_pair, setpoints_message
 
 __all__ = ["available", "unavailable_reason", "unsupported_reason", "kernel_plant", "simulate_kernel", "KernelLoop",
            "LoopChunk"]
@@ -74,8 +74,8 @@ def unavailable_reason() -> str:
     return _REASON
 
 
-# built once per Python object, forgotten with it (weak keys: nothing added to the objects' state,
-# which stay picklable for worker processes)
+# built once per Python object and rebuilt when what it was built from changed, forgotten with it
+# (weak keys: nothing added to the objects' state, which stay picklable for worker processes)
 _PLANTS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
@@ -85,40 +85,61 @@ def unsupported_reason(arm) -> str:
     return _REASON if k is None else k.unsupported_joint(arm.model)
 
 
+_KINDS = {"plane": 0, "sphere": 1, "cylinder": 2}  # the surfaces the kernel has closed forms for
+
+
+def _plant_numbers(plant) -> tuple:
+    """What the kernel's plant is built from, besides the robot model (``make_plant``'s arguments)."""
+    f64 = np.ascontiguousarray
+    sf = plant.surface
+    kind = _KINDS.get(sf.kind, -1)
+    curved = kind > 0
+    return (int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float), f64(plant.s0, float),
+            f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float), [int(r) for r in plant.rows],
+            float(plant._c0), float(plant.E), float(plant.xi), float(plant.mu), float(plant.r),
+            float(plant.drift_gain), float(plant.stick_velocity), 0 if plant.law == "seed" else 1, kind,
+            f64(sf.center if curved else (0.0, 0.0, 0.0), float), f64(getattr(sf, "axis", (0.0, 1.0, 0.0)), float),
+            float(sf.radius) if curved else 0.0, bool(sf.inside) if curved else False)
+
+
+def _numbers_key(numbers: tuple) -> tuple:
+    return tuple(x.tobytes() + str(x.shape).encode() if isinstance(x, np.ndarray) else
+                 tuple(x) if isinstance(x, list) else x for x in numbers)
+
+
 def kernel_plant(plant):
-    """The kernel's plant for a :class:`~softtip_pin.physics.plant.Plant` (built once, cached for it)."""
-    kp = _PLANTS.get(plant)
-    if kp is None:
-        kp = _PLANTS[plant] = _make_kernel_plant(plant)
+    """The kernel's plant for a :class:`~softtip_pin.physics.plant.Plant`, cached for it while it is current.
+
+    The kernel copies the robot model (C++) and the plant's numbers when it builds its plant. The copy is
+    reused only while both are what they were: the ``pin.Model`` equal to the copy field for field
+    (``pinocchio::Model::operator==``: gravity, inertias, placements, limits, frames...) and every number the
+    Python plant evaluates with (tip, surface, friction, gains of the constraint) unchanged; otherwise it is
+    rebuilt, so a change to ``arm.model`` or to the plant between two ``simulate()`` calls is seen by the kernel
+    exactly as by the Python backend.
+    """
+    numbers = _plant_numbers(plant)
+    key = _numbers_key(numbers)
+    hit = _PLANTS.get(plant)
+    if hit is not None and hit[1] == key and hit[0].same_model(plant.model):
+        return hit[0]
+    kp = _make_kernel_plant(plant, numbers)
+    _PLANTS[plant] = (kp, key)
     return kp
 
 
-def _make_kernel_plant(plant):
+def _make_kernel_plant(plant, numbers: tuple | None = None):
     """A new kernel plant for a :class:`~softtip_pin.physics.plant.Plant` (not cached)."""
     k = _load()
     if k is None:
         raise ParameterError("backend", "kernel", f"'python' ({_REASON})")
     sf = plant.surface
-    kinds = {"plane": 0, "sphere": 1, "cylinder": 2}
-    if sf.kind not in kinds:
+    if sf.kind not in _KINDS:
         raise ParameterError("backend", "kernel", f"'python' for a {sf.kind!r} surface (the kernel has the closed "
                              "forms of a plane, a sphere and a cylinder)")
     why = unsupported_reason(plant.arm)
     if why:
         raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
-    f64 = np.ascontiguousarray
-    curved = kinds[sf.kind] != 0
-    kp = k.make_plant(plant.arm.model, int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float),
-                      f64(plant.s0, float), f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float),
-                      [int(r) for r in plant.rows], float(plant._c0), float(plant.E), float(plant.xi),
-                      float(plant.mu), float(plant.r), float(plant.drift_gain), float(plant.stick_velocity),
-                      0 if plant.law == "seed" else 1, kinds[sf.kind],
-                      f64(sf.center if curved else (0.0, 0.0, 0.0), float),
-                      f64(getattr(sf, "axis", (0.0, 1.0, 0.0)), float),
-                      float(sf.radius) if curved else 0.0, bool(sf.inside) if curved else False)
-    return kp
-
-
+    return k.make_plant(plant.model, *(numbers if numbers is not None else _plant_numbers(plant)))
 
 
 GEOMETRY_KEYS = ("psi_hat", "d_hat", "rolling_residual", "rate_used", "posture_moment")
@@ -216,7 +237,8 @@ class LoopChunk:
     """What one :meth:`KernelLoop.advance` (or the Python twin's) logged and how it ended.
 
     Attributes:
-        status: ``"ok"``, ``"bad_tau"``, ``"nonfinite"``, ``"through"``, ``"diverged"`` or ``"interrupted"``.
+        status: ``"ok"``, ``"bad_tau"``, ``"bad_targets"``, ``"nonfinite"``, ``"through"``, ``"diverged"`` or
+            ``"interrupted"``.
         message: Why it stopped ("ok" when it did not), the words :func:`~softtip_pin.simulate` uses.
         rec: The logged arrays (the rollout's fields), ``n_logged`` rows of them valid.
         internals: The controller's logged signals (``Rollout.internals``), the same rows.
@@ -275,7 +297,7 @@ class KernelLoop:
     def __init__(self, arm, plant, controller, q, v, dt, *, every=1, integrator="heun", sensor, sensor_state,
                  substep_tol, log_every=1, progress=None, private_plant=False, reset=True) -> None:
         from ..physics.integrators import INTEGRATORS
-        from ..physics.sensors import Sensors
+        from ..physics.sensors import Sensors, pinned_array
 
         self._k = _load()
         self.arm, self.plant, self.controller = arm, plant, controller
@@ -293,9 +315,9 @@ class KernelLoop:
         self._last_contact, self._last_theta = False, math.nan  # the last logged row (the failure messages)
         self._last_record: dict | None = None  # a Python controller's signals held from its last instant
         self.sensors = Sensors()  # a Python controller's reading (the kernel writes its buffer)
-        self._q_ro, self._v_ro = np.empty(arm.nq), np.empty(arm.nv)  # its read-only copies of the encoders
-        self._q_ro.setflags(write=False)
-        self._v_ro.setflags(write=False)
+        # its read-only copies of the encoders, in buffers it cannot reallocate (the kernel writes them)
+        self._q_ro, self._v_ro = pinned_array(arm.nq), pinned_array(arm.nv)
+        self._bad_setpoints: list = []  # what a controller gave for set-points when it was not a pair of numbers
         self._bind_controller(controller, reset=reset, q=q, v=v)
 
     # --- the controller ---------------------------------------------------------------------------
@@ -469,8 +491,13 @@ class KernelLoop:
                         for key, val in rv.items():
                             put(key, val, lo, hi)
                     if has_targets:
-                        return controller.targets
-                    return setpoints(t) if setpoints is not None else (math.nan, math.nan)
+                        sp = controller.targets
+                    else:
+                        sp = setpoints(t) if setpoints is not None else (math.nan, math.nan)
+                    pair = setpoint_pair(sp)  # the Python path's check: a pair of real numbers, or the rollout stops
+                    if pair is None:
+                        self._bad_setpoints[:] = [sp]
+                    return pair
         noise = self._draw_noise(n_steps)
         res = k.run(self.kp, st, int(n_steps), bool(final), self.dt, every, le, self._integrator, logs, target,
                     self.sensors, hook, self.progress, *self._sensor_args, noise, self._q_ro, self._v_ro,
@@ -498,6 +525,8 @@ class KernelLoop:
         qf, vf = res["q"], res["v"]
         if status == "bad_tau":
             return f"t = {t:.4f} s: the controller returned tau = {res['tau']!r}; expected {nv} finite torques", t
+        if status == "bad_targets":
+            return setpoints_message(t, self._bad_setpoints[0] if self._bad_setpoints else None), t
         if status == "nonfinite":
             if n_logged:
                 contact, theta = bool(rec["contact"][n_logged - 1]), float(rec["theta_p"][n_logged - 1])
@@ -549,8 +578,6 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
     args = (arm, tip, surface, dt, integrator, meta, controller, every, sensor)
 
     if ch.status == "ok":
-        if progress is not None:
-            progress(1.0)
         out = _build(rec, internals, n_kept, True, "ok", *args)
         out.meta["backend"] = "kernel"
         out.meta["controller_compiled"] = loop.compiled  # False: the controller was called back from C++
@@ -558,6 +585,7 @@ def simulate_kernel(arm, plant, controller, q, v, duration, dt, integrator, rais
         out.meta["wall_time"] = time.perf_counter() - wall
         out.meta["loop_time"] = ch.loop_seconds  # the compiled loop alone
         out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
+        final_progress(progress, out, duration)
         return out
     if ch.status != "interrupted":
         part = _build(rec, internals, n_kept, False, ch.message, *args)

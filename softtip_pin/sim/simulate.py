@@ -35,10 +35,10 @@ from ..exceptions import ParameterError, SimulationError, SimulationInterrupted
 from ..physics.contact import COS_THETA_MIN, SoftTip, Surface, contact_points
 from ..physics.events import MAX_PIECES, SUBSTEP_TOL, SUBSTEPS, start_of_step, step_with_events
 from ..physics.integrators import INTEGRATORS
-from ..physics.plant import FREE, Plant
-from ..physics.sensors import Sensors, SensorState, WristSensor, true_wrench
+from ..physics.plant import FREE, Plant, claimed
+from ..physics.sensors import Sensors, SensorState, WristSensor, pinned_array, true_wrench
 from ..robot.model import Arm
-from .messages import V_MAX, angle_message, divergence_message
+from .messages import V_MAX, angle_message, divergence_message, final_progress, setpoint_pair, setpoints_message
 from .rollout import Rollout
 from .rollout_log import RolloutLog, thinned
 
@@ -111,10 +111,59 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     q = as_vector("q0", q0, arm.nq)
     v = np.zeros(arm.nv) if v0 is None else as_vector("v0", v0, arm.nv)
     plant = plant or Plant(arm, tip, surface)
-    tip, surface = plant.tip, plant.surface
     if isinstance(log_every, bool) or not isinstance(log_every, (int, np.integer)) or not 1 <= log_every <= 10**9:
         raise ParameterError("log_every", log_every, "an integer >= 1")
-    if resolve_backend(backend, arm) == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
+    backend = resolve_backend(backend, arm)
+    _check_memory(arm, controller, duration, dt, int(log_every), backend, sensor)
+    with claimed(plant):  # one thread's for the whole rollout: another thread is refused (PlantBusyError)
+        return _rollout(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta,
+                        every, int(log_every), sensor, substep_tol, backend)
+
+
+def _logged_width(controller) -> int:
+    """The controller's logged signals a sample (the built-ins' internals; a network's consequents)."""
+    net = getattr(controller, "network", None)
+    rules = getattr(net, "n_rules", 0) * getattr(net, "n_outputs", 1) if net is not None else 0
+    return 16 + (int(rules) if isinstance(rules, (int, np.integer)) else 0)
+
+
+def _check_memory(arm, controller, duration, dt, log_every, backend, sensor) -> None:
+    """Refuse a rollout whose log would not fit in memory, before anything is allocated (one sentence, a remedy)."""
+    from .rollout_log import MAX_ROLLOUT_MEMORY, rollout_budget, rollout_memory
+
+    samples = int(round(duration / dt)) + 1
+    kept = -(-samples // log_every)
+    width = _logged_width(controller)
+    if backend == "kernel":  # only the kept samples are allocated; a noisy sensor's noise is drawn up front
+        need = rollout_memory(kept, arm.nq, arm.nv, width)
+        if sensor is not None and sensor.noise > 0.0:
+            need += (duration * min(sensor.rate, 1.0 / dt) + 2) * 6 * 8
+    else:  # every step is logged, then thinned
+        need = rollout_memory(samples, arm.nq, arm.nv, width, copies=1.0) + rollout_memory(kept, arm.nq, arm.nv,
+                                                                                               width, copies=1.0)
+    budget = rollout_budget()
+    if need <= budget:
+        return
+    per = rollout_memory(1, arm.nq, arm.nv, width)
+    if backend == "kernel":
+        every = int(-(-need // budget)) * log_every
+        remedy = (f"keep fewer samples with log_every={every} or more (the kernel allocates only the kept ones), "
+                  "or shorten the duration / raise dt")
+    else:
+        remedy = ("the Python backend logs every step before thinning: use backend='kernel' with log_every, or "
+                  "shorten the duration / raise dt")
+    raise ParameterError("duration", duration,
+                         f"a rollout that fits in memory: {duration:g} s at dt = {dt:g} s logs {kept:.3g} samples of "
+                         f"about {per:.0f} bytes (nq = {arm.nq}, nv = {arm.nv}), about {need / 1e9:.3g} GB, over the "
+                         f"{budget / 1e9:.2g} GB budget (min of {MAX_ROLLOUT_MEMORY / 1e9:.2g} GB and half the free "
+                         f"memory); {remedy}")
+
+
+def _rollout(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta, every,
+             log_every, sensor, substep_tol, backend) -> Rollout:
+    """The rollout of :func:`simulate` (arguments checked there), on ``backend``."""
+    tip, surface = plant.tip, plant.surface
+    if backend == "kernel":  # the compiled loop (softtip_pin/kernel.py, kernel/)
         from .kernel import simulate_kernel
 
         sensor_k = sensor if sensor is not None else WristSensor(rate=min(1000.0, 1.0 / dt))
@@ -139,8 +188,6 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
         if raise_on_error:
             raise SimulationError(ch.message, float(log.rec["t"][ch.n_logged - 1]) if ch.n_logged else 0.0, part)
         return part
-    if progress is not None:
-        progress(1.0)
     out = log.rollout(N, True, "ok", *build_args)
     if log_every > 1:
         out = thinned(out, int(log_every))
@@ -148,6 +195,7 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["extra_pieces"] = loop.extra_pieces
     out.meta["real_time_factor"] = duration / max(out.meta["wall_time"], 1e-12)
+    final_progress(progress, out, duration)
     return out
 
 
@@ -194,7 +242,8 @@ class PythonLoop:
         self.extra_pieces = 0
         self._last_contact, self._last_theta = False, math.nan
         self.last_log: RolloutLog | None = None
-        self._q_ro, self._v_ro = np.empty(arm.nq), np.empty(arm.nv)  # the controller's read-only encoders
+        # the controller's read-only encoders, in buffers it cannot reallocate (physics.sensors.pinned_array)
+        self._q_ro, self._v_ro = pinned_array(arm.nq), pinned_array(arm.nv)
         self._q_ro.setflags(write=False)
         self._v_ro.setflags(write=False)
         self.controller = controller
@@ -305,9 +354,15 @@ class PythonLoop:
                         break
                     controls = record() if record is not None else None
                     if has_targets:
-                        set_fn, set_ft = controller.targets
+                        sp = controller.targets
                     else:
-                        set_fn, set_ft = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+                        sp = setpoints(t) if setpoints is not None else (np.nan, np.nan)
+                    pair = setpoint_pair(sp)  # two real numbers, the same check as the kernel's
+                    if pair is None:
+                        status, k_stop = "bad_targets", k
+                        why = setpoints_message(t, sp)
+                        break
+                    set_fn, set_ft = pair
                 tau_p = tau if tau_ext is None else tau + tau_ext
                 # --- tangential mode at the start of the step (events.py) -------------------------
                 ev, v, mode, slip_dir = start_of_step(plant, q, v, tau_p, mode, slip_dir)

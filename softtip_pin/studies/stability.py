@@ -508,12 +508,14 @@ def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: flo
     rollouts on the threads. ``"processes"`` always uses the pool (as any other controller does).
     """
     from ..sim import kernel
-    from .sweep import BUILT_IN, _arm
+    from .sweep import BUILT_IN, _arm, check_cells
 
     if prior not in PRIORS:
         from ..exceptions import ParameterError
 
         raise ParameterError("prior axis", prior, f"one of {', '.join(PRIORS)}")
+    knowledge, kv = list(knowledge), list(kv)
+    check_cells(knowledge, kv)
     cells = [(scenario, controller, measure, w, k, settle, prior) for w in knowledge for k in kv]
     if (backend == "auto" and measure == "spectral" and controller in BUILT_IN and cells and kernel.available()
             and not kernel.unsupported_reason(_arm(scenario))):

@@ -32,6 +32,18 @@ BACKENDS = ("auto", "threads", "processes", "dask")
 """Where :func:`run_jobs` runs the cells."""
 
 MAX_GRID = 10000
+MAX_CELLS = 10000
+"""Most cells of a grid (the product of its axes): each cell is a rollout, and its summary is kept in memory."""
+
+
+def check_cells(*axes, names: str = "--knowledge × --kv") -> int:
+    """The number of cells of the grid ``axes`` span, refused over :data:`MAX_CELLS` before any job is built."""
+    n = math.prod(len(a) for a in axes)
+    if n > MAX_CELLS:
+        raise ParameterError(names, " × ".join(str(len(a)) for a in axes),
+                             f"a grid of at most {MAX_CELLS} cells, not {n} (each cell is a rollout, its summary kept "
+                             "in memory); use fewer values, or split the grid into several --out folders")
+    return n
 """Most values in one axis of a grid."""
 MAX_RESULTS_BYTES = 256 * 1024 * 1024
 """Largest ``results.jsonl`` read back [bytes]."""
@@ -125,10 +137,11 @@ def _read_lines(path: Path) -> tuple[list[dict], int]:
     """The parsed lines of a results file and the number that could not be trusted."""
     from .._io import read_regular_file
 
-    if not path.exists():
+    if not os.path.lexists(path):
         return [], 0
     data = read_regular_file(path, MAX_RESULTS_BYTES, lambda fault: SofttipError(f"{path}: {fault}"),
-                             "a results.jsonl file written by a sweep", " for a sweep's results")
+                             "a results.jsonl file written by a sweep", " for a sweep's results",
+                             follow_symlinks=False)  # a sweep's own file: a link planted there is refused
     rows, damaged = [], 0
     for raw in data.split(b"\n"):
         if not raw.strip():
@@ -189,23 +202,22 @@ fsync a cell (about 10 ms here) would stall the thread that feeds the others."""
 
 
 def _fsync(path: Path) -> None:
-    if path.is_file():
-        with open(path, "rb") as fh:
-            os.fsync(fh.fileno())
+    """Sync the results written without fsync to disk (never through a link: they were written without one)."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError:  # gone, or a link planted since: nothing of ours to sync
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def _append(path: Path, row: dict, sync: bool = True) -> None:
-    line = json.dumps(row) + "\n"
-    if path.is_file() and path.stat().st_size:
-        with open(path, "rb") as fh:  # a torn last line from an interruption: start on a fresh line
-            fh.seek(-1, os.SEEK_END)
-            if fh.read(1) != b"\n":
-                line = "\n" + line
-    with open(path, "a", encoding="utf-8") as fh:  # one write per line, then fsync: a crash loses at most it
-        fh.write(line)
-        fh.flush()
-        if sync:
-            os.fsync(fh.fileno())
+    """One row, one write (then fsync unless ``sync`` is False); never through a link at ``path``."""
+    from .._io import append_line
+
+    append_line(path, json.dumps(row) + "\n", "remove it, or give the sweep another --out", sync=sync)
 
 
 @contextlib.contextmanager
@@ -342,13 +354,76 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
     elif backend == "dask":
         try:
             from dask.distributed import Client
-            from dask.distributed import as_completed as dask_completed
         except ImportError:
             raise BackendNotFoundError("the dask backend", "dask[distributed]", "dask") from None
-        client = Client(scheduler) if scheduler else Client(processes=True, n_workers=processes or os.cpu_count())
-        with client:
-            collect(fut.result() for fut in dask_completed(client.map(_run_cell, tasks, pure=False)))
+        from .._interrupts import deferred, raise_pending
+
+        # signals recorded, not raised, while Dask runs (an exception inside its start or its event loop printed
+        # a 27-line traceback); the loop below polls them and ends cleanly: the cluster closed, exit 143/130
+        with deferred(), _quiet_dask():
+            try:
+                # a local cluster on loopback only: scheduler, workers and the dashboard (distributed serves the
+                # dashboard on 0.0.0.0:8787 otherwise; dashboard_address=None does not turn it off through Client)
+                client = Client(scheduler) if scheduler else Client(
+                    processes=True, n_workers=processes or os.cpu_count(), host="127.0.0.1",
+                    dashboard_address="127.0.0.1:0")
+            except (OSError, TimeoutError, ValueError) as e:
+                raise_pending()
+                where = f"the Dask scheduler at {scheduler}" if scheduler else "a local Dask cluster"
+                raise SofttipError(f"cannot connect to {where} ({type(e).__name__}: {str(e)[:160]}); check the "
+                                   "address (tcp://HOST:PORT), or leave --scheduler out for a local cluster") from None
+            from dask.distributed import wait
+
+            pending_futures: set = set()
+            interrupted = None
+            try:
+                pending_futures = set(client.map(_run_cell, tasks, pure=False))
+                while pending_futures:
+                    raise_pending()  # a signal: stop here, the client (and a local cluster) closed below
+                    try:
+                        done, pending_futures = wait(pending_futures, timeout=0.2, return_when="FIRST_COMPLETED")
+                    except TimeoutError:  # none finished in 0.2 s (distributed raises, not returns)
+                        continue
+                    collect(f.result() for f in done)
+                raise_pending()
+            except KeyboardInterrupt as e:  # Terminated (SIGTERM) too
+                interrupted = e
+            finally:
+                try:
+                    if pending_futures:
+                        client.cancel(list(pending_futures))
+                    client.close()
+                except Exception:  # noqa: BLE001 - a cluster closed while it was starting: nothing to keep
+                    if interrupted is None:
+                        raise
+            if interrupted is not None:
+                raise interrupted
     return [latest[(j.label, cells[j.label])] for j in jobs]
+
+
+@contextlib.contextmanager
+def _quiet_dask():
+    """Dask's own log lines kept off the terminal (a cancelled task's warning when a sweep is interrupted).
+
+    Here and in the local cluster's worker processes, which read ``DASK_LOGGING__DISTRIBUTED`` at start.
+    """
+    import logging
+
+    loggers = [logging.getLogger(n) for n in ("distributed", "tornado", "asyncio")]
+    levels = [lg.level for lg in loggers]
+    env = os.environ.get("DASK_LOGGING__DISTRIBUTED")
+    os.environ["DASK_LOGGING__DISTRIBUTED"] = "critical"
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for lg, lev in zip(loggers, levels, strict=True):
+            lg.setLevel(lev)
+        if env is None:
+            os.environ.pop("DASK_LOGGING__DISTRIBUTED", None)
+        else:
+            os.environ["DASK_LOGGING__DISTRIBUTED"] = env
 
 
 def _run_cells(tasks: list[tuple[Job, dict]]) -> list[dict]:
@@ -494,14 +569,31 @@ def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[
     The base is fitted to its robot once, here (start pose by IK, the gains it leaves to the model):
     every cell then starts from the same pose with the same other gains, and varies w and Kv only.
     """
+    knowledge, kv = [float(w) for w in knowledge], [float(k) for k in kv]
+    check_cells(knowledge, kv)
     base = base.prepared(_arm(base))[0]
+    w_text, kv_text = _labels(knowledge, "+.3f"), _labels(kv, ".4g")
     jobs = []
     for w in knowledge:
         for k in kv:
-            sc = base.with_(**{"mifrenn.knowledge": float(w), "gains.kv": float(k)})
-            jobs.append(Job(f"w={w:+.3f},kv={k:.4g}", sc, "mifrenn", integrator,
-                            (("knowledge", float(w)), ("kv", float(k)))))
+            sc = base.with_(**{"mifrenn.knowledge": w, "gains.kv": k})
+            jobs.append(Job(f"w={w_text[w]},kv={kv_text[k]}", sc, "mifrenn", integrator,
+                            (("knowledge", w), ("kv", k))))
     return jobs
+
+
+def _labels(values: list[float], short: str) -> dict[float, str]:
+    """Each value's text in a label.
+
+    ``short`` (the labels of earlier sweeps, so they resume), or the exact
+    value (``repr``) for values that ``short`` would print alike (w = 0.1231 and 0.1234 both "+0.123").
+    """
+    texts = {v: format(v, short) for v in values}
+    seen: dict[str, set] = {}
+    for v, t in texts.items():
+        seen.setdefault(t, set()).add(v)
+    return {v: (t if len(seen[t]) == 1 else ("+" if short.startswith("+") and v >= 0 else "") + repr(v))
+            for v, t in texts.items()}
 
 
 def grid_values(spec: str, name: str) -> list[float]:

@@ -31,7 +31,7 @@ struct Log {
   long n_beta = 0;
 };
 
-enum Status { OK = 0, BAD_TAU = 1, NONFINITE = 2, THROUGH = 3, DIVERGED = 4, INTERRUPTED = 5 };
+enum Status { OK = 0, BAD_TAU = 1, NONFINITE = 2, THROUGH = 3, DIVERGED = 4, INTERRUPTED = 5, BAD_TARGETS = 6 };
 
 struct Result {
   int status = OK;
@@ -53,7 +53,7 @@ struct LoopConfig {
   bool final_sample = true;   // take the sample after the last step (simulate's last row)
 };
 
-// ControlFn(k, t, q, v, sensors, tau, f_n_des, f_t_des) -> 0 ok, 1 bad tau, 2 interrupted
+// ControlFn(k, t, q, v, sensors, tau, f_n_des, f_t_des) -> 0 ok, 1 bad tau, 2 interrupted, 3 bad set-points
 using ControlFn = std::function<int(long, double, const VecX &, const VecX &, const Sensors &, VecX &, double &, double &)>;
 using LogControlFn = std::function<void(long row)>;  // writes a compiled controller's internals
 using TickFn = std::function<bool(long k)>;          // progress and Ctrl-C; false: interrupted
@@ -159,6 +159,7 @@ inline Result run_loop(const PlantModel &pm, PlantData &pd, const LoopConfig &cf
       const int status = control(k, t, q, v, sensors, tau, st.fn_des, st.ft_des);
       if (status == 1) return stop(BAD_TAU, k);
       if (status == 2) return stop(INTERRUPTED, k);
+      if (status == 3) return stop(BAD_TARGETS, k);
     }
     const VecX *tp = &tau;
     if (st.has_ext) {
