@@ -65,7 +65,8 @@ def main() -> None:
 
     p_fine = np.linspace(1e-6, 3.5e-3, 400)
     print(f"stiffness at 1 N [N/mm]: seed {slope(p_fine, seed_force(p_fine, E)) / 1e3:.3f}, "
-          f"MuJoCo calibrated {slope(cal[:, 0], cal[:, 1]) / 1e3:.3f}, uncalibrated {slope(unc[:, 0], unc[:, 1]) / 1e3:.3f}")
+          f"MuJoCo calibrated {slope(cal[:, 0], cal[:, 1]) / 1e3:.3f}, "
+          f"uncalibrated {slope(unc[:, 0], unc[:, 1]) / 1e3:.3f}")
 
     import matplotlib
 
