@@ -81,7 +81,8 @@ class Mutant:
         """The test files this mutant runs (its area's list)."""
         if self.cxx:
             return KERNEL_TESTS
-        return CONTROL_TESTS if self.path.startswith(("softtip_pin/control/", "softtip_pin/studies/")) else PHYSICS_TESTS
+        control = self.path.startswith(("softtip_pin/control/", "softtip_pin/studies/"))
+        return CONTROL_TESTS if control else PHYSICS_TESTS
 
 
 C, E, P, I, S = ("softtip_pin/physics/contact.py", "softtip_pin/physics/events.py", "softtip_pin/physics/plant.py",
@@ -129,7 +130,8 @@ MUTANTS = (
            "f = E * math.pi * p * p / c2 + xi * pdot", "f = E * math.pi * p * p / c2 - xi * pdot",
            "the energy law's viscous term with the wrong sign"),
     Mutant("contact-energy-torque-constant", C,
-           "k = 2.0 * math.pi * E * p**3 / (3.0 * c2 * cos_theta)\n", "k = math.pi * E * p**3 / (3.0 * c2 * cos_theta)\n",
+           "k = 2.0 * math.pi * E * p**3 / (3.0 * c2 * cos_theta)\n",
+           "k = math.pi * E * p**3 / (3.0 * c2 * cos_theta)\n",
            "the energy law's torque without its factor 2"),
     Mutant("contact-energy-torque-component-sign", C,
            "torque_out[1] = k * (n[2] * u[0] - n[0] * u[2])", "torque_out[1] = k * (n[0] * u[2] - n[2] * u[0])",
@@ -161,7 +163,8 @@ MUTANTS = (
            "dist * acc.angular - pdot * w)", "dist * acc.angular + pdot * w)",
            "the rolling drift's lever-rate term with the wrong sign"),
     Mutant("plant-drift-gain-sign", P,
-           "gamma = -drift - self.drift_gain * vs - mv(A, a_free)", "gamma = -drift + self.drift_gain * vs - mv(A, a_free)",
+           "gamma = -drift - self.drift_gain * vs - mv(A, a_free)",
+           "gamma = -drift + self.drift_gain * vs - mv(A, a_free)",
            "the drift stabilisation feeding the slip back with the wrong sign"),
     Mutant("plant-energy-torque-seed", P,
            'if self.law != "seed":\n            rhs += tmv(Jw, self._Tq)',
@@ -258,13 +261,15 @@ MUTANTS = (
            "self._travel += abs(s_psi) * dt", "self._travel += 0.0 * dt",
            "the cone hold never released (the learned travel not counted)"),
     Mutant("contact-id-plane-reads-force", CI,
-           'plane_inputs: tuple[str, ...] = ("angle", "path")', 'plane_inputs: tuple[str, ...] = ("angle", "force", "path")',
+           'plane_inputs: tuple[str, ...] = ("angle", "path")',
+           'plane_inputs: tuple[str, ...] = ("angle", "force", "path")',
            "the network's plane angle reading the force again (the -0.8 stall)"),
     Mutant("mifrenn-marginal-not-summed", MF,
            "acc[g] += p", "acc[g] = p",
            "the marginal firing of an output that ignores inputs not summed over their sets"),
     Mutant("mifrenn-descent-norm-phi", MF,
-           "q = [_dot(g, phi) for g in self.descent_directions(x)]", "q = [_dot(phi, phi) for g in self.descent_directions(x)]",
+           "q = [_dot(g, phi) for g in self.descent_directions(x)]",
+           "q = [_dot(phi, phi) for g in self.descent_directions(x)]",
            "the bound of a tied output from |phi|^2 instead of g . phi"),
     Mutant("stability-neutral-both-sides", ST,
            "return (np.abs(eig - 1.0) < tol) & (np.abs(eig) <= 1.0)", "return np.abs(eig - 1.0) < tol",

@@ -193,7 +193,8 @@ def assumed_section(edge, assumed) -> str:
             "at θ₀ = 0.3 rad from the vertical in both, so its angle to the *true* normal differs by e, and at the "
             "cone's edge the first touch decides.")
     return (f"{heading}\n\nCell: converged with the true plane tilted by e / with the assumed normal turned "
-            "by −e on a flat truth (so the true normal is e from the assumed one in both).\n\n" + "\n".join(out) + note + "\n")
+            "by −e on a flat truth (so the true normal is e from the assumed one in both).\n\n"
+            + "\n".join(out) + note + "\n")
 
 
 def normal_map_section(maps) -> str:
@@ -270,7 +271,8 @@ def main():
     groups["edge_assumed"] = [
         Job(f"{c} | {e:+.1f} | {integral}", PAPER.with_(**{"nominal.normal": (math.sin(e), 0.0, math.cos(e))},
                                                         **gains), c, I, (("tilt", e),))
-        for e in EDGE_TILTS[::2] for integral, gains in (("ki = 4", {}), ("P+FF", PFF)) for c in ("adaptive", "mifrenn")]
+        for e in EDGE_TILTS[::2] for integral, gains in (("ki = 4", {}), ("P+FF", PFF))
+        for c in ("adaptive", "mifrenn")]
     out = Path(args.out)
     t0 = time.monotonic()
     results = {}
