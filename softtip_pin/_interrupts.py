@@ -60,8 +60,24 @@ def raise_pending() -> None:
     raise Terminated if sig == signal.SIGTERM else KeyboardInterrupt
 
 
+def _quiet_unraisable(unraisable) -> None:
+    """``sys.unraisablehook`` while installed: our signals stay quiet, anything else goes to the previous hook.
+
+    A signal raised where Python cannot raise (a weakref callback, a ``__del__`` run by the garbage
+    collector) is recorded already and raised again later (:func:`pending`): it is not printed as
+    "Exception ignored" with a traceback.
+    """
+    if isinstance(unraisable.exc_value, (Terminated, KeyboardInterrupt)):
+        return
+    _PREVIOUS_HOOK[-1](unraisable)
+
+
+_PREVIOUS_HOOK: list = []
+
+
 def install() -> dict:
     """Install :func:`on_signal` for SIGTERM and SIGINT (main thread only); returns the previous handlers."""
+    import sys
     import threading
 
     if threading.current_thread() is not threading.main_thread():
@@ -69,12 +85,21 @@ def install() -> dict:
     previous = {}
     for sig in (signal.SIGTERM, signal.SIGINT):
         previous[sig] = signal.signal(sig, on_signal)
+    if sys.unraisablehook is not _quiet_unraisable:
+        _PREVIOUS_HOOK.append(sys.unraisablehook)
+        sys.unraisablehook = _quiet_unraisable
+        previous["unraisablehook"] = True
     return previous
 
 
 def restore(previous: dict) -> None:
     """Put back the handlers :func:`install` replaced."""
+    import sys
+
     for sig, handler in previous.items():
+        if sig == "unraisablehook":
+            sys.unraisablehook = _PREVIOUS_HOOK.pop()
+            continue
         signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
 
 

@@ -490,7 +490,8 @@ def test_sigterm_at_random_moments_is_never_lost(tmp_path):
                             str(tmp_path / "probe")], capture_output=True, text=True, timeout=300)
     assert probe.returncode == 0, probe.stderr
     whole = time.monotonic() - t0
-    counts = {"143": 0, "finished first": 0, "killed before the handler": 0, "lost": 0, "other": 0}
+    counts = {"143": 0, "finished first": 0, "killed before the handler": 0, "killed in the interpreter's exit": 0,
+              "lost": 0, "other": 0}
     for i in range(SIGNAL_TRIALS):
         proc = _softtip_proc("run", "--duration", "0.5", "--out", str(tmp_path / f"t{i}"))
         time.sleep(float(rng.uniform(0.05, 0.95 * whole)))
@@ -508,9 +509,16 @@ def test_sigterm_at_random_moments_is_never_lost(tmp_path):
             continue
         if proc.returncode == 143 and "Traceback" not in err:
             counts["143"] += 1
-        elif proc.returncode == -signal.SIGTERM:  # during the interpreter's start, before main() installs the
-            counts["killed before the handler"] += 1  # handler: the default action ended it, nothing begun
-            assert not (tmp_path / f"t{i}").exists()
+        elif proc.returncode == -signal.SIGTERM and not (tmp_path / f"t{i}").exists():
+            # during the interpreter's start, before main() installs the handler: the default action ended it,
+            # nothing begun
+            counts["killed before the handler"] += 1
+        elif proc.returncode == -signal.SIGTERM:
+            # after main() returned: CPython's finalization puts the default handlers back, so a SIGTERM in the
+            # last moments of the interpreter's exit ends it by the default action. The command had finished:
+            # every file is in place (the page is written last), none half-written (the .tmp check below)
+            counts["killed in the interpreter's exit"] += 1
+            assert (tmp_path / f"t{i}" / "summary.json").is_file() and (tmp_path / f"t{i}" / "rollout.html").is_file()
         elif proc.returncode == 0:
             counts["lost"] += 1
         else:
@@ -902,3 +910,33 @@ def test_sigterm_while_the_dask_cluster_starts_is_one_line(tmp_path, delay):
     assert proc.returncode == 143, err
     assert err.strip() == "softtip: terminated" or err.strip().endswith("softtip: terminated"), err
     assert "Traceback" not in err and len(err.strip().splitlines()) <= 3, err
+
+
+def test_a_signal_raised_in_a_finalizer_is_not_printed(monkeypatch):
+    """SIGTERM can land in a weakref callback or a ``__del__`` (found: WeakKeyDictionary's ``remove`` during a
+    run); Python prints such an exception as "Exception ignored" with a traceback. It is recorded and raised
+    again later, so the hook keeps it quiet; any other error in a finalizer still reaches the previous hook."""
+    from softtip_pin import _interrupts
+
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", lambda u: seen.append(type(u.exc_value).__name__))
+    own = sys.unraisablehook
+
+    class Signalled:
+        def __del__(self):
+            raise _interrupts.Terminated
+
+    class Broken:
+        def __del__(self):
+            raise ValueError("a real bug in a finalizer")
+
+    previous = _interrupts.install()
+    try:
+        x = Signalled()
+        del x
+        y = Broken()
+        del y
+    finally:
+        _interrupts.restore(previous)
+    assert seen == ["ValueError"]
+    assert sys.unraisablehook is own

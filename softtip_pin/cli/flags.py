@@ -80,7 +80,9 @@ def check_run_flags(args) -> None:
     float_flag(args, "surface_radius", 0.0, 1e6, "m", low_open=True)
     float_flag(args, "surface_tilt", -1.5, 1.5, "rad")
     float_flag(args, "theta0", -1.5, 1.5, "rad")
-    float_flag(args, "z0", 0.0, 2.0, "m", low_open=True)  # the tip centre's start distance from the surface
+    # the tip centre's start distance from the surface: finite and at most 2 m here; z0 <= 0 is refused by the
+    # scenario, whose sentence says why (the tip centre would start inside the surface)
+    float_flag(args, "z0", -2.0, 2.0, "m")
     for flag in ("kv", "kp", "ki"):
         float_flag(args, flag, 0.0, 1e6)
     float_flag(args, "knowledge", -1e3, 1e3)

@@ -117,6 +117,7 @@ def kernel_plant(plant):
     rebuilt, so a change to ``arm.model`` or to the plant between two ``simulate()`` calls is seen by the kernel
     exactly as by the Python backend.
     """
+    _check_kernel_plant(plant)  # a surface or a robot the kernel cannot run: refused before anything is read
     numbers = _plant_numbers(plant)
     key = _numbers_key(numbers)
     hit = _PLANTS.get(plant)
@@ -127,10 +128,9 @@ def kernel_plant(plant):
     return kp
 
 
-def _make_kernel_plant(plant, numbers: tuple | None = None):
-    """A new kernel plant for a :class:`~softtip_pin.physics.plant.Plant` (not cached)."""
-    k = _load()
-    if k is None:
+def _check_kernel_plant(plant) -> None:
+    """Refuse, in one sentence, a plant the kernel cannot run (no kernel, a surface without a closed form, a joint)."""
+    if _load() is None:
         raise ParameterError("backend", "kernel", f"'python' ({_REASON})")
     sf = plant.surface
     if sf.kind not in _KINDS:
@@ -139,7 +139,12 @@ def _make_kernel_plant(plant, numbers: tuple | None = None):
     why = unsupported_reason(plant.arm)
     if why:
         raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
-    return k.make_plant(plant.model, *(numbers if numbers is not None else _plant_numbers(plant)))
+
+
+def _make_kernel_plant(plant, numbers: tuple | None = None):
+    """A new kernel plant for a :class:`~softtip_pin.physics.plant.Plant` (not cached)."""
+    _check_kernel_plant(plant)
+    return _load().make_plant(plant.model, *(numbers if numbers is not None else _plant_numbers(plant)))
 
 
 GEOMETRY_KEYS = ("psi_hat", "d_hat", "rolling_residual", "rate_used", "posture_moment")
