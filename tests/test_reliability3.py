@@ -437,6 +437,33 @@ def test_main_exits_143_when_a_library_swallowed_sigterm(tmp_path, monkeypatch, 
     assert code == 143, capsys.readouterr().err
 
 
+
+def test_main_exits_143_when_a_library_turned_sigterm_into_another_error(monkeypatch, capsys):
+    """Found by the CI trial: SIGTERM while matplotlib drew came out as "ValueError: Invalid affine transformation
+    matrix" (the transform cut mid-way), and softtip reported an internal error, exit 1. The signal came first:
+    exit 143, "terminated"."""
+    import signal
+
+    from softtip_pin import _interrupts
+    from softtip_pin.cli import info
+
+    def drawing(args):
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.5)
+        except BaseException:  # noqa: BLE001 - a library that catches it, then fails in its own way
+            raise ValueError("Invalid affine transformation matrix") from None
+
+    monkeypatch.setattr(info, "_cmd_info", drawing)
+    try:
+        code = main(["info"])
+    finally:
+        _interrupts._RECEIVED.clear()
+        _interrupts.acknowledge()
+    err = capsys.readouterr().err
+    assert code == 143 and "terminated" in err and "internal error" not in err, err
+
+
 def _softtip_proc(*argv):
     return subprocess.Popen([sys.executable, "-m", "softtip_pin", *argv], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

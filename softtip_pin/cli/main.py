@@ -134,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as e:
         if os.environ.get("SOFTTIP_DEBUG"):
             raise
+        if pending() is not None:  # the signal's consequence (a library's state cut mid-way), not the error
+            return _interrupted()
         print(_error_line(f"{e.strerror or e}: {e.filename or ''}".rstrip(": ")), file=sys.stderr)
         return 2
     except MemoryError:
@@ -145,6 +147,10 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as e:  # noqa: BLE001 - the last net: a bug still ends in one line, not a traceback
         if os.environ.get("SOFTTIP_DEBUG"):
             raise
+        if pending() is not None:
+            # a SIGTERM or Ctrl-C that a library caught and turned into another error (matplotlib, cut in the
+            # middle of a transform, raised "Invalid affine transformation matrix"): the signal ended the command
+            return _interrupted()
         print(_error_line(f"internal error ({type(e).__name__}: {e}); run with SOFTTIP_DEBUG=1 for the traceback "
                           "and report it"), file=sys.stderr)
         return 1
