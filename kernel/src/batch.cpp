@@ -125,16 +125,8 @@ nb::dict outcome(const BatchJob &j) {
   const Result &r = j.result;
   nb::dict out;
   out["loop_seconds"] = j.loop_seconds;
-  out["status"] = r.status;
+  put_result(out, r);
   out["error"] = j.error;
-  out["k"] = r.k;
-  out["n_logged"] = r.n_logged;
-  out["extra_pieces"] = r.extra_pieces;
-  out["p"] = r.p;
-  out["cos_theta"] = r.cos_theta;
-  out["in_contact"] = r.in_contact;
-  out["q"] = r.q;
-  out["v"] = r.v;
   out["tau"] = j.bad_tau.size() ? nb::cast(j.bad_tau) : nb::none();
   return out;
 }

@@ -4,10 +4,12 @@
 #include <memory>
 #include <string>
 
+#include <nanobind/eigen/dense.h>
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 
 #include "softtip/controllers.hpp"
+#include "softtip/loop.hpp"
 #include "softtip/plant.hpp"
 
 namespace softtip::python {
@@ -20,6 +22,19 @@ using Arr2 = nb::ndarray<const double, nb::ndim<2>, nb::c_contig, nb::device::cp
 inline Vec3 vec3(const Arr1 &a) {
   if (a.shape(0) != 3) throw nb::value_error("expected a 3-vector");
   return Vec3(a(0), a(1), a(2));
+}
+
+// How a loop ended (loop.hpp's Result), under the keys kernel.py reads: simulate.cpp's run, batch.cpp's run_batch.
+inline void put_result(nb::dict &out, const Result &r) {
+  out["status"] = r.status;
+  out["k"] = r.k;
+  out["n_logged"] = r.n_logged;
+  out["extra_pieces"] = r.extra_pieces;
+  out["p"] = r.p;
+  out["cos_theta"] = r.cos_theta;
+  out["in_contact"] = r.in_contact;
+  out["q"] = r.q;
+  out["v"] = r.v;
 }
 
 struct Plant {

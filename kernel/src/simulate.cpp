@@ -267,15 +267,7 @@ nb::dict run(Plant &plant, LoopState &state, long n_steps, bool final_sample, do
   nb::dict out;
   out["noise_used"] = noise_used;  // rows of `noise` this call drew
   out["loop_seconds"] = loop_seconds;  // the compiled loop alone (simulate's wall time adds the Python around it)
-  out["status"] = r.status;
-  out["k"] = r.k;
-  out["n_logged"] = r.n_logged;
-  out["extra_pieces"] = r.extra_pieces;
-  out["p"] = r.p;
-  out["cos_theta"] = r.cos_theta;
-  out["in_contact"] = r.in_contact;
-  out["q"] = r.q;
-  out["v"] = r.v;
+  put_result(out, r);
   out["tau"] = bad_tau.is_valid() ? bad_tau : nb::none();
   return out;
 }

@@ -248,8 +248,20 @@ def _check_radius(radius) -> float:
     return check_range("surface radius", radius, 0.0, 1e6, low_open=True, unit="m")
 
 
+class _Curved(Surface):
+    """What the sphere and the cylinder share: their normal and curvature come from their one-pass ``local``."""
+
+    def normal_at(self, x) -> np.ndarray:
+        """The outward normal at x: away from the centre or the axis (a ball, a cylinder), towards it (inside)."""
+        return self.local(x)[1]
+
+    def hessian(self, x) -> np.ndarray:
+        """σ (I − n nᵀ)/ρ for a sphere, σ (I − a aᵀ − n nᵀ)/ρ for a cylinder [1/m] (the module docstring)."""
+        return self.local(x)[2]
+
+
 @dataclass(frozen=True)
-class Sphere(Surface):
+class Sphere(_Curved):
     """A sphere (``inside=False``) or a spherical bowl (``inside=True``): see :meth:`Surface.sphere`."""
 
     point: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), init=False)  # [m] derived
@@ -284,14 +296,6 @@ class Sphere(Surface):
         """Signed distance [m]: |x − c| − R outside a ball, R − |x − c| inside a bowl."""
         return _radial(self, x, None)[4]
 
-    def normal_at(self, x) -> np.ndarray:
-        """The outward normal at x: away from the centre (a ball), towards it (a bowl)."""
-        return self.local(x)[1]
-
-    def hessian(self, x) -> np.ndarray:
-        """σ (I − n nᵀ)/ρ [1/m]."""
-        return self.local(x)[2]
-
     def describe(self) -> dict:
         """The kind and its parameters."""
         out = super().describe()
@@ -300,7 +304,7 @@ class Sphere(Surface):
 
 
 @dataclass(frozen=True)
-class Cylinder(Surface):
+class Cylinder(_Curved):
     """A circular cylinder (``inside=False``) or a pipe (``inside=True``): see :meth:`Surface.cylinder`."""
 
     point: tuple[float, float, float] = field(default=(0.0, 0.0, 0.0), init=False)  # [m] derived
@@ -341,14 +345,6 @@ class Cylinder(Surface):
     def phi(self, x) -> float:
         """Signed distance [m]: ρ − R outside, R − ρ inside a pipe (ρ the distance from the axis)."""
         return _radial(self, x, self.axis)[4]
-
-    def normal_at(self, x) -> np.ndarray:
-        """The outward normal at x, perpendicular to the axis."""
-        return self.local(x)[1]
-
-    def hessian(self, x) -> np.ndarray:
-        """σ (I − a aᵀ − n nᵀ)/ρ [1/m]."""
-        return self.local(x)[2]
 
     def describe(self) -> dict:
         """The kind and its parameters."""
