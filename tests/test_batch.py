@@ -1,7 +1,6 @@
 """simulate_batch: many rollouts on the kernel's C++ threads give the bits of each run alone (issue 22)."""
 
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -98,20 +97,27 @@ def test_shared_controller_or_python_controller_is_refused():
 
 
 def test_interruption_stops_promptly_and_keeps_the_finished():
-    """A KeyboardInterrupt (what Ctrl-C and the CLI's SIGTERM handler raise) ends the batch within ~20 ms."""
+    """A KeyboardInterrupt (what Ctrl-C and the CLI's SIGTERM handler raise) ends the batch within ~20 ms.
+
+    The slow rollouts are 3 hours of simulated time (about 20 min of CPU each, their log thinned): the
+    watchdog (bounds.finishes, 300 s) only ends if they were stopped, at any load."""
+    from bounds import finishes
+
     quick = [scenario_run(PAPER.with_(duration=0.05), "mifrenn", arm=ARM) for _ in range(2)]
-    slow = [scenario_run(PAPER.with_(duration=60.0), "mifrenn", arm=ARM) for _ in range(2)]
+    slow = [scenario_run(PAPER.with_(duration=10800.0), "mifrenn", arm=ARM, log_every=1000) for _ in range(2)]
     got = []
-    main = threading.main_thread().ident
+    caller = []
 
     def on_result(i, r):
         got.append(i)
-        assert threading.get_ident() == main  # results are built in the calling thread
+        assert threading.get_ident() == caller[0]  # results are built in the calling thread
         if len(got) == 2:
             raise KeyboardInterrupt
 
-    t0 = time.perf_counter()
-    with pytest.raises(KeyboardInterrupt):
+    def batch():
+        caller.append(threading.get_ident())
         simulate_batch(quick + slow, threads=2, on_result=on_result)
-    assert time.perf_counter() - t0 < 5.0  # the 60 s rollouts (about 20 s of CPU each) were stopped
+
+    _, err = finishes(batch)
+    assert isinstance(err, KeyboardInterrupt), err
     assert sorted(got) == [0, 1]

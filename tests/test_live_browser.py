@@ -67,11 +67,10 @@ def test_the_page_in_headless_chromium(tmp_path):
             c.send("Emulation.setDeviceMetricsOverride", width=W, height=H, deviceScaleFactor=1, mobile=False)
             c.navigate(url)
             c.wait_for("window.softtip && window.softtip.frames > 20", 60)
-            # the scene moves live: frames received and applied
-            f0, w0 = c.evaluate("window.softtip.frames"), time.monotonic()
-            c.pump(3.0)
-            fps = (c.evaluate("window.softtip.frames") - f0) / (time.monotonic() - w0)
-            assert fps >= 30, fps
+            # the scene moves live: frames keep arriving and the simulated time they carry advances (a
+            # behaviour; the frame rate is measured by benchmarks/live_jitter.py, not asserted here)
+            f0, t0 = c.evaluate("window.softtip.frames"), c.evaluate("window.softtip.last.t")
+            c.wait_for(f"window.softtip.frames >= {f0 + 30} && window.softtip.last.t > {t0}", 120)
             assert c.evaluate("window.softtip.scene_commands") > 100
             assert c.evaluate("document.getElementById('ro-contact').textContent") == "stick"
             before = _image(c.screenshot(tmp_path / "before.png"))

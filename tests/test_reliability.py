@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bounds import allocates_at_most
 
 import softtip_pin as st
 from softtip_pin.cli import main
@@ -57,12 +58,11 @@ def good_npz(rollout, tmp_path_factory):
     (["view", ".", "--seconds", "nan"], "--seconds"),
 ])
 def test_bad_flags_one_line_before_allocating(argv, needle, tmp_path, capsys):
-    t0 = time.monotonic()
-    assert main([*argv, *([] if argv[0] == "view" else ["--out", str(tmp_path / "o")])]) == 2
+    with allocates_at_most(256 << 20):  # a billion-cell grid or a 1e9 s log would be gigabytes
+        assert main([*argv, *([] if argv[0] == "view" else ["--out", str(tmp_path / "o")])]) == 2
     err = capsys.readouterr().err
     _one_line_error(err)
     assert needle in err
-    assert time.monotonic() - t0 < 5
     assert not (tmp_path / "o" / "results.jsonl").exists() and not (tmp_path / "o" / "rollout.npz").exists()
 
 
@@ -150,10 +150,8 @@ def test_rollout_that_unpacks_over_the_cap_is_refused_fast(tmp_path, monkeypatch
     monkeypatch.setattr(ro, "MAX_UNPACKED_BYTES", 64 << 20)
     _bomb(tmp_path / "rollout.npz", 256 << 20)
     assert (tmp_path / "rollout.npz").stat().st_size < 1 << 20
-    t0 = time.monotonic()
-    with pytest.raises(st.SofttipError, match="claims|bytes"):
-        st.Rollout.load(tmp_path / "rollout.npz")
-    assert time.monotonic() - t0 < 1.0
+    with allocates_at_most(16 << 20), pytest.raises(st.SofttipError, match="claims|bytes"):
+        st.Rollout.load(tmp_path / "rollout.npz")  # refused from the header: nothing of the 256 MB unpacked
 
 
 @pytest.mark.slow
@@ -161,14 +159,14 @@ def test_four_megabytes_that_unpack_to_four_gigabytes(tmp_path):
     _bomb(tmp_path / "rollout.npz", 4 << 30)
     size = (tmp_path / "rollout.npz").stat().st_size
     assert size < 8 << 20
-    code = ("import resource, sys, time; from softtip_pin.cli import main; t0 = time.monotonic(); "
+    code = ("import resource, sys; from softtip_pin.cli import main; "
             f"rc = main(['plot', {str(tmp_path)!r}]); "
-            "print(rc, time.monotonic() - t0, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "print(rc, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
-    rc, seconds, maxrss_kb = res.stdout.split()
+    rc, maxrss_kb = res.stdout.split()
     assert rc == "2", res.stderr
     _one_line_error(res.stderr)
-    assert float(seconds) < 2.0 and int(maxrss_kb) < 1_000_000, (seconds, maxrss_kb)
+    assert int(maxrss_kb) < 1_000_000, maxrss_kb  # the 4 GB were never unpacked
 
 
 def test_rollout_fifo_is_refused_without_blocking(tmp_path):

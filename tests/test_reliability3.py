@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bounds import allocates_at_most
 
 import softtip_pin as st
 from softtip_pin.cli import main
@@ -594,17 +595,16 @@ def test_bad_input_one_clear_line(argv, needle, tmp_path, capsys):
     if "joint1" in argv and "joint1" not in st.arm_urdf_string():
         pytest.skip("the shipped arm has no frame joint1")
     out = ["--out", str(tmp_path / "o")] if argv[0] in ("run", "stability", "sweep") else []
-    t0 = time.monotonic()
-    try:
-        code = main([*argv, *out])
-    except SystemExit as e:  # argparse's refusal of a choice
-        code = e.code
+    with allocates_at_most(256 << 20):  # refused before the run, the grid or the log is allocated
+        try:
+            code = main([*argv, *out])
+        except SystemExit as e:  # argparse's refusal of a choice
+            code = e.code
     err = capsys.readouterr().err
     assert code == 2, err
     _one_line_error(err)
     assert needle in err, err
     assert "internal error" not in err
-    assert time.monotonic() - t0 < 20
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
 
 
@@ -664,8 +664,8 @@ def test_hostile_rollout_one_line(kind, command, short_rollout, tmp_path, capsys
     d = tmp_path / "run"
     d.mkdir()
     (d / "rollout.npz").write_bytes(buf.getvalue())
-    t0 = time.monotonic()
-    code = main([command, str(d)])
+    with allocates_at_most(1 << 30):  # a 5 MB controller name: refused at once, not unpacked to 3 GB
+        code = main([command, str(d)])
     err = capsys.readouterr().err
     if (command, kind) == ("compare", "q_columns"):  # compare reads forces and times only: the q columns
         assert code == 0 and "Traceback" not in err, err  # do not enter it, and it does not fail on them
@@ -673,7 +673,6 @@ def test_hostile_rollout_one_line(kind, command, short_rollout, tmp_path, capsys
     assert code == 2, err
     _one_line_error(err)
     assert "rollout" in err and "internal error" not in err
-    assert time.monotonic() - t0 < 10  # a 5 MB controller name: refused at once, not minutes at 3 GB
 
 
 def test_degenerate_python_values_refused():
@@ -720,10 +719,8 @@ def test_simulate_refuses_a_rollout_that_cannot_fit_up_front(arm, backend):
 
     sc, arm_, _ = PAPER.prepared(arm)
     q0, v0 = sc.initial_state(arm_)
-    t0 = time.monotonic()
-    with pytest.raises(st.ParameterError, match="GB") as e:
+    with allocates_at_most(64 << 20), pytest.raises(st.ParameterError, match="GB") as e:  # before allocating
         st.simulate(arm_, sc.tip, sc.surface(), _Holds(arm_), q0, v0, duration=1e5, dt=1e-4, backend=backend)
-    assert time.monotonic() - t0 < 2  # refused before anything is allocated
     assert "log_every" in str(e.value) if backend == "kernel" else "backend='kernel'" in str(e.value)
     # the remedy works: what it names fits (the kernel allocates only the kept samples)
     if backend == "kernel":
@@ -739,14 +736,13 @@ def test_mifrenn_sizes_bounded():
     from softtip_pin.control.contact_id import MiFRENNSettings
     from softtip_pin.control.mifrenn import MiFRENN
 
-    t0 = time.monotonic()
-    for kw in ({"angle_sets": 10**5, "force_sets": 10**5}, {"angle_sets": 50, "force_sets": 50},
-               {"angle_sets": 2.5}, {"angle_sets": True}, {"angle_sets": 1}):
-        with pytest.raises(st.ParameterError):
-            MiFRENNSettings(**kw)
-    with pytest.raises(st.ParameterError, match="rules"):
-        MiFRENN(centers=[np.linspace(0, 1, 400)] * 2, widths=[0.1, 0.1], n_outputs=2)
-    assert time.monotonic() - t0 < 2
+    with allocates_at_most(16 << 20):  # 10^10 rules are refused from their count, never built
+        for kw in ({"angle_sets": 10**5, "force_sets": 10**5}, {"angle_sets": 50, "force_sets": 50},
+                   {"angle_sets": 2.5}, {"angle_sets": True}, {"angle_sets": 1}):
+            with pytest.raises(st.ParameterError):
+                MiFRENNSettings(**kw)
+        with pytest.raises(st.ParameterError, match="rules"):
+            MiFRENN(centers=[np.linspace(0, 1, 400)] * 2, widths=[0.1, 0.1], n_outputs=2)
     MiFRENNSettings(angle_sets=5, force_sets=5)  # legitimate sizes still build
 
 
@@ -765,11 +761,11 @@ def test_zipped_collada_that_inflates_past_the_budget_refused(tmp_path, capsys):
     assert (d / "meshes" / "m.zae").stat().st_size < 2e6  # small on disk
     text = st.arm_urdf_string().replace('<sphere radius="0.015"/>', '<mesh filename="meshes/m.zae"/>', 1)
     (d / "robot.urdf").write_text(text)
-    t0 = time.monotonic()
-    assert main(["check-urdf", str(d / "robot.urdf")]) == 2
+    with allocates_at_most(MAX_MESH_BYTES):  # refused from the zip's header, not by inflating it
+        assert main(["check-urdf", str(d / "robot.urdf")]) == 2
     err = capsys.readouterr().err
     _one_line_error(err)
-    assert "unpacks to" in err and time.monotonic() - t0 < 10
+    assert "unpacks to" in err
 
 
 def test_chain_whose_run_needs_several_data_refused(tmp_path):
@@ -784,10 +780,8 @@ def test_chain_whose_run_needs_several_data_refused(tmp_path):
     p = tmp_path / "chain.urdf"
     p.write_text(f'<robot name="c">{links}<link name="tip"/>{joints}<joint name="jt" type="fixed"><parent '
                  'link="l280"/><child link="tip"/></joint></robot>')
-    t0 = time.monotonic()
-    with pytest.raises(st.URDFError, match="copies"):
+    with allocates_at_most(64 << 20), pytest.raises(st.URDFError, match="copies"):  # by the estimate, before
         st.load_arm(p)
-    assert time.monotonic() - t0 < 5
 
 
 # --- item 10: one Plant, two threads ----------------------------------------------------------------------------

@@ -204,16 +204,14 @@ def _chain(n: int) -> str:
     return "".join(parts)
 
 
-def test_998_joint_chain_is_refused_by_a_memory_estimate_in_under_a_second(tmp_path):
+def test_998_joint_chain_is_refused_by_a_memory_estimate_before_allocating(tmp_path):
     """createData() would need ~24 GB (the OOM killer); the estimate refuses before Pinocchio builds anything."""
-    import time
+    from bounds import allocates_at_most
 
     p = _write(tmp_path, _chain(998))
     assert p.stat().st_size > 250_000
-    t0 = time.monotonic()
-    with pytest.raises(st.URDFError, match="998 degrees of freedom.*GB"):
+    with allocates_at_most(64 << 20), pytest.raises(st.URDFError, match="998 degrees of freedom.*GB"):
         st.load_arm(p)
-    assert time.monotonic() - t0 < 1.0
 
 
 def test_chain_within_the_memory_bound_loads(tmp_path):

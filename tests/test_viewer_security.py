@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bounds import finishes
 
 import softtip_pin as st
 from softtip_pin.sim.scenario import PAPER, run_scenario
@@ -119,9 +120,7 @@ def test_server_survives_websocket_churn(rollout):
             with socket.create_connection(("127.0.0.1", port), timeout=10) as s:
                 s.sendall(handshake)
                 assert s.recv(12).startswith(b"HTTP/1.1 101")
-        t0 = time.monotonic()
-        v.show(0)  # would block forever on a frozen server
-        assert time.monotonic() - t0 < 5
+        finishes(v.show, 0)  # would block forever on a frozen server
 
 
 def _view_process(run_dir, tmp_path):
@@ -276,7 +275,5 @@ def test_mesh_that_is_a_fifo_is_refused_without_blocking(rollout, tmp_path):
     d = _robot_dir(tmp_path, '<mesh filename="meshes/m.stl"/>')
     (d / "meshes").mkdir()
     os.mkfifo(d / "meshes" / "m.stl")
-    t0 = time.monotonic()
-    with pytest.raises(st.URDFError, match="not a regular file"):
-        _export(rollout, d / "robot.urdf", tmp_path / "p.html")
-    assert time.monotonic() - t0 < 10
+    _, err = finishes(_export, rollout, d / "robot.urdf", tmp_path / "p.html")  # opening a FIFO would block
+    assert isinstance(err, st.URDFError) and "not a regular file" in str(err), err
