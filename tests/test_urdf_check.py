@@ -38,7 +38,7 @@ BAD = {
     ),
     "negative_mass": (_sub(r'<mass value="0.6"/>', '<mass value="-0.6"/>'), "mass -0.6 kg"),
     "zero_mass_with_inertia": (_sub(r'<mass value="0.6"/>', '<mass value="0"/>'), "mass 0 kg but a non-zero inertia"),
-    "non_pd_inertia": (_sub(r'iyy="0.00456"', 'iyy="-0.1"'), "not positive definite"),
+    "non_pd_inertia": (_sub(r'iyy="0.00456"', 'iyy="-0.1"'), "not positive semi-definite"),
     "nan_mass": (_sub(r'<mass value="0.6"/>', '<mass value="nan"/>'), "not finite"),
     "inf_origin": (_sub(r'<origin xyz="0.4 0.0 0.0"', '<origin xyz="inf 0 0"'), "non-finite"),
     "garbage_number": (_sub(r'<origin xyz="0.4 0.0 0.0"', '<origin xyz="0.4 zero 0"'), "not a list of numbers"),
@@ -267,3 +267,43 @@ def test_proc_kmsg_does_not_hang():
     res = subprocess.run([sys.executable, "-m", "softtip_pin", "check-urdf", "/proc/kmsg"], capture_output=True,
                          text=True, timeout=60)
     assert res.returncode == 2 and "not a regular file" in res.stderr
+
+
+_POINT_MASS = ('<link name="ee"><inertial><mass value="0.2"/><inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" '
+               'izz="0"/></inertial></link><joint name="ee_j" type="fixed"><parent link="tip"/><child link="ee"/>'
+               '</joint></robot>')
+
+
+def test_a_point_mass_is_accepted_with_a_note(tmp_path, capsys):
+    """Issue 25 item 9: mass > 0 with no rotational inertia (talos' wrist_left_ft_link) is a point mass."""
+    plain = st.load_arm(_write(tmp_path, GOOD, "plain.urdf"))
+    arm = st.load_arm(_write(tmp_path, _sub(r"</robot>", _POINT_MASS)), tip_frame="ee")
+    assert [lk.name for lk in arm.summary.point_masses] == ["ee"]
+    # its gravity load is that of 0.2 kg at the tip: J_p(q)^T m g, J_p the tip's translational Jacobian
+    q = np.array([0.3, -0.5, 0.8])
+    extra = arm.gravity(q) - plain.gravity(q)
+    np.testing.assert_allclose(extra, plain.tip_jacobian(q)[:3].T @ np.array([0.0, 0.0, 0.2 * 9.81]), atol=1e-9)
+    assert main(["check-urdf", str(tmp_path / "robot.urdf"), "--tip-frame", "ee"]) == 0
+    out = capsys.readouterr().out
+    assert "note: links 'ee' (0.2 kg) have a mass and no rotational inertia: point masses (accepted)" in out
+
+
+@pytest.mark.parametrize("inertia, why", [
+    ('ixx="1e-4" ixy="0" ixz="0" iyy="1e-4" iyz="0" izz="-1e-4"', "not positive semi-definite"),
+    ('ixx="1e-4" ixy="2e-4" ixz="0" iyy="1e-4" iyz="0" izz="1e-4"', "not positive semi-definite"),  # indefinite
+])
+def test_a_negative_or_indefinite_inertia_stays_refused(inertia, why, tmp_path):
+    text = _sub(r"</robot>", _POINT_MASS.replace('ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"', inertia))
+    with pytest.raises(st.URDFError, match=why):
+        st.load_arm(_write(tmp_path, text), tip_frame="ee")
+
+
+def test_talos_left_arm_loads():
+    """example-robot-data's talos_left_arm has two point-mass force-torque links; it loads (issue 25)."""
+    from softtip_pin.robot.resources import example_robot_data_share
+
+    p = example_robot_data_share() / "example-robot-data" / "robots" / "talos_data" / "robots" / "talos_left_arm.urdf"
+    if not p.is_file():
+        pytest.skip(f"this example-robot-data has no {p.name}")
+    arm = st.load_arm(p, tip_frame="arm_left_7_link")
+    assert arm.nv == 7 and {lk.name for lk in arm.summary.point_masses} >= {"wrist_left_ft_link"}

@@ -23,6 +23,9 @@ def _cmd_check_urdf(args: argparse.Namespace) -> int:
     print(_table([(lk.name, f"{lk.mass:.4g}") for lk in s.links], ("link", "mass [kg]")))
     print(f"\nactuated joints: {len(s.actuated_joints)} (nv={arm.nv}); tip frame: '{shown(arm.tip_frame)}'; "
           f"total mass: {s.total_mass:.4g} kg")
+    if s.point_masses:
+        names = ", ".join(f"'{shown(lk.name)}' ({lk.mass:.4g} kg)" for lk in s.point_masses[:10])
+        print(f"note: links {names} have a mass and no rotational inertia: point masses (accepted)")
     off_chain = s.mimic_joints  # load_arm refused any on the chain to the tip
     if off_chain:
         names = ", ".join(f"'{shown(j.name)}' (copies '{shown(j.mimic)}')" for j in off_chain[:10])

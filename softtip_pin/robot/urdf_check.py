@@ -112,6 +112,11 @@ class URDFSummary:
         """Joints with a ``<mimic>`` element (each becomes an independent joint in Pinocchio)."""
         return tuple(j for j in self.joints if j.mimic is not None)
 
+    @property
+    def point_masses(self) -> tuple[LinkInfo, ...]:
+        """Links with a mass and no rotational inertia (all six entries 0): point masses, which Pinocchio takes."""
+        return tuple(lk for lk in self.links if lk.mass > 0.0 and not any(lk.inertia))
+
     def chain_to(self, frame: str) -> tuple[JointInfo, ...]:
         """The joints from the root link to ``frame`` (a link, or a joint's child link)."""
         by_child = {j.child: j for j in self.joints}
@@ -425,11 +430,15 @@ def _check_inertial(where: str, link: str, le) -> tuple[float, tuple]:
                 "mass, or remove its <inertial> if it is a massless frame."
             )
         return 0.0, _NO_INERTIA
+    if not np.any(inertia):
+        # A mass with no rotational inertia is a point mass (talos' force-torque sensor links, issue 25):
+        # Pinocchio takes it; check-urdf names it in a note. A negative or indefinite inertia stays refused.
+        return m, (tuple(float(x) for x in com), (0.0,) * 9)
     eig = np.linalg.eigvalsh(inertia)
-    if eig[0] <= 0.0:
+    if eig[0] < -1e-12 * max(1.0, float(np.abs(eig).max())) or eig[-1] <= 0.0:
         raise URDFError(
-            where, f"link '{link}' has an inertia that is not positive definite "
-            f"(eigenvalues {np.array2string(eig, precision=3)} kg·m²)."
+            where, f"link '{link}' has an inertia that is not positive semi-definite "
+            f"(eigenvalues {np.array2string(eig, precision=3)} kg·m²); a point mass has all six entries 0."
         )
     # A rigid body's principal moments obey I1 + I2 >= I3 (each is a sum of two of the three
     # second moments of the mass distribution); the tolerance admits thin rods and plates.
