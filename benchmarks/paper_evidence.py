@@ -397,7 +397,7 @@ Full numbers:
 
 def stability_section(maps):
     text = """
-## The stability domain over knowledge × damping (MODEL.md §3)
+## The stability domain over knowledge × damping (docs/controllers.md)
 
 Knowledge w is the MiFRENN's prior for the rolling lever, d̂₀ = r̂ − w p̂(f, θ) (w = 0 the rigid
 tip, w = 1 the nominal soft tip, w < 0 and w = 2 wrong beliefs); its prior for the plane is the

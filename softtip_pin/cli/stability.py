@@ -1,4 +1,4 @@
-"""``softtip stability``: the stability domain over knowledge × damping, measured two ways (MODEL.md §3)."""
+"""``softtip stability``: the stability domain over knowledge × damping, measured two ways (docs/controllers.md)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 r"""Identifying the contact geometry from what a controller really has: encoders and rigid kinematics.
 
-What a force controller needs and does not know (MODEL.md §3) is the plane's normal
+What a force controller needs and does not know (docs/controllers.md) is the plane's normal
 :math:`n` (for the split of the wrist reading into N and T, and for the direction it pushes)
 and the contact point's offset from the tip centre, :math:`O_5 - O_4 = -d\,n` with the rolling
 lever :math:`d = r - p` (for the rolling row). Both are in one kinematic fact that holds for

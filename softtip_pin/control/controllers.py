@@ -1,6 +1,6 @@
 r"""Force controllers for the soft-tip arm: one structure, four ways to know the contact.
 
-All share (MODEL.md §3)
+All share (docs/controllers.md)
 
 .. math::
 

@@ -1,8 +1,8 @@
 r"""The soft hemispherical tip on a rigid surface: geometry, restitution force and contact laws.
 
-Geometry (MODEL.md §1, generalised to 3-D). The plane passes through ``point`` with unit
+Geometry (docs/model.md, generalised to 3-D). The plane passes through ``point`` with unit
 normal :math:`n` pointing into free space; on a curved surface
-(:mod:`softtip_pin.physics.surface`, MODEL.md §6) its signed distance φ and its normal n at O4
+(:mod:`softtip_pin.physics.surface`, docs/model.md, curved surfaces) its signed distance φ and its normal n at O4
 take the plane's d and n. The tip is a hemisphere of radius *r* centred
 at the tip frame's origin :math:`O_4`; the unit vector :math:`u` along the tip axis (the
 tip frame's x axis, link 3's role) points from the link into the tip. With the signed
@@ -120,7 +120,7 @@ class SoftTip:
     The tip axis is the tip frame's x axis (link 3's direction for the shipped arm).
 
     The defaults are the paper scenario's tip (``PAPER.tip``, docs/scenario.md): r = 15 mm and
-    E = 100 kPa, a soft silicone (MODEL.md's range is 50 kPa – 1 MPa) that sinks p ≈ 1.7 mm at the
+    E = 100 kPa, a soft silicone (the range of soft silicones, 50 kPa – 1 MPa) that sinks p ≈ 1.7 mm at the
     1 N set-point, deep enough for the soft-contact geometry to matter and well inside the hemisphere.
     (Before 0.2 the class default was 200 kPa while the scenario used 100 kPa: ``st.SoftTip()`` was not
     the paper's tip.) The nominal modulus the controllers assume is ``NominalContact.young_modulus``,
@@ -191,7 +191,7 @@ def contact_points(o4: np.ndarray, u: np.ndarray, n: np.ndarray, d: float,
 def contact_geometry(o4: np.ndarray, u: np.ndarray, tip: SoftTip, surface: Surface) -> ContactGeometry:
     """Penetration, angle, O5 (the contact point Cs on a curved surface) and Op for a tip centre ``o4`` and axis ``u``.
 
-    On a curved surface (MODEL.md §6) φ and n are evaluated at O4: p = r − φ(O4), Cs = O4 − φ n,
+    On a curved surface (docs/model.md, curved surfaces) φ and n are evaluated at O4: p = r − φ(O4), Cs = O4 − φ n,
     cos θp = −u·n, and Op is where the tip axis meets the tangent plane at Cs.
     """
     if surface.curved:
@@ -249,7 +249,7 @@ def contact_wrench(law: str, E: float, xi: float, p: float, cos_theta: float, pd
 
 
 def energy_curvature_force(E: float, p: float, cos_theta: float, hu, force_out: np.ndarray) -> None:
-    r"""Add the energy law's curvature term :math:`(\partial P/\partial c)\,H u` to ``force_out`` (MODEL.md §6).
+    r"""Add the energy law's curvature term :math:`(\partial P/\partial c)\,H u` to ``force_out`` (docs/model.md, curved surfaces).
 
     With :math:`c = -u\cdot n(O_4)` the potential :math:`P = \pi E p^3/(3c^2)` depends on O4 through
     the normal too: :math:`\partial c/\partial x_{O_4} = -H u`, so :math:`-\nabla_{O_4} P` gains

@@ -1,6 +1,6 @@
 r"""The constrained plant: rigid arm, soft normal force, rolling tangent force, stick and slip.
 
-Equations of motion (MODEL.md §2), in contact (p > 0):
+Equations of motion (docs/model.md), in contact (p > 0):
 
 .. math::
 
@@ -24,7 +24,7 @@ of the tip's material point at O5 along the surface tangents,
     \quad r = O_5 - O_4 = -d\,n,\ \dot r = -(n\cdot v_{O_4})\,n
 
 and :math:`\kappa` (``drift_gain``) the velocity-level drift stabilisation.
-**Coulomb on the whole contact force** (MODEL.md §2): the surface carries the law's force
+**Coulomb on the whole contact force** (docs/model.md): the surface carries the law's force
 too, so with :math:`N = n\cdot F` its normal part and :math:`T_F = [t_1\ t_2]^\top F` its
 tangential part, the total tangential force is :math:`T = \lambda + T_F`. Rolling holds while
 :math:`\|T\| \le \mu N`. **Slip**: :math:`T = -\mu N\,\hat s` with :math:`\hat s` the slip
@@ -175,7 +175,7 @@ class Plant:
 
             raise ParameterError("surface radius", surface.radius,
                                  f"more than the tip radius r = {tip.radius:g} m: the contact model takes the surface "
-                                 "as flatter than the tip (MODEL.md §6); give a larger --surface-radius")
+                                 "as flatter than the tip (docs/model.md, curved surfaces); give a larger --surface-radius")
         self.state.n, self.state.T = self.n, self.T
         self.rows = self._active_rows()
         self._T_act = self.T[self.rows]
@@ -250,7 +250,7 @@ class Plant:
         The contact is decided by the state (p > 0); ``mode`` says what the tangential
         contact does while in contact (stick: constraint; slip: Coulomb along
         ``slip_dir``, or along the current slip velocity when it is not negligible).
-        On a curved surface φ, n, H and the tangents are evaluated at O4 first (MODEL.md §6).
+        On a curved surface φ, n, H and the tangents are evaluated at O4 first (docs/model.md, curved surfaces).
         """
         pin, d, s, m = self._pin, self.data, self.state, self.model
         pin.computeAllTerms(m, d, q, v)  # M (upper), nle, joint Jacobians, velocities, bias accelerations
@@ -440,7 +440,7 @@ def _matvec(H, x) -> np.ndarray:
 
 
 def _curvature_drift(T, n, e, H, v4, w, dist) -> np.ndarray:
-    r"""The rolling drift's curved-surface terms, both tangents (MODEL.md §6, docs/model.md).
+    r"""The rolling drift's curved-surface terms, both tangents (docs/model.md, curved surfaces, docs/model.md).
 
     With :math:`\dot n = H v_{O_4}` and :math:`r = C_s - O_4 = -\varphi n`, :math:`\dot r` gains
     :math:`-\varphi\dot n` and the tangents turn (:math:`t_1 = e\times n/|e\times n|`, :math:`t_2 = n\times t_1`):

@@ -2,7 +2,7 @@ r"""What a controller measures: joint encoders and a 6-axis wrist force/torque s
 
 The wrist sensor sits in the tip frame (the frame whose axis plays link 3's role) and measures
 the **whole contact wrench** that the surface exerts on the tip, in its own axes, about the tip
-frame's origin O4 (MODEL.md §3). With :math:`F` and :math:`\tau_F` the contact law's force and
+frame's origin O4 (docs/controllers.md). With :math:`F` and :math:`\tau_F` the contact law's force and
 torque at O4 and :math:`T = [t_1\ t_2]^\top\lambda` the rolling (or friction) multiplier acting
 at the material point O5:
 

@@ -40,7 +40,7 @@ def data_memory_estimate(nv: int) -> int:
 
     Measured with Pinocchio 4.1 (peak resident set of a serial chain): 2 MB at 25 joints,
     39 MB at 100, 0.5 GB at 200, 1.7 GB at 300; it grows as nv³. 70·nv³ bytes bounds every
-    measurement from above (ECOSYSTEM.md: 4 GB at 400, 24 GB at 998).
+    measurement from above (measured: 4 GB at 400, 24 GB at 998).
     """
     return int(70 * nv**3 + 8 * 1024**2)
 

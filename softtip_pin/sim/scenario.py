@@ -1,6 +1,6 @@
 """Named scenarios: every value of the paper scenario in one place.
 
-The excerpt gives no numbers for its simulations, so MODEL.md §5 asks for physically sensible
+The excerpt gives no numbers for its simulations, so we chose physically sensible
 ones, stated once and kept. They are here, and docs/scenario.md explains each choice.
 """
 
@@ -44,7 +44,7 @@ class Scenario:
     tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
     surface_height: float = 0.0  # [m]
     surface_tilt: float = 0.0  # [rad] unknown to the controllers
-    # the shape (MODEL.md §6): "plane", "sphere" or "cylinder", tangent to that plane at the contact point
+    # the shape (docs/model.md, curved surfaces): "plane", "sphere" or "cylinder", tangent to that plane at the contact point
     surface_shape: str = "plane"
     surface_radius: float = 0.05  # [m] a sphere's or cylinder's radius (unused by a plane)
     surface_inside: bool = False  # the tip inside the shape: a bowl, a pipe (concave)
@@ -79,7 +79,7 @@ class Scenario:
             if not self.surface_radius > self.tip.radius:
                 raise _PE("--surface-radius", self.surface_radius,
                           f"more than the tip radius {self.tip.radius:g} m: the contact model takes the surface as "
-                          "flatter than the tip (MODEL.md §6)")
+                          "flatter than the tip (docs/model.md, curved surfaces)")
             if self.surface_radius > 1e6:
                 raise _PE("--surface-radius", self.surface_radius, "at most 1e6 m (a plane: --surface plane)")
             if self.surface_inside and not self.z0 < self.surface_radius:
@@ -90,7 +90,7 @@ class Scenario:
                       "centre would start inside the surface)")
 
     def surface(self) -> Surface:
-        """The true surface: a plane, or a sphere or cylinder tangent to it at the contact point (MODEL.md §6).
+        """The true surface: a plane, or a sphere or cylinder tangent to it at the contact point (docs/model.md, curved surfaces).
 
         The plane is ``surface_height`` above the nominal contact point, tilted about it; a curved shape
         of ``surface_radius`` is tangent to that plane there.

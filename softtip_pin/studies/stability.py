@@ -1,4 +1,4 @@
-r"""The stability domain, measured two ways that need no proof (MODEL.md §3).
+r"""The stability domain, measured two ways that need no proof (docs/controllers.md).
 
 **Spectral radius of the sampled-data loop at its equilibrium.** The closed loop advances by
 one control period T through the map :math:`x_{k+1} = \Phi(x_k)` with the state
