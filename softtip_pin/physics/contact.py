@@ -191,7 +191,7 @@ def contact_points(o4: np.ndarray, u: np.ndarray, n: np.ndarray, d: float,
 def contact_geometry(o4: np.ndarray, u: np.ndarray, tip: SoftTip, surface: Surface) -> ContactGeometry:
     """Penetration, angle, O5 (the contact point Cs on a curved surface) and Op for a tip centre ``o4`` and axis ``u``.
 
-    On a curved surface (docs/model.md, curved surfaces) φ and n are evaluated at O4: p = r − φ(O4), Cs = O4 − φ n,
+    On a curved surface (docs/model.md) φ and n are evaluated at O4: p = r − φ(O4), Cs = O4 − φ n,
     cos θp = −u·n, and Op is where the tip axis meets the tangent plane at Cs.
     """
     if surface.curved:
@@ -249,7 +249,7 @@ def contact_wrench(law: str, E: float, xi: float, p: float, cos_theta: float, pd
 
 
 def energy_curvature_force(E: float, p: float, cos_theta: float, hu, force_out: np.ndarray) -> None:
-    r"""Add the energy law's curvature term :math:`(\partial P/\partial c)\,H u` to ``force_out`` (docs/model.md, curved surfaces).
+    r"""Add the energy law's curvature term :math:`(\partial P/\partial c)\,H u` to ``force_out`` (docs/model.md).
 
     With :math:`c = -u\cdot n(O_4)` the potential :math:`P = \pi E p^3/(3c^2)` depends on O4 through
     the normal too: :math:`\partial c/\partial x_{O_4} = -H u`, so :math:`-\nabla_{O_4} P` gains

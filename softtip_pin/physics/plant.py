@@ -175,7 +175,7 @@ class Plant:
 
             raise ParameterError("surface radius", surface.radius,
                                  f"more than the tip radius r = {tip.radius:g} m: the contact model takes the surface "
-                                 "as flatter than the tip (docs/model.md, curved surfaces); give a larger --surface-radius")
+                                 "as flatter than the tip (docs/model.md); give a larger --surface-radius")
         self.state.n, self.state.T = self.n, self.T
         self.rows = self._active_rows()
         self._T_act = self.T[self.rows]

@@ -1,4 +1,4 @@
-r"""The rigid surface the tip touches, behind one small interface: plane, sphere, cylinder (docs/model.md, curved surfaces).
+r"""The rigid surface the tip touches, behind one small interface: plane, sphere, cylinder (docs/model.md).
 
 Every surface is a signed distance :math:`\varphi(x)` (positive in free space), its outward unit
 normal :math:`n = \nabla\varphi` and its curvature :math:`H = \nabla^2\varphi`, evaluated wherever

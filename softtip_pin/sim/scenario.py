@@ -44,7 +44,7 @@ class Scenario:
     tip: SoftTip = SoftTip(radius=0.015, young_modulus=1.0e5, damping=0.0, friction=1.0, law="seed")
     surface_height: float = 0.0  # [m]
     surface_tilt: float = 0.0  # [rad] unknown to the controllers
-    # the shape (docs/model.md, curved surfaces): "plane", "sphere" or "cylinder", tangent to that plane at the contact point
+    # the shape (docs/model.md): "plane", "sphere" or "cylinder", tangent to that plane at the contact point
     surface_shape: str = "plane"
     surface_radius: float = 0.05  # [m] a sphere's or cylinder's radius (unused by a plane)
     surface_inside: bool = False  # the tip inside the shape: a bowl, a pipe (concave)
@@ -90,7 +90,7 @@ class Scenario:
                       "centre would start inside the surface)")
 
     def surface(self) -> Surface:
-        """The true surface: a plane, or a sphere or cylinder tangent to it at the contact point (docs/model.md, curved surfaces).
+        """The true surface: a plane, or a sphere or cylinder tangent to it at the contact point (docs/model.md).
 
         The plane is ``surface_height`` above the nominal contact point, tilted about it; a curved shape
         of ``surface_radius`` is tangent to that plane there.
