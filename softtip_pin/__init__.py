@@ -48,9 +48,9 @@ from .sim.batch import BatchRun, simulate_batch
 from .sim.rollout import Rollout
 from .sim.simulate import DEFAULT_DT, INTEGRATORS, simulate, zero_torque
 
-__version__ = "0.1.0"
+__version__ = "0.4.0"  # = pyproject.toml's [project] version (tests/test_release.py)
 
-_compat.install()  # the 0.1 module paths (softtip_pin.contact, ...) still import, with a DeprecationWarning
+_compat.install()  # the module paths of 0.1-0.3 (softtip_pin.contact, ...) still import, with a DeprecationWarning
 
 __all__ = [
     "__version__",

@@ -1,8 +1,9 @@
-"""The module paths of softtip-pin 0.1, before the layers: each still imports, with a DeprecationWarning.
+"""The module paths of softtip-pin 0.1–0.3, before the layers (0.4.0): each still imports, with a DeprecationWarning.
 
 ``import softtip_pin.contact`` (or ``from softtip_pin.controllers import make_controller``) finds
 an alias module whose names are those of the modules that now hold them; the classes and
-functions are the same objects, so ``isinstance`` and pickles agree. The old paths go in 0.3;
+functions are the same objects, so ``isinstance`` and pickles agree. The old paths go in 0.6
+(:data:`REMOVED_IN`: deprecated in 0.4.0, kept through 0.5);
 CHANGELOG.md lists them, and docs/architecture.md has the table.
 """
 
@@ -16,6 +17,8 @@ import types
 import warnings
 
 __all__ = ["OLD_PATHS", "install"]
+
+REMOVED_IN = "0.6"  # the release without the old paths (deprecated in 0.4.0); every message and doc says this one
 
 OLD_PATHS: dict[str, tuple[str, ...]] = {
     "model": ("robot.model",), "robots": ("robot.robots",), "urdf_check": ("robot.urdf_check",),
@@ -59,7 +62,7 @@ class _Loader(importlib.abc.Loader):
 
     def create_module(self, spec):
         new = [f"softtip_pin.{t}" for t in OLD_PATHS[self.old]]
-        warnings.warn(f"softtip_pin.{self.old} is now {new[0]}; the old path goes in softtip-pin 0.3",
+        warnings.warn(f"softtip_pin.{self.old} is now {new[0]}; the old path goes in softtip-pin {REMOVED_IN}",
                       DeprecationWarning, stacklevel=2)
         return _Alias(spec.name, tuple(importlib.import_module(n) for n in new))
 

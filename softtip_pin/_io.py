@@ -155,7 +155,7 @@ def remove_stale_temporaries(folder: Path, names: Iterable[str]) -> list[Path]:
     """Remove the temporaries :func:`atomic_write` left for ``names`` in ``folder`` when its writer was killed.
 
     ``.<name>.<pid>.<8 characters>.tmp`` whose process is gone, and the older ``.<name>.<8 characters>.tmp``
-    (no pid) of softtip before 0.2. Call it while holding the folder's lock, so no live writer of these
+    (no pid) of softtip before 0.4. Call it while holding the folder's lock, so no live writer of these
     names can be in that folder. Returns what was removed.
     """
     pattern = re.compile(r"^\.(?P<name>" + "|".join(re.escape(n) for n in names) +

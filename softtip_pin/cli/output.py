@@ -94,7 +94,7 @@ class OutputRecord:
     writes it (:meth:`add`, the manifest rewritten atomically each time, so a killed run leaves an exact
     record). A recorded file is removed only while it is still the very file written (a regular file of
     the recorded size and modification time): a file a user put there, or replaced ours with, is kept,
-    and so is everything in a folder without a manifest (a folder of softtip before 0.2, or your own).
+    and so is everything in a folder without a manifest (a folder of softtip before 0.4, or your own).
     Call it while holding the folder's lock.
     """
 
