@@ -8,11 +8,11 @@ import os
 import re
 import sys
 import tarfile
-import tomllib
 import zipfile
 from pathlib import Path
 
 import pytest
+import tomllib
 
 import softtip_pin
 from softtip_pin import _compat
