@@ -35,7 +35,7 @@ what it writes to --out DIR:
 examples:
   softtip run                                   paper scenario, MiFRENN controller -> results/paper_mifrenn
   softtip run --controller oracle               the known-Jacobian best case -> results/paper_oracle
-  softtip run --sensor-noise 0.01               -> results/paper_mifrenn_sensor.noise=0.01 (never over the main run)
+  softtip run --sensor-noise 0.01               -> results/paper_mifrenn_sensor.noise-0.01 (never over the main run)
   softtip run --young-modulus 5e4 --surface-tilt 0.3 --out results/robust   a plant the controller is not told about
   softtip run --robot ur5                       on example-robot-data's UR5 -> results/paper_ur5_mifrenn
   softtip run --robot ur5 --tip-axis -z         another tip axis (x, y, z, -x, -y, -z or "ax ay az")
@@ -158,13 +158,31 @@ def _not_converged_hint(r, s) -> str | None:
     return None
 
 
-MAX_FOLDER_NAME = 120
+MAX_FOLDER_NAME = 80
 """Longest default folder name [characters]; a longer list of changes is cut and ends in a hash of it all."""
 
 
 def _token(text: str) -> str:
-    """``key=value`` as a folder-name part: no spaces, brackets or path separators."""
-    return re.sub(r"[^A-Za-z0-9._=+,-]", "", text.replace(", ", ","))
+    """``key=value`` as a shell-safe folder-name part (letters, digits, ``-``, ``_``, ``.``): ``key-value``.
+
+    In the value a minus sign is ``m`` (``surface_tilt=-0.1`` -> ``surface_tilt-m0.1``), a list's commas are
+    ``_``, an exponent's ``+`` goes (``2e+05`` -> ``2e05``); anything else outside the set is dropped.
+    """
+    key, sep, value = text.partition("=")
+    value = re.sub(r"(?<![0-9.eE])-", "m", value.replace(", ", ",")).replace("+", "").replace(",", "_")
+    out = f"{key}-{value}" if sep else key
+    return re.sub(r"[^A-Za-z0-9._-]", "", out)
+
+
+def _axis_token(axis) -> str:
+    """A tip axis for a folder name: ``x``, ``mz`` (−z) for a unit axis, else its components."""
+    a = np.asarray(axis, dtype=float)
+    for i, name in enumerate("xyz"):
+        if np.allclose(a, np.eye(3)[i]):
+            return name
+        if np.allclose(a, -np.eye(3)[i]):
+            return "m" + name
+    return ",".join(f"{c:.4g}" for c in a)
 
 
 def run_identity(args, sc, changed: list[str]) -> dict:
@@ -183,28 +201,33 @@ def run_identity(args, sc, changed: list[str]) -> dict:
     axis = None if getattr(args, "tip_axis", None) is None else list(sc.tip_axis)
     if axis is not None and np.allclose(axis, spec.tip_axis if spec is not None else (1.0, 0.0, 0.0)):
         axis = None
+    # a --urdf run must name its tip: the frame and axis are part of the robot, not changes of the scenario
+    # (kept here, so that a run with another tip never replaces this one's folder silently; not in its name:
+    # default_folder(..., urdf=True))
     return {"scenario": sc.name, "robot": robot_label(sc), "controller": args.controller,
             "changed": list(changed), "tip_frame": frame, "tip_axis": axis,
             "integrator": args.integrator, "seed": args.seed, "backend": args.backend,
             "log_every": args.log_every}
 
 
-def default_folder(identity: dict, unseeded_changes: list[str]) -> str:
+def default_folder(identity: dict, unseeded_changes: list[str], urdf: bool = False) -> str:
     """``results/<scenario>[_<robot>]_<controller>[_<change>...]``: a changed run gets a folder of its own.
 
     ``softtip run`` writes ``results/paper_mifrenn``; ``softtip run --sensor-noise 0.01`` writes
-    ``results/paper_mifrenn_sensor.noise=0.01``, so it never replaces the main job's results. Names
-    longer than :data:`MAX_FOLDER_NAME` are cut and end in a hash of every change.
+    ``results/paper_mifrenn_sensor.noise-0.01``, so it never replaces the main job's results. A name is
+    shell-safe (letters, digits, ``-``, ``_``, ``.``: :func:`_token`); one longer than
+    :data:`MAX_FOLDER_NAME` is cut and ends in a hash of every change (``summary.json``'s ``"run"`` keeps
+    the whole list). A ``--urdf`` run's tip frame and axis are its robot's, not changes: not in the name.
     """
     import hashlib
 
     head = f"{identity['scenario']}_{identity['controller']}" if identity["robot"] == "arm3" else \
         f"{identity['scenario']}_{identity['robot']}_{identity['controller']}"
     parts = [_token(c) for c in unseeded_changes]
-    if identity["tip_frame"] is not None:
+    if identity["tip_frame"] is not None and not urdf:
         parts.append(_token(f"tip_frame={identity['tip_frame']}"))
-    if identity["tip_axis"] is not None:
-        parts.append(_token("tip_axis=" + ",".join(f"{c:.4g}" for c in identity["tip_axis"])))
+    if identity["tip_axis"] is not None and not urdf:
+        parts.append(_token("tip_axis=" + _axis_token(identity["tip_axis"])))
     for key, default in (("integrator", "heun"), ("seed", None), ("backend", None), ("log_every", 1)):
         if identity[key] != default:
             parts.append(_token(f"{key}={identity[key]}"))
@@ -271,7 +294,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_viewer_meshes(arm)
     robot = robot_label(sc)
     identity = run_identity(args, sc, changed)
-    out = prepare_out(args.out or default_folder(identity, unseeded))
+    out = prepare_out(args.out or default_folder(identity, unseeded, urdf=sc.urdf is not None))
     with folder_lock(out):
         check_folder_run(out, identity, args.force)
         check_foreign_files(out, args)
@@ -404,7 +427,7 @@ def add_command(sub) -> None:
     add_robot_flags(p)
     p.add_argument("--out", metavar="DIR", help="output folder (default: results/<scenario>_<controller>, "
                    "results/<scenario>_<robot>_<controller> for another robot, followed by what changed: "
-                   "results/paper_mifrenn_sensor.noise=0.01)")
+                   "results/paper_mifrenn_sensor.noise-0.01)")
     p.add_argument("--force", action="store_true", help="replace a run made with other parameters in --out "
                    "(without it, such a folder is refused; the same run again always replaces its own)")
     p.add_argument("--view", action="store_true", help="then replay in the browser (live server) until Ctrl-C")
