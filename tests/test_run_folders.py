@@ -92,8 +92,8 @@ def test_a_urdf_runs_tip_is_not_a_change_and_names_stay_shell_safe():
              "backend": None, "log_every": 1}
     assert default_folder(ident, [], urdf=True) == "results/paper_kinova_mifrenn"
     # on a named robot another tip frame or axis is a change, named safely
-    assert default_folder({**ident, "robot": "ur5"}, []) == "results/paper_ur5_mifrenn_tip_frame-j2s6s200_end_effector" \
-        "_tip_axis-z"
+    assert default_folder({**ident, "robot": "ur5"}, []) == \
+        "results/paper_ur5_mifrenn_tip_frame-j2s6s200_end_effector_tip_axis-z"
     many = [f"gains.k{i}={-0.5 * i:.4g}" for i in range(30)]
     name = default_folder({**ident, "changed": many}, many, urdf=True).removeprefix("results/")
     assert re.fullmatch(r"[A-Za-z0-9._-]+", name) and len(name) <= MAX_FOLDER_NAME
