@@ -42,7 +42,7 @@ examples:
   softtip run --surface sphere --surface-radius 0.08   press on a ball the controllers take for a plane
   softtip run --surface cylinder --surface-inside      inside a pipe of 5 cm (a bowl: --surface sphere)
   softtip run --scenario contour                follow an unknown cylinder by touch, recover its shape
-  softtip run --urdf my_arm.urdf --tip-frame tool --tip-axis z   your own robot (docs/robots.md)
+  softtip run --urdf my_arm.urdf --tip-frame tip --tip-axis x    your own robot (docs/robots.md)
   softtip run --view                            and replay it in the browser until Ctrl-C
 
 the default folder is named after the scenario, the robot, the controller and every parameter changed;

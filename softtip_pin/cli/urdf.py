@@ -14,8 +14,10 @@ def _cmd_urdf(args: argparse.Namespace) -> int:
     from ..robot.arm_params import DEFAULT_ARM, ArmParams, write_arm_urdf
 
     values = {f.name: getattr(args, f.name) for f in fields(ArmParams) if getattr(args, f.name, None) is not None}
-    params = ArmParams(**{**{f.name: getattr(DEFAULT_ARM, f.name) for f in fields(ArmParams)}, **values})
     out = Path(args.out)
+    # a variant is named after its file, as softtip run --urdf FILE and its folders call it (my_arm.urdf: my_arm)
+    values.setdefault("name", out.stem or DEFAULT_ARM.name)
+    params = ArmParams(**{**{f.name: getattr(DEFAULT_ARM, f.name) for f in fields(ArmParams)}, **values})
     write_arm_urdf(out, params)
     print(f"wrote {out}  ({params})")
     return 0
@@ -41,6 +43,7 @@ def add_command(sub) -> None:
                  "run --urdf loads this file; run --radius overrides the true one" if name == "tip_radius" else "")
         p.add_argument(f"--{name.replace('_', '-')}", dest=name, type=float, metavar="X",
                        help=f"[{unit}] (default {getattr(ArmParams(), name):g}){extra}")
-    p.add_argument("--name", default=None, help="robot name in the file")
+    p.add_argument("--name", default=None, help="robot name in the file (default: the file's stem, as softtip run "
+                   "--urdf FILE names it)")
     p.add_argument("--out", required=True, metavar="FILE", help="where to write the URDF")
     p.set_defaults(func=_cmd_urdf)

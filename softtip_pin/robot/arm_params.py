@@ -44,7 +44,7 @@ class ArmParams:
     tip_radius: float = 0.015  # [m] radius r of the soft hemispherical tip (drawn, and simulated: prepare)
     joint_limit: float = math.pi  # [rad] symmetric joint limit |q_i| <= joint_limit
     effort_limit: float = 50.0  # [N·m] declared actuator limit (not enforced by the plant)
-    name: str = "softtip_arm3"
+    name: str = "arm3"  # the shipped arm has one name: softtip robots, run_scenario, Rollout, URDF
 
     def __post_init__(self) -> None:
         for f in ("l1", "l2", "l3"):

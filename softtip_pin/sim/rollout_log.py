@@ -91,12 +91,22 @@ class RolloutLog:
         return build_rollout(self.rec, self.internals, n, success, message, *args)
 
 
+def _robot_name(arm) -> str:
+    """The robot's name in a rollout: its URDF's ``<robot name>`` (the shipped arm's is ``arm3``, its name in
+    ``softtip robots`` and ``run_scenario``), else the file's stem; a scenario's meta names it as it was asked."""
+    from pathlib import Path
+
+    summary = getattr(arm, "summary", None)
+    name = getattr(summary, "robot_name", "") or ""
+    return name or (Path(arm.urdf_path).stem if getattr(arm, "urdf_path", None) else "?")
+
+
 def build_rollout(rec, internals, n, success, message, arm, tip, surface, dt, integrator, meta, controller,
                   every, sensor) -> Rollout:
     """A :class:`~softtip_pin.Rollout` of the first ``n`` rows of the arrays, with the run's parameters in meta."""
     kw = {k: val[:n] for k, val in rec.items()}
     info = {
-        "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
+        "robot": _robot_name(arm), "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
         "tip": init_fields(tip), "surface": surface.describe(),
         "dt": dt, "integrator": integrator, "control_period": dt * every, "sensor": init_fields(sensor),
         "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
