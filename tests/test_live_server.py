@@ -328,3 +328,83 @@ def test_a_taken_port_is_one_line():
         r = subprocess.run([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", str(port)],
                            capture_output=True, text=True, timeout=180)
     assert r.returncode == 2 and "--port" in r.stderr and "Traceback" not in r.stderr
+
+
+# --- signals in every phase of the start-up (issue 27, item 2) ---------------------------------------
+_SWALLOWING = r"""
+import sys, time
+import softtip_viz.live as vl
+
+_init = vl.LiveScene.__init__
+
+
+def init(self, *a, **k):  # a phase of the start-up inside a library that catches BaseException (trimesh's imports)
+    print("swallowing", file=sys.stderr, flush=True)
+    end = time.monotonic() + 30
+    while time.monotonic() < end:
+        try:
+            time.sleep(0.01)
+        except BaseException:
+            pass
+    _init(self, *a, **k)
+
+
+vl.LiveScene.__init__ = init
+from softtip_pin.cli.main import main
+raise SystemExit(main(sys.argv[1:]))
+"""
+
+
+def _ended(proc, timeout=10.0):
+    try:
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        return None
+
+
+def test_sigterm_in_a_start_up_phase_that_swallows_it_still_ends_softtip_live():
+    """trimesh's optional imports catch BaseException: a Terminated raised there was lost, and the process
+    went on to serve. The start-up's handler ends the process itself."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-c", _SWALLOWING, "live", "--no-browser", "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        for line in proc.stderr:
+            if "swallowing" in line:
+                break
+        else:
+            raise AssertionError(f"never reached the phase: {proc.wait()}")
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGTERM)
+        rc = _ended(proc)
+        out = proc.stdout.read()
+        assert rc == 143, (rc, out)
+        assert "http" not in out
+        assert "terminated" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.3, 0.9, 1.5, 2.1, 2.7])
+def test_sigterm_at_any_moment_of_the_first_3_s_ends_softtip_live_with_143(delay):
+    """Imports, kernel load, preview, server start, serving: every phase honours SIGTERM. Before Python
+    reaches softtip's code the default handler ends it (killed by SIGTERM: the shell's 143 too)."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", "0"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+    try:
+        time.sleep(delay)
+        proc.send_signal(signal.SIGTERM)
+        rc = _ended(proc)
+        assert rc in (143, -signal.SIGTERM), rc
+        err = proc.stderr.read()
+        assert "Traceback" not in err and "leaked" not in err
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

@@ -5,10 +5,12 @@ from __future__ import annotations
 import argparse
 import gc
 import os
+import signal
 import sys
 import threading
 import time
 
+from .._interrupts import raise_pending
 from ..exceptions import SofttipError
 from .flags import HelpFormatter, add_robot_flags, add_scenario_flags, check_run_flags, float_flag, scenario_from_args
 
@@ -50,7 +52,67 @@ def _open_browser(url: str) -> None:
     threading.Thread(target=webbrowser.open, args=(url,), name="softtip-live-browser", daemon=True).start()
 
 
+class _EndAtOnce:
+    """Within the block (the start-up), SIGTERM and Ctrl-C end the process at once: exit 143 / 130.
+
+    The start-up imports trimesh (through Pinocchio's viewers), loads the kernel, runs the preview and
+    starts the server: seconds on a loaded machine. An exception raised from a signal handler there can
+    be swallowed (trimesh's optional imports catch ``BaseException``: 6 of 20 SIGTERMs were lost, and the
+    process went on to serve), and a flag checked between the phases would wait for a phase of 3 s. The
+    start-up has nothing to keep (no file written, the socket closes with the process), so the handler
+    itself ends the process (``os._exit``, after one line on stderr), whatever the main thread is doing.
+    Main thread only (elsewhere it changes nothing). :meth:`release` (or leaving the block) puts the
+    previous handlers back (the CLI's, which raise) and raises a signal that arrived before the block and
+    was swallowed.
+    """
+
+    def __enter__(self):
+        self._previous = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self._previous[sig] = signal.signal(sig, _end_at_once)
+        raise_pending()  # one that came before the block and was swallowed on the way
+        return self
+
+    def release(self) -> None:
+        """The start-up is over: the previous handlers again; a swallowed signal raised now."""
+        previous, self._previous = self._previous, {}
+        for sig, handler in previous.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+        raise_pending()
+
+    def __exit__(self, kind, value, tb):
+        if kind is None:
+            self.release()
+        else:
+            previous, self._previous = self._previous, {}
+            for sig, handler in previous.items():
+                signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+        return False
+
+
+def _end_at_once(signum, frame):
+    """The start-up's handler: one line, then exit 143 (SIGTERM) or 130 (Ctrl-C), at once."""
+    term = signum == signal.SIGTERM
+    try:
+        os.write(2, b"softtip: terminated\n" if term else b"softtip: interrupted\n")  # print() is not reentrant
+    except OSError:
+        pass
+    os._exit(143 if term else 130)
+
+
 def _cmd_live(args: argparse.Namespace) -> int:
+    guard = _EndAtOnce().__enter__()
+    try:
+        started = _start(args)
+    except BaseException:
+        guard.__exit__(*sys.exc_info())
+        raise
+    return _serve(guard, *started)
+
+
+def _start(args: argparse.Namespace):
+    """Everything up to the URL printed: the session, the scene, the server listening, the pacing thread."""
     from ..sim.live import LiveSession
     from ..sim.realtime import RealTimeRunner
 
@@ -80,23 +142,30 @@ def _cmd_live(args: argparse.Namespace) -> int:
     sys.setswitchinterval(5e-4)
     gc.collect()
     gc.freeze()
+    server.start()
+    runner.start()
+    print(server.url, flush=True)
+    for note in session.notes:
+        print(f"  {note}", file=sys.stderr)
+    print(f"  {session.arm.nv} joints, dt = {sc.dt:g} s, {args.speed:g} x real time; Ctrl-C to stop",
+          file=sys.stderr, flush=True)
+    if not args.no_browser:
+        if _has_display():
+            _open_browser(server.url)
+        else:
+            print("  no display here: open the URL above in a browser", file=sys.stderr, flush=True)
+    return session, runner, server, stop_after, previous_interval
+
+
+def _serve(guard: _EndAtOnce, session, runner, server, stop_after, previous_interval) -> int:
+    """Serve until Ctrl-C, SIGTERM or ``--duration``; then stop the threads."""
     try:
-        server.start()
-        runner.start()
-        print(server.url, flush=True)
-        for note in session.notes:
-            print(f"  {note}", file=sys.stderr)
-        print(f"  {session.arm.nv} joints, dt = {sc.dt:g} s, {args.speed:g} x real time; Ctrl-C to stop",
-              file=sys.stderr, flush=True)
-        if not args.no_browser:
-            if _has_display():
-                _open_browser(server.url)
-            else:
-                print("  no display here: open the URL above in a browser", file=sys.stderr, flush=True)
+        guard.release()  # from here a signal raises (Terminated, KeyboardInterrupt) and the threads are stopped
         while runner.alive:
             if stop_after is not None and session.t >= stop_after:
                 break
             time.sleep(0.05)  # Ctrl-C (KeyboardInterrupt) and SIGTERM (Terminated) arrive here
+            raise_pending()  # and one that something swallowed is raised here, within 50 ms
         timing = runner.timing(60.0)
         print(f"softtip live: stopped at t = {session.t:.2f} s; step lag p50 {_ms(timing['lag_p50_ms'])}, "
               f"p99 {_ms(timing['lag_p99_ms'])}, max {_ms(timing['lag_max_ms'])} (last 60 s)", file=sys.stderr)
