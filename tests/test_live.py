@@ -45,7 +45,77 @@ def test_a_bad_request_names_its_field(fields, body, field):
     with pytest.raises(ParameterError) as e:
         check_request(body, fields)
     assert e.value.name == field
-    assert "expected" in str(e.value)
+    assert field in str(e.value) and "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("body, message", [
+    ({"bogus": 1}, "unknown field 'bogus'; known: f_n_des, f_t_des, surface_tilt"),
+    ({"f_n_des": "abc"}, "f_n_des must be a number in [0.1, 3] N (got 'abc')"),
+    ({"f_n_des": None}, "f_n_des must be a number"),
+    ({"f_n_des": True}, "f_n_des must be a number"),
+    ({"f_n_des": math.inf}, "f_n_des must be a finite number"),
+    ({"f_n_des": 9}, "f_n_des = 9 is out of range: expected [0.1, 3] N"),
+    ({"f_n_des": 10 ** 399}, "f_n_des = a 400-digit integer is out of range: expected [0.1, 3] N"),
+    ({"young_modulus": -10 ** 399}, "young_modulus = a 400-digit integer is out of range"),
+    ({"kv": 10 ** 399}, "kv = a 400-digit integer is out of range"),
+    ({"push": [0, 0, 10 ** 399]}, "push = [0, 0, 1000000000"),
+    ({"push": [0, 0, 1e308]}, "expected a force of at most 20 N"),
+    ({"push": "down"}, "push must be [fx, fy, fz], three numbers in N"),
+    ({"controller": ["x"]}, "controller must be one of mifrenn"),
+    ({"pause": 1}, "pause must be true or false (got 1)"),
+    ({"reset": False}, "reset must be true"),
+    ([], "the body must be a JSON object with one or more of f_n_des"),
+])
+def test_a_bad_request_says_what_to_send(fields, body, message):
+    """One sentence: the field, what it must be, and the value refused (shown short: an integer of 400
+    digits by its length), never "(unknown field) is out of range" nor an OverflowError."""
+    with pytest.raises(ParameterError) as e:
+        check_request(body, fields)
+    assert message in str(e.value)
+    assert len(str(e.value)) < 300
+
+
+def _hostile(rng, depth=0):
+    kinds = ["int", "bigint", "float", "str", "bool", "none", "list", "dict", "inf"]
+    kind = kinds[rng.integers(len(kinds) - (2 if depth > 3 else 0))]
+    if kind == "int":
+        return int(rng.integers(-10 ** 6, 10 ** 6))
+    if kind == "bigint":
+        return int(rng.choice([-1, 1])) * 10 ** int(rng.integers(15, 4000))
+    if kind == "float":
+        return float(rng.choice([0.5, -1e300, 1e-320, 2.0, 1e308]))
+    if kind == "inf":
+        return float(rng.choice([math.inf, -math.inf, math.nan]))
+    if kind == "str":
+        return str(rng.choice(["", "abc", "1.5", "mifrenn", "x" * 5000]))
+    if kind == "bool":
+        return bool(rng.integers(2))
+    if kind == "none":
+        return None
+    if kind == "list":
+        return [_hostile(rng, depth + 1) for _ in range(int(rng.integers(0, 5)))]
+    return {str(rng.integers(9)): _hostile(rng, depth + 1) for _ in range(int(rng.integers(0, 3)))}
+
+
+def test_any_value_for_any_field_is_accepted_or_refused_in_words(fields):
+    """Every number from outside is checked for its type and range where it enters: 3000 hostile values
+    (integers of up to 4000 digits, inf, NaN, nesting, strings, wrong types) give a change or a
+    ParameterError, never another exception; an accepted number is a finite float inside its range."""
+    rng = np.random.default_rng(27)
+    names = list(fields) + ["bogus"]
+    for _ in range(3000):
+        name = names[rng.integers(len(names))]
+        value = _hostile(rng)
+        try:
+            out = check_request({name: value}, fields)
+        except ParameterError as e:
+            assert e.name == name and len(str(e)) < 400
+            continue
+        f = fields[name]
+        if f.kind == "number":
+            assert math.isfinite(out[name]) and f.low <= out[name] <= f.high
+        elif f.kind == "vector":
+            assert all(math.isfinite(x) for x in out[name]) and math.hypot(*out[name]) <= 20.0
 
 
 def test_nothing_of_a_bad_request_is_applied():

@@ -128,6 +128,41 @@ def test_not_json_is_refused(live):
     assert _post(live, b"{" + b" " * 10000 + b"}")[0] in (400, 413)  # larger than MAX_BODY
 
 
+@pytest.mark.parametrize("field", ["f_n_des", "young_modulus", "kv", "push"])
+def test_a_400_digit_integer_is_400_naming_the_field(live, field):
+    big = "9" * 400
+    raw = f'{{"{field}": [0, 0, {big}]}}' if field == "push" else f'{{"{field}": {big}}}'
+    status, reply, _ = _post(live, raw.encode())
+    err = json.loads(reply)
+    assert status == 400 and err["field"] == field, (status, err)
+    assert "out of range" in err["error"] and len(err["error"]) < 300
+
+
+@pytest.mark.parametrize("raw, words", [
+    (b'{"f_n_des": ' + b"[" * 1500 + b"]" * 1500 + b"}", "nests 1501 deep; at most 4"),
+    (b"[" * 1500 + b"]" * 1500, "nests 1500 deep"),
+    (b'{"f_n_des": NaN}', "NaN is not a JSON number"),
+    (b'{"f_n_des": -Infinity}', "-Infinity is not a JSON number"),
+    (b'{"f_n_des": 1e400}', "beyond the range of a double"),
+    (b'{"f_n_des": "\xff"}', "not UTF-8"),
+])
+def test_a_body_beyond_its_bounds_is_400_in_one_sentence(live, raw, words):
+    """Depth is checked by a scan before the parse (a 1500-deep value was a RecursionError and HTTP 500);
+    JSON's own numbers only (Python's json takes NaN and Infinity)."""
+    status, reply, _ = _post(live, raw)
+    err = json.loads(reply)
+    assert status == 400 and err["field"] is None and words in err["error"], (status, err)
+
+
+def test_unknown_fields_and_strings_are_refused_in_words(live):
+    status, reply, _ = _post(live, {"bogus": 1})
+    err = json.loads(reply)
+    assert status == 400 and err["error"].startswith("unknown field 'bogus'; known: f_n_des, ")
+    status, reply, _ = _post(live, {"f_n_des": "abc"})
+    err = json.loads(reply)
+    assert status == 400 and err["error"].startswith("f_n_des must be a number"), err
+
+
 def test_a_good_request_is_applied(live):
     status, reply, _ = _post(live, {"f_t_des": 0.25})
     assert status == 200 and json.loads(reply)["queued"] == {"f_t_des": 0.25}

@@ -48,6 +48,9 @@ MAX_CLIENTS = 8
 MAX_BODY = 4096
 """[bytes] the largest ``POST /control`` body."""
 
+MAX_DEPTH = 4
+"""The deepest nesting of a ``POST /control`` body (``{"push": [0, 0, -2]}`` is 2), checked before it is parsed."""
+
 SEND_BUFFER = 64 * 1024
 """[bytes] the kernel's send buffer of a websocket (Linux doubles it): about a second of frames."""
 
@@ -73,6 +76,67 @@ def _clean(x):
 def dumps(obj) -> str:
     """The JSON text of ``obj`` (non-finite numbers as null)."""
     return json.dumps(_clean(obj), allow_nan=False, separators=(",", ":"))
+
+
+class BodyError(ValueError):
+    """A ``POST /control`` body that is not JSON, or JSON beyond its bounds (the message says which)."""
+
+
+def _depth(text: str) -> int:
+    """The deepest nesting of ``[`` and ``{`` in a JSON text, strings skipped (a scan, no recursion)."""
+    depth = deepest = 0
+    in_string = escaped = False
+    for ch in text:
+        if in_string:
+            if escaped:
+                escaped = False
+            elif ch == "\\":
+                escaped = True
+            elif ch == '"':
+                in_string = False
+        elif ch == '"':
+            in_string = True
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth -= 1
+    return deepest
+
+
+def _not_a_json_number(name: str):
+    raise BodyError(f"{name} is not a JSON number")
+
+
+def _finite(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):
+        raise BodyError(f"{text[:40]} is beyond the range of a double (about 1.8e308)")
+    return x
+
+
+def parse_body(raw: bytes):
+    """``POST /control``'s body, parsed within bounds; :class:`BodyError` with one sentence otherwise.
+
+    Bounded in size (:data:`MAX_BODY`, by the server too) and depth (:data:`MAX_DEPTH`, by a scan before
+    the parse), then parsed as strict JSON (no NaN or Infinity, no number beyond a double).
+    """
+    if len(raw) > MAX_BODY:
+        raise BodyError(f"the body has {len(raw)} bytes; at most {MAX_BODY}")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise BodyError("the body is not UTF-8 text") from None
+    depth = _depth(text)
+    if depth > MAX_DEPTH:
+        raise BodyError(f"the body nests {depth} deep; at most {MAX_DEPTH} (a JSON object of fields: "
+                        '{"f_n_des": 1.5}, {"push": [0, 0, -2]})')
+    try:
+        return json.loads(text, parse_constant=_not_a_json_number, parse_float=_finite)
+    except BodyError:
+        raise
+    except ValueError as e:  # json.JSONDecodeError
+        raise BodyError(f"the body is not JSON ({e})") from None
 
 
 # --- the scene: meshcat commands recorded in this process ---------------------------------------
@@ -408,9 +472,9 @@ def _routes(server: LiveServer):
                                      "field": None})
                 return
             try:
-                body = json.loads(self.request.body.decode("utf-8"))
-            except (ValueError, UnicodeDecodeError) as e:
-                self.send_json(400, {"error": f"the body is not JSON ({e})", "field": None})
+                body = parse_body(self.request.body)
+            except BodyError as e:
+                self.send_json(400, {"error": str(e), "field": None})
                 return
             try:
                 changes = server.session.request(body)

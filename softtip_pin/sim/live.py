@@ -39,7 +39,8 @@ from ..physics.plant import Plant
 from ..physics.sensors import Sensors
 from .simulate import start_loop
 
-__all__ = ["LiveSession", "FIELDS", "Field", "PUSH_DURATION", "CHART_PERIOD", "CHART_SPAN"]
+__all__ = ["LiveSession", "FIELDS", "Field", "RequestError", "check_request", "PUSH_DURATION", "CHART_PERIOD",
+           "CHART_SPAN"]
 
 PUSH_DURATION = 0.2
 """[s] how long a ``push`` lasts."""
@@ -98,41 +99,105 @@ FIELDS = tuple(_fields(1.0, 4.0))
 """The names ``POST /control`` accepts (their ranges depend on the robot: :meth:`LiveSession.schema`)."""
 
 
+class RequestError(ParameterError):
+    """A bad ``POST /control`` request: the field it names (:attr:`name`) and one sentence that says what to send.
+
+    A :class:`~softtip_pin.exceptions.ParameterError` (the same catch, the same ``name``), with its own
+    words: "unknown field 'bogus'; known: …", "f_n_des must be a number in [0.1, 3] N", and for a value
+    out of its range the usual "f_n_des = 9 is out of range: expected [0.1, 3] N".
+    """
+
+    def __init__(self, name: str, value: object, message: str) -> None:
+        self.name, self.value, self.allowed = name, value, message
+        Exception.__init__(self, message)
+
+    def __reduce__(self):
+        return (RequestError, (self.name, self.value, self.args[0]))
+
+
+MAX_SHOWN = 40
+"""[characters] of a refused value a message shows."""
+
+
+def shown(value) -> str:
+    """A refused value as a message shows it: a long integer by its digits' count, anything else cut short."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10 ** 15:
+        if abs(value) >= 10 ** 4000:  # str() refuses beyond 4300 digits
+            return "an integer of over 4000 digits"
+        return f"a {len(str(abs(value)))}-digit integer"
+    try:
+        text = repr(value)
+    except (RecursionError, ValueError):  # a value nested beyond the recursion limit; an int beyond str()'s
+        text = f"a {type(value).__name__}"
+    return text if len(text) <= MAX_SHOWN else text[:MAX_SHOWN - 1] + "…"
+
+
+def _is_number(x) -> bool:
+    """A JSON number: an int or a float, not a bool (Python's ``True`` is an ``int``)."""
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _in_range(x, low: float, high: float) -> bool:
+    """``low <= x <= high`` for a finite float or an int of any size (no conversion: 10**400 cannot overflow)."""
+    return (isinstance(x, int) or math.isfinite(x)) and low <= x <= high
+
+
+def _range(field: Field) -> str:
+    return f"[{field.low:g}, {field.high:g}] {field.unit}".rstrip()
+
+
 def _number(field: Field, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ParameterError(field.name, value, f"a number in [{field.low:g}, {field.high:g}] {field.unit}".rstrip())
-    if not field.low <= value <= field.high:
-        raise ParameterError(field.name, value, f"[{field.low:g}, {field.high:g}] {field.unit}".rstrip())
+    if not _is_number(value):
+        raise RequestError(field.name, value, f"{field.name} must be a number in {_range(field)} "
+                           f"(got {shown(value)})")
+    if isinstance(value, float) and not math.isfinite(value):
+        raise RequestError(field.name, value, f"{field.name} must be a finite number in {_range(field)} "
+                           f"(got {shown(value)})")
+    if not _in_range(value, field.low, field.high):
+        raise RequestError(field.name, value, f"{field.name} = {shown(value)} is out of range: expected "
+                           f"{_range(field)}")
     return float(value)
 
 
 def check_request(body, fields: dict[str, Field]) -> dict:
-    """The request checked whole: the changes it asks for, or :class:`ParameterError` naming the bad field."""
+    """The request checked whole: the changes it asks for, or :class:`RequestError` naming the bad field.
+
+    Every value is checked for its type and its range before anything converts it (an integer of 400
+    digits is out of range, not an OverflowError).
+    """
     if not isinstance(body, dict) or not body:
-        raise ParameterError("body", body if not isinstance(body, dict) else "{}",
-                             f"a JSON object with one or more of {', '.join(fields)}")
+        raise RequestError("body", {} if isinstance(body, dict) else type(body).__name__,
+                           f"the body must be a JSON object with one or more of {', '.join(fields)}")
     out = {}
     for name, value in body.items():
         f = fields.get(name) if isinstance(name, str) else None
         if f is None:
-            raise ParameterError(str(name)[:60], "(unknown field)", f"one of {', '.join(fields)}")
+            key = shown(str(name))
+            raise RequestError(str(name)[:MAX_SHOWN], "(unknown field)",
+                               f"unknown field {key}; known: {', '.join(fields)}")
         if f.kind == "number":
             out[name] = _number(f, value)
         elif f.kind == "choice":
-            if value not in f.choices:
-                raise ParameterError(name, value, f"one of {', '.join(f.choices)}")
+            if not isinstance(value, str) or value not in f.choices:
+                raise RequestError(name, value, f"{name} must be one of {', '.join(f.choices)} (got {shown(value)})")
             out[name] = value
         elif f.kind in ("bool", "trigger"):
             if not isinstance(value, bool) or (f.kind == "trigger" and not value):
-                raise ParameterError(name, value, "true" if f.kind == "trigger" else "true or false")
+                raise RequestError(name, value, f"{name} must be true" if f.kind == "trigger" else
+                                   f"{name} must be true or false (got {shown(value)})")
             out[name] = value
         else:  # vector: a force in world axes
             if (not isinstance(value, (list, tuple)) or len(value) != 3 or
-                    any(isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) for x in value)):
-                raise ParameterError(name, value, "[fx, fy, fz], three numbers [N] in world axes")
+                    not all(_is_number(x) and (isinstance(x, int) or math.isfinite(x)) for x in value)):
+                raise RequestError(name, value, f"{name} must be [fx, fy, fz], three numbers in N (world axes); "
+                                   f"got {shown(value)}")
+            if not all(_in_range(x, -MAX_PUSH, MAX_PUSH) for x in value):
+                raise RequestError(name, value, f"{name} = {shown(value)} is out of range: expected a force of "
+                                   f"at most {MAX_PUSH:g} N")
             vec = [float(x) for x in value]
             if math.hypot(*vec) > MAX_PUSH:
-                raise ParameterError(name, value, f"a force of at most {MAX_PUSH:g} N")
+                raise RequestError(name, value, f"{name} = {shown(value)} is out of range: expected a force of "
+                                   f"at most {MAX_PUSH:g} N")
             out[name] = vec
     return out
 
