@@ -19,14 +19,23 @@ Safe by default, as Jupyter is (docs/live.md):
 * a slow or dead client never stalls anything: a frame is written to a client only when its last one
   has left the socket, else it is dropped (counted); chart points are kept for the next frame it gets.
   Pings close dead connections; at most :data:`MAX_CLIENTS` websockets at once.
+* at most :func:`connection_cap` connections are open at once, below the process's descriptor limit:
+  past it, the oldest connection that has not shown the token is closed (:class:`Connections`); one
+  that has is never closed for another. Accepting never fails with "Too many open files": the server
+  sheds a connection, or waits a moment, and says so in one line every 10 s at most.
+* the token never reaches a log line (tornado's access log and its error log show ``token=…``).
 """
 
 from __future__ import annotations
 
 import asyncio
+import collections
+import errno
 import hmac
 import json
+import logging
 import math
+import re
 import secrets
 import socket
 import struct
@@ -37,7 +46,8 @@ from pathlib import Path
 import msgpack
 import numpy as np
 
-__all__ = ["LiveServer", "LiveScene", "DEFAULT_FPS", "MAX_CLIENTS", "MAX_BODY"]
+__all__ = ["LiveServer", "LiveScene", "Connections", "connection_cap", "redact", "DEFAULT_FPS", "MAX_CLIENTS",
+           "MAX_BODY", "MAX_CONNECTIONS", "RESERVED_FDS"]
 
 DEFAULT_FPS = 40
 """Frames a second pushed to each client (at most; a slow client gets fewer)."""
@@ -50,6 +60,16 @@ MAX_BODY = 4096
 
 MAX_DEPTH = 4
 """The deepest nesting of a ``POST /control`` body (``{"push": [0, 0, -2]}`` is 2), checked before it is parsed."""
+
+MAX_CONNECTIONS = 512
+"""The most connections open at once (a page needs a few: the page, its scripts, the websocket)."""
+
+RESERVED_FDS = 128
+"""Descriptors kept for the process's own files (the kernel's, the page's files, the event loop's) below
+``RLIMIT_NOFILE``: the connection cap is at most the limit less these."""
+
+LOG_EVERY = 10.0
+"""[s] the least time between two lines about shed or refused connections."""
 
 SEND_BUFFER = 64 * 1024
 """[bytes] the kernel's send buffer of a websocket (Linux doubles it): about a second of frames."""
@@ -137,6 +157,200 @@ def parse_body(raw: bytes):
         raise
     except ValueError as e:  # json.JSONDecodeError
         raise BodyError(f"the body is not JSON ({e})") from None
+
+
+_TOKEN_IN_URI = re.compile(r"([?&;]token=)[^&;#\s]*", re.IGNORECASE)
+
+
+def redact(uri: str) -> str:
+    """``uri`` with its token's value replaced by ``…``: what a log line may show."""
+    return _TOKEN_IN_URI.sub(r"\1…", uri)
+
+
+log = logging.getLogger("softtip_viz.live")
+
+
+def _log_request(handler) -> None:
+    """The access log's line of a request (tornado's ``log_function``), the token redacted; 4xx warn, 5xx err."""
+    status = handler.get_status()
+    line = (f"{status} {handler.request.method} {redact(handler.request.uri)} ({handler.request.remote_ip}) "
+            f"{1000.0 * handler.request.request_time():.2f}ms")
+    access = logging.getLogger("tornado.access")
+    (access.info if status < 400 else access.warning if status < 500 else access.error)(line)
+
+
+def connection_cap(nofile: int | None = None) -> int:
+    """The most connections to hold open at once.
+
+    :data:`MAX_CONNECTIONS`, or ``RLIMIT_NOFILE`` less :data:`RESERVED_FDS` when that is fewer (at least 8).
+
+    Args:
+        nofile: The descriptor limit (default: this process's soft ``RLIMIT_NOFILE``).
+
+    """
+    if nofile is None:
+        try:
+            import resource
+
+            nofile = resource.getrlimit(resource.RLIMIT_NOFILE)[0]
+            if nofile == resource.RLIM_INFINITY:
+                nofile = None
+        except (ImportError, OSError, ValueError):  # not a Unix
+            nofile = None
+    if nofile is None or nofile <= 0:
+        return MAX_CONNECTIONS
+    return max(8, min(MAX_CONNECTIONS, int(nofile) - RESERVED_FDS))
+
+
+class Connections:
+    """The open connections, oldest first, each marked once it has shown the token.
+
+    :meth:`make_room` keeps them under :attr:`cap`: it closes the oldest one that has not shown the
+    token (an idle socket of anyone's) and says False when every open one has (then the new one is
+    refused). What was shed or refused is counted, and said in one log line every :data:`LOG_EVERY`
+    seconds at most (:meth:`note`).
+    """
+
+    def __init__(self, cap: int, *, clock=time.monotonic) -> None:
+        self.cap = int(cap)
+        self.clock = clock
+        self._open: collections.OrderedDict = collections.OrderedDict()  # stream -> shown the token
+        self.shed = 0  # closed to make room (none had shown the token)
+        self.refused = 0  # closed at once: every open connection had shown the token
+        self.out_of_descriptors = 0  # accept() failed with EMFILE / ENFILE
+        self._unsaid: collections.Counter = collections.Counter()
+        self._last_said = -math.inf
+        self._say_later = None  # a callable that schedules flush() (the event loop's call_later)
+
+    def __len__(self) -> int:
+        return len(self._open)
+
+    def add(self, stream) -> None:
+        """A connection just accepted (the newest)."""
+        self._open[stream] = False
+
+    def trust(self, stream) -> None:
+        """``stream`` has shown the token: never shed for another."""
+        if stream in self._open:
+            self._open[stream] = True
+
+    @property
+    def trusted(self) -> int:
+        """Open connections that have shown the token."""
+        return sum(self._open.values())
+
+    def prune(self) -> None:
+        """Forget the connections that are closed."""
+        for stream in [s for s in self._open if s.closed()]:
+            del self._open[stream]
+
+    def shed_one(self) -> bool:
+        """Close the oldest open connection that has not shown the token; False when there is none."""
+        for stream, trusted in self._open.items():
+            if not trusted and not stream.closed():
+                del self._open[stream]
+                stream.close()
+                self.shed += 1
+                self.note("shed")
+                return True
+        return False
+
+    def make_room(self) -> bool:
+        """Room for one more under the cap (shedding one if needed); False: refuse the new one."""
+        if len(self._open) < self.cap:
+            return True
+        self.prune()
+        return len(self._open) < self.cap or self.shed_one()
+
+    def note(self, what: str) -> None:
+        """Count an event for the next log line; say it now if the last line is :data:`LOG_EVERY` s old."""
+        self._unsaid[what] += 1
+        now = self.clock()
+        if now - self._last_said >= LOG_EVERY:
+            self.flush()
+        elif self._say_later is not None and sum(self._unsaid.values()) == 1:
+            self._say_later(self._last_said + LOG_EVERY - now, self.flush)
+
+    def flush(self) -> None:
+        """The one log line for what has not been said yet (nothing when nothing happened)."""
+        unsaid, self._unsaid = self._unsaid, collections.Counter()
+        if not unsaid:
+            return
+        self._last_said = self.clock()
+        parts = []
+        if unsaid["shed"]:
+            parts.append(f"closed {unsaid['shed']} connection(s) that had not shown the token")
+        if unsaid["refused"]:
+            parts.append(f"refused {unsaid['refused']} (every open one had)")
+        if unsaid["out_of_descriptors"]:
+            parts.append(f"out of descriptors {unsaid['out_of_descriptors']} time(s)")
+        log.warning("softtip live: at most %d connections at once: %s", self.cap, "; ".join(parts))
+
+
+def _capped_http_server(conns: Connections, app, **settings):
+    """An HTTP server (tornado's) with an accept loop of its own: at most ``conns.cap`` connections.
+
+    And no traceback when descriptors run out (tornado's accept loop raised one per event: thousands a
+    second, while the listening socket stayed readable).
+    """
+    import tornado.httpserver
+    import tornado.ioloop
+    import tornado.iostream
+
+    READ = tornado.ioloop.IOLoop.READ
+    FULL = {errno.EMFILE, errno.ENFILE, errno.ENOBUFS, errno.ENOMEM}
+
+    class CappedHTTPServer(tornado.httpserver.HTTPServer):
+        def add_sockets(self, sockets) -> None:  # noqa: D102 - TCPServer.add_sockets, with _accept
+            self._listening = list(sockets)
+            self._io = tornado.ioloop.IOLoop.current()
+            conns._say_later = self._io.call_later
+            for sock in self._listening:
+                self._io.add_handler(sock, self._ready, READ)
+
+        def _ready(self, sock, events) -> None:
+            for _ in range(128):  # then let other work run (tornado's own bound)
+                try:
+                    connection, address = sock.accept()
+                except (BlockingIOError, InterruptedError):
+                    return
+                except ConnectionAbortedError:
+                    continue
+                except OSError as e:
+                    if e.errno not in FULL:
+                        raise
+                    conns.out_of_descriptors += 1
+                    conns.note("out_of_descriptors")
+                    if conns.shed_one():  # a descriptor is free again: accept the one waiting
+                        continue
+                    # nothing to shed: the connection waits in the backlog while we pause a moment
+                    self._io.remove_handler(sock)
+                    self._io.call_later(0.1, self._resume, sock)
+                    return
+                if not conns.make_room():
+                    connection.close()
+                    conns.refused += 1
+                    conns.note("refused")
+                    continue
+                stream = tornado.iostream.IOStream(connection, max_buffer_size=self.max_buffer_size,
+                                                   read_chunk_size=self.read_chunk_size)
+                conns.add(stream)
+                self.handle_stream(stream, address)
+
+        def _resume(self, sock) -> None:
+            if sock in self._listening and sock.fileno() >= 0:
+                self._io.add_handler(sock, self._ready, READ)
+
+        def stop(self) -> None:  # noqa: D102 - TCPServer.stop
+            for sock in getattr(self, "_listening", []):
+                try:
+                    self._io.remove_handler(sock)
+                except (KeyError, ValueError):
+                    pass
+                sock.close()
+            self._listening = []
+
+    return CappedHTTPServer(app, **settings)
 
 
 # --- the scene: meshcat commands recorded in this process ---------------------------------------
@@ -245,11 +459,12 @@ class LiveServer:
         fps: Frames a second to each client.
         scene: A :class:`LiveScene` (built from the session when None).
         token: The secret (a fresh random one when None).
+        max_connections: The most connections open at once (default :func:`connection_cap`).
 
     """
 
     def __init__(self, session, runner, *, port: int = 0, fps: float = DEFAULT_FPS, scene=None,
-                 token: str | None = None) -> None:
+                 token: str | None = None, max_connections: int | None = None) -> None:
         from tornado.netutil import bind_sockets
 
         self.session, self.runner = session, runner
@@ -261,6 +476,7 @@ class LiveServer:
         self.hosts = {f"{LOOPBACK}:{self.port}", f"localhost:{self.port}"}
         self.origins = {f"http://{h}" for h in self.hosts}
         self.clients: set = set()
+        self.connections = Connections(connection_cap() if max_connections is None else max_connections)
         self.frames_sent = 0
         self.frames_dropped = 0
         self._thread: threading.Thread | None = None
@@ -310,9 +526,10 @@ class LiveServer:
             # a ping every 5 s; no pong within 5 s closes the connection (tornado >= 6.5 caps the timeout at
             # the interval, and said so on stderr at every start when it was 15 s)
             app = tornado.web.Application(_routes(self), websocket_ping_interval=5.0, websocket_ping_timeout=5.0,
-                                          websocket_max_message_size=MAX_BODY, compress_response=False)
-            self._http = tornado.httpserver.HTTPServer(app, max_body_size=MAX_BODY, max_buffer_size=1 << 20,
-                                                       idle_connection_timeout=60)
+                                          websocket_max_message_size=MAX_BODY, compress_response=False,
+                                          log_function=_log_request)
+            self._http = _capped_http_server(self.connections, app, max_body_size=MAX_BODY,
+                                             max_buffer_size=1 << 20, idle_connection_timeout=60)
             self._http.add_sockets(self.sockets)
             self._broadcaster = tornado.ioloop.PeriodicCallback(self._broadcast, 1000.0 / self.fps)
             self._broadcaster.start()
@@ -332,8 +549,10 @@ class LiveServer:
             snap.pop(key, None)
         snap["realtime_factor"] = self.runner.realtime_factor()
         snap["timing"] = self.runner.timing(window)
+        c = self.connections
         snap["server"] = {"clients": len(self.clients), "fps": self.fps, "frames_sent": self.frames_sent,
-                          "frames_dropped": self.frames_dropped}
+                          "frames_dropped": self.frames_dropped, "connections": len(c), "connection_cap": c.cap,
+                          "connections_shed": c.shed, "connections_refused": c.refused}
         return snap
 
     def _broadcast(self) -> None:
@@ -398,8 +617,25 @@ def _routes(server: LiveServer):
             raise _Refused(401, "a token is required: open the URL softtip live printed (it ends in ?token=...)")
         if status == 403:
             raise _Refused(403, "wrong token: open the URL softtip live printed")
+        stream = getattr(req.connection, "stream", None)
+        if stream is not None:
+            server.connections.trust(stream)  # never shed for another connection
 
-    class Base(tornado.web.RequestHandler):
+    class Redacted:
+        """tornado's own log lines about a request, the token redacted (the access log is :func:`_log_request`)."""
+
+        def _request_summary(self) -> str:
+            return f"{self.request.method} {redact(self.request.uri)} ({self.request.remote_ip})"
+
+        def log_exception(self, typ, value, tb) -> None:
+            if isinstance(value, tornado.web.HTTPError):
+                logging.getLogger("tornado.general").warning("%d %s: %s", value.status_code,
+                                                             self._request_summary(), value.log_message or "")
+            else:  # tornado's line adds repr(request), whose uri holds the token
+                logging.getLogger("tornado.application").error("Uncaught exception %s", self._request_summary(),
+                                                               exc_info=(typ, value, tb))
+
+    class Base(Redacted, tornado.web.RequestHandler):
         def set_default_headers(self) -> None:
             self.set_header("Cache-Control", "no-store")
             self.set_header("X-Content-Type-Options", "nosniff")
@@ -483,7 +719,7 @@ def _routes(server: LiveServer):
                 return
             self.send_json(200, {"ok": True, "queued": changes})
 
-    class Socket(tornado.websocket.WebSocketHandler):
+    class Socket(Redacted, tornado.websocket.WebSocketHandler):
         def prepare(self):
             try:
                 guard(self)
