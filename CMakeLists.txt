@@ -4,7 +4,7 @@ cmake_minimum_required(VERSION 3.18)
 project(softtip_pin LANGUAGES NONE)
 
 # The viewer package softtip_viz lives in viz/ (pyproject's wheel.packages cannot rename a folder).
-install(DIRECTORY viz/ DESTINATION softtip_viz FILES_MATCHING PATTERN "*.py" PATTERN "py.typed" PATTERN "*.html" PATTERN "*.js"
+install(DIRECTORY viz/ DESTINATION softtip_viz FILES_MATCHING PATTERN "*.py" PATTERN "py.typed" PATTERN "*.html" PATTERN "*.js" PATTERN "*.svg"
         PATTERN "*.css" PATTERN "__pycache__" EXCLUDE)  # viz/live/: the live page (softtip live)
 
 # SOFTTIP_PURE_PYTHON=1 (environment) or -C cmake.define.SOFTTIP_KERNEL=OFF: the pure-Python package only.

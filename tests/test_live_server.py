@@ -443,3 +443,148 @@ def test_sigterm_at_any_moment_of_the_first_3_s_ends_softtip_live_with_143(delay
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+# --- the page's icon, and no token in a log line (issue 25, item 7) ------------------------------------
+@pytest.mark.parametrize("path", ["/favicon.ico", "/favicon.svg"])
+def test_the_favicon_is_served_without_the_token(live, path):
+    """A browser asks for it without the token on every page load (it was a 401 in the log each time)."""
+    status, body, headers = _get(_base(live) + path)
+    assert status == 200 and headers["Content-Type"] == "image/svg+xml"
+    assert body.startswith(b"<svg") and b"<script" not in body and len(body) < 2000
+    status, _, _ = _get(_base(live) + path, {"Host": f"evil.example:{live.port}"})
+    assert status == 403  # the Host is still checked
+    status, page, _ = _get(f"{_base(live)}/?token={live.token}")
+    assert b'rel="icon" type="image/svg+xml" href="/favicon.svg"' in page
+
+
+def test_the_token_never_reaches_a_log_line(live, caplog):
+    """tornado's access log wrote the whole URI: `400 POST /control?token=eBCG...` on every refused request."""
+    import logging
+
+    caplog.set_level(logging.INFO)
+    assert _post(live, {"f_n_des": 99})[0] == 400
+    assert _get(f"{_base(live)}/state?token={live.token}")[0] == 200
+    assert _get(f"{_base(live)}/state?window=x&token={live.token}")[0] == 400
+    assert _get(f"{_base(live)}/nothing?token={live.token}")[0] == 404
+    wanted = ("400 POST /control", "200 GET /state", "400 GET /state", "404 GET /nothing")
+    deadline = time.monotonic() + 5  # the line is written as the reply leaves: a moment after we read it
+    while time.monotonic() < deadline:
+        lines = [r.getMessage() for r in caplog.records]
+        access = [m for m in lines if m.startswith(wanted)]
+        if all(any(m.startswith(w) for m in access) for w in wanted):
+            break
+        time.sleep(0.02)
+    assert all(any(m.startswith(w) for m in access) for w in wanted), lines
+    assert all("token=…" in m for m in access), access
+    assert not any(live.token in m or live.token[:12] in m for m in lines), lines
+
+
+# --- descriptors: a cap on open connections (issue 27, item 3) ---------------------------------------
+def test_connection_cap_stays_below_the_descriptor_limit():
+    from softtip_viz.live import MAX_CONNECTIONS, RESERVED_FDS, connection_cap
+
+    assert connection_cap(1024) == min(MAX_CONNECTIONS, 1024 - RESERVED_FDS) <= 1024 - RESERVED_FDS
+    assert connection_cap(256) == 256 - RESERVED_FDS
+    assert connection_cap(1 << 20) == MAX_CONNECTIONS
+    assert connection_cap(10) == 8
+    assert connection_cap() <= MAX_CONNECTIONS
+
+
+def _idle(port: int, n: int) -> list[socket.socket]:
+    out = []
+    for _ in range(n):
+        s = socket.create_connection(("127.0.0.1", port), timeout=5)
+        out.append(s)
+    return out
+
+
+def _closed_by_peer(s: socket.socket, timeout: float = 5.0) -> bool:
+    s.settimeout(timeout)
+    try:
+        return s.recv(1) == b""
+    except TimeoutError:
+        return False
+    except OSError:
+        return True
+
+
+def test_past_the_cap_idle_connections_without_the_token_are_closed_oldest_first(live, caplog):
+    """60 idle connections against a cap of 16: the oldest are closed, the token holder's keep-alive
+    connection (it has shown the token) is kept and answers, a new request with the token answers, and
+    the log gets one line, no traceback."""
+    import http.client
+    import logging
+
+    caplog.set_level(logging.INFO)
+    conns = live.connections
+    cap0 = conns.cap
+    held: list[socket.socket] = []
+    keep = http.client.HTTPConnection("127.0.0.1", live.port, timeout=10)
+    try:
+        keep.request("GET", f"/state?token={live.token}")
+        assert keep.getresponse().read() and True
+        conns.cap = 16
+        held = _idle(live.port, 60)
+        assert _get(f"{_base(live)}/state?token={live.token}")[0] == 200  # a new connection: room is made
+        keep.request("GET", f"/state?token={live.token}")  # the trusted one was never shed
+        r = keep.getresponse()
+        state = json.loads(r.read())
+        assert r.status == 200 and state["server"]["connections"] <= 16
+        assert state["server"]["connection_cap"] == 16 and state["server"]["connections_shed"] >= 60 - 15
+        closed = [_closed_by_peer(s, 5.0 if i == 0 else 0.2) for i, s in enumerate(held)]
+        assert all(closed[:40]), closed  # the oldest first
+        assert not any(closed[-10:]), closed  # the newest still open
+    finally:
+        conns.cap = cap0
+        keep.close()
+        for s in held:
+            s.close()
+    said = [r for r in caplog.records if "connections at once" in r.getMessage()]
+    assert 1 <= len(said) <= 2 and "had not shown the token" in said[0].getMessage()
+    assert not any(r.exc_info or r.levelno >= logging.ERROR for r in caplog.records), caplog.records
+
+
+@pytest.mark.slow
+def test_1100_idle_connections_under_a_1024_descriptor_limit_leave_the_token_holder_answered():
+    """The attack: 1100 idle TCP connections to a `softtip live` whose RLIMIT_NOFILE is 1024. Before, GET
+    /state with the token timed out and stderr got thousands of "Too many open files" tracebacks a second.
+    (The 1 s latency is measured in benchmarks/live_connections.py, not asserted here.)"""
+    import resource
+    import threading
+
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if hard != resource.RLIM_INFINITY and hard < 1400:
+        pytest.skip(f"this process may open at most {hard} descriptors")
+    resource.setrlimit(resource.RLIMIT_NOFILE, (max(soft, 1400), hard))
+
+    def limit():
+        resource.setrlimit(resource.RLIMIT_NOFILE, (1024, 1024))
+
+    proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=limit,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    lines: list[str] = []
+    held: list[socket.socket] = []
+    try:
+        url = proc.stdout.readline().strip()
+        m = re.fullmatch(r"http://127\.0\.0\.1:(\d+)/\?token=([A-Za-z0-9_-]+)", url)
+        assert m, url
+        port, token = int(m.group(1)), m.group(2)
+        threading.Thread(target=lambda: lines.extend(proc.stderr), daemon=True).start()
+        held = _idle(port, 1100)
+        for _ in range(3):
+            state = _state(f"http://127.0.0.1:{port}", token)  # a 10 s timeout: it answers at all
+            assert state["server"]["connections"] <= state["server"]["connection_cap"] <= 1024 - 128
+        time.sleep(1.0)
+        err = "".join(lines)
+        assert "Too many open files" not in err and "Traceback" not in err, err[-2000:]
+        assert err.count("connections at once") <= 2
+        assert token not in err
+    finally:
+        for s in held:
+            s.close()
+        proc.send_signal(signal.SIGTERM)
+        if _ended(proc, 20) is None:
+            raise AssertionError("softtip live did not end on SIGTERM")
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))

@@ -75,6 +75,7 @@ SEND_BUFFER = 64 * 1024
 """[bytes] the kernel's send buffer of a websocket (Linux doubles it): about a second of frames."""
 
 STATIC = Path(__file__).with_name("live")
+FAVICON = STATIC / "favicon.svg"
 LOOPBACK = "127.0.0.1"
 
 
@@ -758,11 +759,26 @@ def _routes(server: LiveServer):
         def on_close(self) -> None:
             server.clients.discard(self)
 
+    class Favicon(Redacted, tornado.web.RequestHandler):
+        """The page's icon, without the token (a browser asks for it without one; it tells nothing)."""
+
+        def get(self) -> None:
+            if self.request.host not in server.hosts:
+                self.set_status(403)
+                self.finish()
+                return
+            self.set_header("Content-Type", "image/svg+xml")
+            self.set_header("Cache-Control", "max-age=86400")
+            self.set_header("X-Content-Type-Options", "nosniff")
+            self.set_header("Content-Security-Policy", "default-src 'none'; style-src 'unsafe-inline'")
+            self.finish(FAVICON.read_bytes())
+
     class NotFound(Base):
         def get(self, *_) -> None:
             self.send_json(404, {"error": "not found"})
 
     return [(r"/", Page), (r"/static/([A-Za-z0-9_.]+)", Static), (r"/state", State), (r"/control", Control),
+            (r"/favicon\.(?:ico|svg)", Favicon),
             (r"/ws", Socket), (r"/(.*)", NotFound)]
 
 
