@@ -285,6 +285,8 @@ class Connections:
             parts.append(f"refused {unsaid['refused']} (every open one had)")
         if unsaid["out_of_descriptors"]:
             parts.append(f"out of descriptors {unsaid['out_of_descriptors']} time(s)")
+        if unsaid["accept_failed"]:
+            parts.append(f"accept() failed {unsaid['accept_failed']} time(s)")
         log.warning("softtip live: at most %d connections at once: %s", self.cap, "; ".join(parts))
 
 
@@ -318,13 +320,14 @@ def _capped_http_server(conns: Connections, app, **settings):
                 except ConnectionAbortedError:
                     continue
                 except OSError as e:
-                    if e.errno not in FULL:
-                        raise
-                    conns.out_of_descriptors += 1
-                    conns.note("out_of_descriptors")
-                    if conns.shed_one():  # a descriptor is free again: accept the one waiting
-                        continue
-                    # nothing to shed: the connection waits in the backlog while we pause a moment
+                    if e.errno in FULL:
+                        conns.out_of_descriptors += 1
+                        conns.note("out_of_descriptors")
+                        if conns.shed_one():  # a descriptor is free again: accept the one waiting
+                            continue
+                    else:  # another failure of accept(): said, never raised (it would repeat at every wake-up)
+                        conns.note("accept_failed")
+                    # the connection waits in the backlog while we pause a moment (no busy loop)
                     self._io.remove_handler(sock)
                     self._io.call_later(0.1, self._resume, sock)
                     return
