@@ -425,14 +425,22 @@ def test_sigterm_in_a_start_up_phase_that_swallows_it_still_ends_softtip_live():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("delay", [0.3, 0.9, 1.5, 2.1, 2.7])
-def test_sigterm_at_any_moment_of_the_first_3_s_ends_softtip_live_with_143(delay):
-    """Imports, kernel load, preview, server start, serving: every phase honours SIGTERM. Before Python
-    reaches softtip's code the default handler ends it (killed by SIGTERM: the shell's 143 too)."""
+@pytest.mark.parametrize("after, delay", [("start", 0.3), ("start", 1.5), ("preparing", 1.0), ("preparing", 2.5),
+                                          ("preparing", 3.5)])
+def test_sigterm_at_any_moment_of_the_start_up_ends_softtip_live_with_143(after, delay):
+    """Imports, kernel load, preview, server start, serving: every phase honours SIGTERM, within the
+    generous 10 s here (benchmarks/live_sigterm.py measures the time: tens of milliseconds). The delays
+    count from the start, or from the "preparing" line, after which trimesh is imported (the phase that
+    lost the signal). Before Python reaches softtip's code the default handler ends it (killed by
+    SIGTERM: the shell's 143 too)."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", "0"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
     try:
+        if after == "preparing":
+            for line in proc.stderr:
+                if "preparing" in line:
+                    break
         time.sleep(delay)
         proc.send_signal(signal.SIGTERM)
         rc = _ended(proc)
