@@ -399,7 +399,9 @@ def _ended(proc, timeout=10.0):
         return None
 
 
-def test_sigterm_in_a_start_up_phase_that_swallows_it_still_ends_softtip_live():
+@pytest.mark.parametrize("sig, status, word", [(signal.SIGTERM, 143, "terminated"),
+                                              (signal.SIGINT, 130, "interrupted")])
+def test_a_signal_in_a_start_up_phase_that_swallows_it_still_ends_softtip_live(sig, status, word):
     """trimesh's optional imports catch BaseException: a Terminated raised there was lost, and the process
     went on to serve. The start-up's handler ends the process itself."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -412,12 +414,12 @@ def test_sigterm_in_a_start_up_phase_that_swallows_it_still_ends_softtip_live():
         else:
             raise AssertionError(f"never reached the phase: {proc.wait()}")
         time.sleep(0.2)
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(sig)
         rc = _ended(proc)
         out = proc.stdout.read()
-        assert rc == 143, (rc, out)
+        assert rc == status, (rc, out)
         assert "http" not in out
-        assert "terminated" in proc.stderr.read()
+        assert word in proc.stderr.read()
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -584,11 +586,14 @@ def test_1100_idle_connections_under_a_1024_descriptor_limit_leave_the_token_hol
         for _ in range(3):
             state = _state(f"http://127.0.0.1:{port}", token)  # a 10 s timeout: it answers at all
             assert state["server"]["connections"] <= state["server"]["connection_cap"] <= 1024 - 128
+        status, reply, _ = _get(f"http://127.0.0.1:{port}/control?token={token}",
+                                {"Content-Type": "application/json"}, "POST", b'{"bogus": 1}')
+        assert status == 400 and "unknown field 'bogus'" in json.loads(reply)["error"]
         time.sleep(1.0)
         err = "".join(lines)
         assert "Too many open files" not in err and "Traceback" not in err, err[-2000:]
         assert err.count("connections at once") <= 2
-        assert token not in err
+        assert "400 POST /control?token=… (127.0.0.1)" in err and token not in err  # on stderr, redacted
     finally:
         for s in held:
             s.close()
