@@ -1,4 +1,4 @@
-"""``softtip live`` under idle connections: does the token holder still get ``GET /state`` within 1 s? (issue 27, item 3)
+"""`softtip live` under idle connections: does the token holder get `GET /state` within 1 s? (issue 27, item 3)
 
 One ``softtip live --no-browser --port 0`` runs with its descriptor limit lowered to ``--nofile`` (1024, a
 common default of ``ulimit -n``), as the attack had it. Then ``--connections`` TCP connections to its port

@@ -7,7 +7,12 @@ default handler, before Python reached softtip's code: a shell shows that as 143
 it is still running (it is then killed). Printed per trial: the delay, whether the URL had been printed,
 the exit status and how long the process took to end after the signal.
 
-    python benchmarks/live_sigterm.py [--trials 20] [--window 3] [--grace 1] [--seed 27]
+With ``--from preparing`` the delays count from the moment softtip prints "preparing..." (its code is
+running, its handlers are in: the phases the fix is about, the imports of trimesh, the kernel, the preview,
+the server's start), instead of from the process's start (on a loaded machine most of the first 3 s are
+the interpreter's start and ``import softtip_pin``, where the default handler acts).
+
+    python benchmarks/live_sigterm.py [--trials 20] [--window 3] [--grace 1] [--seed 27] [--from preparing]
 """
 
 from __future__ import annotations
@@ -19,13 +24,20 @@ import selectors
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 
-def trial(delay: float, grace: float) -> dict:
+def trial(delay: float, grace: float, start: str = "start") -> dict:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-m", "softtip_pin", "live", "--no-browser", "--port", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE if start == "preparing" else
+                            subprocess.DEVNULL, env=env)
+    if start == "preparing":
+        for line in proc.stderr:
+            if b"preparing" in line:
+                break
+        threading.Thread(target=lambda: proc.stderr.read(), daemon=True).start()  # never a full pipe
     os.set_blocking(proc.stdout.fileno(), False)
     sel = selectors.DefaultSelector()
     sel.register(proc.stdout, selectors.EVENT_READ)
@@ -58,14 +70,17 @@ def main() -> int:
     ap.add_argument("--window", type=float, default=3.0, help="[s] the delays are drawn in [0, WINDOW]")
     ap.add_argument("--grace", type=float, default=1.0, help="[s] the process must end within this")
     ap.add_argument("--seed", type=int, default=27)
+    ap.add_argument("--from", dest="start", choices=("start", "preparing"), default="start",
+                    help="count the delays from the process's start or from its 'preparing...' line")
     a = ap.parse_args()
     rng = random.Random(a.seed)
     delays = [rng.uniform(0.0, a.window) for _ in range(a.trials)]
-    print(f"load average {os.getloadavg()[0]:.1f}; {a.trials} trials, SIGTERM in [0, {a.window:g}] s, "
+    print(f"load average {os.getloadavg()[0]:.1f}; {a.trials} trials, SIGTERM in [0, {a.window:g}] s from the "
+          f"{a.start}, "
           f"grace {a.grace:g} s", flush=True)
     results = []
     for d in delays:
-        r = trial(d, a.grace)
+        r = trial(d, a.grace, a.start)
         results.append(r)
         took = "-" if r["took"] is None else f"{r['took'] * 1000:.0f} ms"
         print(f"  delay {d:5.2f} s  url {'yes' if r['url'] else 'no '}  exit {r['rc']!s:>4}  ended after {took}"

@@ -550,8 +550,12 @@ def test_past_the_cap_idle_connections_without_the_token_are_closed_oldest_first
         keep.close()
         for s in held:
             s.close()
-    said = [r for r in caplog.records if "connections at once" in r.getMessage()]
-    assert 1 <= len(said) <= 2 and "had not shown the token" in said[0].getMessage()
+    deadline = time.monotonic() + 5  # the line comes a second after the burst (it is said in one)
+    while not any("connections at once" in r.getMessage() for r in caplog.records) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    said = [r.getMessage() for r in caplog.records if "connections at once" in r.getMessage()]
+    assert len(said) == 1 and re.search(r"at most 16 connections at once: closed (4[5-9]|5\d|60) connection\(s\) "
+                                        r"that had not shown the token", said[0]), said
     assert not any(r.exc_info or r.levelno >= logging.ERROR for r in caplog.records), caplog.records
 
 

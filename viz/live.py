@@ -71,6 +71,9 @@ RESERVED_FDS = 128
 LOG_EVERY = 10.0
 """[s] the least time between two lines about shed or refused connections."""
 
+GATHER = 1.0
+"""[s] from the first shed or refused connection to its line (a burst is said in one)."""
+
 SEND_BUFFER = 64 * 1024
 """[bytes] the kernel's send buffer of a websocket (Linux doubles it): about a second of frames."""
 
@@ -264,13 +267,20 @@ class Connections:
         return len(self._open) < self.cap or self.shed_one()
 
     def note(self, what: str) -> None:
-        """Count an event for the next log line; say it now if the last line is :data:`LOG_EVERY` s old."""
+        """Count an event for the next log line.
+
+        On the event loop (``_say_later`` set) the line comes :data:`GATHER` s after the first event (a
+        burst in one line) and :data:`LOG_EVERY` s after the last line at the earliest; without it, at
+        once when the last line is that old.
+        """
+        first = not self._unsaid
         self._unsaid[what] += 1
         now = self.clock()
-        if now - self._last_said >= LOG_EVERY:
-            self.flush()
-        elif self._say_later is not None and sum(self._unsaid.values()) == 1:
-            self._say_later(self._last_said + LOG_EVERY - now, self.flush)
+        if self._say_later is None:
+            if now - self._last_said >= LOG_EVERY:
+                self.flush()
+        elif first:
+            self._say_later(max(GATHER, self._last_said + LOG_EVERY - now), self.flush)
 
     def flush(self) -> None:
         """The one log line for what has not been said yet (nothing when nothing happened)."""
