@@ -28,8 +28,10 @@ the API (scripts and tests; every request carries the token, ?token= or "Authori
        {"controller": "adaptive"} {"surface_tilt": 0.2} {"pause": true} {"push": [0, 0, -2]} {"reset": true}
 
 safe by default: 127.0.0.1 only, a random token on every request and on the websocket (401 without it,
-403 with another), the websocket's Origin checked, slow clients get fewer frames (never a queue); the
-server is a thread of this process: Ctrl-C or SIGTERM ends everything (exit 130 / 143).
+403 with another; never in a log line), the websocket's Origin checked, slow clients get fewer frames
+(never a queue), at most 512 connections (fewer under a low ulimit -n: the oldest without the token is
+closed first); the server is a thread of this process: Ctrl-C or SIGTERM ends everything (exit 130 /
+143), at any moment, start-up included.
 
 examples:
   softtip live                                 the paper scenario, MiFRENN, in your browser
