@@ -51,10 +51,46 @@ def test_spectral_radius_is_below_one_at_moderate_damping_and_above_at_large(arm
 
 
 @pytest.mark.slow
-def test_basin_is_a_fraction_and_shrinks_at_low_damping(arm):
-    good = basin_radius(PAPER, "mifrenn", arm, settle=3.0)
-    low = basin_radius(PAPER.with_(**{"gains.kv": 0.1}), "mifrenn", arm, settle=3.0)
+def test_basin_from_rest_is_a_fraction_and_shrinks_at_low_damping(arm):
+    good = basin_radius(PAPER, "mifrenn", arm, settle=3.0, start="rest")
+    low = basin_radius(PAPER.with_(**{"gains.kv": 0.1}), "mifrenn", arm, settle=3.0, start="rest")
     assert 0.0 <= low["basin"] < good["basin"] <= 1.0
+    assert good["start"] == low["start"] == "rest"
+
+
+def test_the_spectral_map_and_the_basin_agree_where_both_are_defined(arm):
+    """Issue 28 item 6: rho < 1 exactly where small pushes at the equilibrium converge (basin > 0).
+
+    The grid spans both sides of both edges: Kv = 0.01 (too little damping: rho > 1), 1 and 10 (stable;
+    10 is past the sampled damping's limit in slip, 2 / (T max eig M^-1) = 5.7 on the shipped arm, so its
+    basin is small: a large push makes the tip slip, and slipping it is unstable), 20 (rho > 1).
+    """
+    from softtip_pin.studies.stability import run_grid
+
+    kvs = [0.01, 1.0, 10.0, 20.0]
+    sp = run_grid(PAPER, "mifrenn", "spectral", [1.0], kvs, settle=5.0, processes=2)
+    ba = run_grid(PAPER, "mifrenn", "basin", [1.0], kvs, settle=5.0, processes=2)
+    both = [(a, b) for a, b in zip(sp, ba) if a.get("rho") is not None and b.get("basin") is not None]
+    assert len(both) == len(kvs)  # every cell of this grid has an equilibrium
+    for a, b in both:
+        assert (a["rho"] < 1.0) == (b["basin"] > 0.0), (a["kv"], a["rho"], b["basin"])
+    by_kv = {b["kv"]: b["basin"] for b in ba}
+    assert by_kv[1.0] == 1.0 and 0.0 < by_kv[10.0] < 0.5 and by_kv[0.01] == by_kv[20.0] == 0.0
+
+
+def test_kv_10_is_stable_at_the_equilibrium_and_unstable_while_slipping(arm):
+    """The Kv = 10 diagnosis (docs/results.md): the equilibrium holds a small push, and the sampled damping
+    alone, off the rolling constraint, has a closed-form limit below 10 (the map of free motion)."""
+    import math
+
+    from softtip_pin.studies.stability import MIN_PUSH, _push_converges
+
+    sc = PAPER.with_(**{"gains.kv": 10.0}).prepared(arm)[0]
+    assert _push_converges(sc, "mifrenn", arm, 5.0, 10.0, MIN_PUSH, 3.0) is True
+    assert _push_converges(sc, "mifrenn", arm, 5.0, 10.0, 1.0, 3.0) is False
+    q0, _ = sc.initial_state(arm)
+    lam = np.linalg.eigvalsh(np.linalg.inv(arm.mass_matrix(q0))).max()
+    assert 2.0 / (sc.control_period * lam) < 10.0 and math.isfinite(lam)
 
 
 def test_stability_command_writes_the_map(tmp_path):
@@ -91,8 +127,8 @@ def test_basin_grid_on_threads_equals_the_process_pool():
     if not kernel.available():
         pytest.skip("compiled kernel unavailable")
     args = (PAPER, "mifrenn", "basin", [1.0], [1.0, 0.1, 20.0])
-    threads = run_grid(*args, settle=2.0, processes=2, backend="auto")
-    pool = run_grid(*args, settle=2.0, processes=2, backend="processes")
+    threads = run_grid(*args, settle=2.0, processes=2, backend="auto", basin_start="rest")
+    pool = run_grid(*args, settle=2.0, processes=2, backend="processes", basin_start="rest")
     assert threads == pool
     assert len({r["basin"] for r in pool}) > 1  # the cells differ: the comparison has something to compare
 def test_the_sensor_filter_and_bias_are_in_the_map(arm):

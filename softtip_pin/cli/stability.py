@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..studies.stability import MEASURES, PRIORS, run_grid
+from ..studies.stability import BASIN_STARTS, MEASURES, PRIORS, run_grid
 from .flags import HelpFormatter
 
 DEFAULT_VALUES = {"lever": "-1,0,1,2", "normal": "-0.8:0.8:17", "normal-assumed": "-0.8:0.8:17",
@@ -72,7 +72,9 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
         label = f"stable (ρ < 1): slowest time constant −T/ln ρ [s], T = {period * 1e3:g} ms"
     else:
         im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis", vmin=0.0, vmax=1.0)
-        label = "basin radius s (start: s·(0.5 rad, 2 mm) off the equilibrium)"
+        label = ("basin radius s (start: s·(0.5 rad, 2 mm) off the equilibrium, from rest)"
+                 if rows and rows[0].get("start") == "rest" else
+                 "basin radius s (a tip push of s·20 mN·s at the equilibrium)")
     for i in range(len(ws)):
         for j in range(len(kvs)):
             v = grid[i, j]
@@ -171,7 +173,7 @@ def _cmd_stability(args: argparse.Namespace) -> int:
               f"   (wall clock {time.monotonic() - t0:.0f} s since the start)", file=sys.stderr, flush=True)
 
     rows = run_grid(base, args.controller, args.measure, ws, kvs, settle=args.settle, processes=procs,
-                    progress=progress, prior=prior)
+                    progress=progress, prior=prior, basin_start=args.basin_from)
     csv_path = write_csv(rows, args.measure, out / f"{args.measure}.csv")
     ki = "from the model" if base.gains.ki_n is None else f"{base.gains.ki_n:g}"
     edges = None
@@ -236,6 +238,11 @@ constant -T / ln(rho): rho = 0.9993 is 1.4 s, slow but stable. The figure colour
     p.add_argument("--law", choices=("seed", "energy"), help="true contact law (default: the scenario's, seed)")
     p.add_argument("--friction", type=float, metavar="MU", help="true Coulomb coefficient (default: the "
                    "scenario's, 1)")
+    p.add_argument("--basin-from", default="equilibrium", choices=BASIN_STARTS,
+                   help="the basin's perturbations: equilibrium (default): a tip push of s·20 mN·s at the "
+                   "equilibrium the spectral map linearises (the two maps then agree: rho < 1 where the basin "
+                   "is > 0); rest: from rest at a posture s·(0.5 rad, 2 mm) off it, integrators empty, the "
+                   "learning at its knowledge (the start a user makes, first press included)")
     p.add_argument("--settle", type=float, default=5.0, metavar="S", help="simulated time [s] of the rollout that "
                    "finds the equilibrium (with Kv = 1) before each cell is measured (default 5)")
     p.add_argument("--processes", type=int, metavar="N",

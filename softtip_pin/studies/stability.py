@@ -47,7 +47,7 @@ from ..sim.scenario import Scenario, run_scenario
 from .metrics import summarize
 
 __all__ = ["period_map", "fd_jacobian", "spectral_radius", "neutral_eigenvalues", "prior_scenario", "PRIORS",
-           "basin_radius", "POSE_STEP", "PENETRATION_STEP"]
+           "basin_radius", "POSE_STEP", "PENETRATION_STEP", "PUSH", "MIN_PUSH", "BASIN_STARTS"]
 
 POSE_STEP = 0.5  # [rad] the contact-angle perturbation at s = 1
 PENETRATION_STEP = 0.002  # [m] the penetration perturbation at s = 1 (about 2.5 N more at 100 kPa)
@@ -263,21 +263,36 @@ def _start(scenario: Scenario, s: float, theta_star: float, p_star: float) -> Sc
 
 
 def basin_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, settle: float = 5.0,
-                 duration: float = 3.0, iterations: int = 5, settle_kv: float | None = 1.0) -> dict:
-    """The largest start perturbation s ∈ [0, 1] (× (POSE_STEP, PENETRATION_STEP)) that still converges.
+                 duration: float = 3.0, iterations: int = 5, settle_kv: float | None = 1.0,
+                 start: str = "equilibrium", backend: str | None = None) -> dict:
+    """The largest perturbation s ∈ [0, 1] that still converges, of one of two families (:data:`BASIN_STARTS`).
 
-    The equilibrium (its contact angle and penetration) comes from a rollout with ``settle_kv``, as
-    for :func:`spectral_radius`; the starts are then run with the scenario's own Kv. s = 0 is a start
-    at rest at the equilibrium's posture, with the integrators empty and the learning at its knowledge.
+    ``start="equilibrium"`` (default): the tip pushed by ``s · PUSH`` at the equilibrium x* that
+    :func:`spectral_radius` linearises (the same settle run, Kv = 1, then the scenario's Kv), so the
+    two measures answer the same question near x*: ρ < 1 if and only if small pushes converge
+    (basin > 0), which tests/test_stability.py checks. The smallest push tried is :data:`MIN_PUSH`.
+
+    ``start="rest"``: a start from rest at the equilibrium's posture perturbed by
+    s · (POSE_STEP, PENETRATION_STEP), with the integrators empty and the learning at its knowledge;
+    s = 0 is then not x* (its integrators must fill, its first press may slip), so this family can
+    fail where x* is stable: at Kv above the sampled damping's limit in slip (docs/results.md, "Kv = 10").
+    The equilibrium comes from a rollout with ``settle_kv``; the starts are run with the scenario's Kv.
     """
     from ..robot.model import load_arm
 
+    if start not in BASIN_STARTS:
+        from ..exceptions import ParameterError
+
+        raise ParameterError("start", start, f"one of {', '.join(BASIN_STARTS)}")
     arm = arm or load_arm()
     scenario, arm, _ = scenario.prepared(arm)  # gains from the model where the scenario leaves them None
+    if start == "equilibrium":
+        return _basin_about_equilibrium(scenario, controller, arm, settle, duration, iterations, backend)
     ref_sc = scenario if settle_kv is None else scenario.with_(**{"gains.kv": float(settle_kv)})
     ref = run_scenario(ref_sc.with_(duration=settle), controller, arm=arm)
     if not (ref.success and summarize(ref).get("converged")):
-        return {"basin": math.nan, "equilibrium": False, "why": ref.message if not ref.success else "no convergence"}
+        return {"basin": math.nan, "equilibrium": False, "start": "rest",
+                "why": ref.message if not ref.success else "no convergence"}
     # the equilibrium's contact angle from the vertical (the scenario's theta_p0 convention) and penetration
     theta_star = -math.pi / 2 - float(np.sum(ref.q[-1]))  # planar: -pi/2 - q123, from the vertical
     p_star = float(ref.p[-1])
@@ -290,17 +305,110 @@ def basin_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, sett
         return bool(r.success and summarize(r).get("converged"))
 
     if ok(1.0):
-        return {"basin": 1.0, "equilibrium": True, "theta_star": theta_star, "p_star": p_star}
+        return {"basin": 1.0, "equilibrium": True, "start": "rest", "theta_star": theta_star, "p_star": p_star}
     lo, hi = 0.0, 1.0
     if not ok(0.0):
-        return {"basin": 0.0, "equilibrium": True, "theta_star": theta_star, "p_star": p_star}
+        return {"basin": 0.0, "equilibrium": True, "start": "rest", "theta_star": theta_star, "p_star": p_star}
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
         if ok(mid):
             lo = mid
         else:
             hi = mid
-    return {"basin": lo, "equilibrium": True, "theta_star": theta_star, "p_star": p_star}
+    return {"basin": lo, "equilibrium": True, "start": "rest", "theta_star": theta_star, "p_star": p_star}
+
+
+PUSH = 0.02
+"""[N·s] the tip impulse at s = 1 of the basin about the equilibrium (20 N over a 1 ms period: on the
+shipped arm about 5 cm/s of the tip and +1 N of normal force at its peak), half into the surface and half
+along its tangent: a force and a pose perturbation at once."""
+
+MIN_PUSH = 1e-3
+"""The smallest s the basin about the equilibrium tries: a push of 20 µN·s, so that an unstable
+equilibrium is left at once rather than by rounding alone (s = 0 would test x* itself)."""
+
+BASIN_STARTS = ("equilibrium", "rest")
+"""The basin's perturbation families: ``equilibrium`` (default) pushes the tip at the equilibrium x* of
+the spectral map, the whole state (integrators, learned geometry, sensor) as the settle run left it;
+``rest`` starts from rest at a perturbed posture with the integrators empty and the learning at its
+knowledge (the start a user makes, which also crosses the transient of the first press)."""
+
+
+def _push_converges(scenario: Scenario, controller: str, arm, settle: float, kv: float, s: float,
+                    duration: float, backend: str | None = None) -> bool | None:
+    """Does the loop converge after a tip push ``s · PUSH`` at its equilibrium? None: there is no equilibrium.
+
+    The settle run (``scenario``'s Kv replaced by 1, as the spectral map's) ends at x*; the equilibrium
+    tests are the spectral map's (in rolling contact, at rest). Then, in the same loop: Kv, the push
+    ``J_tipᵀ F`` over one control period with ``|F| T = s · PUSH`` along (−n + t1)/√2, and ``duration`` s
+    more; converged when both force errors stay inside 2 % of f_d over its last 0.5 s.
+    """
+    from ..sim.simulate import start_loop
+    from .metrics import BAND
+
+    run, ctrl = _equilibrium_run(scenario.with_(**{"gains.kv": 1.0}), controller, arm, settle)
+    T, dt = run.control_period, run.dt
+    every = int(round(T / dt))
+    loop = start_loop(run.arm, run.plant, ctrl, run.q0, run.v0, dt, control_period=T, sensor=run.sensor,
+                      backend=backend)
+    first = loop.advance(int(round(settle / dt)))
+    rec = {k: a[:first.n_logged] for k, a in first.rec.items()}
+    if not first.ok or not first.n_logged or not bool(rec["contact"][-1]) or bool(rec["slip"][-1]) or \
+            not float(np.max(np.abs(loop.v))) <= 1e-3:
+        return None
+    ctrl.gains = replace(ctrl.gains, kv=float(kv))
+    loop.apply_gains()
+    q = loop.q
+    n = run.plant.surface.normal_at(rec["o4"][-1])
+    t1 = run.plant.surface.tangents(n)[0]
+    F = (s * PUSH / T) * (t1 - n) / math.sqrt(2.0)
+    loop.set_external(run.arm.tip_jacobian(q)[:3].T @ F)
+    pushed = loop.advance(every)
+    loop.set_external(None)
+    if not pushed.ok:
+        return False
+    rest = loop.advance(int(round(duration / dt)), final=True)
+    if not rest.ok:
+        return False
+    rec = {k: a[:rest.n_logged] for k, a in rest.rec.items()}
+    tail = rec["t"] >= rec["t"][-1] - 0.5
+    f_d = float(np.nanmax(rec["f_n_des"]))
+    e_n = np.abs(rec["f_n_des"] - np.where(rec["contact"], rec["f_n"], 0.0))[tail]
+    e_t = np.abs(rec["f_t_des"] - np.where(rec["contact"], rec["f_t"], 0.0))[tail]
+    return bool(np.all(e_n <= BAND * f_d) and np.all(e_t <= BAND * f_d))
+
+
+def _basin_about_equilibrium(scenario: Scenario, controller: str, arm, settle: float, duration: float,
+                             iterations: int, backend: str | None = None) -> dict:
+    """:func:`basin_radius` with ``start="equilibrium"``."""
+    kv = scenario.gains.kv
+    cache: dict[float, bool | None] = {}
+
+    def ok(s: float) -> bool | None:
+        if s not in cache:
+            try:
+                cache[s] = _push_converges(scenario, controller, arm, settle, kv, s, duration, backend)
+            except SofttipError:
+                cache[s] = False
+        return cache[s]
+
+    first = ok(MIN_PUSH)
+    if first is None:
+        return {"basin": math.nan, "equilibrium": False, "start": "equilibrium",
+                "why": f"no equilibrium: the settle run does not rest rolling after {settle:g} s"}
+    base = {"equilibrium": True, "start": "equilibrium", "push": PUSH}
+    if not first:
+        return {"basin": 0.0, **base}
+    if ok(1.0):
+        return {"basin": 1.0, **base}
+    lo, hi = MIN_PUSH, 1.0
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if ok(mid):
+            lo = mid
+        else:
+            hi = mid
+    return {"basin": lo, **base}
 
 
 MEASURES = ("spectral", "basin")
@@ -341,13 +449,14 @@ def prior_scenario(scenario: Scenario, axis: str, value: float) -> Scenario:
 
 def _cell(args: tuple) -> dict:
     """One grid cell of :func:`run_grid` (run in a worker)."""
-    scenario, controller, measure, w, kv, settle, axis = args
+    scenario, controller, measure, w, kv, settle, axis, *rest = args
     from .sweep import _arm
 
     sc = prior_scenario(scenario, axis, w).with_(**{"gains.kv": float(kv)})
+    kw = {} if measure == "spectral" else {"start": rest[0] if rest else "equilibrium"}
     fn = spectral_radius if measure == "spectral" else basin_radius
     try:
-        out = fn(sc, controller, _arm(sc), settle=settle)
+        out = fn(sc, controller, _arm(sc), settle=settle, **kw)
     except SofttipError as e:  # a cell the model refuses (a start out of reach): marked, the grid goes on
         out = {"rho" if measure == "spectral" else "basin": math.nan, "equilibrium": False,
                "why": f"no equilibrium: {e}"}
@@ -368,7 +477,7 @@ def _spectral_grid_on_threads(cells: list[tuple], threads: int, progress=None) -
     setups: list = []
 
     def runs():
-        for ci, (scenario, controller, _, w, k, settle, axis) in enumerate(cells):
+        for ci, (scenario, controller, _, w, k, settle, axis, *_) in enumerate(cells):
             sc = prior_scenario(scenario, axis, w).with_(**{"gains.kv": float(k)})
             try:
                 prepared, kv, run, ctrl = _spectral_setup(sc, controller, _arm(sc), settle, 1.0)
@@ -381,7 +490,7 @@ def _spectral_grid_on_threads(cells: list[tuple], threads: int, progress=None) -
     done = [0]
 
     def finish(ci: int, out: dict) -> None:
-        _, controller, _, w, k, _, axis = cells[ci]
+        _, controller, _, w, k, _, axis, *_ = cells[ci]
         out.update(knowledge=float(w), kv=float(k), controller=controller, measure="spectral", prior=axis)
         rows[ci] = {key: (None if isinstance(v, float) and not math.isfinite(v) else v) for key, v in out.items()}
         done[0] += 1
@@ -413,7 +522,7 @@ def _basin_grid_on_threads(cells: list[tuple], threads: int, progress=None, dura
     n = len(cells)
     state: list[dict] = []
     refused: dict[int, str] = {}
-    for i, (scenario, controller, _, w, k, settle, axis) in enumerate(cells):
+    for i, (scenario, controller, _, w, k, settle, axis, *_) in enumerate(cells):
         sc = prior_scenario(scenario, axis, w).with_(**{"gains.kv": float(k)})
         arm = _arm(sc)
         try:
@@ -474,7 +583,7 @@ def _basin_grid_on_threads(cells: list[tuple], threads: int, progress=None, dura
         return {i: got[i] is not None and converged(got[i]) for i in ids}
 
     def eq(i: int, basin: float) -> dict:
-        return {"basin": basin, "equilibrium": True, "theta_star": state[i]["theta_star"],
+        return {"basin": basin, "equilibrium": True, "start": "rest", "theta_star": state[i]["theta_star"],
                 "p_star": state[i]["p_star"]}
 
     ok1 = trial(active, lambda i: 1.0)
@@ -496,17 +605,23 @@ def _basin_grid_on_threads(cells: list[tuple], threads: int, progress=None, dura
 
 
 def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: float = 5.0,
-             processes: int = 2, progress=None, prior: str = "lever", backend: str = "auto") -> list[dict]:
+             processes: int = 2, progress=None, prior: str = "lever", backend: str = "auto",
+             basin_start: str = "equilibrium") -> list[dict]:
     """Every cell of knowledge × Kv for one measure, in ``processes`` workers or threads (at most 2 by default).
 
     ``knowledge`` are the values on the ``prior`` axis (:data:`PRIORS`); each row keeps it as
-    ``knowledge`` and the axis as ``prior``.
+    ``knowledge`` and the axis as ``prior``. ``basin_start``: the basin's family (:data:`BASIN_STARTS`).
 
     ``backend="auto"``: the spectral map of a built-in controller runs its equilibrium rollouts on the
     kernel's threads (:func:`~softtip_pin.sim.batch.simulate_batch`, ``processes`` threads) and its
-    Jacobians in this process; the basin map runs its cells' bisections in lockstep, each round's
-    rollouts on the threads. ``"processes"`` always uses the pool (as any other controller does).
+    Jacobians in this process; the basin map from rest runs its cells' bisections in lockstep, each
+    round's rollouts on the threads (the basin about the equilibrium pushes a running loop, so its cells
+    run in the pool). ``"processes"`` always uses the pool (as any other controller does).
     """
+    if basin_start not in BASIN_STARTS:
+        from ..exceptions import ParameterError
+
+        raise ParameterError("basin start", basin_start, f"one of {', '.join(BASIN_STARTS)}")
     from ..sim import kernel
     from .sweep import BUILT_IN, _arm, check_cells
 
@@ -516,12 +631,12 @@ def run_grid(scenario, controller: str, measure: str, knowledge, kv, settle: flo
         raise ParameterError("prior axis", prior, f"one of {', '.join(PRIORS)}")
     knowledge, kv = list(knowledge), list(kv)
     check_cells(knowledge, kv)
-    cells = [(scenario, controller, measure, w, k, settle, prior) for w in knowledge for k in kv]
+    cells = [(scenario, controller, measure, w, k, settle, prior, basin_start) for w in knowledge for k in kv]
     if (backend == "auto" and measure == "spectral" and controller in BUILT_IN and cells and kernel.available()
             and not kernel.unsupported_reason(_arm(scenario))):
         return _spectral_grid_on_threads(cells, max(1, processes), progress)
-    if (backend == "auto" and measure == "basin" and controller in BUILT_IN and cells and kernel.available()
-            and not kernel.unsupported_reason(_arm(scenario))):
+    if (backend == "auto" and measure == "basin" and basin_start == "rest" and controller in BUILT_IN and cells
+            and kernel.available() and not kernel.unsupported_reason(_arm(scenario))):
         return _basin_grid_on_threads(cells, max(1, processes), progress)
     if processes <= 1:
         rows = []
