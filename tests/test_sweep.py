@@ -280,3 +280,21 @@ def test_sigterm_stops_a_threaded_sweep_promptly_and_keeps_its_cells(tmp_path):
     assert again.returncode == 0, again.stderr
     assert f"{len(kept)} already in" in again.stdout
     assert len(read_results(results)) == 40
+
+
+def test_a_failed_cell_is_reported_as_failed_never_timed(tmp_path, capsys):
+    """Issue 28 item 6 / issue 29: Kv = 10 stops at t = 0.042 s (the sampled damping past its limit while the
+    first press slips): the progress line, the CSV and the summary say failed, with when and why."""
+    import csv
+
+    from softtip_pin.cli import main
+
+    assert main(["sweep", "--knowledge", "1", "--kv", "1,10", "--duration", "1", "--out", str(tmp_path)]) == 0
+    captured = capsys.readouterr()
+    err = captured.err
+    assert "1 failed" in captured.out
+    rows = {float(r["kv"]): r for r in csv.DictReader(open(tmp_path / "stability_map.csv"))}
+    assert rows[10.0]["status"] == "failed" and rows[10.0]["settling_s"] == ""
+    assert 0.0 < float(rows[10.0]["stopped_at_s"]) < 1.0 and "went through the surface" in rows[10.0]["why"]
+    assert rows[1.0]["status"] == "settled" and rows[1.0]["why"] == ""
+    assert "kv=10" in err and "FAILED at t = " in err and "not settled" not in err

@@ -301,22 +301,26 @@ def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") 
     kvs = sorted({r["kv"] for r in rows})
     grid = np.full((len(ws), len(kvs)), np.nan)
     ok = np.zeros_like(grid, bool)
+    failed = np.zeros_like(grid, bool)
     for r in rows:
         i, j = ws.index(r["knowledge"]), kvs.index(r["kv"])
         ok[i, j] = bool(r.get("converged"))
+        failed[i, j] = not r.get("success", True)  # the rollout stopped early: never a fast cell
         if ok[i, j]:
             grid[i, j] = r["settling"]
     fig, ax = plt.subplots(figsize=(7, 4.8))
     im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis_r")
     for i in range(len(ws)):
         for j in range(len(kvs)):
-            ax.text(j, i, f"{grid[i, j]:.2f}" if ok[i, j] else "x", ha="center", va="center",
-                    color="w" if ok[i, j] else "r", fontsize=7)
+            text = f"{grid[i, j]:.2f}" if ok[i, j] else "!" if failed[i, j] else "x"
+            ax.text(j, i, text, ha="center", va="center", fontsize=7 if ok[i, j] else 9,
+                    color="w" if ok[i, j] else "#d62728" if not failed[i, j] else "k",
+                    fontweight="normal" if ok[i, j] else "bold")
     ax.set_xticks(range(len(kvs)), [f"{k:.3g}" for k in kvs])
     ax.set_yticks(range(len(ws)), [f"{w:+.2f}" for w in ws])
     ax.set_xlabel("damping injection $K_v$ [N·m·s/rad]")
     ax.set_ylabel("knowledge $w$ in the MiFRENN (1 = force along link 3, 0 = rigid tip)")
-    fig.colorbar(im, ax=ax, label="settling time [s] (x: not converged)")
+    fig.colorbar(im, ax=ax, label="settling time [s] (x: not converged; !: failed, stopped early)")
     ax.set_title(title or "Stability domain of the MiFRENN scheme")
     fig.tight_layout()
     return _save(fig, Path(path))

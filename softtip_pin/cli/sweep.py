@@ -43,7 +43,7 @@ def _cmd_sweep(args) -> int:
     def progress(done, total, row):
         el = time.monotonic() - t0
         state = (f"settled at t = {row['settling']:.2f} s" if row.get("converged") else
-                 f"not settled in {base.duration:g} s")
+                 f"not settled in {base.duration:g} s" if row.get("success") else failure(row))
         print(f"  [{done:3d}/{total}] {row['label']:24s} {state:24s} (wall clock {el:.0f} s since the start)",
               file=sys.stderr, flush=True)
 
@@ -71,10 +71,13 @@ def _cmd_sweep(args) -> int:
     def write_csv(tmp):
         with open(tmp, "w", newline="") as fh:
             w = csv.writer(fh)
-            w.writerow(["knowledge", "kv", "converged", "settling_s", "overshoot_n_pct", "final_e_n", "final_e_t"])
+            w.writerow(["knowledge", "kv", "status", "converged", "settling_s", "overshoot_n_pct", "final_e_n",
+                        "final_e_t", "stopped_at_s", "why"])
             for r in rows:
-                w.writerow([r["knowledge"], r["kv"], int(bool(r["converged"])), r.get("settling"),
-                            r.get("overshoot_n_pct"), r.get("final_e_n"), r.get("final_e_t")])
+                failed = not r.get("success")
+                w.writerow([r["knowledge"], r["kv"], cell_status(r), int(bool(r["converged"])), r.get("settling"),
+                            r.get("overshoot_n_pct"), r.get("final_e_n"), r.get("final_e_t"),
+                            r.get("duration") if failed else None, r.get("message") if failed else None])
 
     csv_path = atomic_write(out / "stability_map.csv", write_csv)
     import softtip_viz as sv
@@ -83,9 +86,29 @@ def _cmd_sweep(args) -> int:
                                 title=f"where the MiFRENN settles within {base.duration:g} s ({base.name} on "
                                       f"{robot_label(base)}, kp={_gain(base.gains.kp_n)}, ki={_gain(base.gains.ki_n)})")
     n_ok = sum(bool(r["converged"]) for r in rows)
-    print(f"\n{n_ok} of {len(rows)} cells settled within {base.duration:g} s (a convergence map, not a stability "
-          f"test: softtip stability)\nwrote:\n  {csv_path}\n  {png}\n  {out / 'results.jsonl'}")
+    n_failed = sum(not r.get("success") for r in rows)
+    failed = (f"; {n_failed} failed: the rollout stopped early (status 'failed' in the CSV, '!' on the map)"
+              if n_failed else "")
+    print(f"\n{n_ok} of {len(rows)} cells settled within {base.duration:g} s{failed} (a convergence map from the "
+          f"scenario's start, not a stability test: softtip stability)\nwrote:\n  {csv_path}\n  {png}\n  "
+          f"{out / 'results.jsonl'}")
     return 0
+
+
+def cell_status(row: dict) -> str:
+    """``settled``, ``not settled`` (ran its whole duration) or ``failed`` (the rollout stopped early, or could not run)."""
+    if not row.get("success"):
+        return "failed"
+    return "settled" if row.get("converged") else "not settled"
+
+
+def failure(row: dict) -> str:
+    """A failed cell's progress words: when it stopped and why, never a settling time."""
+    why = str(row.get("message") or "")
+    why = why.split(": ", 1)[1] if why.startswith("t = ") and ": " in why else why
+    at = row.get("duration")
+    when = f"FAILED at t = {at:.3f} s" if isinstance(at, (int, float)) else "FAILED"
+    return f"{when}: {why.split(';')[0][:70]}"
 
 
 def _gain(x) -> str:
