@@ -83,11 +83,13 @@ def test_kv_10_is_stable_at_the_equilibrium_and_unstable_while_slipping(arm):
     alone, off the rolling constraint, has a closed-form limit below 10 (the map of free motion)."""
     import math
 
-    from softtip_pin.studies.stability import MIN_PUSH, _push_converges
+    from softtip_pin.studies.stability import MIN_PUSH, _pushed, _returns
 
     sc = PAPER.with_(**{"gains.kv": 10.0}).prepared(arm)[0]
-    assert _push_converges(sc, "mifrenn", arm, 5.0, 10.0, MIN_PUSH, 3.0) is True
-    assert _push_converges(sc, "mifrenn", arm, 5.0, 10.0, 1.0, 3.0) is False
+    ref = _pushed(sc, "mifrenn", arm, 5.0, 10.0, 0.0, 3.0)
+    small = _pushed(sc, "mifrenn", arm, 5.0, 10.0, MIN_PUSH, 3.0)
+    assert isinstance(ref, dict) and isinstance(small, dict) and _returns(small, ref)
+    assert _pushed(sc, "mifrenn", arm, 5.0, 10.0, 1.0, 3.0) is False  # the big push slips: it goes through
     q0, _ = sc.initial_state(arm)
     lam = np.linalg.eigvalsh(np.linalg.inv(arm.mass_matrix(q0))).max()
     assert 2.0 / (sc.control_period * lam) < 10.0 and math.isfinite(lam)

@@ -334,17 +334,17 @@ the spectral map, the whole state (integrators, learned geometry, sensor) as the
 knowledge (the start a user makes, which also crosses the transient of the first press)."""
 
 
-def _push_converges(scenario: Scenario, controller: str, arm, settle: float, kv: float, s: float,
-                    duration: float, backend: str | None = None) -> bool | None:
-    """Does the loop converge after a tip push ``s · PUSH`` at its equilibrium? None: there is no equilibrium.
+def _pushed(scenario: Scenario, controller: str, arm, settle: float, kv: float, s: float, duration: float,
+            backend: str | None = None) -> dict | bool | None:
+    """The forces after a tip push ``s · PUSH`` at the equilibrium: ``{"t", "e_n", "e_t", "f_n", "f_t"}`` arrays.
 
-    The settle run (``scenario``'s Kv replaced by 1, as the spectral map's) ends at x*; the equilibrium
-    tests are the spectral map's (in rolling contact, at rest). Then, in the same loop: Kv, the push
-    ``J_tipᵀ F`` over one control period with ``|F| T = s · PUSH`` along (−n + t1)/√2, and ``duration`` s
-    more; converged when both force errors stay inside 2 % of f_d over its last 0.5 s.
+    None: there is no equilibrium (the settle run does not end at rest rolling); False: the loop failed
+    (diverged, went through the surface). The settle run (``scenario``'s Kv replaced by 1, as the
+    spectral map's) ends at x*; the equilibrium tests are the spectral map's (in rolling contact, at
+    rest). Then, in the same loop: Kv, the push ``J_tipᵀ F`` over one control period with
+    ``|F| T = s · PUSH`` along (−n + t1)/√2, and ``duration`` s more.
     """
     from ..sim.simulate import start_loop
-    from .metrics import BAND
 
     run, ctrl = _equilibrium_run(scenario.with_(**{"gains.kv": 1.0}), controller, arm, settle)
     T, dt = run.control_period, run.dt
@@ -358,11 +358,10 @@ def _push_converges(scenario: Scenario, controller: str, arm, settle: float, kv:
         return None
     ctrl.gains = replace(ctrl.gains, kv=float(kv))
     loop.apply_gains()
-    q = loop.q
     n = run.plant.surface.normal_at(rec["o4"][-1])
     t1 = run.plant.surface.tangents(n)[0]
     F = (s * PUSH / T) * (t1 - n) / math.sqrt(2.0)
-    loop.set_external(run.arm.tip_jacobian(q)[:3].T @ F)
+    loop.set_external(run.arm.tip_jacobian(loop.q)[:3].T @ F)
     pushed = loop.advance(every)
     loop.set_external(None)
     if not pushed.ok:
@@ -371,33 +370,50 @@ def _push_converges(scenario: Scenario, controller: str, arm, settle: float, kv:
     if not rest.ok:
         return False
     rec = {k: a[:rest.n_logged] for k, a in rest.rec.items()}
-    tail = rec["t"] >= rec["t"][-1] - 0.5
-    f_d = float(np.nanmax(rec["f_n_des"]))
-    e_n = np.abs(rec["f_n_des"] - np.where(rec["contact"], rec["f_n"], 0.0))[tail]
-    e_t = np.abs(rec["f_t_des"] - np.where(rec["contact"], rec["f_t"], 0.0))[tail]
-    return bool(np.all(e_n <= BAND * f_d) and np.all(e_t <= BAND * f_d))
+    f_n = np.where(rec["contact"], rec["f_n"], 0.0)
+    f_t = np.where(rec["contact"], rec["f_t"], 0.0)
+    return {"t": rec["t"] - rec["t"][0], "f_n": f_n, "f_t": f_t, "e_n": rec["f_n_des"] - f_n,
+            "e_t": rec["f_t_des"] - f_t, "f_d": float(np.nanmax(rec["f_n_des"]))}
+
+
+def _returns(trial: dict, ref: dict) -> bool:
+    """Did a pushed loop come back? Both force errors inside 2 % of f_d over the last 0.5 s, and its
+    distance from the unpushed loop (the same x*, no push: what x* does alone) not growing from the window
+    0.5–1 s after the push to the last 0.5 s. The band alone would pass a slow instability (ρ = 1.001) for
+    seconds; the distance from the unpushed loop removes x*'s own residual drift, so it decides."""
+    from .metrics import BAND
+
+    t = trial["t"]
+    tail, early = t >= t[-1] - 0.5, (t >= 0.5) & (t < 1.0)
+    in_band = float(np.max(np.maximum(np.abs(trial["e_n"]), np.abs(trial["e_t"]))[tail])) <= BAND * trial["f_d"]
+    d = np.maximum(np.abs(trial["f_n"] - ref["f_n"]), np.abs(trial["f_t"] - ref["f_t"]))
+    return bool(in_band and np.max(d[tail]) <= np.max(d[early]))
 
 
 def _basin_about_equilibrium(scenario: Scenario, controller: str, arm, settle: float, duration: float,
                              iterations: int, backend: str | None = None) -> dict:
     """:func:`basin_radius` with ``start="equilibrium"``."""
     kv = scenario.gains.kv
-    cache: dict[float, bool | None] = {}
 
-    def ok(s: float) -> bool | None:
-        if s not in cache:
-            try:
-                cache[s] = _push_converges(scenario, controller, arm, settle, kv, s, duration, backend)
-            except SofttipError:
-                cache[s] = False
-        return cache[s]
+    def run(s: float):
+        try:
+            return _pushed(scenario, controller, arm, settle, kv, s, duration, backend)
+        except SofttipError:
+            return False
 
-    first = ok(MIN_PUSH)
-    if first is None:
+    ref = run(0.0)
+    if ref is None:
         return {"basin": math.nan, "equilibrium": False, "start": "equilibrium",
                 "why": f"no equilibrium: the settle run does not rest rolling after {settle:g} s"}
     base = {"equilibrium": True, "start": "equilibrium", "push": PUSH}
-    if not first:
+    if ref is False:  # x* alone does not hold (rounding grows): unstable
+        return {"basin": 0.0, **base}
+
+    def ok(s: float) -> bool:
+        trial = run(s)
+        return isinstance(trial, dict) and _returns(trial, ref)
+
+    if not ok(MIN_PUSH):
         return {"basin": 0.0, **base}
     if ok(1.0):
         return {"basin": 1.0, **base}
