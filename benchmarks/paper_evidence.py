@@ -285,7 +285,7 @@ def main():
     if not args.no_maps:
         for key, _, sc in MAP_CASES:
             for measure, kvs in (("spectral", KV_SPECTRAL), ("basin", KV_BASIN)):
-                cache = out / f"map_{key}_{measure}.json"  # delete it to recompute this map
+                cache = out / f"map_{key}_{measure}_v2.json"  # delete it to recompute this map (v2: basin about x*)
                 if cache.is_file():
                     rows = json.loads(cache.read_text())
                 else:
@@ -299,12 +299,12 @@ def main():
                          f"mifrenn {measure}: {key}")
                 maps[(key, measure)] = rows
         for key, mu, lab, sc in NORMAL_MAPS:
-            cache = out / f"map_{key}_basin.json"
+            cache = out / f"map_{key}_basin_rest.json"
             if cache.is_file():
                 rows = json.loads(cache.read_text())
             else:
                 rows = run_grid(sc, "mifrenn", "basin", EDGE_TILTS, KV_NORMAL, processes=args.processes,
-                                prior="normal", progress=lambda d, n, r, k=key: print(f"  {k}: [{d}/{n}]", flush=True))
+                                prior="normal", basin_start="rest", progress=lambda d, n, r, k=key: print(f"  {k}: [{d}/{n}]", flush=True))
                 cache.parent.mkdir(parents=True, exist_ok=True)
                 cache.write_text(json.dumps(rows))
             write_csv(rows, "basin", FIG / "stability" / f"{key}_basin.csv")
@@ -404,10 +404,11 @@ tip, w = 1 the nominal soft tip, w < 0 and w = 2 wrong beliefs); its prior for t
 assumed one. **Spectral radius**: ρ of the linearised one-control-period map at the equilibrium
 (finite differences, `softtip_pin.studies.stability`), the equilibrium found with Kv = 1 and the map
 linearised with the cell's Kv (the equilibrium does not depend on Kv). **Basin**: the largest s
-in [0, 1] for which a start at rest s·(0.5 rad, 2 mm) off the equilibrium's contact angle and
-penetration still converges (learning from the knowledge, integrators empty, no ramp; bisection to
-1/32; the equilibrium's posture also from a Kv = 1 rollout, the starts with the cell's Kv). A
-cell marked "-" has no equilibrium to measure around (the Kv = 1 rollout did not settle).
+in [0, 1] for which a tip push of s·20 mN·s at that same equilibrium (the whole state as the Kv = 1
+settle run left it, then the cell's Kv) returns: both errors end inside 2 % of f_d and its distance
+from the unpushed loop does not grow (bisection from s = 10⁻³; docs/stability.md). The two measures
+then ask one question near x*: ρ < 1 exactly where the basin is > 0. A cell marked "-" has no
+equilibrium to measure around (the Kv = 1 rollout did not settle).
 Rerunning the script reuses `results/evidence/map_*.json`; delete them to recompute.
 `softtip stability --measure spectral|basin` computes the same maps.
 """
