@@ -150,6 +150,12 @@ def scenario_from_args(args):
         ch["mifrenn.learn"] = False
     if getattr(args, "surface_inside", False):
         ch["surface_inside"] = True
+    for flag, key in (("surface_file", "surface_file"), ("surface_position", "surface_position"),
+                      ("surface_rpy", "surface_rpy"), ("surface_scale", "surface_scale"),
+                      ("surface_spacing", "surface_spacing"), ("surface_z_scale", "surface_z_scale")):
+        val = getattr(args, flag, None)
+        if val is not None:
+            ch[key] = tuple(val) if isinstance(val, list) else val
     shape = ch.get("surface_shape", sc.surface_shape)
     if shape == "plane":
         for flag, key in (("--surface-radius", "surface_radius"), ("--surface-inside", "surface_inside")):
@@ -223,9 +229,21 @@ def add_scenario_flags(p) -> None:
     g.add_argument("--law", choices=("seed", "energy"), help="contact law (default seed)")
     g.add_argument("--surface-height", type=float, metavar="M", help="plane height [m] (default 0)")
     g.add_argument("--surface-tilt", type=float, metavar="RAD", help="plane tilt [rad] (default 0)")
-    g.add_argument("--surface", choices=("plane", "sphere", "cylinder"), help="the surface's shape (default: the "
+    g.add_argument("--surface", choices=("plane", "sphere", "cylinder", "mesh", "heightmap"),
+                   help="the surface's shape (default: the "
                    "scenario's, a plane for most): a sphere or a cylinder (along y: a circle in the arm's plane) "
-                   "touching the tip at the start where the plane would (docs/model.md, curved surfaces)")
+                   "touching the tip at the start where the plane would (docs/model.md, curved surfaces); a mesh "
+                   "or a height map from --surface-file")
+    g.add_argument("--surface-file", metavar="PATH", help="--surface mesh: a closed mesh (.stl .obj .ply .glb .gltf "
+                   ".off); --surface heightmap: a .npy of heights [m] or a 16-bit .png")
+    g.add_argument("--surface-position", type=float, nargs=3, metavar=("X", "Y", "Z"),
+                   help="where the mesh's origin goes [m] (a height map: its origin x0 y0 z0; default 0 0 0)")
+    g.add_argument("--surface-rpy", type=float, nargs=3, metavar=("R", "P", "Y"),
+                   help="the mesh's roll, pitch, yaw [rad] (default 0 0 0)")
+    g.add_argument("--surface-scale", type=float, metavar="S", help="the mesh's scale (default 1: metres)")
+    g.add_argument("--surface-spacing", type=float, nargs=2, metavar=("DX", "DY"),
+                   help="the height map's grid spacing [m]")
+    g.add_argument("--surface-z-scale", type=float, metavar="M", help="a PNG height map's metres a count")
     g.add_argument("--surface-radius", type=float, metavar="M",
                    help="its radius [m] (default 0.05; more than the tip's)")
     g.add_argument("--surface-inside", action="store_true", help="the tip inside it: a bowl or a pipe (concave)")

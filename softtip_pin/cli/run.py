@@ -264,6 +264,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     # the folder names the seed, not the start it perturbed
     unseeded = changed if args.seed is None else changed_parameters(base, scenario_from_args(
         argparse.Namespace(**{**vars(args), "seed": None})))
+    if sc.surface_shape in ("mesh", "heightmap"):
+        sc.surface()  # the file checked and loaded (its references, size, numbers) before anything is written
     sc, arm, notes = sc.prepared()  # robot, IK start pose, gains: these can fail too
     if not args.no_html or args.view:  # every mesh the page would draw, checked before anything is written
         from ..robot.mesh_paths import check_viewer_meshes
@@ -318,7 +320,11 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
           f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
           flush=True)
-    if sc.surface_shape != "plane":
+    if sc.surface_shape in ("mesh", "heightmap"):
+        d = sc.surface().describe()
+        print(f"  the surface: a {'mesh' if d['kind'] == 'mesh' else 'height map'} of {d['triangles']} triangles "
+              f"from {d['file']} (hash {d['content_hash']}; the controllers are not told)", flush=True)
+    elif sc.surface_shape != "plane":
         what = {"sphere": ("sphere", "bowl"), "cylinder": ("cylinder", "pipe")}[sc.surface_shape][sc.surface_inside]
         print(f"  the surface: a {what} of radius {sc.surface_radius:g} m (the controllers are not told)", flush=True)
     for note in notes:

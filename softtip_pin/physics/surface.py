@@ -59,7 +59,7 @@ from ..exceptions import ParameterError
 
 __all__ = ["Surface", "Sphere", "Cylinder", "SURFACE_KINDS", "PARALLEL_TOL", "RHO_MIN"]
 
-SURFACE_KINDS = ("plane", "sphere", "cylinder")
+SURFACE_KINDS = ("plane", "sphere", "cylinder", "mesh", "heightmap")
 PARALLEL_TOL = 1e-6
 """|b × n| under which the tangent basis falls back from the bend axis to a world axis."""
 RHO_MIN = 1e-9
@@ -158,6 +158,24 @@ class Surface:
         return Cylinder(center=tuple(center), axis=tuple(axis), radius=radius, inside=inside,
                         normal=tuple(normal), bend_axis=tuple(bend_axis))
 
+    @staticmethod
+    def mesh(path_or_trimesh, position=(0.0, 0.0, 0.0), rpy=(0.0, 0.0, 0.0), scale: float = 1.0, **kw):
+        """A closed triangle mesh (a file: STL, OBJ, PLY, glTF, OFF; or a ``trimesh.Trimesh``), the tip outside.
+
+        Its vertices are scaled by ``scale``, turned by roll-pitch-yaw ``rpy`` [rad] and moved to ``position``
+        [m] (the world frame). The exact distance to the triangles (:mod:`softtip_pin.physics.mesh_surface`).
+        """
+        from .mesh_surface import make_mesh
+
+        return make_mesh(path_or_trimesh, position, rpy, scale, **kw)
+
+    @staticmethod
+    def heightmap(z, spacing=(1e-3, 1e-3), origin=(0.0, 0.0, 0.0), **kw):
+        """A height map: ``z[i, j]`` [m] is the height at (x0 + i·dx, y0 + j·dy), the tip above it."""
+        from .mesh_surface import make_heightmap
+
+        return make_heightmap(z, spacing, origin, **kw)
+
     # --- the interface the plant reads -----------------------------------------------------------
     def phi(self, x) -> float:
         """Signed distance of the point x from the surface [m] (positive in free space)."""
@@ -215,6 +233,10 @@ class Surface:
         if kind == "cylinder":
             return Surface.cylinder(d["center"], d["axis"], d["radius"], bool(d.get("inside", False)),
                                     normal=normal, bend_axis=bend)
+        if kind in ("mesh", "heightmap"):
+            from .mesh_surface import from_mesh_description
+
+            return from_mesh_description(d)
         if kind != "plane":
             raise ParameterError("surface kind", kind, f"one of {SURFACE_KINDS}")
         return Surface(point=tuple(d.get("point", (0.0, 0.0, 0.0))), normal=normal, bend_axis=bend)

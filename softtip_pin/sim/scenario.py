@@ -49,6 +49,15 @@ class Scenario:
     surface_radius: float = 0.05  # [m] a sphere's or cylinder's radius (unused by a plane)
     surface_inside: bool = False  # the tip inside the shape: a bowl, a pipe (concave)
     surface_axis: tuple[float, float, float] | None = None  # [-] a cylinder's axis; None: the bend axis (+y)
+    # a surface from data (shape "mesh" or "heightmap"; softtip_pin/physics/mesh_surface.py): its file, its pose
+    # (a mesh: position, roll-pitch-yaw, scale; a height map: position is the origin (x0, y0, z0)), a height
+    # map's grid spacing (dx, dy) [m] and a 16-bit PNG's metres a count
+    surface_file: str | None = None
+    surface_position: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m]
+    surface_rpy: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad]
+    surface_scale: float = 1.0
+    surface_spacing: tuple[float, float] | None = None  # [m]
+    surface_z_scale: float | None = None  # [m a count]
     # initial state: the tip centre at (x0, z0) with link 3 at theta_p0 from the normal, at rest
     x0: float = 0.55  # [m] contact point's distance from the first joint along the robot's forward direction
     z0: float = 0.015  # [m] = r: touching the plane (p = 0)
@@ -71,7 +80,12 @@ class Scenario:
 
         if self.surface_shape not in SURFACE_KINDS:
             raise _PE("surface", self.surface_shape, f"one of {', '.join(SURFACE_KINDS)}")
-        if self.surface_shape != "plane":
+        if self.surface_shape in ("mesh", "heightmap"):
+            if not self.surface_file:
+                raise _PE("--surface-file", None, f"a file for --surface {self.surface_shape}")
+            if self.surface_shape == "heightmap" and self.surface_spacing is None:
+                raise _PE("--surface-spacing", None, "the height map's grid spacing DX DY [m]")
+        elif self.surface_shape != "plane":
             if isinstance(self.surface_radius, bool) or not (
                     isinstance(self.surface_radius, (int, float)) and math.isfinite(self.surface_radius)
                     and self.surface_radius > 0.0):
@@ -101,6 +115,13 @@ class Scenario:
         a pipe), so the tip starts touching it exactly as it would the plane; a cylinder's axis is
         ``surface_axis`` (default the bend axis, +y: a circle in the planar arm's x–z plane).
         """
+        if self.surface_shape in ("mesh", "heightmap"):
+            from ..physics.mesh_surface import cached_surface
+
+            return cached_surface(self.surface_shape, self.surface_file, tuple(self.surface_position),
+                                  tuple(self.surface_rpy), float(self.surface_scale),
+                                  None if self.surface_spacing is None else tuple(self.surface_spacing),
+                                  self.surface_z_scale)
         c = self.contact_point if self.contact_point is not None else (self.x0, 0.0, 0.0)
         flat = Surface.planar(self.surface_height, self.surface_tilt, pivot_x=c[0])
         flat = replace(flat, point=(c[0], c[1], c[2] + self.surface_height))
