@@ -8,7 +8,10 @@
 #include <nanobind/eigen/dense.h>
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/unique_ptr.h>
+#include <nanobind/stl/optional.h>
 #include <nanobind/stl/vector.h>
+#include <nanobind/ndarray.h>
+#include <optional>
 
 #include "expose.hpp"
 #include "objects.hpp"
@@ -32,10 +35,51 @@ using namespace nb::literals;
 
 namespace {
 
+template <typename T>
+std::vector<T> flat(nb::handle h, size_t cols, size_t rows_expected, const char *what) {
+  auto a = nb::cast<nb::ndarray<const T, nb::c_contig, nb::device::cpu>>(h);
+  const size_t rows = a.ndim() >= 1 ? a.shape(0) : 0;
+  size_t total = 1;
+  for (size_t i = 0; i < a.ndim(); ++i) total *= a.shape(i);
+  if (total != rows * cols || (rows_expected && rows != rows_expected))
+    throw nb::value_error((std::string("mesh array ") + what + " has the wrong shape").c_str());
+  return std::vector<T>(a.data(), a.data() + total);
+}
+
+// (V, F, face normals, edge normals, vertex normals, neighbours) -> the MeshModel and coal's tree, built as
+// mesh_surface.py builds its own (beginModel, addVertices, addTriangles, endModel: the same tree)
+std::shared_ptr<const MeshModel> build_mesh(const nb::tuple &t) {
+  if (t.size() != 6) throw nb::value_error("a mesh is (V, F, fn, en, vn, nb)");
+  auto mm = std::make_shared<MeshModel>();
+  mm->V = flat<double>(t[0], 3, 0, "V");
+  mm->F = flat<long>(t[1], 3, 0, "F");
+  const size_t nv = mm->V.size() / 3, nf = mm->F.size() / 3;
+  mm->fn = flat<double>(t[2], 3, nf, "fn");
+  mm->en = flat<double>(t[3], 9, nf, "en");
+  mm->vn = flat<double>(t[4], 3, nv, "vn");
+  mm->nb = flat<long>(t[5], 3, nf, "nb");
+  for (long k : mm->F)
+    if (k < 0 || static_cast<size_t>(k) >= nv) throw nb::value_error("a mesh face indexes no vertex");
+  for (long k : mm->nb)
+    if (k < -1 || k >= static_cast<long>(nf)) throw nb::value_error("a mesh neighbour indexes no face");
+  coal::MatrixX3s P(nv, 3);
+  for (size_t i = 0; i < nv; ++i)
+    for (int j = 0; j < 3; ++j) P(i, j) = mm->V[3 * i + j];
+  coal::Matrixx3i T(nf, 3);
+  for (size_t i = 0; i < nf; ++i)
+    for (int j = 0; j < 3; ++j) T(i, j) = mm->F[3 * i + j];
+  mm->bvh = std::make_shared<coal::BVHModel<coal::OBBRSS>>();
+  mm->bvh->beginModel(static_cast<unsigned>(nf), static_cast<unsigned>(nv));
+  mm->bvh->addVertices(P);
+  mm->bvh->addTriangles(T);
+  mm->bvh->endModel();
+  return mm;
+}
+
 std::unique_ptr<Plant> make_plant(nb::handle model, long fid, Arr1 axis, Arr1 n, Arr1 s0, Arr1 bend, Arr2 T, Arr2 TNx,
                                   std::vector<int> rows, double c0, double E, double xi, double mu, double r,
                                   double drift_gain, double stick_velocity, int law, int surface_kind, Arr1 center,
-                                  Arr1 surface_axis, double radius, bool inside) {
+                                  Arr1 surface_axis, double radius, bool inside, std::optional<nb::tuple> mesh_arrays) {
   const pinocchio::Model &source = robot_model(model);
   const std::string why = unsupported_joint(source);
   if (!why.empty()) throw nb::value_error(why.c_str());
@@ -69,7 +113,7 @@ std::unique_ptr<Plant> make_plant(nb::handle model, long fid, Arr1 axis, Arr1 n,
   m.stick_velocity = stick_velocity;
   m.law = law == 0 ? Law::seed : Law::energy;
   // the surface's shape (surface.hpp): 0 plane (n, s0, T, TNx above), 1 sphere, 2 cylinder
-  if (surface_kind < 0 || surface_kind > 2) throw nb::value_error("surface kind is 0 (plane), 1 or 2");
+  if (surface_kind < 0 || surface_kind > 3) throw nb::value_error("surface kind is 0 (plane), 1, 2 or 3 (mesh)");
   m.surf.kind = static_cast<SurfaceKind>(surface_kind);
   m.surf.center = vec3(center);
   m.surf.axis = vec3(surface_axis);
@@ -78,7 +122,12 @@ std::unique_ptr<Plant> make_plant(nb::handle model, long fid, Arr1 axis, Arr1 n,
   m.surf.radius = radius;
   m.surf.inside = inside;
   m.curved = m.surf.kind != SurfaceKind::plane;
-  if (m.curved && !(radius > 0.0)) throw nb::value_error("a curved surface needs a radius > 0");
+  if (m.curved && m.surf.kind != SurfaceKind::mesh && !(radius > 0.0))
+    throw nb::value_error("a curved surface needs a radius > 0");
+  if (m.surf.kind == SurfaceKind::mesh) {  // the triangles and their normals (mesh_surface.py), the tree built here
+    if (!mesh_arrays) throw nb::value_error("a mesh surface needs its arrays");
+    m.surf.mesh = build_mesh(*mesh_arrays);
+  }
   p->d = std::make_unique<PlantData>(m);
   return p;
 }
@@ -149,7 +198,19 @@ void expose_plant(nb::module_ &m) {
       // rebuilds the plant when the arm's model was changed since (gravity, an inertia, a limit...)
       .def("same_model", [](const Plant &p, nb::handle model) { return p.m.model == robot_model(model); },
            "model"_a);
-  m.def("make_plant", &make_plant);
+  m.def("make_plant", &make_plant, "model"_a, "fid"_a, "axis"_a, "n"_a, "s0"_a, "bend"_a, "T"_a, "TNx"_a, "rows"_a,
+        "c0"_a, "E"_a, "xi"_a, "mu"_a, "r"_a, "drift_gain"_a, "stick_velocity"_a, "law"_a, "surface_kind"_a,
+        "center"_a, "surface_axis"_a, "radius"_a, "inside"_a, "mesh_arrays"_a = nb::none());
+  // the mesh surface's phi, n, H at points (tests against mesh_surface.py)
+  m.def("mesh_local", [](const Plant &p, const Eigen::Vector3d &x) {
+    if (p.m.surf.kind != SurfaceKind::mesh) throw nb::value_error("not a mesh surface");
+    SurfaceLocal l;
+    mesh_local(*p.m.surf.mesh, x, l);
+    Eigen::Matrix3d H;
+    for (int i = 0; i < 3; ++i)
+      for (int j = 0; j < 3; ++j) H(i, j) = l.H[i][j];
+    return nb::make_tuple(l.phi, Eigen::Vector3d(l.n), H);
+  });
 }
 
 }  // namespace softtip::python

@@ -391,9 +391,24 @@ class MeshSurface(Surface):
         out.update(self.source)
         out.update(triangles=int(len(self.faces)), vertices_count=int(len(self.vertices)),
                    bounds=[[float(v) for v in lo], [float(v) for v in hi]],
-                   content_hash=_content_hash(self.vertices, self.faces),
+                   content_hash=self.content_hash,
                    max_concave_turn=float(self.max_concave_turn), **self._concave)
         return out
+
+    @property
+    def content_hash(self) -> str:
+        """A hash of the world-frame triangles (16 hex digits: the kernel's cache key, summary.json's)."""
+        h = self.__dict__.get("_hash")
+        if h is None:
+            h = _content_hash(self.vertices, self.faces)
+            object.__setattr__(self, "_hash", h)
+        return h
+
+    def kernel_arrays(self) -> tuple:
+        """What the kernel builds its twin from: (V, F, face normals, edge normals, vertex normals, neighbours)."""
+        c = np.ascontiguousarray
+        return (c(self.vertices, float), c(self.faces, np.int64), c(self._face_normals, float),
+                c(self._edge_normals, float), c(self._vertex_normals, float), c(self._edge_neighbors, np.int64))
 
     # --- for others: the geometry ------------------------------------------------------------
     def coal_geometry(self):

@@ -85,7 +85,7 @@ def unsupported_reason(arm) -> str:
     return _REASON if k is None else k.unsupported_joint(arm.model)
 
 
-_KINDS = {"plane": 0, "sphere": 1, "cylinder": 2}  # the surfaces the kernel has closed forms for
+_KINDS = {"plane": 0, "sphere": 1, "cylinder": 2, "mesh": 3, "heightmap": 3}  # the surfaces the kernel has
 
 
 def _plant_numbers(plant) -> tuple:
@@ -93,7 +93,7 @@ def _plant_numbers(plant) -> tuple:
     f64 = np.ascontiguousarray
     sf = plant.surface
     kind = _KINDS.get(sf.kind, -1)
-    curved = kind > 0
+    curved = kind in (1, 2)
     return (int(plant.fid), f64(plant.axis_local, float), f64(plant.n, float), f64(plant.s0, float),
             f64(plant.bend, float), f64(plant.T, float), f64(plant.TNx, float), [int(r) for r in plant.rows],
             float(plant._c0), float(plant.E), float(plant.xi), float(plant.mu), float(plant.r),
@@ -119,7 +119,7 @@ def kernel_plant(plant):
     """
     _check_kernel_plant(plant)  # a surface or a robot the kernel cannot run: refused before anything is read
     numbers = _plant_numbers(plant)
-    key = _numbers_key(numbers)
+    key = _numbers_key(numbers) + (_mesh_key(plant.surface),)
     hit = _PLANTS.get(plant)
     if hit is not None and hit[1] == key and hit[0].same_model(plant.model):
         return hit[0]
@@ -141,10 +141,18 @@ def _check_kernel_plant(plant) -> None:
         raise ParameterError("backend", "kernel", f"'python' for this robot ({why})")
 
 
+def _mesh_key(sf):
+    """A mesh surface's identity in the cache key: its content hash (the triangles; None for a closed form)."""
+    return sf.content_hash if hasattr(sf, "kernel_arrays") else None
+
+
 def _make_kernel_plant(plant, numbers: tuple | None = None):
     """A new kernel plant for a :class:`~softtip_pin.physics.plant.Plant` (not cached)."""
     _check_kernel_plant(plant)
-    return _load().make_plant(plant.model, *(numbers if numbers is not None else _plant_numbers(plant)))
+    sf = plant.surface
+    mesh = sf.kernel_arrays() if hasattr(sf, "kernel_arrays") else None
+    return _load().make_plant(plant.model, *(numbers if numbers is not None else _plant_numbers(plant)),
+                              mesh_arrays=mesh)
 
 
 GEOMETRY_KEYS = ("psi_hat", "d_hat", "rolling_residual", "rate_used", "posture_moment")

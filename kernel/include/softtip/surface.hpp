@@ -4,15 +4,18 @@
 // (plain products and sums, no FMA), so both backends give the same bits on the same inputs.
 #pragma once
 #include <cmath>
+#include <memory>
 
 #include <Eigen/Core>
+
+#include "softtip/mesh_surface.hpp"
 
 namespace softtip {
 
 using Vec3 = Eigen::Vector3d;
 using Mat23 = Eigen::Matrix<double, 2, 3, Eigen::RowMajor>;
 
-enum class SurfaceKind { plane = 0, sphere = 1, cylinder = 2 };
+enum class SurfaceKind { plane = 0, sphere = 1, cylinder = 2, mesh = 3 };  // mesh: a mesh or a height map
 
 constexpr double PARALLEL_TOL = 1e-6;  // |b x n| under which the basis falls back to a world axis
 constexpr double RHO_MIN = 1e-9;       // [m] no normal closer than this to a centre (axis)
@@ -23,6 +26,7 @@ struct SurfaceModel {
   Vec3 ref_point = Vec3::Zero();  // P = c + sigma R n0: where the outward normal is ref_normal
   double radius = 0.0;
   bool inside = false;
+  std::shared_ptr<const MeshModel> mesh;  // kind mesh: the triangles and coal's tree (mesh_surface.hpp)
 };
 
 // phi, n and H at a point (surface.py's Sphere.local / Cylinder.local).
@@ -59,11 +63,13 @@ inline double surface_radial(const SurfaceModel &s, const Vec3 &x, double w[3], 
 }
 
 inline double surface_phi(const SurfaceModel &s, const Vec3 &x) {
+  if (s.kind == SurfaceKind::mesh) return mesh_phi(*s.mesh, x);
   double w[3], rho;
   return surface_radial(s, x, w, rho);
 }
 
 inline void surface_local(const SurfaceModel &s, const Vec3 &x, SurfaceLocal &out) {
+  if (s.kind == SurfaceKind::mesh) return mesh_local(*s.mesh, x, out);
   double w[3], rho;
   out.phi = surface_radial(s, x, w, rho);
   if (!(rho > RHO_MIN)) {
