@@ -293,23 +293,42 @@ def test_tilted_plane_heightmap_gives_the_planes_forces(arm, backend):
     assert float(np.nanmax(np.abs(r.f_t - ref.f_t))) < 1e-6
 
 
-@pytest.mark.parametrize("backend", BACKENDS)
-def test_energy_conserved_passive_frictionless_on_a_mesh(arm, backend):
-    """rk4 at 0.1 ms, energy law, μ = 0, a swing onto a convex mesh: the energy within 1e-5 of the peak elastic."""
+def _swing_drift(arm, backend, sub, dt):
+    """The passive frictionless swing of test_curved's "sphere" case onto an icosphere: drift / peak elastic."""
     low = arm.tip_position(np.array([-math.pi / 2, 0.0, 0.0]))
     z = np.array([0.0, 0.0, 1.0])
     bump = low + (0.012 - R_TIP) * z
     q0 = np.array([-math.pi / 2 + 0.2, -0.1, 0.2])
-    surface = st.Surface.mesh(_ico(5, 0.05), position=bump - 0.05 * z)
+    surface = st.Surface.mesh(_ico(sub, 0.05), position=bump - 0.05 * z)
     r = st.simulate(arm, st.SoftTip(law="energy", friction=0.0), surface, st.zero_torque, q0, duration=0.6,
-                    dt=1e-4, integrator="rk4", backend=backend)
+                    dt=dt, integrator="rk4", backend=backend)
     c = r.contact.astype(int)
     assert r.success and (np.diff(c) == 1).any(), "it must touch"
     peak = float(np.nanmax(r.elastic))
     assert peak > 1e-3
-    drift = float(np.ptp(r.energy)) / peak
-    print(f"\nmesh ({backend}): energy drift {drift:.2e} of the peak elastic energy {peak:.2e} J")
+    return float(np.ptp(r.energy)) / peak
+
+
+@pytest.mark.xfail(strict=True, reason="measured 7.6e-4 (both backends): H jumps where the closest feature changes "
+                   "(0 on a face, ~1/φ on an edge's wedge), so the energy law's curvature force jumps there and a "
+                   "fixed-step rk4 loses O(dt) at each crossing (docs/model.md, surfaces from data)")
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_energy_conserved_passive_frictionless_on_a_mesh(arm, backend):
+    """rk4 at 0.1 ms, energy law, μ = 0, a swing onto a convex mesh: the energy within 1e-5 of the peak elastic."""
+    drift = _swing_drift(arm, backend, 5, 1e-4)
+    print(f"\nmesh ({backend}): energy drift {drift:.2e} of the peak elastic energy")
     assert drift < 1e-5
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_mesh_energy_error_is_the_integrators_first_order_at_crossings(arm, backend):
+    """The field is conservative: the drift halves with the step (O(dt), the crossings), it is not a wrong H.
+
+    A force that is not a gradient (a wrong H, a sign) would leave a drift that does not vanish with dt.
+    """
+    d1, d2 = _swing_drift(arm, backend, 3, 1e-4), _swing_drift(arm, backend, 3, 5e-5)
+    print(f"\nmesh ({backend}): energy drift {d1:.2e} at 0.1 ms, {d2:.2e} at 0.05 ms")
+    assert 1.5 < d1 / d2 < 2.7
 
 
 # --- the command line ---------------------------------------------------------------------------------
