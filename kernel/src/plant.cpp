@@ -73,6 +73,7 @@ std::shared_ptr<const MeshModel> build_mesh(const nb::tuple &t) {
   mm->bvh->addVertices(P);
   mm->bvh->addTriangles(T);
   mm->bvh->endModel();
+  mm->id = next_mesh_id();
   return mm;
 }
 

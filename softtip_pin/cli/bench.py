@@ -48,6 +48,10 @@ def _cmd_bench(args) -> int:
          f"wall {notes['ratio_curved_wall']:.2f}x (a)"),
         ("    of which the compiled loop", us(notes["curved_loop_us_per_step"]),
          f"ratio_curved {notes['ratio_curved']:.2f} (the loops)"),
+        (f"(f) (e) on a mesh of {notes['mesh_triangles']} triangles", us(notes["mesh_us_per_step"]),
+         f"wall {notes['mesh_us_per_step'] / res['us_per_step']:.2f}x (a)"),
+        ("    of which the compiled loop", us(notes["mesh_loop_us_per_step"]),
+         f"ratio_mesh {notes['ratio_mesh']:.2f} (the loops; target <= 2)"),
     ]
     print(f"softtip bench: {notes['integrator']} at dt = {notes['dt']:g} s, {notes['duration']:g} s rollouts "
           f"(Python backend: {notes['python_duration']:g} s), best of {notes['repeat']}, interleaved")

@@ -17,9 +17,13 @@ r"""``softtip bench``: the speed of the compiled kernel, measured in one run, in
 (e) (a) on a curved surface, the ``press-sphere`` scenario (the same arm, start, controller and step on a
     ball of 5 cm; φ, n, ∇²φ and the tangents evaluated at every evaluation): ``curved_us_per_step`` in the
     notes, and ``ratio_curved`` = (e) / (a), of the compiled loops (the kernel's cost; target ≤ 1.2) and of
-    the wall times.
+    the wall times;
+(f) (e) with its ball as a triangle mesh of 20 480 faces (an icosphere of the same centre and radius:
+    coal's point query and the region's φ, n, H at every evaluation, mesh_surface.hpp):
+    ``mesh_us_per_step``, ``mesh_loop_us_per_step`` and ``ratio_mesh`` = (f) / (a) of the compiled loops
+    in the notes (the target is ≤ 2).
 
-Each repetition runs (a), (e), (b), (c), MuJoCo, MuJoCo native and (d) in turn (a shared machine drifts;
+Each repetition runs (a), (e), (f), (b), (c), MuJoCo, MuJoCo native and (d) in turn (a shared machine drifts;
 interleaving spreads the drift over all of them), and the best of the repetitions is kept. (a) and (d) are
 sampled alike: one block of the rollout's number of steps each repetition (a best of many short
 blocks would favour the floor).
@@ -270,6 +274,7 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
     from ..robot.model import load_arm
     from ..sim import kernel
     from ..sim.scenario import PAPER, PRESS_SPHERE
+    from ..physics.surface import Surface
     from ..sim.simulate import DEFAULT_DT, simulate
 
     if not kernel.available():
@@ -322,6 +327,25 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
         best["loop_c"] = min(best["loop_c"], r.meta["loop_time"])
         return wall / n_steps * 1e6
 
+    # (f): (e) with its ball as a mesh of 20 480 triangles (an icosphere of the same centre and radius)
+    import trimesh
+
+    surface_m = Surface.mesh(trimesh.creation.icosphere(subdivisions=5, radius=surface_c.radius),
+                             position=surface_c.center)
+    plant_m = Plant(arm, sc_c.tip, surface_m)
+
+    def meshed() -> float:
+        ctrl = make_controller("mifrenn", arm, plant_m, gains=sc_c.gains, setpoints=sc_c.setpoints,
+                               nominal=sc_c.nominal, settings=sc_c.mifrenn)
+        t0 = time.perf_counter()
+        r = simulate(arm, sc_c.tip, surface_m, ctrl, q0c, v0c, duration, dt, integrator=integrator, plant=plant_m,
+                     control_period=sc_c.control_period, sensor=sc_c.sensor, backend="kernel")
+        wall = time.perf_counter() - t0
+        if not r.success:
+            raise RuntimeError(r.message)
+        best["loop_m"] = min(best["loop_m"], r.meta["loop_time"])
+        return wall / n_steps * 1e6
+
     push = contact_push(arm, q0)  # J^T(q0) (0, -1 N): the tip pressed on the plane at 1 N
     if not mj_reason:
         k_mj = calibrate_mujoco(arm, q0, E=sc.tip.young_modulus, r=sc.tip.radius)
@@ -339,10 +363,11 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
 
     stages = {"euler": 1, "heun": 2, "rk4": 4}[integrator]
     kp = kernel.kernel_plant(plant)
-    best = {k: math.inf for k in ("a", "b", "c", "mj", "native", "d", "loop", "e", "loop_c")}
+    best = {k: math.inf for k in ("a", "b", "c", "mj", "native", "d", "loop", "e", "loop_c", "m", "loop_m")}
     for i in range(repeat):
         best["a"] = min(best["a"], paper("kernel", duration) / n_steps * 1e6)
         best["e"] = min(best["e"], curved())  # right after (a): the two see the same machine
+        best["m"] = min(best["m"], meshed())
         best["b"] = min(best["b"], paper("python", py_duration) / py_steps * 1e6)
         best["c"] = min(best["c"], cheap_kernel())
         if not mj_reason:
@@ -373,5 +398,7 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
              "mujoco_stiffness": None if mj_reason else k_mj, "push": [float(x) for x in push],
              "loop_us_per_step": best["loop"] / n_steps * 1e6,  # (a) without the Python around the loop
              "curved_us_per_step": best["e"], "curved_loop_us_per_step": best["loop_c"] / n_steps * 1e6,
-             "ratio_curved_wall": best["e"] / us, "ratio_curved": best["loop_c"] / best["loop"]}
+             "ratio_curved_wall": best["e"] / us, "ratio_curved": best["loop_c"] / best["loop"],
+             "mesh_triangles": int(len(surface_m.faces)), "mesh_us_per_step": best["m"],
+             "mesh_loop_us_per_step": best["loop_m"] / n_steps * 1e6, "ratio_mesh": best["loop_m"] / best["loop"]}
     return result, notes

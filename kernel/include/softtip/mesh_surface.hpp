@@ -4,6 +4,7 @@
 // first: its id is b1); the closest point, its Voronoi region, the sign, n and H are this file's, so the two
 // backends give the same bits when coal names the same triangle (the same library, the same tree).
 #pragma once
+#include <atomic>
 #include <cmath>
 #include <memory>
 #include <vector>
@@ -11,6 +12,7 @@
 #include <Eigen/Core>
 
 #include <coal/BVH/BVH_model.h>
+#include <coal/collision.h>
 #include <coal/collision_data.h>
 #include <coal/distance.h>
 #include <coal/shape/geometric_shapes.h>
@@ -28,7 +30,13 @@ struct MeshModel {
   std::vector<double> vn;   // nv x 3 angle-weighted vertex normals
   std::vector<long> nb;     // nf x 3 the face across each edge (-1 on a border)
   std::shared_ptr<coal::BVHModel<coal::OBBRSS>> bvh;
+  unsigned long long id = 0;  // unique per built mesh (the per-thread cache's key: an address can be reused)
 };
+
+inline unsigned long long next_mesh_id() {
+  static std::atomic<unsigned long long> n{0};
+  return ++n;
+}
 
 // Ericson's closest point on the triangle abc to p and its region (mesh_surface.closest_on_triangle).
 inline int closest_on_triangle(const double p[3], const double *a, const double *b, const double *c, double out[3]) {
@@ -133,10 +141,78 @@ inline int mesh_settle(const MeshModel &m, const double n[3], long tri, int regi
   return region;
 }
 
+// The kernel's shortcut (not in the Python reference; the same triangle but in exact ties): the triangles within
+// Rs of a point x0, gathered once by coal (a sphere of Rs against the tree, every overlapping triangle), answer
+// every query x with min_S dist(x) < Rs' - |x - x0| (Rs' = Rs less a nanometre of margin): a triangle outside S
+// is farther than Rs from x0, so farther than Rs - |x - x0| from x, and the closest is in S. Otherwise (the
+// tip moved about MESH_CACHE_MARGIN) the set is gathered again where the tip is. Per thread, keyed by the mesh:
+// it is a property of the mesh and x0 only, so whoever queried before (another plant, the oracle) cannot make
+// it wrong.
+constexpr double MESH_CACHE_MARGIN = 5e-4;  // [m] Rs = |phi(x0)| + this (halved while S has > 96 triangles)
+constexpr size_t MESH_CACHE_MAX = 96;
+struct MeshCache {
+  unsigned long long mesh = 0;
+  Eigen::Vector3d x0 = Eigen::Vector3d::Zero();
+  double radius = -1.0;  // Rs' (negative: nothing cached)
+  std::vector<long> tris;
+};
+
+inline void mesh_cache_fill(const MeshModel &m, const Eigen::Vector3d &x, MeshCache &k) {
+  k.mesh = m.id;
+  k.x0 = x;
+  k.radius = -1.0;
+  k.tris.clear();
+  const long t0 = mesh_closest_triangle(m, x);
+  double c[3];
+  int region;
+  const double d0 = std::abs(mesh_feature_on(m, x, t0, c, region));
+  coal::Transform3s Tx = coal::Transform3s::Identity();
+  Tx.setTranslation(coal::Vec3s(x[0], x[1], x[2]));
+  const coal::Transform3s I = coal::Transform3s::Identity();
+  for (double margin = MESH_CACHE_MARGIN; margin > 1e-6; margin *= 0.5) {
+    const double Rs = d0 + margin;
+    coal::Sphere ball(Rs);
+    coal::CollisionRequest req(coal::NO_REQUEST, MESH_CACHE_MAX + 1);
+    coal::CollisionResult res;
+    coal::collide(m.bvh.get(), I, &ball, Tx, req, res);
+    if (res.numContacts() > MESH_CACHE_MAX) continue;
+    for (size_t i = 0; i < res.numContacts(); ++i) k.tris.push_back(static_cast<long>(res.getContact(i).b1));
+    bool has_t0 = false;
+    for (long t : k.tris) has_t0 = has_t0 || t == t0;
+    if (!has_t0) k.tris.push_back(t0);
+    k.radius = Rs - 1e-9;
+    return;
+  }
+}
+
+// The closest triangle to x through the cache (coal's point query when the certificate fails).
+inline long mesh_closest_cached(const MeshModel &m, const Eigen::Vector3d &x) {
+  static thread_local MeshCache k;
+  for (int attempt = 0; attempt < 2; ++attempt) {
+    if (k.mesh == m.id && k.radius < 0.0 && (x - k.x0).norm() < MESH_CACHE_MARGIN) break;  // failed here lately
+    if (k.mesh == m.id && k.radius > 0.0) {
+      const double moved = (x - k.x0).norm();
+      const double p[3] = {x[0], x[1], x[2]};
+      double best = INFINITY, c[3];
+      long tri = -1;
+      for (long t : k.tris) {
+        const long ia = m.F[3 * t], ib = m.F[3 * t + 1], ic = m.F[3 * t + 2];
+        closest_on_triangle(p, &m.V[3 * ia], &m.V[3 * ib], &m.V[3 * ic], c);
+        const double w0 = p[0] - c[0], w1 = p[1] - c[1], w2 = p[2] - c[2];
+        const double dd = w0 * w0 + w1 * w1 + w2 * w2;
+        if (dd < best) best = dd, tri = t;
+      }
+      if (tri >= 0 && std::sqrt(best) < k.radius - moved) return tri;
+    }
+    if (attempt == 0) mesh_cache_fill(m, x, k);
+  }
+  return mesh_closest_triangle(m, x);  // far from every surface (free flight): the tree each time
+}
+
 inline double mesh_phi(const MeshModel &m, const Eigen::Vector3d &x) {
   double c[3];
   int region;
-  return mesh_feature_on(m, x, mesh_closest_triangle(m, x), c, region);
+  return mesh_feature_on(m, x, mesh_closest_cached(m, x), c, region);
 }
 
 // phi, n = (x - c)/phi and H per region (MeshSurface.local): 0 on a face, (I - nn^T - ee^T)/phi on an edge's
@@ -145,7 +221,7 @@ template <typename Local>
 inline void mesh_local(const MeshModel &m, const Eigen::Vector3d &x, Local &out) {
   double c[3];
   int region;
-  const long tri = mesh_closest_triangle(m, x);
+  const long tri = mesh_closest_cached(m, x);
   const double phi = mesh_feature_on(m, x, tri, c, region);
   out.phi = phi;
   for (auto &row : out.H)
