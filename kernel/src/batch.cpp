@@ -102,6 +102,9 @@ BatchJob make_job(const nb::dict &spec) {
   L.rolling_residual = column(logs, "rolling_residual", rows, 1, false);
   L.rate_used = column(logs, "rate_used", rows, 1, false);
   L.posture_moment = column(logs, "posture_moment", rows, 1, false);
+  L.learned_travel = column(logs, "learned_travel", rows, 1, false);
+  L.rejected_travel = column(logs, "rejected_travel", rows, 1, false);
+  L.slide_friction = column(logs, "slide_friction", rows, 1, false);
   L.n_beta = ctrl.m.kind == ControllerKind::mifrenn ? ctrl.m.net.n_rules * ctrl.m.net.n_outputs : 0;
   L.beta = L.n_beta ? column(logs, "beta", rows, L.n_beta) : nullptr;
   j.sm.period = nb::cast<double>(spec["sensor_period"]);

@@ -78,9 +78,13 @@ std::unique_ptr<Controller> make_controller(nb::object plant_obj, int kind, std:
     g.slide_learning = nb::cast<bool>(geo["slide_learning"]);
     g.slide_time = num("slide_time");
     g.young_modulus = num("young_modulus");
-    g.prior_tilt = num("prior_tilt");
+    g.normal_prior_bound = num("normal_prior_bound");
     g.learn_travel = num("learn_travel");
+    g.slide_identify = nb::cast<bool>(geo["slide_identify"]);
+    g.slide_speed = num("slide_speed");
+    g.slide_ratio = num("slide_ratio");
     m.travel0 = num("travel");
+    m.rejected0 = num("rejected");
     const auto inputs = nb::cast<std::vector<int>>(geo["inputs"]);
     if (inputs.empty() || inputs.size() > 3) throw nb::value_error("one to three network inputs");
     m.n_inputs = static_cast<int>(inputs.size());
@@ -158,6 +162,11 @@ void expose_controllers(nb::module_ &m) {
         g["hold"] = d.holding_posture ? nb::cast(d.hold) : nb::none();
         g["path"] = d.path;
         g["travel"] = d.travel;
+        g["rejected"] = d.rejected;
+        g["p_roll"] = std::isnan(d.p_roll) ? nb::none() : nb::cast(d.p_roll);
+        g["slide_mu"] = d.slide_mu;
+        g["omega"] = Eigen::Vector3d(d.omega);
+        g["F_world"] = Eigen::Vector3d(d.F_world);
         g["p_hat"] = std::isnan(d.p_hat) ? nb::none() : nb::cast(d.p_hat);
         return g;
       })

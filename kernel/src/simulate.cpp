@@ -53,6 +53,9 @@ constexpr Internal INTERNALS[] = {
     {"rolling_residual", &Log::rolling_residual, &ControllerLog::rolling_residual},
     {"rate_used", &Log::rate_used, &ControllerLog::rate_used},
     {"posture_moment", &Log::posture_moment, &ControllerLog::posture_moment},
+    {"learned_travel", &Log::learned_travel, &ControllerLog::learned_travel},
+    {"rejected_travel", &Log::rejected_travel, &ControllerLog::rejected_travel},
+    {"slide_friction", &Log::slide_friction, &ControllerLog::slide_friction},
 };
 
 // The rows one call logs: the samples k0 .. k0 + n_steps - 1 (and k0 + n_steps with the final sample)

@@ -86,6 +86,7 @@ def check_run_flags(args) -> None:
     for flag in ("kv", "kp", "ki"):
         float_flag(args, flag, 0.0, 1e6)
     float_flag(args, "knowledge", -1e3, 1e3)
+    float_flag(args, "normal_prior_bound", 0.0, 1.5, "rad")
     float_flag(args, "f_n", -1e3, 1e3, "N")
     float_flag(args, "f_t", -1e3, 1e3, "N")
     float_flag(args, "sensor_noise", 0.0, 1e3, "N")
@@ -133,7 +134,8 @@ def scenario_from_args(args):
         ch["dt"] = args.dt
     for flag, key in (("young_modulus", "tip.young_modulus"), ("radius", "tip.radius"), ("friction", "tip.friction"),
                       ("law", "tip.law"), ("kv", "gains.kv"), ("ki", None), ("kp", None),
-                      ("knowledge", "mifrenn.knowledge"), ("f_n", "setpoints.f_n"), ("f_t", "setpoints.f_t"),
+                      ("knowledge", "mifrenn.knowledge"), ("normal_prior_bound", "mifrenn.normal_prior_bound"),
+                      ("f_n", "setpoints.f_n"), ("f_t", "setpoints.f_t"),
                       ("surface_height", "surface_height"), ("surface_tilt", "surface_tilt"),
                       ("surface", "surface_shape"), ("surface_radius", "surface_radius"),
                       ("theta0", "theta_p0"), ("z0", "z0")):
@@ -245,6 +247,9 @@ def add_scenario_flags(p) -> None:
                    "(default: from the contact stiffness, at most 4)")
     g.add_argument("--knowledge", type=float, metavar="W", help="MiFRENN knowledge w (1: along link 3, 0: rigid)")
     g.add_argument("--no-learning", action="store_true", help="freeze the MiFRENN (knowledge only)")
+    g.add_argument("--normal-prior-bound", type=float, metavar="RAD",
+                   help="the learners (mifrenn, adaptive, force-velocity): the largest error of the assumed surface "
+                        "normal you expect [rad] (default 1.2: nothing known; docs/mifrenn.md §9)")
     g.add_argument("--f-n", type=float, metavar="N", help="desired normal force [N] (default 1)")
     g.add_argument("--f-t", type=float, metavar="N", help="desired tangent force [N] (default 0.3)")
 

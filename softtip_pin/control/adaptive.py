@@ -32,11 +32,18 @@ import numpy as np
 from .._linalg import cross3, dot, mv, norm2, skew, tmv
 from ..physics.contact import signed_angle
 from ..robot.model import Arm
-from .contact_id import MiFRENNSettings, nominal_lever, plane_from_angle, rolling_residual, sliding_residual
+from .contact_id import (
+    MiFRENNSettings,
+    nominal_lever,
+    plane_from_angle,
+    rolling_residual,
+    slide_normal,
+    sliding_residual,
+)
 from .controllers import ForceController
 from .mifrenn import MiFRENN
 
-__all__ = ["GeometryLearningController", "AdaptiveController", "MiFRENNController"]
+__all__ = ["GeometryLearningController", "AdaptiveController", "MiFRENNController", "ForceVelocityController"]
 
 
 class GeometryLearningController(ForceController):
@@ -61,7 +68,12 @@ class GeometryLearningController(ForceController):
         self._m_hold = 0.0
         self._p_hat: float | None = None  # the nominal depth at the last sliding step
         self._path = 0.0  # the path input: the tip centre's travel along the estimated tangent, in contact [m]
-        self._travel = 0.0  # the normal travel the rolling learning has seen, sum of |s_psi| dt [m] (the cone hold's)
+        self._travel = 0.0  # the identifying motion learned from: sum of |s_psi| dt rolling, |v_c| dt sliding [m]
+        self._rejected = 0.0  # the normal motion rejected as no plane within the bound explains it [m]
+        self._p_roll: float | None = None  # the nominal depth at the last rolling sample
+        self._omega = np.zeros(3)
+        self._F = np.zeros(3)
+        self._slide_mu = math.nan  # the friction the last accepted slide measured
         self.reset_estimate()
         self._apply(*self.estimate(np.zeros(len(self.settings.inputs))))
 
@@ -124,6 +136,7 @@ class GeometryLearningController(ForceController):
         self._v4 = v4
         self._jw_b = tmv(J[3:], self.b_hat)  # the generalized direction of a moment about b
         self._w_b = dot(self._jw_b, v)
+        self._omega = mv(J[3:], v)
         a = tmv(J[:3], self.t1_hat) + self._d_hat * tmv(J[3:], self._t1_nskew)
         return tmv(J[:3], self.n_hat), a
 
@@ -145,31 +158,97 @@ class GeometryLearningController(ForceController):
             tau = tau + self._m_hold * self._jw_b
         return tau
 
+    def measure(self, sensors, R):
+        """The base split, keeping the wrist force in world axes (the slide's measurement needs it)."""
+        self._F = mv(R, sensors.force)
+        return super().measure(sensors, R)
+
     def learn(self, t, q, sensors, e_n, e_t, F, Lam, j_n, a, J, u, dt) -> None:
-        """One bounded descent step on the rolling residual, on the samples where the tip rolls."""
+        """One bounded step: on the slide's normal where the tip slides, else on the rolling residual where it rolls."""
         eps, s_psi, s_delta = rolling_residual(self.n_hat, self.t1_hat, self.nominal.radius, self._delta,
                                                self._v4, self._w_b)
         self._eps = eps
         st = self.settings
         self._eta = 0.0
+        # the depth's rate from the measured force through the nominal stiffness (eq. 2's inverse)
+        p_hat = math.sqrt(max(self.f_n_meas, 0.0) / (math.pi * st.young_modulus))
+        pdot_hat = (p_hat - self._p_roll) / dt if self._p_roll is not None and dt > 0.0 else 0.0
+        self._p_roll = p_hat
+        if not st.learn:
+            return
+        if (st.slide_identify or not self.rolling_learning) and self.learn_slide(pdot_hat, dt):
+            return
+        if not self.rolling_learning:
+            return
         speed = norm2(s_psi, s_delta)
         # learn only from samples where the tip rolls: contact established, well inside a nominal
-        # friction cone, and a residual that a geometry error could explain (else it is a slip)
-        if (not st.learn or speed < st.min_speed or abs(eps) > st.consistency * speed
-                or self.f_n_meas < st.learn_force * self.setpoints.f_n
+        # friction cone, and a residual that a plane within the user's bound explains (else it is a slip)
+        if (speed < st.min_speed or self.f_n_meas < st.learn_force * self.setpoints.f_n
                 or abs(self.f_t_meas) > st.friction * self.f_n_meas):
+            return
+        if abs(eps) > math.tan(st.normal_prior_bound) * speed:
+            self._rejected += abs(s_psi) * dt  # motion no plane within the bound explains (normal_identified's why)
             return
         self._eta = self.step_estimate(self._x, eps, (s_psi, s_delta))
         self._travel += abs(s_psi) * dt
 
+    rolling_learning = True
+    """Learn from the rolling residual (force-velocity: no, the slide's normal only)."""
+
+    def learn_slide(self, pdot_hat: float, dt: float) -> bool:
+        r"""Where the tip slides, one step of ψ̂ towards the Yoshikawa–Sudou normal; True when it was a slide.
+
+        The contact point's velocity along the surface, from the encoders and the rigid model,
+        :math:`v_c = v_{O_4} + \dot{\hat p}\,\hat n - \hat d\,\omega\times\hat n` (the tip centre's
+        velocity less the pressing and the rolling), is a slide when it is faster than ``slide_speed`` and
+        ``slide_ratio`` × the depth's rate (no press explains it), the wrist force is past the learning gate,
+        and the friction it measures opposes the motion (Coulomb: μ > 0). Then
+        :func:`~softtip_pin.control.contact_id.slide_normal` measures n, its angle :math:`\psi_m` about
+        the bend axis, and the learner removes ``dt / slide_time`` of :math:`\hat\psi - \psi_m`
+        (:meth:`step_estimate`, sensitivity (1, 0)). docs/mifrenn.md §10.
+        """
+        st = self.settings
+        self._slide_mu = math.nan
+        n = self.n_hat
+        w = self._omega
+        d = self._d_hat
+        wxn = (w[1] * n[2] - w[2] * n[1], w[2] * n[0] - w[0] * n[2], w[0] * n[1] - w[1] * n[0])
+        v4 = self._v4
+        vc = np.array([v4[0] + pdot_hat * n[0] - d * wxn[0], v4[1] + pdot_hat * n[1] - d * wxn[1],
+                       v4[2] + pdot_hat * n[2] - d * wxn[2]])
+        speed = math.sqrt(vc[0] * vc[0] + vc[1] * vc[1] + vc[2] * vc[2])
+        F = self._F
+        f_abs = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
+        # the force gate against the current (ramped) target: the slide's direction needs a force, not the full
+        # one, and the first press slides from the start of the ramp past atan(mu)
+        if (speed < max(st.slide_speed, st.slide_ratio * abs(pdot_hat))
+                or f_abs < st.learn_force * self.targets[0]):
+            return False
+        n_m, mu = slide_normal(F, vc)
+        if not mu > 0.0:  # the friction does not oppose the motion: not a Coulomb slide
+            return False
+        self._slide_mu = mu
+        n0, t10 = self._n0, self._t10
+        psi_m = math.atan2(n_m[0] * t10[0] + n_m[1] * t10[1] + n_m[2] * t10[2],
+                           n_m[0] * n0[0] + n_m[1] * n0[1] + n_m[2] * n0[2])
+        eps = self._psi - psi_m
+        self._eps = eps
+        self._eta = self.step_estimate(self._x, eps, (1.0, 0.0), fraction=dt / st.slide_time)
+        self._travel += speed * dt
+        return True
+
     def plane_uncertainty(self) -> float:
         """How far the learned normal may still be from the true one [rad] (the cone hold's u).
 
-        ``prior_tilt`` before any learning, falling linearly to 0 as the rolling learning sees
-        ``learn_travel`` of motion along the learned normal (pressing in is what identifies it).
+        ``normal_prior_bound`` before any learning, falling linearly to 0 as the learning sees
+        ``learn_travel`` of identifying motion (pressing in along the normal, sliding along the surface).
         """
         st = self.settings
-        return st.prior_tilt * max(0.0, 1.0 - self._travel / st.learn_travel)
+        return st.normal_prior_bound * max(0.0, 1.0 - self._travel / st.learn_travel)
+
+    def normal_identified(self) -> bool:
+        """True once the learner has seen ``learn_travel`` of identifying motion (the cone hold released)."""
+        return self._travel >= self.settings.learn_travel
 
     def tangent_target(self, f_d: float, l_d: float) -> float:
         r"""The tangential set-point held inside the cone of the worst-case prior until the plane is learned.
@@ -177,10 +256,10 @@ class GeometryLearningController(ForceController):
         A plane within u of the learned one (:meth:`plane_uncertainty`) with friction at least the
         nominal :math:`\hat\mu` (``friction``) keeps a force at angle α from the learned normal inside
         its cone iff :math:`|\alpha| + u \le \arctan\hat\mu`; so :math:`|\lambda| \le f_d
-        \tan(\max(0, \arctan\hat\mu - u))` (docs/mifrenn.md §9). ``prior_tilt = 0``: no hold.
+        \tan(\max(0, \arctan\hat\mu - u))` (docs/mifrenn.md §9). ``normal_prior_bound = 0``: no hold.
         """
         st = self.settings
-        if st.prior_tilt <= 0.0:
+        if st.normal_prior_bound <= 0.0:
             return l_d
         margin = math.atan(st.friction) - self.plane_uncertainty()
         k = math.tan(margin) * f_d if margin > 0.0 else 0.0
@@ -216,7 +295,8 @@ class GeometryLearningController(ForceController):
         """The base signals plus the geometry estimate, the residual and the rate used."""
         out = super().record()
         out.update(psi_hat=self._psi, d_hat=self._d_hat, rolling_residual=self._eps, rate_used=self._eta,
-                   posture_moment=self._m_hold)
+                   posture_moment=self._m_hold, learned_travel=self._travel, rejected_travel=self._rejected,
+                   slide_friction=self._slide_mu)
         return out
 
 
@@ -293,3 +373,17 @@ class MiFRENNController(GeometryLearningController):
         out = super().record()
         out["beta"] = self.network.beta.reshape(-1).copy()
         return out
+
+
+class ForceVelocityController(AdaptiveController):
+    r"""The field's baseline: the Yoshikawa–Sudou force–velocity normal feeding the same force loop.
+
+    While the tip slides, :math:`\hat n \propto f - (f\cdot\hat v)\hat v`
+    (:func:`~softtip_pin.control.contact_id.slide_normal`, :meth:`learn_slide`), filtered over ``slide_time``;
+    while it does not (v ≈ 0, or rolling), it **holds the last estimate**, the prior (the assumed plane) before
+    the first slide. No rolling residual; the lever stays at the prior; the same shared law, posture hold and cone
+    hold as ``adaptive`` (docs/controllers.md).
+    """
+
+    name = "force-velocity"
+    rolling_learning = False

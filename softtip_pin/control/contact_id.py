@@ -61,7 +61,7 @@ from .._validate import check_range
 from ..exceptions import ParameterError
 from .mifrenn import MiFRENN
 
-__all__ = ["MiFRENNSettings", "INPUTS", "plane_from_angle", "rolling_residual", "sliding_residual",
+__all__ = ["MiFRENNSettings", "INPUTS", "plane_from_angle", "rolling_residual", "sliding_residual", "slide_normal",
            "nominal_lever", "MAX_SETS", "MAX_RULES"]
 
 INPUTS = ("angle", "force", "path")
@@ -90,11 +90,13 @@ class MiFRENNSettings:
     angle_sets: int = 3  # linguistic sets on theta_hat over [-angle_range, angle_range]
     angle_range: float = 0.6  # [rad]
     force_sets: int = 3  # linguistic sets on |F| over [0, 2 f_d]
-    psi_max: float = 1.0  # [rad] box on the plane angle (and on delta, [-])
+    psi_max: float = 1.2  # [rad] box on the plane angle (and on delta, [-]): the planes the model admits
     min_speed: float = 1e-5  # [m/s] no learning while |s| is below it (nothing moves: no information)
     learn_force: float = 0.5  # [-] learn only while the measured normal force exceeds this fraction of f_d
     friction: float = 0.6  # [-] nominal friction coefficient: learn only while |T_hat| <= friction * N_hat
-    consistency: float = 1.0  # [-] skip a sample whose |eps| / |s| exceeds it (no geometry in the box explains it)
+    # [-] exploring (sliding on purpose): skip a sample whose |eps| / |s| exceeds it (no turn explains it); the
+    # rolling gate is tan(normal_prior_bound) instead (what a plane within the user's bound explains)
+    consistency: float = 1.0
     posture_gain: float = 3.0  # [N·m/rad] holds the tip's orientation from touchdown (the free rolling posture)
     learn: bool = True
     # curved surfaces (docs/mifrenn.md §8): the network's inputs, by name, in order
@@ -103,10 +105,18 @@ class MiFRENNSettings:
     path_range: float = 0.06  # [m] ... over [-range, range] from where it started
     slide_learning: bool = True  # while exploring (sliding): learn the normal from n_hat . v_O4 = 0
     slide_time: float = 0.15  # [s] ... removing T / slide_time of its residual a control period T (normalised)
-    # the cone hold (docs/mifrenn.md §9): the tangential set-point kept inside the friction cone (nominal mu:
-    # `friction`) of every plane within prior_tilt of the learned one, until learn_travel of pressing is learned
-    prior_tilt: float = 0.8  # [rad] the largest error of the assumed normal designed for (0: no hold)
-    learn_travel: float = 2e-4  # [m] the normal travel after which the plane counts as learned
+    # the user's statement (docs/mifrenn.md §9, §10): the largest error of the assumed normal the user expects
+    # (softtip run --normal-prior-bound). It sets the cone hold (the tangential set-point kept inside the friction
+    # cone, nominal mu `friction`, of every plane within the bound of the learned one until learn_travel of
+    # identifying motion is learned) and the rolling gate: a residual |eps| / |s| > tan(bound) is one no plane
+    # within the bound explains. 0: no hold, and the rolling gate of a plane known exactly (tan 0 = 0: no rolling
+    # learning). Default 1.2 rad: nothing known beyond the planes the model admits (Surface.planar, |tilt| <= 1.2).
+    normal_prior_bound: float = 1.2  # [rad]
+    learn_travel: float = 2e-4  # [m] the identifying motion (pressing, sliding) after which the plane counts as learned
+    # learning from the slide (docs/mifrenn.md §10): the Yoshikawa-Sudou normal n ~ f - (f.v)v while the tip slides
+    slide_identify: bool = True  # the learners take it as a measurement of the plane (force-velocity: always)
+    slide_speed: float = 1e-3  # [m/s] the contact point's speed along the surface that counts as a slide ...
+    slide_ratio: float = 2.0  # [-] ... and at least this many times the depth's rate (no press explains it)
     # the inputs the plane angle psi_hat reads (of `inputs`; docs/mifrenn.md §9): geometry, where the contact is, not
     # how hard it is pressed; the lever delta_hat reads every input (the penetration grows with the force)
     plane_inputs: tuple[str, ...] = ("angle", "path")
@@ -135,7 +145,9 @@ class MiFRENNSettings:
         object.__setattr__(self, "plane_inputs", plane)
         check_range("path_range", self.path_range, 1e-4, 10.0, unit="m")
         check_range("slide_time", self.slide_time, 1e-4, 1e3, unit="s")
-        check_range("prior_tilt", self.prior_tilt, 0.0, 1.5, unit="rad")
+        check_range("normal_prior_bound", self.normal_prior_bound, 0.0, 1.5, unit="rad")
+        check_range("slide_speed", self.slide_speed, 0.0, 10.0, low_open=True, unit="m/s")
+        check_range("slide_ratio", self.slide_ratio, 0.0, 1e3)
         check_range("learn_travel", self.learn_travel, 0.0, 1.0, low_open=True, unit="m")
         for name in ("angle_sets", "force_sets", "path_sets"):
             n = getattr(self, name)
@@ -212,3 +224,25 @@ def sliding_residual(n_hat: np.ndarray, t1_hat: np.ndarray, v_o4: np.ndarray) ->
     eps = n_hat[0] * v_o4[0] + n_hat[1] * v_o4[1] + n_hat[2] * v_o4[2]
     s_psi = t1_hat[0] * v_o4[0] + t1_hat[1] * v_o4[1] + t1_hat[2] * v_o4[2]
     return eps, s_psi
+
+
+def slide_normal(force: np.ndarray, v_slip: np.ndarray) -> tuple[np.ndarray, float]:
+    r"""``(n, mu)``: the Yoshikawa–Sudou normal of a quasi-static Coulomb slide and the friction it implies.
+
+    While the contact point slides at :math:`v` on a locally flat surface, the contact force is
+    :math:`f = N n - \mu N \hat v` (the friction along :math:`-\hat v`, :math:`\hat v \perp n`), so
+
+    .. math::
+
+        f - (f\cdot\hat v)\,\hat v = N n,\qquad n = \frac{f - (f\cdot\hat v)\hat v}{\|f - (f\cdot\hat v)\hat v\|},
+        \qquad \mu = -\frac{f\cdot\hat v}{\|f - (f\cdot\hat v)\hat v\|}
+
+    (docs/mifrenn.md §10). ``force``: the contact force on the tip (world); ``v_slip``: the contact point's
+    velocity along the surface (world, non-zero). Written out, no BLAS (the kernel's twin gives the same bits).
+    """
+    sp = math.sqrt(v_slip[0] * v_slip[0] + v_slip[1] * v_slip[1] + v_slip[2] * v_slip[2])
+    vh = (v_slip[0] / sp, v_slip[1] / sp, v_slip[2] / sp)
+    fv = force[0] * vh[0] + force[1] * vh[1] + force[2] * vh[2]
+    w = np.array([force[0] - fv * vh[0], force[1] - fv * vh[1], force[2] - fv * vh[2]])
+    nw = math.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    return w / nw, -fv / nw

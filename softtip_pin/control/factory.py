@@ -5,21 +5,24 @@ from __future__ import annotations
 from ..exceptions import ParameterError
 from ..physics.plant import Plant
 from ..robot.model import Arm
-from .adaptive import AdaptiveController, MiFRENNController
+from .adaptive import AdaptiveController, ForceVelocityController, MiFRENNController
 from .controllers import DampingController, ForceController, NominalController, OracleController
 
-__all__ = ["CONTROLLERS", "make_controller"]
+__all__ = ["CONTROLLERS", "LEARNERS", "make_controller"]
 
-CONTROLLERS = ("mifrenn", "adaptive", "oracle", "nominal", "damping")
+CONTROLLERS = ("mifrenn", "adaptive", "oracle", "nominal", "damping", "force-velocity")
 """The built-in controllers, the paper's first (docs/controllers.md)."""
+
+LEARNERS = ("mifrenn", "adaptive", "force-velocity")
+"""The controllers that learn the plane (MiFRENNSettings: the same learning settings for all three)."""
 
 
 def make_controller(name: str, arm: Arm, plant: Plant | None = None, **kw) -> ForceController:
     """Build a controller by name (``mifrenn``, ``adaptive``, ``oracle``, ``nominal``, ``damping``)."""
-    if name in ("mifrenn", "adaptive"):
-        if name == "adaptive":
+    if name in LEARNERS:
+        if name in ("adaptive", "force-velocity"):
             kw.pop("network", None)
-            return AdaptiveController(arm, **kw)
+            return (AdaptiveController if name == "adaptive" else ForceVelocityController)(arm, **kw)
         return MiFRENNController(arm, **kw)
     kw.pop("settings", None)
     kw.pop("network", None)

@@ -147,16 +147,17 @@ def _make_kernel_plant(plant, numbers: tuple | None = None):
     return _load().make_plant(plant.model, *(numbers if numbers is not None else _plant_numbers(plant)))
 
 
-GEOMETRY_KEYS = ("psi_hat", "d_hat", "rolling_residual", "rate_used", "posture_moment")
+GEOMETRY_KEYS = ("psi_hat", "d_hat", "rolling_residual", "rate_used", "posture_moment", "learned_travel",
+                 "rejected_travel", "slide_friction")
 """What the geometry-learning controllers (adaptive, mifrenn) add to the base record()."""
 
 
 def _kind(ctrl) -> int | None:
     from ..control import controllers as C
-    from ..control.adaptive import AdaptiveController, MiFRENNController
+    from ..control.adaptive import AdaptiveController, ForceVelocityController, MiFRENNController
 
     return {C.DampingController: 0, C.OracleController: 1, C.NominalController: 2, MiFRENNController: 3,
-            AdaptiveController: 4}.get(type(ctrl))
+            AdaptiveController: 4, ForceVelocityController: 5}.get(type(ctrl))
 
 
 def _compiled_controller(ctrl, plant, kp):
@@ -171,16 +172,18 @@ def _compiled_controller(ctrl, plant, kp):
     geo: dict = {}
     n_hat, t1_hat = ctrl.n_hat, ctrl.t1_hat
     mif = ([], np.zeros(0), np.zeros(0), True, -1.0, 1.0, 0.5, np.zeros(0), 1)
-    if kind in (3, 4):  # adaptive.py: the assumed plane n0, t10; the learned state after reset
+    if kind in (3, 4, 5):  # adaptive.py: the assumed plane n0, t10; the learned state after reset
         st = ctrl.settings
         n_hat, t1_hat = ctrl._n0, ctrl._t10
-        theta = ctrl._theta if kind == 4 else (0.0, 0.0)
+        theta = ctrl._theta if kind in (4, 5) else (0.0, 0.0)
         geo = {k: getattr(st, k) for k in ("rate", "rate_safety", "psi_max", "min_speed", "learn_force", "friction",
                                            "consistency", "posture_gain", "clip", "learn", "slide_learning",
-                                           "slide_time", "young_modulus", "prior_tilt", "learn_travel")}
+                                           "slide_time", "young_modulus", "normal_prior_bound", "learn_travel",
+                                           "slide_identify", "slide_speed", "slide_ratio")}
         geo["inputs"] = [{"angle": 0, "force": 1, "path": 2}[name] for name in st.inputs]
         geo["path"] = float(ctrl._path)
         geo["travel"] = float(ctrl._travel)
+        geo["rejected"] = float(ctrl._rejected)
         geo.update(n_hat=f64(ctrl.n_hat, float), t1_hat=f64(ctrl.t1_hat, float), t1_nskew=f64(ctrl._t1_nskew, float),
                    psi=float(ctrl._psi), delta=float(ctrl._delta), d_hat=float(ctrl._d_hat), theta0=float(theta[0]),
                    theta1=float(theta[1]))
@@ -210,7 +213,7 @@ def _internal_keys(ctrl) -> tuple[str, ...]:
     keys = ("e_n", "e_t", "f_n_meas", "f_t_meas", "F_cmd")
     if ctrl.force_loop:
         keys += ("Lam_cmd", "I_n", "I_t")
-    if _kind(ctrl) in (3, 4):
+    if _kind(ctrl) in (3, 4, 5):
         keys += GEOMETRY_KEYS
     return keys
 
@@ -224,15 +227,16 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
     ctrl._t_last = kc.t_last
     ctrl._t_touch = kc.t_touch  # the touchdown (None while approaching)
     ctrl.targets = tuple(kc.targets)
-    if _kind(ctrl) in (3, 4):
+    if _kind(ctrl) in (3, 4, 5):
         g = kc.geometry
         ctrl._psi, ctrl._delta, ctrl._d_hat = float(g["psi"]), float(g["delta"]), float(g["d_hat"])
         ctrl.n_hat, ctrl.t1_hat, ctrl._t1_nskew = g["n_hat"], g["t1_hat"], g["t1_nskew"]
         ctrl.t2_hat = cross3(ctrl.n_hat, ctrl.t1_hat)
         ctrl._eps, ctrl._eta, ctrl._m_hold, ctrl._hold = float(g["eps"]), float(g["eta"]), float(g["m_hold"]), g["hold"]
         ctrl._path, ctrl._p_hat = float(g["path"]), g["p_hat"]
-        ctrl._travel = float(g["travel"])
-        if _kind(ctrl) == 4:
+        ctrl._travel, ctrl._rejected, ctrl._p_roll = float(g["travel"]), float(g["rejected"]), g["p_roll"]
+        ctrl._slide_mu, ctrl._omega, ctrl._F = float(g["slide_mu"]), np.asarray(g["omega"]), np.asarray(g["F_world"])
+        if _kind(ctrl) in (4, 5):
             ctrl._theta[:] = g["theta"]
     if n_rules:
         ctrl.network.beta[:] = np.asarray(kc.beta).reshape(ctrl.network.beta.shape)

@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..control.factory import CONTROLLERS, make_controller
+from ..control.factory import CONTROLLERS, LEARNERS, make_controller
 from ..exceptions import ParameterError
 from ..physics.plant import Plant
 from ..physics.sensors import Sensors
@@ -199,7 +199,7 @@ class LiveSession:
         sc = self.scenario
         kw = dict(gains=self._gains_now(), setpoints=self._setpoints_now(not self._changed_setpoints),
                   nominal=sc.nominal)
-        if name in ("mifrenn", "adaptive"):
+        if name in LEARNERS:
             kw["settings"] = sc.mifrenn
         return make_controller(name, self.arm, self.plant, **kw)
 

@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from ..control.controllers import ForceGains, MiFRENNSettings, NominalContact, Setpoints
-from ..control.factory import make_controller
+from ..control.factory import LEARNERS, make_controller
 from ..exceptions import ParameterError
 from ..physics.contact import SoftTip, Surface
 from ..physics.events import SUBSTEP_TOL
@@ -303,7 +303,7 @@ def scenario_run(scenario: Scenario, controller="mifrenn", *, arm: Arm | None = 
     plant = Plant(arm, scenario.tip, scenario.surface())
     if isinstance(controller, str):
         kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
-        if controller in ("mifrenn", "adaptive"):  # the same learning gains for both
+        if controller in LEARNERS:  # the same learning gains for all three
             kw["settings"] = scenario.mifrenn
         kw.update(controller_kw)
         ctrl = make_controller(controller, arm, plant, **kw)

@@ -8,7 +8,7 @@ import numpy as np
 
 from ..sim.rollout import Rollout
 
-__all__ = ["settling_time", "summarize", "BAND", "TOUCH", "SPEED_BAND"]
+__all__ = ["settling_time", "summarize", "normal_identification", "BAND", "TOUCH", "SPEED_BAND"]
 
 BAND = 0.02
 """Settling band: both force errors within 2 % of the desired normal force f_d."""
@@ -35,6 +35,38 @@ SPEED_BAND = 0.05
 def _tail(r: Rollout) -> np.ndarray:
     """The samples of the last 0.5 s (or the last tenth of a shorter rollout)."""
     return r.t >= r.t[-1] - min(0.5, 0.1 * r.duration)
+
+
+def normal_identification(r: Rollout) -> dict:
+    """Whether a plane-learning controller identified the normal (issue 28): ``{}`` for the others.
+
+    ``normal_identified``: the learner saw ``learn_travel`` of identifying motion (pressing in along the
+    normal, sliding along the surface: the logged ``learned_travel``); a learner that did not may regulate
+    its own split of the wrist reading to zero while the true errors are not (docs/mifrenn.md §10), so its
+    converged-looking errors are not evidence. ``normal_identified_why`` says why not.
+    """
+    ints = r.internals or {}
+    if "learned_travel" not in ints or not len(ints["learned_travel"]):
+        return {}
+    st = (r.meta.get("scenario") or {}).get("mifrenn") or {} if isinstance(r.meta, dict) else {}
+    need = float(st.get("learn_travel", 2e-4))
+    bound = st.get("normal_prior_bound")
+    travel = float(ints["learned_travel"][-1])
+    rejected = float(ints["rejected_travel"][-1]) if "rejected_travel" in ints else 0.0
+    slides = int(np.isfinite(ints["slide_friction"]).sum()) if "slide_friction" in ints else 0
+    ok = bool(travel >= need)
+    why = None
+    if not ok:
+        why = (f"the learner used {travel * 1e3:.3g} mm of identifying motion of the {need * 1e3:.3g} mm it needs "
+               f"({slides} slide samples)")
+        if st.get("learn") is False:
+            why = "learning is off (--no-learning)"
+        elif rejected > travel:
+            why += (f"; {rejected * 1e3:.3g} mm of pressing was rejected: its rolling residual is larger than any "
+                    f"plane within the normal prior bound ({bound} rad) explains — the normal error may exceed it")
+        else:
+            why += "; the tip did not move enough (pressing in, or sliding) to show where the surface is"
+    return {"normal_identified": ok, "normal_identified_why": why, "learned_travel": travel}
 
 
 def summarize(r: Rollout, band: float = BAND) -> dict:
@@ -113,6 +145,7 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         max_e_t_tail=float(np.nanmax(np.abs(e_t[tail_t]))) if tail_t.any() else None,
     )
     out["converged"] = bool(r.success and math.isfinite(out["settling"]))
+    out.update(normal_identification(r))
     if exploring.any() and len(r) > 2:
         # tactile exploration: the contact point's speed along the surface over the tail, against the command
         v_o5 = np.gradient(r.o5, r.t, axis=0)

@@ -40,6 +40,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..control.factory import LEARNERS
 from ..exceptions import SofttipError
 from ..physics.plant import STICK, Plant
 from ..physics.sensors import Sensors, SensorState, true_wrench
@@ -98,7 +99,7 @@ def _equilibrium_run(scenario: Scenario, controller: str, arm, settle: float):
     scenario, arm, _ = scenario.prepared(arm)  # the robot's tip, start pose by IK and gains from the model
     plant = Plant(arm, scenario.tip, scenario.surface())
     kw = dict(gains=scenario.gains, setpoints=scenario.setpoints, nominal=scenario.nominal)
-    if controller in ("mifrenn", "adaptive"):
+    if controller in LEARNERS:
         kw["settings"] = scenario.mifrenn
     ctrl = make_controller(controller, arm, plant, **kw)
     q0, v0 = scenario.initial_state(arm)
@@ -114,7 +115,7 @@ def _equilibrium_run(scenario: Scenario, controller: str, arm, settle: float):
 
 def _frozen(run, ctrl, r, controller: str):
     """After the equilibrium's rollout ``r``: the learning frozen, and ``(phi, x*)``."""
-    if hasattr(ctrl, "settings") and controller in ("mifrenn", "adaptive"):
+    if hasattr(ctrl, "settings") and controller in LEARNERS:
         ctrl.settings = replace(ctrl.settings, learn=False)
     T = run.control_period
     state = SensorState(run.sensor, T)  # its bias (the seeded direction simulate drew) and its filter's alpha

@@ -62,7 +62,9 @@ inline void run_batch_job(BatchJob &j, const std::atomic<bool> &stop) {
         {&Log::I_n, &ControllerLog::I_n},         {&Log::I_t, &ControllerLog::I_t},
         {&Log::psi_hat, &ControllerLog::psi_hat}, {&Log::d_hat, &ControllerLog::d_hat},
         {&Log::rolling_residual, &ControllerLog::rolling_residual},
-        {&Log::rate_used, &ControllerLog::rate_used}, {&Log::posture_moment, &ControllerLog::posture_moment}};
+        {&Log::rate_used, &ControllerLog::rate_used}, {&Log::posture_moment, &ControllerLog::posture_moment},
+        {&Log::learned_travel, &ControllerLog::learned_travel}, {&Log::rejected_travel, &ControllerLog::rejected_travel},
+        {&Log::slide_friction, &ControllerLog::slide_friction}};
     for (const auto &c : cols)
       if (double *column = L.*c.first) column[row] = g.*c.second;
     if (L.beta)

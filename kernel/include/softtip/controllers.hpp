@@ -19,7 +19,8 @@ namespace softtip {
 
 // mifrenn and adaptive: the geometry-learning controllers of softtip_pin/adaptive.py (the plane angle
 // psi_hat and the lever correction delta_hat, from a MiFRENN pair or as two constants)
-enum class ControllerKind { damping = 0, oracle = 1, nominal = 2, mifrenn = 3, adaptive = 4 };
+// force_velocity: adaptive without the rolling residual, the Yoshikawa-Sudou slide normal only (ForceVelocityController)
+enum class ControllerKind { damping = 0, oracle = 1, nominal = 2, mifrenn = 3, adaptive = 4, force_velocity = 5 };
 
 struct Setpoints {
   double f_n = 1.0, f_t = 0.3, ramp = 0.5;
@@ -58,9 +59,12 @@ struct GeometrySettings {
   bool slide_learning = true;  // while exploring: the sliding residual n_hat . v_O4 + pdot_hat ...
   double slide_time = 0.15;    // [s] ... removing dt / slide_time of it a period (normalised step)
   double young_modulus = 1e5;  // [Pa] the nominal modulus (the depth's rate from the measured force)
-  // the cone hold (GeometryLearningController.tangent_target): the tangential set-point kept inside the
-  // friction cone of every plane within prior_tilt of the learned one until learn_travel of pressing is learned
-  double prior_tilt = 0.0, learn_travel = 2e-4;
+  // the user's bound on the normal's error (MiFRENNSettings.normal_prior_bound): the cone hold
+  // (GeometryLearningController.tangent_target) and the rolling gate tan(bound)
+  double normal_prior_bound = 0.0, learn_travel = 2e-4;
+  // learning from the slide (GeometryLearningController.learn_slide): the Yoshikawa-Sudou normal
+  bool slide_identify = true;
+  double slide_speed = 1e-3, slide_ratio = 2.0;
 };
 
 // The network's inputs (MiFRENNSettings.inputs): 0 the angle against the assumed normal, 1 |F|, 2 the path:
@@ -86,6 +90,7 @@ struct ControllerModel {
   int n_inputs = 2;
   double path0 = 0.0;  // the path input after reset (the Python object's)
   double travel0 = 0.0;  // the cone hold's learned normal travel after reset
+  double rejected0 = 0.0;  // the rejected normal travel after reset
 };
 
 // What a controller logs each sample (Rollout.internals).
@@ -93,6 +98,7 @@ struct ControllerLog {
   double e_n = NaN, e_t = NaN, f_n_meas = NaN, f_t_meas = NaN, F_cmd = NaN, Lam_cmd = NaN, I_n = NaN, I_t = NaN;
   // the geometry-learning controllers' record()
   double psi_hat = NaN, d_hat = NaN, rolling_residual = NaN, rate_used = NaN, posture_moment = NaN;
+  double learned_travel = NaN, rejected_travel = NaN, slide_friction = NaN;
 };
 
 struct ControllerData {
@@ -112,7 +118,11 @@ struct ControllerData {
   double theta_hat = 0.0;  // the tip's angle against the assumed normal (the posture hold's)
   double path = 0.0;       // the path input [m]
   double p_hat = NaN;      // the nominal depth at the last sliding step (NaN: none yet)
-  double travel = 0.0;     // the normal travel the rolling learning has seen, sum of |s_psi| dt [m] (the cone hold's)
+  double travel = 0.0;     // the identifying motion learned from: |s_psi| dt rolling, |v_c| dt sliding [m]
+  double rejected = 0.0;   // the normal motion rejected as no plane within the bound explains it [m]
+  double p_roll = NaN;     // the nominal depth at the last rolling sample (NaN: none yet)
+  double slide_mu = NaN;   // the friction the last accepted slide measured
+  Vec3 F_world = Vec3::Zero(), omega = Vec3::Zero();
   // the geometry-learning state (GeometryLearningController)
   Vec3 n_l, t1_l, t1_nskew_l, v4 = Vec3::Zero();
   double psi = 0.0, delta = 0.0, d_hat = 0.0, theta[2] = {0.0, 0.0};
@@ -136,6 +146,7 @@ struct ControllerData {
     delta = cm.delta0;
     path = cm.path0;
     travel = cm.travel0;
+    rejected = cm.rejected0;
     d_hat = cm.d_hat0;
     theta[0] = cm.theta0[0];
     theta[1] = cm.theta0[1];
@@ -155,12 +166,13 @@ inline void nominal_rolling_row(const ControllerModel &cm, const Mat6X &J, VecX 
 }
 
 inline bool learns_geometry(const ControllerModel &cm) {
-  return cm.kind == ControllerKind::mifrenn || cm.kind == ControllerKind::adaptive;
+  return cm.kind == ControllerKind::mifrenn || cm.kind == ControllerKind::adaptive ||
+         cm.kind == ControllerKind::force_velocity;
 }
 
 // (psi_hat, delta_hat) at the input x: the MiFRENN pair's outputs, or adaptive's constants.
 inline void geometry_estimate(const ControllerModel &cm, ControllerData &cd, double &psi, double &delta) {
-  if (cm.kind == ControllerKind::adaptive) {
+  if (cm.kind != ControllerKind::mifrenn) {
     psi = cd.theta[0];
     delta = cd.theta[1];
     return;
@@ -188,17 +200,69 @@ inline void geometry_apply(const ControllerModel &cm, ControllerData &cd, double
 }
 
 // GeometryLearningController.tangent_target: the tangential set-point held inside the cone of the worst-case
-// prior, |lambda| <= f_d tan(max(0, atan(mu_hat) - u)), u = prior_tilt max(0, 1 - travel / learn_travel).
+// prior, |lambda| <= f_d tan(max(0, atan(mu_hat) - u)), u = bound max(0, 1 - travel / learn_travel).
 inline double geometry_tangent_target(const ControllerModel &cm, const ControllerData &cd, double f_d, double l_d) {
   const GeometrySettings &st = cm.geo;
-  if (st.prior_tilt <= 0.0) return l_d;
-  const double u = st.prior_tilt * std::max(0.0, 1.0 - cd.travel / st.learn_travel);
+  if (st.normal_prior_bound <= 0.0) return l_d;
+  const double u = st.normal_prior_bound * std::max(0.0, 1.0 - cd.travel / st.learn_travel);
   const double margin = std::atan(st.friction) - u;
   const double k = margin > 0.0 ? std::tan(margin) * f_d : 0.0;
   return std::min(std::max(l_d, -k), k);
 }
 
-// One bounded descent step on the rolling residual (GeometryLearningController.learn).
+// One bounded step of theta = (psi, delta), or the network's, with the rate asked (fraction >= 0: normalised)
+// (AdaptiveController / MiFRENNController.step_estimate).
+inline double geometry_step(const ControllerModel &cm, ControllerData &cd, double eps, double s_psi, double s_delta,
+                            double fraction) {
+  const GeometrySettings &st = cm.geo;
+  if (cm.kind != ControllerKind::mifrenn) {
+    const double ss = s_psi * s_psi + s_delta * s_delta;
+    const double rate = fraction < 0.0 ? st.rate : fraction / ss;
+    const double eta = st.clip ? std::min(rate, st.rate_safety * 2.0 / ss) : rate;
+    cd.theta[0] = cd.theta[0] - eta * eps * s_psi;
+    cd.theta[1] = cd.theta[1] - eta * eps * s_delta;
+    for (double &th : cd.theta) th = std::min(std::max(th, -st.psi_max), st.psi_max);
+    return eta;
+  }
+  const double sens[2] = {s_psi, s_delta};
+  const double rate = fraction < 0.0 ? st.rate : mifrenn_normalized_rate(cm.net, cd.net, cd.x, sens, fraction);
+  return mifrenn_descend(cm.net, cd.net, cd.x, eps, sens, rate, st.clip);
+}
+
+// Where the tip slides, one step of psi towards the Yoshikawa-Sudou normal (GeometryLearningController.learn_slide,
+// contact_id.slide_normal); true when the sample was a slide.
+inline bool geometry_learn_from_slide(const ControllerModel &cm, ControllerData &cd, double pdot_hat, double dt) {
+  const GeometrySettings &st = cm.geo;
+  cd.slide_mu = NaN;
+  const Vec3 &n = cd.n_l, &w = cd.omega, &v4 = cd.v4, &F = cd.F_world;
+  const double d = cd.d_hat;
+  const double wxn[3] = {w[1] * n[2] - w[2] * n[1], w[2] * n[0] - w[0] * n[2], w[0] * n[1] - w[1] * n[0]};
+  double vc[3];
+  for (int i = 0; i < 3; ++i) vc[i] = v4[i] + pdot_hat * n[i] - d * wxn[i];
+  const double speed = std::sqrt(vc[0] * vc[0] + vc[1] * vc[1] + vc[2] * vc[2]);
+  const double f_abs = std::sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2]);
+  if (speed < std::max(st.slide_speed, st.slide_ratio * std::abs(pdot_hat)) || f_abs < st.learn_force * cd.targets[0])
+    return false;
+  const double vh[3] = {vc[0] / speed, vc[1] / speed, vc[2] / speed};
+  const double fv = F[0] * vh[0] + F[1] * vh[1] + F[2] * vh[2];
+  const double wv[3] = {F[0] - fv * vh[0], F[1] - fv * vh[1], F[2] - fv * vh[2]};
+  const double nw = std::sqrt(wv[0] * wv[0] + wv[1] * wv[1] + wv[2] * wv[2]);
+  const double nm[3] = {wv[0] / nw, wv[1] / nw, wv[2] / nw};
+  const double mu = -fv / nw;
+  if (!(mu > 0.0)) return false;  // the friction does not oppose the motion: not a Coulomb slide
+  cd.slide_mu = mu;
+  const Vec3 &n0 = cm.n_hat, &t10 = cm.t1_hat;
+  const double psi_m = std::atan2(nm[0] * t10[0] + nm[1] * t10[1] + nm[2] * t10[2],
+                                  nm[0] * n0[0] + nm[1] * n0[1] + nm[2] * n0[2]);
+  const double eps = cd.psi - psi_m;
+  cd.eps = eps;
+  cd.eta = geometry_step(cm, cd, eps, 1.0, 0.0, dt / st.slide_time);
+  cd.travel += speed * dt;
+  return true;
+}
+
+// One bounded step: on the slide's normal where the tip slides, else on the rolling residual where it rolls
+// (GeometryLearningController.learn).
 inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double f_n_meas, double f_t_meas,
                            double dt) {
   const GeometrySettings &st = cm.geo;
@@ -209,21 +273,21 @@ inline void geometry_learn(const ControllerModel &cm, ControllerData &cd, double
   const double s_delta = -cm.radius * cd.w_b;
   cd.eps = eps;
   cd.eta = 0.0;
+  const double p_hat = std::sqrt(std::max(f_n_meas, 0.0) / (M_PI * st.young_modulus));
+  const double pdot_hat = (!std::isnan(cd.p_roll) && dt > 0.0) ? (p_hat - cd.p_roll) / dt : 0.0;
+  cd.p_roll = p_hat;
+  if (!st.learn) return;
+  const bool rolling = cm.kind != ControllerKind::force_velocity;
+  if ((st.slide_identify || !rolling) && geometry_learn_from_slide(cm, cd, pdot_hat, dt)) return;
+  if (!rolling) return;
   const double speed = norm2(s_psi, s_delta);
-  if (!st.learn || speed < st.min_speed || std::abs(eps) > st.consistency * speed ||
-      f_n_meas < st.learn_force * cm.sp.f_n || std::abs(f_t_meas) > st.friction * f_n_meas)
+  if (speed < st.min_speed || f_n_meas < st.learn_force * cm.sp.f_n || std::abs(f_t_meas) > st.friction * f_n_meas)
     return;
-  if (cm.kind == ControllerKind::adaptive) {
-    const double ss = s_psi * s_psi + s_delta * s_delta;
-    const double eta = st.clip ? std::min(st.rate, st.rate_safety * 2.0 / ss) : st.rate;
-    cd.theta[0] = cd.theta[0] - eta * eps * s_psi;
-    cd.theta[1] = cd.theta[1] - eta * eps * s_delta;
-    for (double &th : cd.theta) th = std::min(std::max(th, -st.psi_max), st.psi_max);
-    cd.eta = eta;
-  } else {
-    const double sens[2] = {s_psi, s_delta};
-    cd.eta = mifrenn_descend(cm.net, cd.net, cd.x, eps, sens, st.rate, st.clip);
+  if (std::abs(eps) > std::tan(st.normal_prior_bound) * speed) {
+    cd.rejected += std::abs(s_psi) * dt;
+    return;
   }
+  cd.eta = geometry_step(cm, cd, eps, s_psi, s_delta, -1.0);
   cd.travel += std::abs(s_psi) * dt;
 }
 
@@ -285,6 +349,9 @@ inline void geometry_posture(const ControllerModel &cm, ControllerData &cd, bool
   cd.log.rolling_residual = cd.eps;
   cd.log.rate_used = cd.eta;
   cd.log.posture_moment = cd.m_hold;
+  cd.log.learned_travel = cd.travel;
+  cd.log.rejected_travel = cd.rejected;
+  cd.log.slide_friction = cd.slide_mu;
 }
 
 // J[:3] v along a direction: d . (J_O4 v)
@@ -391,8 +458,10 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
       nominal_rolling_row(cm, cd.J, cd.a);
       break;
     case ControllerKind::mifrenn:
-    case ControllerKind::adaptive: {  // GeometryLearningController.directions, then learn
+    case ControllerKind::adaptive:
+    case ControllerKind::force_velocity: {  // GeometryLearningController.directions, then learn
       const Vec3 f(sensors.wrench[0], sensors.wrench[1], sensors.wrench[2]);
+      cd.F_world = F;  // GeometryLearningController.measure: the wrist force in world axes
       for (int i = 0; i < 3; ++i) cd.v4[i] = dotn(cd.J.row(i), v, nv);
       if (in_contact) {  // the path: its step along the tangent estimated at the last instant
         const Vec3 &t = cd.t1_l;
@@ -413,6 +482,7 @@ inline void control(const ControllerModel &cm, ControllerData &cd, double t, con
       geometry_apply(cm, cd, psi, delta);
       for (int j = 0; j < nv; ++j) cd.jw_b[j] = col_dot3(cd.J.bottomRows<3>(), j, cm.b_hat);
       cd.w_b = dot_nv(cd.jw_b, v);
+      for (int i = 0; i < 3; ++i) cd.omega[i] = dotn(cd.J.row(3 + i), v, nv);
       for (int j = 0; j < nv; ++j) {
         cd.a[j] = col_dot3(cd.J.topRows<3>(), j, cd.t1_l) + cd.d_hat * col_dot3(cd.J.bottomRows<3>(), j, cd.t1_nskew_l);
         cd.j_n[j] = col_dot3(cd.J.topRows<3>(), j, cd.n_l);

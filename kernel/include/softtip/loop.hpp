@@ -27,7 +27,7 @@ struct Log {
   // built-in controller internals
   double *e_n = nullptr, *e_t = nullptr, *f_n_meas = nullptr, *f_t_meas = nullptr, *F_cmd = nullptr, *Lam_cmd = nullptr, *I_n = nullptr, *I_t = nullptr;
   double *psi_hat = nullptr, *beta = nullptr, *d_hat = nullptr, *rolling_residual = nullptr, *rate_used = nullptr;
-  double *posture_moment = nullptr;
+  double *posture_moment = nullptr, *learned_travel = nullptr, *rejected_travel = nullptr, *slide_friction = nullptr;
   long n_beta = 0;
 };
 
