@@ -177,8 +177,8 @@ def test_the_learners_reach_the_oracles_edge(arm, controller, tilt, ki):
 
 
 def test_the_cone_hold_in_closed_form(arm):
-    # |lambda| <= f_d tan(max(0, atan(mu_hat) - u)), u = prior_tilt max(0, 1 - travel / learn_travel)
-    st_ = MiFRENNSettings(prior_tilt=0.3, learn_travel=1e-3, friction=0.6)
+    # |lambda| <= f_d tan(max(0, atan(mu_hat) - u)), u = normal_prior_bound max(0, 1 - travel / learn_travel)
+    st_ = MiFRENNSettings(normal_prior_bound=0.3, learn_travel=1e-3, friction=0.6)
     c = AdaptiveController(arm, st_)
     assert c.tangent_target(1.0, 0.3) == pytest.approx(math.tan(math.atan(0.6) - 0.3), rel=1e-14)
     assert c.tangent_target(1.0, -0.3) == pytest.approx(-math.tan(math.atan(0.6) - 0.3), rel=1e-14)
@@ -187,5 +187,69 @@ def test_the_cone_hold_in_closed_form(arm):
     assert c.tangent_target(2.0, 0.9) == pytest.approx(2.0 * math.tan(math.atan(0.6) - 0.15), rel=1e-14)
     c._travel = 2e-3  # learned: no hold left but the nominal cone itself
     assert c.tangent_target(1.0, 0.3) == 0.3
-    assert AdaptiveController(arm, MiFRENNSettings(prior_tilt=0.8)).tangent_target(1.0, 0.3) == 0.0  # no margin
-    assert AdaptiveController(arm, MiFRENNSettings(prior_tilt=0.0)).tangent_target(1.0, 0.3) == 0.3  # no hold
+    assert AdaptiveController(arm, MiFRENNSettings(normal_prior_bound=0.8)).tangent_target(1.0, 0.3) == 0.0  # no margin
+    assert AdaptiveController(arm, MiFRENNSettings(normal_prior_bound=0.0)).tangent_target(1.0, 0.3) == 0.3  # no hold
+
+
+# --- issue 28: the slide's normal, the bound's rolling gate, normal_identified, force-velocity ----------------
+
+
+def test_slide_normal_recovers_the_normal_and_the_friction_of_a_coulomb_slide():
+    # f = N n - mu N v_hat with v_hat tangent: f - (f.v)v = N n exactly (docs/mifrenn.md §10), any N, mu, direction
+    from softtip_pin.control.contact_id import slide_normal
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        n = rng.normal(size=3)
+        n /= np.linalg.norm(n)
+        t = np.cross(n, rng.normal(size=3))
+        t /= np.linalg.norm(t)
+        N, mu, speed = rng.uniform(0.1, 3.0), rng.uniform(0.05, 2.0), rng.uniform(1e-3, 0.1)
+        n_m, mu_m = slide_normal(N * n - mu * N * t, speed * t)
+        assert np.allclose(n_m, n, atol=1e-12) and abs(mu_m - mu) < 1e-12
+
+
+def test_the_rolling_gate_follows_the_normal_prior_bound():
+    # pressing with the estimate off by e: |eps| / |s| = tan|e| (docs/mifrenn.md §9); at mu = 2, e = -0.9 (inside the
+    # cone, the tip sticks) the old gate of 1 (45 deg) rejected every press; tan(B) with B >= 0.9 learns it
+    from softtip_pin.sim.scenario import PAPER, run_scenario
+    from softtip_pin.studies.metrics import summarize
+
+    sc = PAPER.with_(surface_tilt=-0.9, duration=3.0, **{"tip.friction": 2.0})
+    r = run_scenario(sc, "adaptive")
+    s = summarize(r)
+    assert abs(r.internals["psi_hat"][-1] - 0.9) < 5e-3  # psi = -e
+    assert s["normal_identified"] and s["converged"]
+    # a bound below the error: the presses are rejected, and the summary says the normal was not identified
+    r = run_scenario(sc.with_(**{"mifrenn.normal_prior_bound": 0.5}), "adaptive")
+    s = summarize(r)
+    assert not s["normal_identified"] and "rejected" in s["normal_identified_why"]
+    assert r.internals["rejected_travel"][-1] > r.internals["learned_travel"][-1]
+
+
+def test_no_learning_reports_the_normal_not_identified():
+    from softtip_pin.sim.scenario import PAPER, run_scenario
+    from softtip_pin.studies.metrics import summarize
+
+    s = summarize(run_scenario(PAPER.with_(surface_tilt=0.3, duration=1.0, **{"mifrenn.learn": False}), "mifrenn"))
+    assert s["normal_identified"] is False and "off" in s["normal_identified_why"]
+
+
+@pytest.mark.parametrize("controller", ["force-velocity", "adaptive", "mifrenn"])
+def test_slide_learning_kernel_matches_python_bit_for_bit(controller):
+    # mu = 1, e = +0.985 > atan(mu): the first press slides; the slide's normal is learned on both backends alike
+    from softtip_pin.sim import kernel
+    from softtip_pin.sim.scenario import PAPER, run_scenario
+
+    if not kernel.available():
+        pytest.skip("compiled kernel unavailable")
+    sc = PAPER.with_(surface_tilt=0.985, duration=0.45, **{"tip.friction": 1.0})
+    a, b = run_scenario(sc, controller, backend="python"), run_scenario(sc, controller, backend="kernel")
+    assert b.meta["controller_compiled"]
+    assert np.isfinite(a.internals["slide_friction"]).sum() > 10  # it did slide, and learned from it
+    for k in ("psi_hat", "learned_travel", "slide_friction", "e_n", "e_t"):
+        assert np.array_equal(a.internals[k], b.internals[k], equal_nan=True), k
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.tau, b.tau)
+    # the slide's measured friction is the plant's mu (quasi-static Coulomb: docs/mifrenn.md §10)
+    mu = a.internals["slide_friction"]
+    assert abs(float(np.nanmedian(mu)) - 1.0) < 0.2
