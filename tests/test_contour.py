@@ -157,6 +157,9 @@ def test_cli_contour_writes_the_block_and_the_figure(tmp_path):
     assert s["surface"]["kind"] == "cylinder" and s["surface"]["radius"] == 0.05
     assert (out / "contour.png").stat().st_size > 10_000
     assert "contour: arc" in res.stdout and "the surface: a cylinder of radius 0.05 m" in res.stdout
+    # a traverse is judged by its own criterion, not by a step response's settling (issue 25)
+    assert c["held"] is True and s["judged_by"] == "contour.held" and s["converged"] is None
+    assert "NO" not in res.stdout and "never" not in res.stdout
 
 
 @needs_kernel

@@ -328,9 +328,11 @@ def plot_contour(r: Rollout, points: np.ndarray, block: dict, path: str | Path) 
     ``points``: the recovered contact points (softtip_pin.studies.contour.recover_contact_points);
     ``block``: the ``"contour"`` block of the summary (the fit and the errors).
     """
+    surf = r.meta.get("surface", {}) if isinstance(r.meta, dict) else {}
+    if surf.get("kind", "plane") == "plane":
+        return _plot_contour_plane(r, points, block, surf, Path(path))
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 6.0))
-    surf = r.meta.get("surface", {}) if isinstance(r.meta, dict) else {}
     th = np.linspace(0.0, 2.0 * np.pi, 400)
     if surf.get("kind") in ("sphere", "cylinder"):
         c, R = np.asarray(surf["center"], float), float(surf["radius"])
@@ -362,3 +364,60 @@ def plot_contour(r: Rollout, points: np.ndarray, block: dict, path: str | Path) 
                  f"{block['rms_normal_error']:.3f} N, lift-off {100 * block['lift_off_fraction']:.1f} %", fontsize=9)
     fig.tight_layout()
     return _save(fig, Path(path))
+
+
+def _plot_contour_plane(r: Rollout, points: np.ndarray, block: dict, surf: dict, path: Path) -> Path:
+    """contour.png on a plane: the height of the recovered points above the true plane along the path.
+
+    A plane seen at its true scale is a line across a blank canvas; its recovery is judged by the heights
+    (a fraction of a millimetre), so they are drawn against the distance along the plane, the true plane
+    at height 0 and the fitted plane (tilt, height) over it.
+    """
+    plt = _plt()
+    n = np.asarray(surf.get("normal", (0.0, 0.0, 1.0)), float)
+    n /= np.linalg.norm(n)
+    b = np.asarray(surf.get("bend_axis", (0.0, 1.0, 0.0)), float)
+    t1 = np.cross(b, n)
+    t1 /= np.linalg.norm(t1)
+    s0 = np.asarray(surf.get("point", (0.0, 0.0, 0.0)), float)
+    mask = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des) & r.contact
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+
+    def along(P):
+        P = np.asarray(P, float).reshape(-1, 3)
+        return (P - s0) @ t1 * 1e3, (P - s0) @ n * 1e3  # [mm]
+
+    u_all = []
+    if mask.any():
+        u, h = along(r.o5[mask])
+        u_all.append(u)
+        ax.plot(u, h, "-", color="0.6", lw=3, alpha=0.6, label="true contact points")
+    if len(points):
+        step = max(1, len(points) // 600)
+        u, h = along(points[::step])
+        u_all.append(u)
+        ax.plot(u, h, ".", ms=3, color="C3",
+                label=f"recovered (encoders, nominal tip, wrist): RMS {block['shape_error_rms'] * 1e3:.3g} mm")
+    span = np.concatenate(u_all) if u_all else np.array([-1.0, 1.0])
+    lo, hi = float(span.min()), float(span.max())
+    pad = 0.08 * max(hi - lo, 1.0)
+    uu = np.array([lo - pad, hi + pad])
+    ax.plot(uu, [0.0, 0.0], "k-", lw=1.2, label="true surface (the plane)")
+    if block.get("recovered_normal") is not None and block.get("recovered_point") is not None:
+        nf, pf = np.asarray(block["recovered_normal"], float), np.asarray(block["recovered_point"], float)
+        # the fitted plane's line in the (along, height) frame: through pf, normal nf
+        up, hp = along(pf)
+        slope = -float(nf @ t1) / float(nf @ n) if abs(float(nf @ n)) > 1e-12 else 0.0
+        ax.plot(uu, hp[0] + slope * (uu - up[0]), "--", color="C0", lw=1,
+                label=f"fitted plane: tilt {block['recovered_tilt'] * 1e3:.3g} mrad, "
+                      f"height {block['recovered_offset'] * 1e3:+.3g} mm")
+    ax.set_xlim(uu[0], uu[1])
+    ax.set_xlabel("distance along the plane (t1) from the nominal contact point [mm]")
+    ax.set_ylabel("height above the true plane [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(_title(r, "contour") + f"\narc {block['arc_length'] * 100:.1f} cm, RMS normal error "
+                 f"{block['rms_normal_error']:.3f} N, lift-off {100 * block['lift_off_fraction']:.1f} % "
+                 "(heights magnified: not to scale)", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -81,14 +81,27 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
         ]
     c = s.get("contour")
     if c:
+        if "held" in c:
+            rows.append(("traverse held (RMS |e_n| <= 5 % of f_d, no lift-off, speed within 5 %)",
+                         "yes" if c["held"] else "NO"))
         rows.append(("contour: arc / RMS normal error / lift-off",
                      f"{f(c.get('arc_length', 0.0) * 100, 'cm')} / {f(c.get('rms_normal_error'), 'N')} / "
                      f"{pct(c.get('lift_off_fraction'))}"))
-        radius = c.get("recovered_radius")
-        rows.append(("contour: shape error RMS / fitted radius",
-                     f"{f((c.get('shape_error_rms') or float('nan')) * 1e3, 'mm')} / "
-                     f"{f(radius * 1e3 if radius else None, 'mm')} "
-                     f"(true {f((c.get('true_radius') or 0) * 1e3, 'mm')})"))
+        rms = c.get("shape_error_rms")
+        rms_txt = f(rms * 1e3 if rms is not None else None, "mm")
+        if c.get("fit") == "plane":  # no radius to recover: the flat fit against the true plane
+            tilt, off, k = c.get("recovered_tilt"), c.get("recovered_offset"), c.get("recovered_curvature")
+            rows.append(("contour: shape error RMS / fitted plane",
+                         f"{rms_txt} / tilt {f(tilt * 1e3 if tilt is not None else None, 'mrad')}, height "
+                         f"{f(off * 1e3 if off is not None else None, 'mm', '{:+.2g}')} against the true plane"))
+            rows.append(("contour: fitted curvature",
+                         f"{f(k, '/m')} (true 0: a plane)"))
+        else:
+            radius = c.get("recovered_radius")
+            true = c.get("true_radius")
+            rows.append(("contour: shape error RMS / fitted radius",
+                         f"{rms_txt} / {f(radius * 1e3 if radius else None, 'mm')} "
+                         f"(true {f(true * 1e3 if true else None, 'mm')})"))
     cone = ("n/a (never in contact)" if s.get("cone_held") is None else
             ("held" if s.get("cone_held") else "VIOLATED") + f", max |T|/(mu N) rolling "
             f"{f(s.get('max_cone_ratio_rolling'))}")
@@ -98,9 +111,13 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
     if s.get("slide_speed") is not None:  # tactile exploration: the tangent loop regulates a speed
         cmd = s.get("slide_speed_command")
         rel = f" ({100 * (s['slide_speed'] - cmd) / cmd:+.1f} %)" if cmd else ""
-        return rows + [
-            ("converged (|e_n| < 2 % of f_d, speed within 5 %)", "yes" if s.get("converged") else "NO"),
-            ("settling time normal", f(s.get("settling_n"), "s")),
+        if c and c.get("fit") != "plane":  # a traverse over a curved surface: the normal turns, nothing settles
+            settle = [("converged / settling time normal",
+                       "- (a traverse over a curved surface: judged by 'traverse held' above)")]
+        else:
+            settle = [("converged (|e_n| < 2 % of f_d, speed within 5 %)", "yes" if s.get("converged") else "NO"),
+                      ("settling time normal", f(s.get("settling_n"), "s"))]
+        return rows + settle + [
             ("overshoot normal", f(s.get("overshoot_n_pct"), "%")),
             ("final |e_n| (mean, last 0.5 s)", f(s.get("final_e_n"), "N")),
             ("sliding speed (last 0.5 s) / commanded",
@@ -345,6 +362,9 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     contour = _contour(r, arm, sc)
     if contour is not None:
         s["contour"] = contour[0]
+        s["judged_by"] = "contour.held"  # a traverse: its own criterion (studies.contour)
+        if contour[0].get("fit") != "plane":  # the normal turns along the path: nothing is meant to settle
+            s.update(converged=None, settling_n=None, settling_t=None, settling=None)
     paths = [record.add(r.save(out / "rollout.npz"))]
     from .._io import atomic_write_text
     from ..sim.rollout import _jsonable

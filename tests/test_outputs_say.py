@@ -1,0 +1,159 @@
+"""Outputs that say what happened (issue 25, item 6): explore on a plane, a traverse's criterion, compare's labels
+and figure, the stability and sweep figures' layout, the bench's one target."""
+
+import math
+
+import numpy as np
+import pytest
+
+from softtip_pin.sim import kernel
+from softtip_pin.sim.scenario import CONTOUR, EXPLORE, run_scenario
+from softtip_pin.studies.contour import (
+    TRAVERSE_BAND,
+    contour_summary,
+    fit_plane,
+    recover_contact_points,
+    traverse_held,
+    traverse_mask,
+)
+
+needs_kernel = pytest.mark.skipif(not kernel.available(), reason="compiled kernel unavailable")
+
+
+def _agg():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+# --- 1. explore on a plane: a flat fit, no "true radius" ---------------------------------------------------------
+
+def test_fit_plane_recovers_a_known_tilt_and_height(rng):
+    """Points on the line z = h + x tan(a) (in the x-z plane) with noise: the fitted normal is (-sin a, 0, cos a)."""
+    a, h = 0.02, 3e-4
+    x = np.linspace(0.5, 0.6, 400)
+    P = np.column_stack([x, np.zeros_like(x), h + x * math.tan(a) + 1e-6 * rng.standard_normal(len(x))])
+    fit = fit_plane(P, (0.0, 0.0, 1.0))
+    n = np.asarray(fit["normal"])
+    assert n == pytest.approx([-math.sin(a), 0.0, math.cos(a)], abs=1e-4)
+    assert fit["rms"] == pytest.approx(1e-6, rel=0.2)
+    # signed to agree with the true normal, whatever the points' order
+    assert np.asarray(fit_plane(P[::-1], (0.0, 0.0, -1.0))["normal"]) @ n < 0
+
+
+@pytest.fixture(scope="module")
+def explore_run():
+    if not kernel.available():
+        pytest.skip("compiled kernel unavailable")
+    return run_scenario(EXPLORE, "mifrenn")
+
+
+@needs_kernel
+def test_explore_on_a_plane_reports_a_flat_fit_not_a_radius(explore_run, arm):
+    r = explore_run
+    assert r.meta["surface"]["kind"] == "plane"
+    c = contour_summary(r, arm, EXPLORE.nominal.radius, EXPLORE.nominal.young_modulus)
+    assert "true_radius" not in c and "recovered_radius" not in c  # a plane has none
+    assert c["fit"] == "plane" and c["true_curvature"] == 0.0
+    # the truth, independently: the recovered points' heights above z = 0 (the scenario's plane) and their slope
+    pts, _ = recover_contact_points(r, arm, EXPLORE.nominal.radius, EXPLORE.nominal.young_modulus,
+                                    traverse_mask(r) & r.contact)
+    slope, height = np.polyfit(pts[:, 0] - pts[:, 0].mean(), pts[:, 2], 1)
+    assert c["recovered_tilt"] == pytest.approx(abs(math.atan(slope)), rel=1e-3, abs=1e-9)
+    assert c["recovered_offset"] == pytest.approx(height, abs=1e-9)
+    assert c["recovered_tilt"] < 1e-3 and abs(c["recovered_offset"]) < 5e-5  # flat, on the plane
+    # a curvature far below the tip's own (1/r = 67 /m): flat to the recovery's accuracy
+    assert c["recovered_curvature"] < 0.1 / EXPLORE.nominal.radius
+
+
+@needs_kernel
+def test_explore_summary_table_names_no_radius(explore_run, arm):
+    from softtip_pin.cli.run import _summary_rows
+    from softtip_pin.studies.metrics import summarize
+
+    r = explore_run
+    s = summarize(r)
+    s["contour"] = contour_summary(r, arm, EXPLORE.nominal.radius, EXPLORE.nominal.young_modulus)
+    text = "\n".join(f"{k}  {v}" for k, v in _summary_rows(s))
+    assert "radius" not in text and "true 0 mm" not in text
+    assert "fitted plane" in text and "tilt" in text and "against the true plane" in text
+    assert "traverse held" in text
+
+
+@needs_kernel
+def test_explore_contour_png_draws_the_true_plane_and_fills_the_canvas(explore_run, arm, tmp_path, monkeypatch):
+    import softtip_viz.figures as figs
+
+    plt = _agg()
+    r = explore_run
+    block = contour_summary(r, arm, EXPLORE.nominal.radius, EXPLORE.nominal.young_modulus)
+    pts, _ = recover_contact_points(r, arm, EXPLORE.nominal.radius, EXPLORE.nominal.young_modulus,
+                                    traverse_mask(r) & r.contact)
+    kept = {}
+    monkeypatch.setattr(figs, "_save", lambda fig, path: kept.setdefault("fig", fig) and path)
+    figs.plot_contour(r, pts, block, tmp_path / "contour.png")
+    fig = kept["fig"]
+    ax = fig.axes[0]
+    labels = [ln.get_label() for ln in ax.get_lines()]
+    assert any(lab.startswith("true surface") for lab in labels), labels
+    assert any(lab.startswith("fitted plane") for lab in labels), labels
+    fig.canvas.draw()
+    box = ax.get_window_extent()
+    W, H = fig.canvas.get_width_height()
+    assert box.height > 0.6 * H and box.width > 0.7 * W  # not a strip across a blank canvas
+    # the recovered points span most of the axes' height (heights magnified, not an equal-aspect line)
+    y0, y1 = ax.get_ylim()
+    z = (pts[:, 2] - 0.0) * 1e3
+    assert (z.max() - z.min()) > 0.5 * (y1 - y0)
+    plt.close(fig)
+
+
+# --- 2. a traverse is judged by its own criterion --------------------------------------------------------------
+
+def test_traverse_held_criterion():
+    good = {"rms_normal_error": 0.04, "lift_off_fraction": 0.0}
+    assert traverse_held(good, 1.0, True)
+    assert not traverse_held({**good, "rms_normal_error": (TRAVERSE_BAND + 0.01)}, 1.0, True)
+    assert not traverse_held({**good, "lift_off_fraction": 0.001}, 1.0, True)
+    assert not traverse_held(good, 1.0, False)
+    assert not traverse_held({**good, "rms_normal_error": float("nan")}, 1.0, True)
+
+
+@pytest.fixture(scope="module")
+def contour_run():
+    if not kernel.available():
+        pytest.skip("compiled kernel unavailable")
+    return run_scenario(CONTOUR, "mifrenn")
+
+
+@needs_kernel
+def test_contour_traverse_says_held_not_converged_no(contour_run, arm):
+    from softtip_pin.cli.run import _summary_rows
+    from softtip_pin.studies.metrics import summarize
+
+    r = contour_run
+    c = contour_summary(r, arm, CONTOUR.nominal.radius, CONTOUR.nominal.young_modulus)
+    # the criterion, recomputed from the rollout: RMS of f_d - N over the traverse, lift-off, the speed at the end
+    m = traverse_mask(r)
+    rms = float(np.sqrt(np.mean((r.f_n_des[m] - r.f_n[m]) ** 2)))
+    assert c["held"] is (rms <= TRAVERSE_BAND * CONTOUR.setpoints.f_n and bool(r.contact[m].all())
+                         and bool(summarize(r)["slide_speed_held"]))
+    assert c["held"] is True and c["true_radius"] == CONTOUR.surface_radius and "criterion" in c
+    s = summarize(r)
+    assert s["converged"] is False  # the step-response criterion fails on a traverse: why it is not the one shown
+    s.update(contour=c, wall_time=1.0)
+    rows = dict(_summary_rows(s))
+    text = "\n".join(f"{k}  {v}" for k, v in rows.items())
+    assert "NO" not in text and "never" not in text
+    assert [v for k, v in rows.items() if k.startswith("traverse held")] == ["yes"]
+
+
+@needs_kernel
+def test_a_traverse_that_fails_says_no(arm):
+    """The nominal controller on the cylinder holds the assumed plane's angle: the run stops (docs/results.md)."""
+    r = run_scenario(CONTOUR, "nominal")
+    c = contour_summary(r, arm, CONTOUR.nominal.radius, CONTOUR.nominal.young_modulus)
+    assert c["held"] is False
