@@ -157,3 +157,27 @@ def test_a_traverse_that_fails_says_no(arm):
     r = run_scenario(CONTOUR, "nominal")
     c = contour_summary(r, arm, CONTOUR.nominal.radius, CONTOUR.nominal.young_modulus)
     assert c["held"] is False
+
+
+# --- 6. one target for the bench, everywhere -------------------------------------------------------------------
+
+def test_bench_targets_are_one_list_printed_and_cited():
+    """The targets softtip bench prints are TARGETS; every target docs/performance.md states agrees with them."""
+    import inspect
+    import re
+    from pathlib import Path
+
+    import softtip_pin.cli.bench as cli_bench
+    from softtip_pin.studies.bench import TARGETS, targets_line
+
+    assert "targets_line()" in inspect.getsource(cli_bench._cmd_bench)  # printed from the one list
+    line = targets_line()
+    for key, (op, value) in TARGETS.items():
+        assert f"{key} {op} {value:g}" in line
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "performance.md").read_text(encoding="utf-8")
+    stated = re.findall(r"\b(realtime_factor|contact_fraction|ratio_to_mujoco_native|ratio_to_mujoco|ratio_to_floor|"
+                        r"ratio_curved)\*{0,2}\s*(?:\|\s*)?(≥|≤|>=|<=)\s*([0-9.]+)", doc)
+    assert {k for k, _, _ in stated} >= set(TARGETS), stated  # every target is cited
+    ops = {"≥": ">=", "≤": "<=", ">=": ">=", "<=": "<="}
+    for key, op, value in stated:
+        assert (ops[op], float(value)) == TARGETS[key], (key, op, value)

@@ -56,8 +56,9 @@ def _cmd_bench(args) -> int:
         k = -notes["mujoco_stiffness"]
         print(f"MuJoCo's tip: solref \"{k:.4g} -5\", solimp \"0.9 0.9\", calibrated for this arm to the seed law at "
               "2 mm (docs/performance.md)")
-    print("targets: realtime_factor >= 250, contact_fraction >= 0.95, ratio_to_mujoco <= 1.0, "
-          "ratio_to_mujoco_native <= 0.8, ratio_to_floor <= 1.3, ratio_curved <= 1.2")
+    from ..studies.bench import targets_line
+
+    print(targets_line())
     return 0
 
 

@@ -43,11 +43,23 @@ import time
 
 import numpy as np
 
-__all__ = ["run_bench", "KEYS", "CheapController", "mjcf", "contact_push", "calibrate_mujoco", "mujoco_static_curve",
+__all__ = ["run_bench", "KEYS", "TARGETS", "targets_line",
+           "CheapController", "mjcf", "contact_push", "calibrate_mujoco", "mujoco_static_curve",
            "seed_force", "hydroelastic_force", "hertz_force", "calibrated_solref"]
 
 KEYS = ("us_per_step", "realtime_factor", "python_us_per_step", "ratio_to_mujoco", "ratio_to_mujoco_native",
         "contact_fraction", "floor_us_per_step", "ratio_to_floor")
+
+TARGETS = {"realtime_factor": (">=", 250.0), "contact_fraction": (">=", 0.95), "ratio_to_mujoco": ("<=", 1.0),
+           "ratio_to_mujoco_native": ("<=", 0.8), "ratio_to_floor": ("<=", 1.3), "ratio_curved": ("<=", 1.2)}
+"""The bench's targets, in one place: ``softtip bench`` prints them, docs/performance.md cites them
+(``tests/test_outputs_say.py`` reads both). ratio_to_floor: issue 22's 1.3 (issue 9 asked 1.5)."""
+
+
+def targets_line() -> str:
+    """``targets: realtime_factor >= 250, ...`` as ``softtip bench`` prints it."""
+    return "targets: " + ", ".join(f"{k} {op} {v:g}" for k, (op, v) in TARGETS.items())
+
 
 CONTACT_PUSH = 1.0
 """[N] The cheap controller's push on the plane (case c): J^T(q0) (0, -1 N), the tip pressed at 1 N."""
