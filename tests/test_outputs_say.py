@@ -181,3 +181,78 @@ def test_bench_targets_are_one_list_printed_and_cited():
     ops = {"≥": ">=", "≤": "<=", ">=": ">=", "<=": "<="}
     for key, op, value in stated:
         assert (ops[op], float(value)) == TARGETS[key], (key, op, value)
+
+
+# --- 3. compare: each run by robot, scenario, controller and what changed; a figure readable for 20 runs ---------
+
+@pytest.fixture(scope="module")
+def short_rollout():
+    from softtip_pin.sim.scenario import PAPER
+
+    return run_scenario(PAPER.with_(duration=0.3), "oracle")
+
+
+def _variants(base, n):
+    robots, ctrls = ["arm3", "kinova", "ur5", "panda", "iiwa"], ["mifrenn", "oracle", "adaptive", "nominal"]
+    out = []
+    for k in range(n):
+        r = base.truncated(len(base))
+        r.meta.update(robot=robots[k % 5], controller=ctrls[k % 4], changed=[f"sensor.noise={0.01 * k:g}"])
+        r.f_n[:] = r.f_n * (1.0 + 0.05 * k)
+        out.append(r)
+    return out
+
+
+def test_compare_labels_name_robot_scenario_controller_and_changes(short_rollout, tmp_path, capsys):
+    from softtip_pin.cli.main import main
+
+    kinova = short_rollout.truncated(len(short_rollout))
+    kinova.meta.update(robot="kinova", changed=[*kinova.meta["changed"], "young_modulus=50000"])
+    a, b = tmp_path / "a" / "rollout.npz", tmp_path / "mine.npz"
+    a.parent.mkdir()
+    short_rollout.save(a)
+    kinova.save(b)
+    assert main(["compare", str(a.parent), str(b), str(a)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    header = lines[0].split()
+    assert header[:2] == ["#", "robot"]
+    rows = lines[2:5]
+    assert rows[0].split()[1] == "arm3" and rows[1].split()[1] == "kinova"
+    assert "paper, oracle, duration=0.3" in rows[0]
+    assert "paper, oracle, duration=0.3, young_modulus=50000" in rows[1]
+    assert "()" not in "\n".join(rows)
+    # the same run read twice is told apart by where it was read
+    assert "/a]" in rows[0] and "a/rollout.npz]" in rows[2] and "[" not in rows[1]
+
+
+@pytest.mark.parametrize("n", [14, 20])
+def test_compare_figure_stays_readable(short_rollout, tmp_path, monkeypatch, n):
+    import softtip_viz.figures as figs
+
+    plt = _agg()
+    rolls = _variants(short_rollout, n)
+    from softtip_pin.cli.compare import run_identity, run_labels
+
+    labels = run_labels([run_identity(r, f"r{k}.npz") for k, r in enumerate(rolls)])
+    kept = {}
+    monkeypatch.setattr(figs, "_save", lambda fig, path: kept.setdefault("fig", fig) and path)
+    figs.plot_compare(rolls, labels, tmp_path / "c.png")
+    fig = kept["fig"]
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    W, H = fig.canvas.get_width_height()
+    data_axes = [a for a in fig.axes if a.get_lines()]
+    assert len(data_axes) == 3
+    legends = [a.get_legend() for a in fig.axes if a.get_legend() is not None] + list(fig.legends)
+    assert len(legends) == 1
+    leg = legends[0].get_window_extent(renderer)
+    texts = [t.get_text() for t in legends[0].get_texts()]
+    assert all(lab in texts for lab in labels)  # every run in the legend, none clipped
+    assert leg.x0 >= -1 and leg.y0 >= -1 and leg.x1 <= W + 1 and leg.y1 <= H + 1  # inside the image
+    for a in data_axes:
+        box = a.get_window_extent(renderer)
+        assert not box.overlaps(leg)  # the legend is outside the axes
+        assert box.height > 0.15 * H and box.width > 0.7 * W  # the plots are not squeezed
+    styles = [(ln.get_color(), ln.get_linestyle()) for ln in data_axes[0].get_lines()[:n]]
+    assert len(set(styles)) == n  # no repeated colour + style
+    plt.close(fig)

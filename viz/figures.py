@@ -271,17 +271,46 @@ def _plot_mifrenn(r: Rollout, path: Path) -> Path:
     return _save(fig, path)
 
 
+COMPARE_LINESTYLES = ("-", "--", "-.", ":")
+"""With the ten colours of the default cycle: 40 distinct (colour, line style) pairs, run k gets colour k mod 10
+and style k div 10 (up to 20 runs, two styles: solid, then dashed)."""
+
+
+def compare_styles(n: int) -> list[dict]:
+    """Distinct ``{"color", "ls"}`` for ``n`` runs (no pair repeats up to 40 runs)."""
+    return [{"color": f"C{k % 10}", "ls": COMPARE_LINESTYLES[(k // 10) % len(COMPARE_LINESTYLES)]} for k in range(n)]
+
+
 def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str | Path) -> Path:
-    """Normal and tangent force of several rollouts on shared axes."""
+    """Normal and tangent force, and the force error, of several rollouts on shared axes.
+
+    Readable up to 20 runs: a distinct (colour, line style) per run, the legend outside the axes (below
+    them, in as many columns as the labels' length allows), the figure taller as the legend grows so the
+    plots keep their size.
+    """
     plt = _plt()
-    fig, ax = plt.subplots(3, 1, figsize=(7.5, 7), sharex=True)
-    for r, lab in zip(rollouts, labels, strict=False):
-        _line(ax[0], r.t, r.f_n, label=lab)
-        _line(ax[1], r.t, r.f_t, label=lab)
-        _line(ax[2], r.t, np.abs(r.f_n_des - r.f_n) + np.abs(r.f_t_des - r.f_t) + 1e-12, log=True, label=lab)
+    n = len(rollouts)
+    longest = max((len(str(lab)) for lab in labels), default=10)
+    ncol = 1 if longest > 60 else (2 if longest > 30 or n <= 6 else 3)
+    legend_rows = -(-(n + 1) // ncol)  # the runs and the set-point
+    fig = plt.figure(figsize=(10.0, 7.0 + 0.2 * legend_rows), layout="constrained")
+    gs = fig.add_gridspec(4, 1, height_ratios=[1.0, 1.0, 1.0, 0.02 + 0.2 * legend_rows / 2.3])
+    ax = [fig.add_subplot(gs[0])]
+    ax += [fig.add_subplot(gs[k], sharex=ax[0]) for k in (1, 2)]
+    lax = fig.add_subplot(gs[3])
+    lax.axis("off")
+    handles = []
+    for r, lab, st in zip(rollouts, labels, compare_styles(n), strict=False):
+        h = _line(ax[0], r.t, r.f_n, lw=1.2, label=lab, **st)
+        _line(ax[1], r.t, r.f_t, lw=1.2, **st)
+        _line(ax[2], r.t, np.abs(r.f_n_des - r.f_n) + np.abs(r.f_t_des - r.f_t) + 1e-12, log=True, lw=1.0, **st)
+        if h:
+            handles.append(h[0])
     r0 = rollouts[0]
-    _line(ax[0], r0.t, r0.f_n_des, "k--", lw=0.8, label="set-point")
-    _line(ax[1], r0.t, r0.f_t_des, "k--", lw=0.8)
+    h = _line(ax[0], r0.t, r0.f_n_des, color="k", ls=(0, (1, 1)), lw=0.9, label="set-point (run 1)")
+    _line(ax[1], r0.t, r0.f_t_des, color="k", ls=(0, (1, 1)), lw=0.9)
+    if h:
+        handles.append(h[0])
     ax[0].set_ylabel("$f_n$ [N]")
     ax[1].set_ylabel(r"tangent force $f_t$ [N]")
     ax[2].set_ylabel("$|e_n|+|e_t|$ [N]")
@@ -289,8 +318,12 @@ def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str |
     ax[2].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
-    ax[0].legend(fontsize=8, ncol=3)
-    fig.tight_layout()
+    for a in ax[:-1]:
+        a.tick_params(labelbottom=False)
+    if handles:
+        lax.legend(handles=handles, loc="upper center", ncol=ncol, fontsize=8, frameon=False,
+                   mode="expand" if ncol > 1 else None, borderaxespad=0.0)
+    fig.suptitle(f"{n} run{'s' if n != 1 else ''} compared", fontsize=10)
     return _save(fig, Path(path))
 
 
