@@ -256,3 +256,85 @@ def test_compare_figure_stays_readable(short_rollout, tmp_path, monkeypatch, n):
     styles = [(ln.get_color(), ln.get_linestyle()) for ln in data_axes[0].get_lines()[:n]]
     assert len(set(styles)) == n  # no repeated colour + style
     plt.close(fig)
+
+
+# --- 4. the stability maps: readable at every default grid, threads named as threads ----------------------------
+
+def _map_rows(prior, measure):
+    from softtip_pin.cli.stability import DEFAULT_VALUES
+    from softtip_pin.studies.sweep import grid_values
+
+    ws = grid_values(DEFAULT_VALUES[prior], "--knowledge")
+    kvs = grid_values("0.01,0.03,0.1,1,10,15,20", "--kv")  # the --kv default
+    rows = []
+    for i, w in enumerate(ws):
+        for j, k in enumerate(kvs):
+            # a mix of what cells say: no equilibrium (the top row), unstable, stable
+            v = None if i == len(ws) - 1 else ((1.00212 if j % 2 else 0.99735) if measure == "spectral"
+                                               else 0.25 * (j % 4))
+            rows.append({"knowledge": w, "kv": k, "prior": prior, ("rho" if measure == "spectral" else "basin"): v})
+    return rows, ws, kvs
+
+
+@pytest.mark.parametrize("measure", ["spectral", "basin"])
+@pytest.mark.parametrize("prior", ["lever", "normal", "normal-assumed", "curvature"])
+def test_stability_map_layout_at_the_default_grids(prior, measure):
+    from softtip_pin.cli.stability import e_star, map_figure
+
+    plt = _agg()
+    rows, ws, kvs = _map_rows(prior, measure)
+    edges = ({f"e* = {e_star(1.0, 1.0, 0.3):.2f} (μ = 1)": e_star(1.0, 1.0, 0.3), f"atan μ = {math.atan(1):.2f}":
+              math.atan(1.0)} if prior.startswith("normal") else None)
+    fig = map_figure(rows, measure, "mifrenn: a title as the command writes it (paper, kp=0.5, ki=from the model, "
+                     "μ=1)", edges=edges)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    W, H = fig.canvas.get_width_height()
+    ax = fig.axes[0]
+    cells = [t for t in ax.texts if t.get_text()]
+    assert len(cells) == len(ws) * len(kvs)
+    boxes = [t.get_window_extent(renderer) for t in cells]
+    for a in range(len(boxes)):  # no two cell labels overlap
+        for b in range(a + 1, len(boxes)):
+            assert not boxes[a].overlaps(boxes[b]), (cells[a].get_text(), cells[b].get_text())
+    for t, box in zip(cells, boxes, strict=True):  # each label inside its own cell
+        x, y = t.get_position()
+        (x0, y0), (x1, y1) = ax.transData.transform([(x - 0.5, y - 0.5), (x + 0.5, y + 0.5)])
+        assert x0 <= box.x0 and box.x1 <= x1 and y0 <= box.y0 and box.y1 <= y1, t.get_text()
+    title = ax.title.get_window_extent(renderer)
+    assert title.x0 >= 0 and title.x1 <= W and title.y1 <= H  # the title inside the image
+    legends = list(fig.legends)
+    if edges:
+        # the notes (e*, atan μ) are a legend outside the axes: never over a cell's text
+        assert len(legends) == 1 and all(name in [t.get_text().split(":")[0] for t in legends[0].get_texts()]
+                                         for name in edges)
+        leg = legends[0].get_window_extent(renderer)
+        assert not leg.overlaps(ax.get_window_extent(renderer)) and leg.y0 >= 0
+        assert not any(leg.overlaps(b) for b in boxes)
+    plt.close(fig)
+
+
+def test_stability_says_threads_when_the_kernel_runs_the_cells(tmp_path, capsys):
+    from softtip_pin.cli.main import main
+    from softtip_pin.cli.stability import on_kernel_threads
+    from softtip_pin.sim.scenario import PAPER
+
+    assert main(["stability", "--knowledge", "1", "--kv", "1", "--settle", "0.5", "--processes", "2",
+                 "--out", str(tmp_path)]) == 0
+    head = capsys.readouterr().out.splitlines()[0]
+    if on_kernel_threads(PAPER, "mifrenn", "spectral"):
+        assert head.endswith("on 2 of the kernel's threads"), head
+    else:
+        assert head.endswith("on 2 worker processes"), head
+    assert "process(es)" not in head
+
+
+def test_stability_help_gives_every_default_grid(capsys):
+    from softtip_pin.cli.main import main
+    from softtip_pin.cli.stability import DEFAULT_VALUES
+
+    with pytest.raises(SystemExit):
+        main(["stability", "--help"])
+    text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")
+    for prior, grid in DEFAULT_VALUES.items():
+        assert f"{prior} {grid}" in text, prior

@@ -18,6 +18,23 @@ DEFAULT_VALUES = {"lever": "-1,0,1,2", "normal": "-0.8:0.8:17", "normal-assumed"
 """The default values on each knowledge axis (``--knowledge``)."""
 
 
+CELL_WIDTH, CELL_HEIGHT = 1.05, 0.36
+"""[in] the room of one cell of the stability map: its two-line label (``1.00212`` / ``unstable``, 7 pt) fits."""
+
+
+def on_kernel_threads(scenario, controller: str, measure: str) -> bool:
+    """True when :func:`~softtip_pin.studies.stability.run_grid` runs the cells on the kernel's threads.
+
+    Its ``backend="auto"`` rule: a built-in controller, the kernel installed and supporting the robot
+    (both measures); otherwise a pool of worker processes (or this process, for one).
+    """
+    from ..sim import kernel
+    from ..studies.sweep import BUILT_IN, _arm
+
+    return bool(measure in MEASURES and controller in BUILT_IN and kernel.available()
+                and not kernel.unsupported_reason(_arm(scenario)))
+
+
 def e_star(mu: float, f_d: float, l_d: float) -> float:
     r"""The normal error past which the prior's command :math:`f_d\hat n + \lambda_d\hat t` leaves the true cone.
 
@@ -37,6 +54,22 @@ def time_constants(rho, period: float):
 
 def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: float = 1e-3,
              edges: dict[str, float] | None = None) -> Path:
+    """Write :func:`map_figure` to ``path`` (PNG); returns it."""
+    fig = map_figure(rows, measure, title, period, edges)  # (selects the Agg backend)
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    from .._io import atomic_write
+
+    try:  # a temporary renamed over the name: a link planted there is replaced, never written through
+        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
+    finally:
+        plt.close(fig)
+    return path
+
+
+def map_figure(rows: list[dict], measure: str, title: str, period: float = 1e-3,
+               edges: dict[str, float] | None = None):
     """ρ (spectral) or the basin radius over knowledge × Kv; a cross where there is no equilibrium.
 
     The spectral map is coloured by what ρ means: a stable cell (ρ < 1) by its slowest mode's time
@@ -50,6 +83,7 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib import patheffects
     from matplotlib.colors import ListedColormap, LogNorm
 
     ws = sorted({r["knowledge"] for r in rows})
@@ -59,7 +93,12 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
     for r in rows:
         if r.get(key) is not None:
             grid[ws.index(r["knowledge"]), kvs.index(r["kv"])] = r[key]
-    fig, ax = plt.subplots(figsize=(7.6, 4.6))
+    # the figure is sized to the grid, so every cell's two-line label fits its cell at every default grid
+    # (17 x 7 on the normal axes): about 1.05 in a column and 0.36 in a row, plus the margins
+    n_edges = sum(1 for v in (edges or {}).values() if len(ws) > 1 and ws[0] <= v <= ws[-1])
+    fig = plt.figure(figsize=(max(7.6, 3.0 + CELL_WIDTH * len(kvs)),
+                              max(4.6, 2.1 + CELL_HEIGHT * len(ws) + 0.25 * n_edges)), layout="constrained")
+    ax = fig.add_subplot()
     if measure == "spectral":
         tau = time_constants(grid, period)
         finite = tau[np.isfinite(tau)]
@@ -77,39 +116,32 @@ def plot_map(rows: list[dict], measure: str, path: Path, title: str, period: flo
         for j in range(len(kvs)):
             v = grid[i, j]
             if not math.isfinite(v):
-                text = "no equilibrium" if len(ws) > 8 else "no\nequilibrium"
+                text = "no\nequilibrium"
             elif measure == "spectral":
                 text = f"{v:.5f}\n" + (f"τ {-period / math.log(v):.2g} s" if 0 < v < 1 else "unstable")
             else:
                 text = f"{v:.2f}"
-            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="k",
-                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.7})
+            ax.text(j, i, text, ha="center", va="center", fontsize=7, color="k", zorder=5,
+                    bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
     ax.set_xticks(range(len(kvs)), [f"{k:.3g}" for k in kvs])
     ax.set_yticks(range(len(ws)), [f"{w:+.2f}" for w in ws])
     ax.set_xlabel("damping injection $K_v$ [N·m·s/rad]")
     prior = rows[0].get("prior", "lever") if rows else "lever"
     ax.set_ylabel(PRIORS.get(prior, prior), fontsize=8 if prior != "lever" else 10)
-    if len(ws) > 12:  # a dense axis: every other label
-        ax.set_yticks(range(len(ws)), [f"{w:+.2f}" if i % 2 == 0 else "" for i, w in enumerate(ws)])
+    # the named values (e*, atan μ) as lines between the rows, named in a legend below the axes, never over a cell
+    handles = []
     for (name, val), style in zip((edges or {}).items(), ("-", "--", ":", "-."), strict=False):
         if len(ws) > 1 and ws[0] <= val <= ws[-1]:  # the value's place between the cells (linear in between)
             y = float(np.interp(val, ws, range(len(ws))))
-            ax.axhline(y, color="#d62728", lw=2, ls=style)
-            ax.text(-0.45, y, name, color="#d62728", va="bottom", ha="left", fontsize=8,
-                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8})
+            handles.append(ax.axhline(y, color="k", lw=1.6, ls=style, zorder=4, label=f"{name}: the line at its value",
+                                      path_effects=[patheffects.withStroke(linewidth=3.2, foreground="w")]))
     fig.colorbar(im, ax=ax, label=label)
+    if handles:
+        fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=8, frameon=False)
     if measure == "spectral":
         title += "\nstability domain: ρ < 1 (coloured by the slowest time constant); red: ρ ≥ 1, unstable"
-    ax.set_title(title, fontsize=10)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from .._io import atomic_write
-
-    try:  # a temporary renamed over the name: a link planted there is replaced, never written through
-        atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110, format="png"))
-    finally:
-        plt.close(fig)
-    return path
+    ax.set_title(title, fontsize=10, wrap=True)
+    return fig
 
 
 def write_csv(rows: list[dict], measure: str, path: Path) -> Path:
@@ -158,8 +190,10 @@ def _cmd_stability(args: argparse.Namespace) -> int:
     out = Path(args.out)
     t0 = time.monotonic()
     procs = args.processes or min(2, os.cpu_count() or 1)
+    where = (f"{procs} of the kernel's threads" if on_kernel_threads(base, args.controller, args.measure)
+             else f"{procs} worker process{'es' if procs != 1 else ''}" if procs > 1 else "this process")
     print(f"softtip stability: {args.measure}, {args.controller}, {prior} prior, {len(ws)} x {len(kvs)} cells on "
-          f"{procs} process(es)", flush=True)
+          f"{where}", flush=True)
 
     def progress(done, total, row):
         key = "rho" if args.measure == "spectral" else "basin"
@@ -225,8 +259,9 @@ constant -T / ln(rho): rho = 0.9993 is 1.4 s, slow but stable. The figure colour
                    "controller's prior gets wrong (default lever: MiFRENN's knowledge w; normal: the normal error "
                    "e [rad]; normal-assumed: the same e, the assumed plane turned instead; curvature: 1/R [1/m] "
                    "of a true cylinder under an assumed plane)")
+    defaults = "; ".join(f"{k} {v}" for k, v in DEFAULT_VALUES.items())
     p.add_argument("--knowledge", default=None, metavar="GRID", help="the values on the --prior axis: 'a:b:n' or "
-                   "'x,y,z' (default: lever -1,0,1,2; normal -0.8:0.8:17; curvature -20,-10,0,10,20)")
+                   f"'x,y,z' (default: {defaults})")
     p.add_argument("--kv", default="0.01,0.03,0.1,1,10,15,20", metavar="GRID", help="damping injection Kv "
                    "[N·m·s/rad]: 'log:a:b:n', 'a:b:n' or 'x,y,z' (default 0.01,0.03,0.1,1,10,15,20)")
     p.add_argument("--ki", type=float, metavar="K", help="integral force gain [1/s] (0: P+FF)")
