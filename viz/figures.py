@@ -327,8 +327,13 @@ def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str |
     return _save(fig, Path(path))
 
 
-def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") -> Path:
-    """Knowledge × damping grid: settling time where converged, a cross where not."""
+def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "", ylabel: str | None = None,
+                       note: str | None = None) -> Path:
+    """Knowledge × damping grid: settling time where converged, a cross where not.
+
+    ``ylabel``: the knowledge axis (default: MiFRENN's knowledge w); ``note``: a line under the axes (an
+    axis that moves nothing says so). The title wraps inside the image.
+    """
     plt = _plt()
     ws = sorted({r["knowledge"] for r in rows})
     kvs = sorted({r["kv"] for r in rows})
@@ -339,7 +344,8 @@ def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") 
         ok[i, j] = bool(r.get("converged"))
         if ok[i, j]:
             grid[i, j] = r["settling"]
-    fig, ax = plt.subplots(figsize=(7, 4.8))
+    fig = plt.figure(figsize=(max(7.5, 3.2 + 0.8 * len(kvs)), max(4.8, 2.4 + 0.32 * len(ws))), layout="constrained")
+    ax = fig.add_subplot()
     im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis_r")
     for i in range(len(ws)):
         for j in range(len(kvs)):
@@ -348,10 +354,13 @@ def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") 
     ax.set_xticks(range(len(kvs)), [f"{k:.3g}" for k in kvs])
     ax.set_yticks(range(len(ws)), [f"{w:+.2f}" for w in ws])
     ax.set_xlabel("damping injection $K_v$ [N·m·s/rad]")
-    ax.set_ylabel("knowledge $w$ in the MiFRENN (1 = force along link 3, 0 = rigid tip)")
+    ax.set_ylabel(ylabel or "knowledge $w$ in the MiFRENN (1 = force along link 3, 0 = rigid tip)",
+                  fontsize=9 if ylabel and len(ylabel) > 50 else 10)
     fig.colorbar(im, ax=ax, label="settling time [s] (x: not converged)")
-    ax.set_title(title or "Stability domain of the MiFRENN scheme")
-    fig.tight_layout()
+    ax.set_title(title or "Stability domain of the MiFRENN scheme", fontsize=9, wrap=True)
+    if note:
+        fig.text(0.5, 0.0, note, ha="center", va="bottom", fontsize=8, color="#d62728", wrap=True)
+        fig.get_layout_engine().set(h_pad=0.3)
     return _save(fig, Path(path))
 
 

@@ -1,4 +1,10 @@
-"""``softtip sweep``: the stability map over MiFRENN knowledge and damping, on all cores, resumable."""
+"""``softtip sweep``: the convergence map over a prior's error and damping, on all cores, resumable.
+
+The default axis is the normal error e (the true plane tilted by e under the assumed flat one), the
+axis that moves the domain; the lever prior (MiFRENN's knowledge w, ``--prior lever``) moves nothing
+on the paper's plant: every w settles alike (the network learns the direction whatever its prior,
+docs/results.md), so its map's rows are identical.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +15,10 @@ import time
 from ..exceptions import ParameterError
 from .flags import HelpFormatter, add_robot_flags, check_rollout_fits, float_flag, robot_changes
 from .output import prepare_out
+
+DEFAULT_VALUES = {"lever": "-1:1.5:6", "normal": "-0.8:0.8:9", "normal-assumed": "-0.8:0.8:9",
+                  "curvature": "-20,-10,0,10,20"}
+"""The default values on each knowledge axis of ``softtip sweep`` (``--knowledge``); the default axis: normal."""
 
 
 def _cmd_sweep(args) -> int:
@@ -28,7 +38,9 @@ def _cmd_sweep(args) -> int:
                              "scheduler)")
     base = SCENARIOS[args.scenario].with_(**robot_changes(args))
     check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
-    knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")
+    knowledge = grid_values(args.knowledge if args.knowledge is not None else DEFAULT_VALUES[args.prior],
+                            "--knowledge")
+    kvs = grid_values(args.kv, "--kv")
     check_cells(knowledge, kvs)  # before the folder is made
     out = prepare_out(args.out)
     if args.duration is not None:
@@ -37,7 +49,7 @@ def _cmd_sweep(args) -> int:
         base = base.with_(**{"gains.ki_n": args.ki, "gains.ki_t": args.ki})
     if args.kp is not None:
         base = base.with_(**{"gains.kp_n": args.kp, "gains.kp_t": args.kp})
-    jobs = stability_map_jobs(base, knowledge, kvs, integrator=args.integrator)
+    jobs = stability_map_jobs(base, knowledge, kvs, integrator=args.integrator, prior=args.prior)
     t0 = time.monotonic()
 
     def progress(done, total, row):
@@ -79,13 +91,22 @@ def _cmd_sweep(args) -> int:
     csv_path = atomic_write(out / "stability_map.csv", write_csv)
     import softtip_viz as sv
 
+    from ..studies.stability import PRIORS
+
     png = sv.plot_stability_map(rows, out / "stability_map.png",
-                                title=f"where the MiFRENN settles within {base.duration:g} s ({base.name} on "
-                                      f"{robot_label(base)}, kp={_gain(base.gains.kp_n)}, ki={_gain(base.gains.ki_n)})")
+                                title=f"where the MiFRENN settles within {base.duration:g} s, over the {args.prior} "
+                                      f"prior\n({base.name} on {robot_label(base)}, kp={_gain(base.gains.kp_n)}, "
+                                      f"ki={_gain(base.gains.ki_n)})",
+                                ylabel=PRIORS[args.prior], note=PRIOR_NOTES.get(args.prior))
     n_ok = sum(bool(r["converged"]) for r in rows)
     print(f"\n{n_ok} of {len(rows)} cells settled within {base.duration:g} s (a convergence map, not a stability "
           f"test: softtip stability)\nwrote:\n  {csv_path}\n  {png}\n  {out / 'results.jsonl'}")
     return 0
+
+
+PRIOR_NOTES = {"lever": "the lever prior moves nothing here: every knowledge row settles alike (the normal prior, "
+                        "softtip sweep's default, moves the domain)"}
+"""A line under the figure for an axis that does not move the domain."""
 
 
 def _gain(x) -> str:
@@ -94,16 +115,20 @@ def _gain(x) -> str:
 
 def add_command(sub) -> None:
     """Register ``softtip sweep``."""
-    p = sub.add_parser("sweep", help="the stability map: MiFRENN knowledge × damping Kv, on all cores",
-                       description="Run the MiFRENN controller over a grid of knowledge w and damping Kv and write "
+    p = sub.add_parser("sweep", help="the convergence map: a prior's error (default the normal's) × damping Kv, "
+                       "on all cores",
+                       description="Run the MiFRENN controller over a grid of a prior's error (default: the normal "
+                       "error e, the true plane tilted under the assumed one) and damping Kv and write "
                        "stability_map.png / .csv. Finished cells are kept in results.jsonl: re-run to resume.",
                        epilog="""grids: 'a:b:n' is n values from a to b, 'log:a:b:n' n values spaced evenly in log,
 'x,y,z' a list.
 
 examples:
-  softtip sweep                                      the default map (6 x 7 cells) -> results/stability_map
-  softtip sweep --knowledge 0,1 --kv log:0.1:10:5 --duration 3 --out results/map_small
-  softtip sweep --knowledge -1:1.5:6 --robot ur5 --out results/map_ur5
+  softtip sweep                                      the default map: normal error e x Kv (9 x 7 cells)
+                                                     -> results/stability_map
+  softtip sweep --knowledge -0.4,0,0.4 --kv log:0.1:10:5 --duration 3 --out results/map_small
+  softtip sweep --prior lever --knowledge -1:1.5:6 --robot ur5 --out results/map_ur5
+                                                     MiFRENN's knowledge w (it moves nothing on the paper's plant)
   softtip sweep --out results/map_small              again: resumes, running only the missing cells
   softtip sweep --backend dask --scheduler tcp://127.0.0.1:8786   on a running Dask cluster
 
@@ -112,9 +137,16 @@ convergence map of that duration, not a stability test (slow but stable cells sh
 softtip stability measures the spectral radius).
 """, formatter_class=HelpFormatter)
     p.add_argument("--scenario", default="paper", help="named scenario of every cell (default: paper)")
-    p.add_argument("--knowledge", default="-1:1.5:6", metavar="GRID",
-                   help="MiFRENN knowledge w (1: force along link 3, 0: rigid tip, < 0: a wrong belief); "
-                   "'a:b:n' or 'x,y,z' (default: -1:1.5:6)")
+    from ..studies.stability import PRIORS
+
+    p.add_argument("--prior", default="normal", choices=tuple(PRIORS), help="the knowledge axis: what the "
+                   "controller's prior gets wrong (default normal: the normal error e [rad], the true plane tilted "
+                   "by e, the axis that moves the domain; normal-assumed: the assumed plane turned instead; lever: "
+                   "MiFRENN's knowledge w, which moves nothing on the paper's plant; curvature: 1/R [1/m] of a true "
+                   "cylinder under an assumed plane)")
+    defaults = "; ".join(f"{k} {v}" for k, v in DEFAULT_VALUES.items())
+    p.add_argument("--knowledge", default=None, metavar="GRID",
+                   help=f"the values on the --prior axis; 'a:b:n' or 'x,y,z' (default: {defaults})")
     p.add_argument("--kv", default="log:0.01:10:7", metavar="GRID",
                    help="damping injection Kv [N·m·s/rad]: 'log:a:b:n', 'a:b:n' or 'x,y,z' (default: log:0.01:10:7)")
     p.add_argument("--duration", type=float, metavar="S", help="each rollout [s] (default: the scenario's, 5)")

@@ -563,21 +563,33 @@ def _kill_pool(pool: ProcessPoolExecutor, futures) -> None:
 
 
 def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[float],
-                       integrator: str = "heun") -> list[Job]:
-    """The grid knowledge w × damping Kv for the ``mifrenn`` controller.
+                       integrator: str = "heun", prior: str = "lever") -> list[Job]:
+    """The grid knowledge × damping Kv for the ``mifrenn`` controller, the knowledge on the ``prior`` axis.
 
-    The base is fitted to its robot once, here (start pose by IK, the gains it leaves to the model):
-    every cell then starts from the same pose with the same other gains, and varies w and Kv only.
+    ``prior``: what the controller's prior gets wrong (:data:`softtip_pin.studies.stability.PRIORS`):
+    ``lever``, MiFRENN's knowledge w; ``normal``, the true plane tilted by e under the assumed flat one;
+    ``normal-assumed``, the assumed one turned instead; ``curvature``, a true cylinder of 1/|κ|. The base
+    is fitted to its robot (start pose by IK, the gains it leaves to the model) once per knowledge value
+    (once in all on the lever axis, which leaves the plant alone): every cell of a row starts from the
+    same pose with the same other gains, and varies Kv only.
     """
+    from .stability import PRIORS, prior_scenario
+
+    if prior not in PRIORS:
+        raise ParameterError("prior axis", prior, f"one of {', '.join(PRIORS)}")
     knowledge, kv = [float(w) for w in knowledge], [float(k) for k in kv]
     check_cells(knowledge, kv)
-    base = base.prepared(_arm(base))[0]
+    arm = _arm(base)
+    fitted = base.prepared(arm)[0] if prior == "lever" else None
     w_text, kv_text = _labels(knowledge, "+.3f"), _labels(kv, ".4g")
+    name = "w" if prior == "lever" else prior
     jobs = []
     for w in knowledge:
+        row = prior_scenario(fitted, prior, w) if fitted is not None else \
+            prior_scenario(base, prior, w).prepared(arm)[0]
         for k in kv:
-            sc = base.with_(**{"mifrenn.knowledge": w, "gains.kv": k})
-            jobs.append(Job(f"w={w_text[w]},kv={kv_text[k]}", sc, "mifrenn", integrator,
+            sc = row.with_(**{"gains.kv": k})
+            jobs.append(Job(f"{name}={w_text[w]},kv={kv_text[k]}", sc, "mifrenn", integrator,
                             (("knowledge", w), ("kv", k))))
     return jobs
 
