@@ -338,3 +338,57 @@ def test_stability_help_gives_every_default_grid(capsys):
     text = " ".join(capsys.readouterr().out.split()).replace("- ", "-")
     for prior, grid in DEFAULT_VALUES.items():
         assert f"{prior} {grid}" in text, prior
+
+
+# --- 5. the default sweep runs over the axis that moves the domain ---------------------------------------------
+
+def test_sweep_defaults_to_the_normal_prior():
+    import argparse
+
+    from softtip_pin.cli import sweep as cli_sweep
+
+    p = argparse.ArgumentParser()
+    cli_sweep.add_command(p.add_subparsers())
+    args = p.parse_args(["sweep"])
+    assert args.prior == "normal" and args.knowledge is None
+    assert cli_sweep.DEFAULT_VALUES["normal"] == "-0.8:0.8:9"
+
+
+@needs_kernel
+def test_the_normal_prior_moves_the_sweeps_domain(tmp_path):
+    """At Kv = 0.1 the paper's plane settles (e = 0) and the plane tilted by -0.4 rad does not (docs/results.md's
+    spectral map: rho > 1 there); the lever prior leaves the plant, so both its rows settle alike."""
+    from softtip_pin.sim.scenario import PAPER
+    from softtip_pin.studies.sweep import run_jobs, stability_map_jobs
+
+    jobs = stability_map_jobs(PAPER, [-0.4, 0.0], [0.1], prior="normal")
+    assert [j.scenario.surface_tilt for j in jobs] == [-0.4, 0.0]
+    rows = {r["knowledge"]: r for r in run_jobs(jobs, tmp_path / "n.jsonl", processes=1)}
+    assert rows[0.0]["converged"] and not rows[-0.4]["converged"]
+    lever = run_jobs(stability_map_jobs(PAPER, [-1.0, 1.0], [0.1], prior="lever"), tmp_path / "l.jsonl", processes=1)
+    assert lever[0]["converged"] == lever[1]["converged"]
+
+
+def test_sweep_figure_title_and_note_inside_the_image(tmp_path, monkeypatch):
+    import softtip_viz.figures as figs
+    from softtip_pin.studies.stability import PRIORS
+
+    plt = _agg()
+    rows = [{"knowledge": w, "kv": k, "converged": (i + j) % 3 != 0, "settling": 0.5 + 0.1 * i}
+            for i, w in enumerate(np.linspace(-0.8, 0.8, 9)) for j, k in enumerate(np.geomspace(0.01, 10, 7))]
+    kept = {}
+    monkeypatch.setattr(figs, "_save", lambda fig, path: kept.setdefault("fig", fig) and path)
+    title = ("where the MiFRENN settles within 5 s, over the normal prior\n(paper on a robot with a long name "
+             "from example-robot-data, kp=0.5, ki=model)")
+    figs.plot_stability_map(rows, tmp_path / "m.png", title=title, ylabel=PRIORS["normal"],
+                            note="the lever prior moves nothing here: every knowledge row settles alike")
+    fig = kept["fig"]
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    W, H = fig.canvas.get_width_height()
+    ax = fig.axes[0]
+    for artist in (ax.title, *fig.texts, ax.yaxis.label):
+        box = artist.get_window_extent(renderer)
+        assert box.x0 >= 0 and box.x1 <= W and box.y0 >= 0 and box.y1 <= H, artist.get_text()
+    assert ax.get_ylabel() == PRIORS["normal"]
+    plt.close(fig)
