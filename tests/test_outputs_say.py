@@ -111,6 +111,24 @@ def test_explore_contour_png_draws_the_true_plane_and_fills_the_canvas(explore_r
     plt.close(fig)
 
 
+@needs_kernel
+def test_cli_explore_summary_json_has_no_radius(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    out = tmp_path / "e"
+    res = subprocess.run([sys.executable, "-m", "softtip_pin", "run", "--scenario", "explore", "--no-html", "--out",
+                          str(out)], capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr
+    s = json.loads((out / "summary.json").read_text())
+    c = s["contour"]
+    assert s["surface"]["kind"] == "plane" and c["fit"] == "plane"
+    assert not any("radius" in k for k in c), sorted(c)
+    assert c["held"] is True and s["judged_by"] == "contour.held" and s["converged"] is True
+    assert "true 0 mm" not in res.stdout and "fitted plane" in res.stdout
+
+
 # --- 2. a traverse is judged by its own criterion --------------------------------------------------------------
 
 def test_traverse_held_criterion():
@@ -371,6 +389,7 @@ def test_the_normal_prior_moves_the_sweeps_domain(tmp_path):
 
 def test_sweep_figure_title_and_note_inside_the_image(tmp_path, monkeypatch):
     import softtip_viz.figures as figs
+
     from softtip_pin.studies.stability import PRIORS
 
     plt = _agg()

@@ -924,8 +924,8 @@ def test_sigterm_while_the_dask_cluster_starts_is_one_line(tmp_path, delay):
     import signal
 
     pytest.importorskip("distributed")
-    proc = _softtip_proc("sweep", "--backend", "dask", "--prior", "lever", "--knowledge", "1,2", "--kv", "1", "--duration", "0.5",
-                         "--processes", "1", "--out", str(tmp_path / "o"))
+    proc = _softtip_proc("sweep", "--backend", "dask", "--prior", "lever", "--knowledge", "1,2", "--kv", "1",
+                         "--duration", "0.5", "--processes", "1", "--out", str(tmp_path / "o"))
     for line in proc.stdout:
         if line.startswith("softtip sweep"):
             break

@@ -149,8 +149,8 @@ def test_info_shows_continuous_joints(capsys):
 
 def test_sweep_help_explains_every_flag():
     out = " ".join(_run(["sweep", "--help"]).stdout.split())  # the help's wrapping is the terminal's
-    for needle in ("default: paper", "lever -1:1.5:6", "default normal", "default: log:0.01:10:7", "default: results/stability_map",
-                   "dask.distributed", "--robot", "worker processes"):
+    for needle in ("default: paper", "lever -1:1.5:6", "default normal", "default: log:0.01:10:7",
+                   "default: results/stability_map", "dask.distributed", "--robot", "worker processes"):
         assert needle in out, needle
 
 
