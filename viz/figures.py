@@ -271,17 +271,46 @@ def _plot_mifrenn(r: Rollout, path: Path) -> Path:
     return _save(fig, path)
 
 
+COMPARE_LINESTYLES = ("-", "--", "-.", ":")
+"""With the ten colours of the default cycle: 40 distinct (colour, line style) pairs, run k gets colour k mod 10
+and style k div 10 (up to 20 runs, two styles: solid, then dashed)."""
+
+
+def compare_styles(n: int) -> list[dict]:
+    """Distinct ``{"color", "ls"}`` for ``n`` runs (no pair repeats up to 40 runs)."""
+    return [{"color": f"C{k % 10}", "ls": COMPARE_LINESTYLES[(k // 10) % len(COMPARE_LINESTYLES)]} for k in range(n)]
+
+
 def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str | Path) -> Path:
-    """Normal and tangent force of several rollouts on shared axes."""
+    """Normal and tangent force, and the force error, of several rollouts on shared axes.
+
+    Readable up to 20 runs: a distinct (colour, line style) per run, the legend outside the axes (below
+    them, in as many columns as the labels' length allows), the figure taller as the legend grows so the
+    plots keep their size.
+    """
     plt = _plt()
-    fig, ax = plt.subplots(3, 1, figsize=(7.5, 7), sharex=True)
-    for r, lab in zip(rollouts, labels, strict=False):
-        _line(ax[0], r.t, r.f_n, label=lab)
-        _line(ax[1], r.t, r.f_t, label=lab)
-        _line(ax[2], r.t, np.abs(r.f_n_des - r.f_n) + np.abs(r.f_t_des - r.f_t) + 1e-12, log=True, label=lab)
+    n = len(rollouts)
+    longest = max((len(str(lab)) for lab in labels), default=10)
+    ncol = 1 if longest > 60 else (2 if longest > 30 or n <= 6 else 3)
+    legend_rows = -(-(n + 1) // ncol)  # the runs and the set-point
+    fig = plt.figure(figsize=(10.0, 7.0 + 0.2 * legend_rows), layout="constrained")
+    gs = fig.add_gridspec(4, 1, height_ratios=[1.0, 1.0, 1.0, 0.02 + 0.2 * legend_rows / 2.3])
+    ax = [fig.add_subplot(gs[0])]
+    ax += [fig.add_subplot(gs[k], sharex=ax[0]) for k in (1, 2)]
+    lax = fig.add_subplot(gs[3])
+    lax.axis("off")
+    handles = []
+    for r, lab, st in zip(rollouts, labels, compare_styles(n), strict=False):
+        h = _line(ax[0], r.t, r.f_n, lw=1.2, label=lab, **st)
+        _line(ax[1], r.t, r.f_t, lw=1.2, **st)
+        _line(ax[2], r.t, np.abs(r.f_n_des - r.f_n) + np.abs(r.f_t_des - r.f_t) + 1e-12, log=True, lw=1.0, **st)
+        if h:
+            handles.append(h[0])
     r0 = rollouts[0]
-    _line(ax[0], r0.t, r0.f_n_des, "k--", lw=0.8, label="set-point")
-    _line(ax[1], r0.t, r0.f_t_des, "k--", lw=0.8)
+    h = _line(ax[0], r0.t, r0.f_n_des, color="k", ls=(0, (1, 1)), lw=0.9, label="set-point (run 1)")
+    _line(ax[1], r0.t, r0.f_t_des, color="k", ls=(0, (1, 1)), lw=0.9)
+    if h:
+        handles.append(h[0])
     ax[0].set_ylabel("$f_n$ [N]")
     ax[1].set_ylabel(r"tangent force $f_t$ [N]")
     ax[2].set_ylabel("$|e_n|+|e_t|$ [N]")
@@ -289,13 +318,22 @@ def plot_compare(rollouts: Sequence[Rollout], labels: Sequence[str], path: str |
     ax[2].set_xlabel("time [s]")
     for a in ax:
         a.grid(alpha=0.3)
-    ax[0].legend(fontsize=8, ncol=3)
-    fig.tight_layout()
+    for a in ax[:-1]:
+        a.tick_params(labelbottom=False)
+    if handles:
+        lax.legend(handles=handles, loc="upper center", ncol=ncol, fontsize=8, frameon=False,
+                   mode="expand" if ncol > 1 else None, borderaxespad=0.0)
+    fig.suptitle(f"{n} run{'s' if n != 1 else ''} compared", fontsize=10)
     return _save(fig, Path(path))
 
 
-def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") -> Path:
-    """Knowledge × damping grid: settling time where converged, a cross where not."""
+def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "", ylabel: str | None = None,
+                       note: str | None = None) -> Path:
+    """Knowledge × damping grid: settling time where converged, a cross where not.
+
+    ``ylabel``: the knowledge axis (default: MiFRENN's knowledge w); ``note``: a line under the axes (an
+    axis that moves nothing says so). The title wraps inside the image.
+    """
     plt = _plt()
     ws = sorted({r["knowledge"] for r in rows})
     kvs = sorted({r["kv"] for r in rows})
@@ -308,7 +346,8 @@ def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") 
         failed[i, j] = not r.get("success", True)  # the rollout stopped early: never a fast cell
         if ok[i, j]:
             grid[i, j] = r["settling"]
-    fig, ax = plt.subplots(figsize=(7, 4.8))
+    fig = plt.figure(figsize=(max(7.5, 3.2 + 0.8 * len(kvs)), max(4.8, 2.4 + 0.32 * len(ws))), layout="constrained")
+    ax = fig.add_subplot()
     im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis_r")
     for i in range(len(ws)):
         for j in range(len(kvs)):
@@ -319,10 +358,13 @@ def plot_stability_map(rows: Sequence[dict], path: str | Path, title: str = "") 
     ax.set_xticks(range(len(kvs)), [f"{k:.3g}" for k in kvs])
     ax.set_yticks(range(len(ws)), [f"{w:+.2f}" for w in ws])
     ax.set_xlabel("damping injection $K_v$ [N·m·s/rad]")
-    ax.set_ylabel("knowledge $w$ in the MiFRENN (1 = force along link 3, 0 = rigid tip)")
+    ax.set_ylabel(ylabel or "knowledge $w$ in the MiFRENN (1 = force along link 3, 0 = rigid tip)",
+                  fontsize=9 if ylabel and len(ylabel) > 50 else 10)
     fig.colorbar(im, ax=ax, label="settling time [s] (x: not converged; !: failed, stopped early)")
-    ax.set_title(title or "Stability domain of the MiFRENN scheme")
-    fig.tight_layout()
+    ax.set_title(title or "Stability domain of the MiFRENN scheme", fontsize=9, wrap=True)
+    if note:
+        fig.text(0.5, 0.0, note, ha="center", va="bottom", fontsize=8, color="#d62728", wrap=True)
+        fig.get_layout_engine().set(h_pad=0.3)
     return _save(fig, Path(path))
 
 
@@ -332,9 +374,11 @@ def plot_contour(r: Rollout, points: np.ndarray, block: dict, path: str | Path) 
     ``points``: the recovered contact points (softtip_pin.studies.contour.recover_contact_points);
     ``block``: the ``"contour"`` block of the summary (the fit and the errors).
     """
+    surf = r.meta.get("surface", {}) if isinstance(r.meta, dict) else {}
+    if surf.get("kind", "plane") == "plane":
+        return _plot_contour_plane(r, points, block, surf, Path(path))
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 6.0))
-    surf = r.meta.get("surface", {}) if isinstance(r.meta, dict) else {}
     th = np.linspace(0.0, 2.0 * np.pi, 400)
     if surf.get("kind") in ("sphere", "cylinder"):
         c, R = np.asarray(surf["center"], float), float(surf["radius"])
@@ -366,3 +410,60 @@ def plot_contour(r: Rollout, points: np.ndarray, block: dict, path: str | Path) 
                  f"{block['rms_normal_error']:.3f} N, lift-off {100 * block['lift_off_fraction']:.1f} %", fontsize=9)
     fig.tight_layout()
     return _save(fig, Path(path))
+
+
+def _plot_contour_plane(r: Rollout, points: np.ndarray, block: dict, surf: dict, path: Path) -> Path:
+    """contour.png on a plane: the height of the recovered points above the true plane along the path.
+
+    A plane seen at its true scale is a line across a blank canvas; its recovery is judged by the heights
+    (a fraction of a millimetre), so they are drawn against the distance along the plane, the true plane
+    at height 0 and the fitted plane (tilt, height) over it.
+    """
+    plt = _plt()
+    n = np.asarray(surf.get("normal", (0.0, 0.0, 1.0)), float)
+    n /= np.linalg.norm(n)
+    b = np.asarray(surf.get("bend_axis", (0.0, 1.0, 0.0)), float)
+    t1 = np.cross(b, n)
+    t1 /= np.linalg.norm(t1)
+    s0 = np.asarray(surf.get("point", (0.0, 0.0, 0.0)), float)
+    mask = np.isnan(r.f_t_des) & np.isfinite(r.f_n_des) & r.contact
+    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+
+    def along(P):
+        P = np.asarray(P, float).reshape(-1, 3)
+        return (P - s0) @ t1 * 1e3, (P - s0) @ n * 1e3  # [mm]
+
+    u_all = []
+    if mask.any():
+        u, h = along(r.o5[mask])
+        u_all.append(u)
+        ax.plot(u, h, "-", color="0.6", lw=3, alpha=0.6, label="true contact points")
+    if len(points):
+        step = max(1, len(points) // 600)
+        u, h = along(points[::step])
+        u_all.append(u)
+        ax.plot(u, h, ".", ms=3, color="C3",
+                label=f"recovered (encoders, nominal tip, wrist): RMS {block['shape_error_rms'] * 1e3:.3g} mm")
+    span = np.concatenate(u_all) if u_all else np.array([-1.0, 1.0])
+    lo, hi = float(span.min()), float(span.max())
+    pad = 0.08 * max(hi - lo, 1.0)
+    uu = np.array([lo - pad, hi + pad])
+    ax.plot(uu, [0.0, 0.0], "k-", lw=1.2, label="true surface (the plane)")
+    if block.get("recovered_normal") is not None and block.get("recovered_point") is not None:
+        nf, pf = np.asarray(block["recovered_normal"], float), np.asarray(block["recovered_point"], float)
+        # the fitted plane's line in the (along, height) frame: through pf, normal nf
+        up, hp = along(pf)
+        slope = -float(nf @ t1) / float(nf @ n) if abs(float(nf @ n)) > 1e-12 else 0.0
+        ax.plot(uu, hp[0] + slope * (uu - up[0]), "--", color="C0", lw=1,
+                label=f"fitted plane: tilt {block['recovered_tilt'] * 1e3:.3g} mrad, "
+                      f"height {block['recovered_offset'] * 1e3:+.3g} mm")
+    ax.set_xlim(uu[0], uu[1])
+    ax.set_xlabel("distance along the plane (t1) from the nominal contact point [mm]")
+    ax.set_ylabel("height above the true plane [mm]")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=8)
+    ax.set_title(_title(r, "contour") + f"\narc {block['arc_length'] * 100:.1f} cm, RMS normal error "
+                 f"{block['rms_normal_error']:.3f} N, lift-off {100 * block['lift_off_fraction']:.1f} % "
+                 "(heights magnified: not to scale)", fontsize=9)
+    fig.tight_layout()
+    return _save(fig, path)
