@@ -35,8 +35,26 @@ def rollout_bits(controller: str, backend: str) -> dict:
     }
 
 
+def machine() -> str:
+    """What the last bits depend on besides the versions: the CPU (glibc's libm picks its exp, sin, pow by the
+    CPU's features, and OpenBLAS its kernels) and the C library. A rollout's bits are stable on one machine,
+    not across machines: the same code gave 1e-10 to 1e-9 different last samples on two CPUs."""
+    import platform
+
+    model = ""
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                if line.startswith(("model name", "flags")):
+                    model += line.split(":", 1)[1].strip() + "|"
+    except OSError:
+        pass
+    sig = "|".join([platform.machine(), "-".join(platform.libc_ver()), model])
+    return hashlib.sha256(sig.encode()).hexdigest()[:16]
+
+
 def versions() -> dict:
-    return {p: version(p) for p in ("numpy", "pin")}
+    return {**{p: version(p) for p in ("numpy", "pin")}, "machine": machine()}
 
 
 if __name__ == "__main__":

@@ -4,7 +4,11 @@ tests/data/reference_rollouts.json holds the SHA-256 of every logged array of a 
 rollout of each controller on each backend, written by tests/make_reference_rollouts.py before the
 layers move (issue 16). A refactor must leave every bit in place; a change meant to change results
 regenerates the file in a commit that says why. With other numpy or Pinocchio versions than the
-reference's the last bits may move, so the test then compares the last sample within 1e-9 instead.
+reference's, or on another machine (another CPU: glibc's libm and OpenBLAS pick their code by the
+CPU's features), the last bits move, so the test then compares the last sample instead: within 1e-9
+relative, and 1e-8 absolute in the file's units (rad, rad/s, N·m, N: 1e-8 of the paper's 1 N set-point).
+Measured between two CPUs on the same versions: 1.6e-9 N on λ (0.015 N, so 1e-7 of itself), at most
+1.2e-9 elsewhere; a bug moves them by orders of magnitude more.
 """
 
 import hashlib
@@ -35,9 +39,9 @@ def test_rollout_bits_unchanged(controller, backend):
         changed = sorted(k for k in ref["sha256"] if got["sha256"].get(k) != ref["sha256"][k])
         assert not changed, f"these arrays changed: {changed}; last sample now {got['last']}, was {ref['last']}"
         assert set(got["sha256"]) == set(ref["sha256"])
-    else:  # another numpy or Pinocchio: the same physics to rounding
+    else:  # another numpy or Pinocchio, or another machine: the same physics to rounding
         for key, val in ref["last"].items():
-            np.testing.assert_allclose(got["last"][key], val, rtol=1e-9, atol=1e-12, err_msg=key)
+            np.testing.assert_allclose(got["last"][key], val, rtol=1e-9, atol=1e-8, err_msg=key)
 
 
 def test_reference_hashes_are_of_real_arrays():
