@@ -62,6 +62,9 @@ __all__ = ["Surface", "Sphere", "Cylinder", "SURFACE_KINDS", "PARALLEL_TOL", "RH
 SURFACE_KINDS = ("plane", "sphere", "cylinder")
 PARALLEL_TOL = 1e-6
 """|b × n| under which the tangent basis falls back from the bend axis to a world axis."""
+CYLINDER_LENGTH = 20.0
+"""[m] The length of the finite coal.Cylinder that stands for an infinite cylinder in the links' check
+(centred on ``center``: 10 m each way, beyond any arm's reach)."""
 RHO_MIN = 1e-9
 """[m] Distance from a sphere's centre (a cylinder's axis) under which the normal is undefined; there
 the reference normal is used (only reached far from any contact: the centre of a bowl, deep inside a ball)."""
@@ -203,6 +206,21 @@ class Surface:
         return {"kind": self.kind, "point": list(self.point), "normal": list(self.normal),
                 "bend_axis": list(self.bend_axis)}
 
+    def collision_object(self):
+        """``(coal geometry, pinocchio.SE3)``: the solid behind the surface, for the links' check, or None.
+
+        The hook of :mod:`softtip_pin.physics.link_contacts` (docs/scene.md): a plane gives a
+        ``coal.Halfspace``, a ball a ``coal.Sphere``, a cylinder a ``coal.Cylinder`` of
+        :data:`CYLINDER_LENGTH`; a bowl or a pipe None (coal has no complement of a shape: their links are
+        checked through φ at the links' support points). A new surface (a mesh) returns its own, e.g. a
+        ``coal.BVHModelOBBRSS`` and its placement; where φ is concave the check never asks for it.
+        """
+        import coal
+        import pinocchio as pin
+
+        n = np.array(self.normal, float)
+        return coal.Halfspace(n, float(n @ np.array(self.point, float))), pin.SE3.Identity()
+
     @staticmethod
     def from_description(d: dict) -> Surface:
         """The surface :meth:`describe` wrote (a rollout's ``meta["surface"]``; a plane when the kind is absent)."""
@@ -302,6 +320,15 @@ class Sphere(_Curved):
         out.update(center=list(self.center), radius=self.radius, inside=self.inside)
         return out
 
+    def collision_object(self):
+        """A ``coal.Sphere`` at the centre (a ball); None for a bowl (:meth:`Surface.collision_object`)."""
+        if self.inside:
+            return None
+        import coal
+        import pinocchio as pin
+
+        return coal.Sphere(self.radius), pin.SE3(np.eye(3), np.array(self.center, float))
+
 
 @dataclass(frozen=True)
 class Cylinder(_Curved):
@@ -351,6 +378,18 @@ class Cylinder(_Curved):
         out = super().describe()
         out.update(center=list(self.center), axis=list(self.axis), radius=self.radius, inside=self.inside)
         return out
+
+    def collision_object(self):
+        """A ``coal.Cylinder`` of :data:`CYLINDER_LENGTH` about the axis; None for a pipe (:meth:`Surface.collision_object`)."""
+        if self.inside:
+            return None
+        import coal
+        import pinocchio as pin
+
+        a = np.array(self.axis, float)
+        z = np.array([0.0, 0.0, 1.0])
+        R = pin.Quaternion.FromTwoVectors(z, a).matrix()  # coal's cylinder lies along its local z
+        return coal.Cylinder(self.radius, CYLINDER_LENGTH), pin.SE3(R, np.array(self.center, float))
 
 
 def _radius_of(s) -> float:
