@@ -36,6 +36,12 @@
         <color rgba="0.55 0.57 0.6 1.0"/>
       </material>
     </visual>
+    <collision name="link1_collision">
+      <geometry>
+        <cylinder radius="0.02" length="0.36000000000000004"/>
+      </geometry>
+      <origin xyz="0.22 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/>
+    </collision>
   </link>
   <link name="link2">
     <inertial>
@@ -61,6 +67,18 @@
         <color rgba="0.55 0.57 0.6 1.0"/>
       </material>
     </visual>
+    <collision name="link2_collision">
+      <geometry>
+        <cylinder radius="0.02" length="0.3"/>
+      </geometry>
+      <origin xyz="0.15 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/>
+    </collision>
+    <collision name="link2_joint_collision">
+      <geometry>
+        <sphere radius="0.026000000000000002"/>
+      </geometry>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
+    </collision>
   </link>
   <link name="link3">
     <inertial>
@@ -86,6 +104,18 @@
         <color rgba="0.55 0.57 0.6 1.0"/>
       </material>
     </visual>
+    <collision name="link3_collision">
+      <geometry>
+        <cylinder radius="0.02" length="0.2"/>
+      </geometry>
+      <origin xyz="0.1 0.0 0.0" rpy="-0.0 1.5707963267948966 0.0"/>
+    </collision>
+    <collision name="link3_joint_collision">
+      <geometry>
+        <sphere radius="0.026000000000000002"/>
+      </geometry>
+      <origin xyz="0.0 0.0 0.0" rpy="0.0 0.0 0.0"/>
+    </collision>
   </link>
   <link name="tip">
     <visual name="tip_visual">

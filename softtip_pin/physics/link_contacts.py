@@ -204,7 +204,10 @@ class LinkContacts:
 
     def update_many(self, T, Q) -> list[str]:
         """Check the rows of Q (N, nq) at the times T (N,), in order; return the links that touched first here."""
-        D = self.check.depths_many(Q)
+        return self.update_depths(T, self.check.depths_many(Q))
+
+    def update_depths(self, T, D) -> list[str]:
+        """Record the links' depths D (N, links) at the times T (N,); return the links that touched first here."""
         T = np.asarray(T, float)
         new = []
         for li, name in enumerate(self.check.link_names):

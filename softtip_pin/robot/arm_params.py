@@ -95,6 +95,25 @@ def _tf(xyz=(0.0, 0.0, 0.0), pitch: float = 0.0) -> np.ndarray:
     return T
 
 
+def _link_collisions(name: str, i: int, length: float, rho: float) -> list:
+    """Link ``i``'s collision geometry (the links' check against the surface, docs/scene.md).
+
+    The link's cylinder, and its joint's hub (the drawn sphere of 1.3ρ) from the elbow on. Link 1 starts at
+    the face of the base box (2ρ from the shoulder) and has no hub: the shoulder sits in the base, which is
+    mounted in the table (the paper's plane runs through the shoulder's axis), so what is inside the base is
+    the mount, not a contact. The base has no collision geometry (the mount is never checked).
+    """
+    import yourdfpy as y
+
+    start = min(2.0 * rho, 0.5 * length) if i == 0 else 0.0
+    out = [y.Collision(name=f"{name}_collision", origin=_tf(((start + length) / 2, 0, 0), math.pi / 2),
+                       geometry=y.Geometry(cylinder=y.Cylinder(radius=rho, length=length - start)))]
+    if i > 0:
+        out.append(y.Collision(name=f"{name}_joint_collision", origin=_tf((0, 0, 0)),
+                               geometry=y.Geometry(sphere=y.Sphere(radius=1.3 * rho))))
+    return out
+
+
 def arm_urdf_string(params: ArmParams = DEFAULT_ARM) -> str:
     """The URDF of the arm described by ``params``, built with yourdfpy."""
     import yourdfpy as y
@@ -121,6 +140,7 @@ def arm_urdf_string(params: ArmParams = DEFAULT_ARM) -> str:
             y.Link(
                 name=name,
                 inertial=y.Inertial(origin=_tf((length / 2, 0, 0)), mass=m, inertia=params.link_inertia(i)),
+                collisions=_link_collisions(name, i, length, rho),
                 visuals=[
                     y.Visual(name=f"{name}_visual", origin=_tf((length / 2, 0, 0), math.pi / 2),
                              geometry=y.Geometry(cylinder=y.Cylinder(radius=rho, length=length)),

@@ -12,6 +12,10 @@
   frame): their geometry is the soft tip, which touches by design, and is never checked. The tip frame's
   parent link (the shipped arm's link 3, UR5's ``wrist_3_link``, Panda's hand and fingers) is checked: a rigid
   flange or finger that reaches the surface is an event.
+* **the mount** is every link fixed to the world (the root link and what is fixed to it: no joint moves it):
+  it is where the robot stands, so whether the surface runs through it is the set-up's, not the motion's,
+  and it is not checked either. (The shipped arm's table runs through its shoulder's axis: its link 1's
+  collision cylinder starts at the base box's face, :func:`~softtip_pin.robot.arm_params.arm_urdf_string`.)
 """
 
 from __future__ import annotations
@@ -92,6 +96,7 @@ class CollisionGeometry:
         checked: Indices of the objects checked against the surface (all but the tip's).
         links: The link (frame) name of each object.
         tip_links: The links that are "the tip" (never checked).
+        mount_links: The links fixed to the world (never checked).
 
     """
 
@@ -99,6 +104,7 @@ class CollisionGeometry:
     checked: list[int]
     links: list[str]
     tip_links: list[str] = field(default_factory=list)
+    mount_links: list[str] = field(default_factory=list)
 
     @property
     def checked_links(self) -> list[str]:
@@ -117,10 +123,12 @@ def collision_geometry(arm) -> CollisionGeometry:
         raise URDFError(arm.urdf_path, f"Pinocchio could not build its collision geometry ({str(e)[:300]}).") from e
     tip = tip_frames(arm.model, arm.tip_frame_id)
     links = [arm.model.frames[o.parentFrame].name for o in gm.geometryObjects]
-    checked = [i for i, o in enumerate(gm.geometryObjects) if o.parentFrame not in tip]
-    tip_links = sorted({links[i] for i in range(len(links)) if i not in checked} |
+    checked = [i for i, o in enumerate(gm.geometryObjects) if o.parentFrame not in tip and o.parentJoint != 0]
+    tip_links = sorted({links[i] for i, o in enumerate(gm.geometryObjects) if o.parentFrame in tip} |
                        {arm.model.frames[f].name for f in tip if arm.model.frames[f].type == pin.FrameType.BODY})
-    return CollisionGeometry(gm, checked, links, tip_links)
+    mount = sorted({f.name for f in arm.model.frames if f.parentJoint == 0 and f.type == pin.FrameType.BODY
+                    and f.name != "universe"})
+    return CollisionGeometry(gm, checked, links, tip_links, mount)
 
 
 def support_points(geometry, rim: int = 64) -> tuple[np.ndarray, np.ndarray]:
