@@ -186,7 +186,12 @@ def run_identity(args, sc, changed: list[str]) -> dict:
     return {"scenario": sc.name, "robot": robot_label(sc), "controller": args.controller,
             "changed": list(changed), "tip_frame": frame, "tip_axis": axis,
             "integrator": args.integrator, "seed": args.seed, "backend": args.backend,
-            "log_every": args.log_every}
+            "log_every": args.log_every, **_link_identity(args)}
+
+
+def _link_identity(args) -> dict:
+    """The link check's part of a run's identity: only when it changes the rollout (an older run matches)."""
+    return {"stop_on_link_contact": True} if getattr(args, "stop_on_link_contact", False) else {}
 
 
 def default_folder(identity: dict, unseeded_changes: list[str]) -> str:
@@ -205,8 +210,9 @@ def default_folder(identity: dict, unseeded_changes: list[str]) -> str:
         parts.append(_token(f"tip_frame={identity['tip_frame']}"))
     if identity["tip_axis"] is not None:
         parts.append(_token("tip_axis=" + ",".join(f"{c:.4g}" for c in identity["tip_axis"])))
-    for key, default in (("integrator", "heun"), ("seed", None), ("backend", None), ("log_every", 1)):
-        if identity[key] != default:
+    for key, default in (("integrator", "heun"), ("seed", None), ("backend", None), ("log_every", 1),
+                         ("stop_on_link_contact", None)):
+        if identity.get(key) != default:
             parts.append(_token(f"{key}={identity[key]}"))
     name = "_".join([_token(head), *parts])
     if len(name) > MAX_FOLDER_NAME:
@@ -269,6 +275,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from ..robot.mesh_paths import check_viewer_meshes
 
         check_viewer_meshes(arm)
+    check = _link_check(args, sc, arm)  # the links' collision geometry: its meshes checked before anything is written
     robot = robot_label(sc)
     identity = run_identity(args, sc, changed)
     out = prepare_out(args.out or default_folder(identity, unseeded))
@@ -276,7 +283,36 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_folder_run(out, identity, args.force)
         check_foreign_files(out, args)
         record = clear_previous_run(out)
-        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity, record)
+        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity, record,
+                         check)
+
+
+def _link_check(args, sc, arm):
+    """The check of every link against the surface (docs/scene.md), or None with --no-link-check."""
+    if getattr(args, "no_link_check", False):
+        return None
+    from ..exceptions import URDFError
+    from ..physics.link_contacts import LinkCheck
+
+    try:
+        return LinkCheck(arm, sc.surface())
+    except URDFError as e:
+        raise URDFError(e.path, f"{e.fault.rstrip('.')} (read for the links' check against the surface); or run "
+                        "with --no-link-check") from e
+
+
+def _link_lines(events, check, stopped: bool) -> list[str]:
+    """One line per link that touched the surface (or one saying none did)."""
+    if check is None:
+        return []
+    if not events:
+        return [f"link contacts: none (checked {len(check.link_names)} links every control period; the tip "
+                f"({', '.join(check.geometry.tip_links) or '-'}) and the mount excluded)"]
+    lines = [f"link contact: '{e['link']}' touched the surface at t = {e['t_first']:.4f} s, "
+             f"{e['max_depth'] * 1e3:.3g} mm deep at most" for e in events]
+    if stopped:
+        lines[-1] += " (the run stopped there: --stop-on-link-contact)"
+    return lines
 
 
 def _is_softtip_run(out: Path) -> bool:
@@ -312,7 +348,8 @@ def check_foreign_files(out: Path, args) -> None:
                            "would replace them. Choose another --out, or add --force to replace them")
 
 
-def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity, record) -> int:
+def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity, record,
+              check=None) -> int:
     from ._signals import acknowledge, was_terminated
 
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
@@ -324,10 +361,13 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     for note in notes:
         print(f"  {note}", flush=True)
     failed = None
+    stop = bool(getattr(args, "stop_on_link_contact", False)) and check is not None
+    if stop:
+        from ..sim.link_watch import run_scenario_watched as run_scenario  # chunked, ends at the first contact
     try:
         r = run_scenario(sc, args.controller, arm=arm, progress=progress_printer("simulating"),
                          raise_on_error=True, integrator=args.integrator, backend=args.backend,
-                         log_every=args.log_every)
+                         log_every=args.log_every, **({"stop": True} if stop else {}))
     except SimulationError as e:  # a diverged or interrupted rollout: save what there is
         failed = e
         r = e.rollout
@@ -335,7 +375,13 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
             acknowledge()  # the signal is acted on: the partial results are saved, then exit 130/143
     r.meta["changed"] = changed
     r.meta["notes"] = notes
+    if check is not None and "link_contacts" not in r.meta:
+        from ..sim.link_watch import rollout_link_contacts
+
+        r.meta["link_contacts"] = rollout_link_contacts(r, arm, check=check)
     s = summarize(r)
+    if check is not None:
+        s["link_contacts"] = r.meta["link_contacts"]
     s.update(controller=args.controller, scenario=sc.name, wall_time=r.meta.get("wall_time"),
              surface=sc.surface().describe(),
              parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator, robot=robot,
@@ -361,6 +407,8 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
         paths.append(record.add(sv.export_html(r, out / "rollout.html")))
     print()
     print_table(_summary_rows(s))
+    for line in _link_lines(s.get("link_contacts"), check, r.message.startswith("stopped at")):
+        print(line)
     print("\nwrote:")
     for p in paths:
         print(f"  {p}")
@@ -411,6 +459,10 @@ def add_command(sub) -> None:
     p.add_argument("--no-html", action="store_true", help="skip the Meshcat animation (faster)")
     p.add_argument("--backend", choices=("kernel", "python"), default=None,
                    help="the compiled kernel (default when installed) or the pure-Python reference loop")
+    p.add_argument("--stop-on-link-contact", action="store_true", help="end the run at the first control period "
+                   "where a link other than the tip touches the surface (docs/scene.md)")
+    p.add_argument("--no-link-check", action="store_true", help="do not check the links against the surface "
+                   "(summary.json then has no link_contacts)")
     p.add_argument("--log-every", type=positive_int, default=1, metavar="N",
                    help="keep every N-th sample in the rollout (long runs: less memory; default 1)")
     p.set_defaults(func=_cmd_run)

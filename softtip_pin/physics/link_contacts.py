@@ -26,7 +26,10 @@ import numpy as np
 
 from ..robot.geometry import CollisionGeometry, collision_geometry, support_points
 
-__all__ = ["LinkCheck", "LinkContacts", "phi_concave"]
+__all__ = ["LinkCheck", "LinkContacts", "phi_concave", "CLEAR"]
+
+CLEAR = -5e-324
+"""The depth of a mesh link that coal's collide finds clear of a convex solid: clear, by an amount not computed."""
 
 
 def phi_concave(surface) -> bool:
@@ -37,7 +40,7 @@ def phi_concave(surface) -> bool:
 def _phi_many(surface, X: np.ndarray) -> np.ndarray:
     """φ at the points X (n, 3, m) (n samples of m points, coordinates along axis 1): (n, m).
 
-    The concave shapes' φ (the same as Surface.phi), vectorised.
+    Today's shapes' φ (the same as Surface.phi), vectorised.
     """
     if surface.kind == "plane":
         nrm = np.asarray(surface.normal)
@@ -46,19 +49,24 @@ def _phi_many(surface, X: np.ndarray) -> np.ndarray:
     if surface.kind == "cylinder":
         a = np.asarray(surface.axis)
         W = W - np.einsum("i,nim->nm", a, W)[:, None, :] * a[None, :, None]
-    return surface.radius - np.sqrt(np.einsum("nim,nim->nm", W, W))
+    rho = np.sqrt(np.einsum("nim,nim->nm", W, W))
+    return surface.radius - rho if surface.inside else rho - surface.radius
+
+
+def _phi_points(surface, C: np.ndarray) -> np.ndarray:
+    """φ at the rows of C (N, 3): vectorised for today's shapes, the surface's own ``phi`` a point otherwise."""
+    if surface.kind in ("plane", "sphere", "cylinder"):
+        return _phi_many(surface, C[:, :, None])[:, 0]
+    return np.array([surface.phi(c) for c in C])
 
 
 @dataclass
-class _Joint:
+class _Object:
     joint: int
-    points: np.ndarray  # (m, 3) in the joint's frame
+    points_t: np.ndarray  # (3, m) support points in the joint's frame
     radii: np.ndarray  # (m,)
-    objects: np.ndarray  # the indices into LinkCheck.objects of its objects, in order
-    starts: np.ndarray  # where each object's points start (np.maximum.reduceat)
-
-    def __post_init__(self) -> None:
-        self.points_t = np.ascontiguousarray(self.points.T)  # (3, m)
+    center: np.ndarray  # the bounding sphere's centre in the joint's frame
+    rho: float  # and its radius (the balls' included)
 
 
 class LinkCheck:
@@ -87,19 +95,15 @@ class LinkCheck:
         self._link_of = np.array([self.link_names.index(n) for n in self.links], int)
         self.concave = phi_concave(surface)
         if self.concave:
-            per: dict[int, list] = {}
-            for k, i in enumerate(self.objects):
+            self._objects = []
+            for i in self.objects:
                 o = gm.geometryObjects[i]
                 pts, radii = support_points(o.geometry)
                 M = o.placement
-                pts = pts @ np.asarray(M.rotation).T + np.asarray(M.translation)
-                per.setdefault(int(o.parentJoint), []).append((pts, radii, np.full(len(pts), k)))
-            self._joints = []
-            for j, v in sorted(per.items()):
-                sizes = [len(p) for p, _, _ in v]
-                self._joints.append(_Joint(j, np.ascontiguousarray(np.concatenate([p for p, _, _ in v])),
-                                           np.concatenate([r for _, r, _ in v]), np.array([w[0] for _, _, w in v]),
-                                           np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.intp)))
+                pts = pts @ np.asarray(M.rotation).T + np.asarray(M.translation)  # in the joint's frame
+                c = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+                rho = float(np.max(np.linalg.norm(pts - c, axis=1) + radii))
+                self._objects.append(_Object(int(o.parentJoint), np.ascontiguousarray(pts.T), radii, c, rho))
             self.collision = None
         else:
             import coal
@@ -112,6 +116,9 @@ class LinkCheck:
                                      "(Surface.collision_object) for the links' check")
             self._request = coal.DistanceRequest()
             self._request.enable_signed_distance = True
+            self._collide = coal.CollisionRequest()
+            self._collide.enable_contact = True
+            self._collide.num_max_contacts = 16
             self._bounds = []
             for i in self.objects:
                 o = gm.geometryObjects[i]
@@ -147,32 +154,40 @@ class LinkCheck:
         N = len(Q)
         out = np.full((N, self.n_objects), -math.inf)
         if self.concave:
-            R, p = self._placements(Q, [J.joint for J in self._joints])
-            for J in self._joints:
-                m = len(J.points)
-                step = max(1, block // max(m, 1))
-                for a in range(0, N, step):
-                    b = min(N, a + step)
-                    X = np.matmul(R[J.joint][a:b], J.points_t) + p[J.joint][a:b, :, None]  # (n, 3, m)
-                    d = J.radii[None, :] - _phi_many(self.surface, X)
-                    out[a:b, J.objects] = np.maximum.reduceat(d, J.starts, axis=1)
+            R, p = self._placements(Q, sorted({ob.joint for ob in self._objects}))
+            for k, ob in enumerate(self._objects):
+                Rj, pj = R[ob.joint], p[ob.joint]
+                C = Rj @ ob.center + pj  # (N, 3): the bounding spheres' centres
+                clearance = _phi_points(self.surface, C) - ob.rho  # the broad phase
+                out[:, k] = -clearance
+                near = np.flatnonzero(clearance <= 0.0)
+                step = max(1, block // ob.points_t.shape[1])
+                for a in range(0, len(near), step):
+                    rows = near[a:a + step]
+                    X = np.matmul(Rj[rows], ob.points_t) + pj[rows, :, None]  # (n, 3, m)
+                    out[rows, k] = np.max(ob.radii[None, :] - _phi_many(self.surface, X), axis=1)
             return out
         import coal
 
         pin = self._pin
         geom_s, T_s = self.collision
-        phi = self.surface.phi
         R, p = self._placements(Q, sorted({b[0] for b in self._bounds}))
         for k, (j, placement, c_local, rho, geom) in enumerate(self._bounds):
             Mr, Mt = np.asarray(placement.rotation), np.asarray(placement.translation)
             C = np.einsum("nij,j->ni", R[j], Mr @ c_local + Mt) + p[j]  # the bounding spheres' centres
-            for n in range(N):
-                clearance = phi(C[n]) - rho  # the broad phase: no point of the object is nearer than this
-                if clearance > 0.0:
-                    out[n, k] = -clearance
-                    continue
+            clearance = _phi_points(self.surface, C) - rho  # the broad phase: no point of it is nearer than this
+            out[:, k] = -clearance
+            for n in np.flatnonzero(clearance <= 0.0):
                 oMg = pin.SE3(R[j][n], p[j][n]) * placement
-                out[n, k] = -float(coal.distance(geom, oMg, geom_s, T_s, self._request, coal.DistanceResult()))
+                if not isinstance(geom, coal.BVHModelBase):  # a shape: the exact signed distance (GJK/EPA)
+                    out[n, k] = -float(coal.distance(geom, oMg, geom_s, T_s, self._request, coal.DistanceResult()))
+                    continue
+                # a mesh: coal's collide (5-20x cheaper than its distance on a mesh); its depth is coal's estimate
+                res = coal.CollisionResult()
+                if coal.collide(geom, oMg, geom_s, T_s, self._collide, res):
+                    out[n, k] = max(0.0, -min(c.penetration_depth for c in res.getContacts()))
+                else:
+                    out[n, k] = CLEAR
         return out
 
     def depths_many(self, Q) -> np.ndarray:
