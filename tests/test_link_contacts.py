@@ -55,9 +55,10 @@ def test_elbow_below_the_table_closed_form(arm, geometry):
     assert d["link1"] == pytest.approx(-(L1 * math.sin(a1)) + RHO * math.cos(a1), abs=1e-12)
     assert d["link2"] == pytest.approx(HUB - j2[1], abs=1e-12)
     assert HUB - j2[1] > -j2[1] + RHO * abs(math.cos(a2))
-    # link 3 level above: its hub's bottom is the nearest, clear of the table
-    assert d["link3"] == pytest.approx(-(j3[1] - HUB), abs=1e-12)
-    assert d["link3"] < 0 < d["link2"]
+    # link 3 level above, clear of the table by its hub's bottom (j3 − HUB): the broad phase's bound is no more
+    assert -(j3[1] - HUB) - 1e-12 <= d["link3"] < 0 < d["link2"]
+    exact = LinkCheck(arm, Surface.planar(height=j3[1] - HUB), geometry)  # the table raised to touch the hub
+    assert dict(zip(exact.link_names, exact.depths(q)))["link3"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_support_points_agree_with_coal_halfspace_on_meshes():
@@ -83,10 +84,18 @@ def test_support_points_agree_with_coal_halfspace_on_meshes():
         mine = check.object_depths(q)
         for k, i in enumerate(check.objects):
             ref = -coal.distance(g.model.geometryObjects[i].geometry, gd.oMg[i], hs, T, req, coal.DistanceResult())
-            if mine[k] > -0.05 or ref > -0.05:  # near: evaluated exactly; far: a lower bound of the clearance
-                assert mine[k] == pytest.approx(ref, abs=1e-9)
-            else:
-                assert mine[k] >= ref - 1e-12
+            o = g.model.geometryObjects[i]
+            if not hasattr(o.geometry, "vertices"):  # ee_link's box: coal's own primitive, exact
+                assert mine[k] == pytest.approx(ref, abs=1e-9) if mine[k] > -0.02 else mine[k] >= ref - 1e-12
+                continue
+            M = gd.oMg[i]
+            V = np.asarray(o.geometry.vertices()) @ np.asarray(M.rotation).T + np.asarray(M.translation)
+            deepest = float(np.max(-(V - plane.s0) @ plane.n))  # the deepest vertex, placed by Pinocchio
+            if ref >= 0.0:  # coal's penetrating mesh query stops at its first overlapping triangle: a bound
+                assert mine[k] == pytest.approx(deepest, abs=1e-12) and mine[k] >= ref - 1e-9
+            else:  # clear: coal's distance is the deepest vertex's; the check gives it or the broad phase's bound
+                assert deepest == pytest.approx(ref, abs=1e-9)
+                assert deepest - 1e-12 <= mine[k] < 0
 
 
 @pytest.mark.parametrize("shape", ["sphere", "cylinder"])
