@@ -53,6 +53,21 @@ def _phi_many(surface, X: np.ndarray) -> np.ndarray:
     return surface.radius - rho if surface.inside else rho - surface.radius
 
 
+def _longest_edge(geometry, V: np.ndarray) -> float:
+    """[m] The longest edge L of a mesh's triangles / √3: every point of a triangle is within it of a vertex.
+
+    (The farthest point from the nearest vertex is the circumcentre of an acute triangle, at L/(2 sin A) with A ≥ 60°
+    the angle opposite L, or on L itself, within L/2, for an obtuse one.)
+    """
+    tri = np.array([[t[0], t[1], t[2]] for t in (geometry.tri_indices(i) for i in range(geometry.num_tris))], int) \
+        if geometry.num_tris else np.zeros((0, 3), int)
+    if not len(tri):
+        return 0.0
+    A, B, C = V[tri[:, 0]], V[tri[:, 1]], V[tri[:, 2]]
+    return float(max(np.linalg.norm(B - A, axis=1).max(), np.linalg.norm(C - B, axis=1).max(),
+                     np.linalg.norm(A - C, axis=1).max())) / math.sqrt(3.0)
+
+
 def _phi_points(surface, C: np.ndarray) -> np.ndarray:
     """φ at the rows of C (N, 3): vectorised for today's shapes, the surface's own ``phi`` a point otherwise."""
     if surface.kind in ("plane", "sphere", "cylinder"):
@@ -118,13 +133,32 @@ class LinkCheck:
             self._request.enable_signed_distance = True
             self._collide = coal.CollisionRequest()
             self._collide.enable_contact = True
-            self._collide.num_max_contacts = 16
+            self._collide.num_max_contacts = 1
             self._bounds = []
             for i in self.objects:
                 o = gm.geometryObjects[i]
                 o.geometry.computeLocalAABB()
                 self._bounds.append((int(o.parentJoint), o.placement, np.asarray(o.geometry.aabb_center, float),
                                      float(o.geometry.aabb_radius), o.geometry))
+            # a mesh link: its vertices (in the joint's frame) and its longest edge, for the vertex pre-test
+            self._meshes = {}
+            if surface.kind in ("plane", "sphere", "cylinder"):
+                for k, i in enumerate(self.objects):
+                    o = gm.geometryObjects[i]
+                    if isinstance(o.geometry, coal.BVHModelBase) and o.geometry.num_vertices:
+                        V = np.asarray(o.geometry.vertices(), float).reshape(-1, 3)
+                        M = o.placement
+                        Vj = V @ np.asarray(M.rotation).T + np.asarray(M.translation)
+                        self._meshes[k] = (np.ascontiguousarray(Vj.T), _longest_edge(o.geometry, V))
+            self._hulls = {}
+            for k, i in enumerate(self.objects):  # a mesh's convex hull: GJK on it bounds the mesh's clearance
+                geom = gm.geometryObjects[i].geometry
+                if isinstance(geom, coal.BVHModelBase) and geom.num_vertices >= 4:
+                    try:
+                        geom.buildConvexHull(False, "Qt")
+                        self._hulls[k] = geom.convex
+                    except Exception:  # noqa: BLE001 - a flat or degenerate mesh: coal's collide alone
+                        pass
         self.n_objects = len(self.objects)
         self._one_each = len(self.link_names) == self.n_objects and bool(np.all(self._link_of == np.arange(
             self.n_objects)))
@@ -177,12 +211,35 @@ class LinkCheck:
             C = np.einsum("nij,j->ni", R[j], Mr @ c_local + Mt) + p[j]  # the bounding spheres' centres
             clearance = _phi_points(self.surface, C) - rho  # the broad phase: no point of it is nearer than this
             out[:, k] = -clearance
-            for n in np.flatnonzero(clearance <= 0.0):
+            near = np.flatnonzero(clearance <= 0.0)
+            if k in self._meshes and len(near):
+                # the vertex pre-test: a vertex inside is a touch (depth >= its depth); a point of a triangle is
+                # within the longest edge e of a vertex and φ is 1-Lipschitz, so depth <= vertex depth + e
+                Vt, e = self._meshes[k]
+                X = np.matmul(R[j][near], Vt) + p[j][near, :, None]
+                dv = np.max(-_phi_many(self.surface, X), axis=1)
+                out[near, k] = np.where(dv + e < 0.0, dv + e, CLEAR)  # clear unless coal says otherwise
+                ask = dv + e >= 0.0
+                lower = dict(zip(near[ask].tolist(), dv[ask].tolist()))
+                near = near[ask]
+            else:
+                lower = {}
+            for n in near:
                 oMg = pin.SE3(R[j][n], p[j][n]) * placement
                 if not isinstance(geom, coal.BVHModelBase):  # a shape: the exact signed distance (GJK/EPA)
                     out[n, k] = -float(coal.distance(geom, oMg, geom_s, T_s, self._request, coal.DistanceResult()))
                     continue
-                # a mesh: coal's collide (5-20x cheaper than its distance on a mesh); its depth is coal's estimate
+                dv = lower.get(int(n), -math.inf)
+                if dv >= 0.0:  # a vertex inside: a touch; its depth is the deepest vertex's (at most e short)
+                    out[n, k] = dv
+                    continue
+                hull = self._hulls.get(k)
+                if hull is not None:  # the hull contains the mesh: clear of it is clear
+                    dh = float(coal.distance(hull, oMg, geom_s, T_s, self._request, coal.DistanceResult()))
+                    if dh > 0.0:
+                        out[n, k] = -dh
+                        continue
+                # a mesh: coal's collide (cheaper than its distance on a mesh); its depth is coal's estimate
                 res = coal.CollisionResult()
                 if coal.collide(geom, oMg, geom_s, T_s, self._collide, res):
                     out[n, k] = max(0.0, -min(c.penetration_depth for c in res.getContacts()))
