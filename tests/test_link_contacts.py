@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from softtip_pin import load_arm
+from softtip_pin.physics.contact import SoftTip
 from softtip_pin.physics.link_contacts import LinkCheck
 from softtip_pin.physics.surface import Surface
 from softtip_pin.robot.arm_params import DEFAULT_ARM
@@ -15,7 +16,6 @@ from softtip_pin.robot.geometry import collision_geometry
 from softtip_pin.sim import kernel
 from softtip_pin.sim.link_watch import rollout_link_contacts, simulate_watched
 from softtip_pin.sim.simulate import simulate, zero_torque
-from softtip_pin.physics.contact import SoftTip
 
 L1, L2, L3, RHO = DEFAULT_ARM.l1, DEFAULT_ARM.l2, DEFAULT_ARM.l3, DEFAULT_ARM.link_radius
 HUB = 1.3 * RHO
@@ -50,7 +50,7 @@ def test_elbow_below_the_table_closed_form(arm, geometry):
     q = np.array([-0.3, 1.3, -1.0])  # link 1 down into the table, link 2 up at 1 rad, link 3 level
     j2, j3, (a1, a2, a3) = _joints(q)
     check = LinkCheck(arm, Surface.planar(height=0.0), geometry)
-    d = dict(zip(check.link_names, check.depths(q)))
+    d = dict(zip(check.link_names, check.depths(q), strict=True))
     # link 1: its cylinder's far rim, ρ cos a1 under its end; link 2: its hub at the elbow (deeper than its rim)
     assert d["link1"] == pytest.approx(-(L1 * math.sin(a1)) + RHO * math.cos(a1), abs=1e-12)
     assert d["link2"] == pytest.approx(HUB - j2[1], abs=1e-12)
@@ -58,7 +58,7 @@ def test_elbow_below_the_table_closed_form(arm, geometry):
     # link 3 level above, clear of the table by its hub's bottom (j3 − HUB): the broad phase's bound is no more
     assert -(j3[1] - HUB) - 1e-12 <= d["link3"] < 0 < d["link2"]
     exact = LinkCheck(arm, Surface.planar(height=j3[1] - HUB), geometry)  # the table raised to touch the hub
-    assert dict(zip(exact.link_names, exact.depths(q)))["link3"] == pytest.approx(0.0, abs=1e-12)
+    assert dict(zip(exact.link_names, exact.depths(q), strict=True))["link3"] == pytest.approx(0.0, abs=1e-12)
 
 
 def test_support_points_agree_with_coal_halfspace_on_meshes():
@@ -108,7 +108,7 @@ def test_a_ball_and_a_cylinder_under_the_elbow(arm, geometry, shape):
     c = (c2[0], 0.0, c2[1])
     s = Surface.sphere(c, R) if shape == "sphere" else Surface.cylinder(c, (0.0, 1.0, 0.0), R)
     check = LinkCheck(arm, s, geometry)
-    d = dict(zip(check.link_names, check.depths(q)))
+    d = dict(zip(check.link_names, check.depths(q), strict=True))
     assert d["link2"] == pytest.approx(pen, abs=1e-7)  # the elbow's hub, 5 mm into it
     # link 1's cylinder: its axis passes HUB + R - pen from the centre, its surface ρ from the axis
     assert d["link1"] == pytest.approx(R - (HUB + R - pen - RHO), abs=1e-7)
@@ -121,7 +121,7 @@ def test_inside_a_bowl_and_a_pipe(arm, geometry, shape):
     Rb = 0.5
     s = Surface.sphere((0, 0, 0), Rb, inside=True) if shape == "sphere" else \
         Surface.cylinder((0, 0, 0), (0, 1, 0), Rb, inside=True)
-    d = dict(zip(LinkCheck(arm, s, geometry).link_names, LinkCheck(arm, s, geometry).depths(q)))
+    d = dict(zip(LinkCheck(arm, s, geometry).link_names, LinkCheck(arm, s, geometry).depths(q), strict=True))
     far = L1 + L2 + L3
     assert d["link3"] == pytest.approx(math.hypot(far, RHO) - Rb, abs=1e-12)
     assert d["link2"] == pytest.approx(math.hypot(L1 + L2, RHO) - Rb, abs=1e-12)
@@ -170,7 +170,7 @@ def test_both_backends_give_the_same_events():
         other = events[backend]
         assert [e["link"] for e in other] == [e["link"] for e in ev]
         assert [e["t_first"] for e in other] == [e["t_first"] for e in ev]
-        for a, b in zip(other, ev):
+        for a, b in zip(other, ev, strict=True):
             assert a["max_depth"] == pytest.approx(b["max_depth"], abs=1e-9)
     # every event time is a control instant (2 ms)
     assert all(abs(e["t_first"] / 2e-3 - round(e["t_first"] / 2e-3)) < 1e-9 for e in ev)

@@ -220,7 +220,7 @@ class LinkCheck:
                 dv = np.max(-_phi_many(self.surface, X), axis=1)
                 out[near, k] = np.where(dv + e < 0.0, dv + e, CLEAR)  # clear unless coal says otherwise
                 ask = dv + e >= 0.0
-                lower = dict(zip(near[ask].tolist(), dv[ask].tolist()))
+                lower = dict(zip(near[ask].tolist(), dv[ask].tolist(), strict=True))
                 near = near[ask]
             else:
                 lower = {}

@@ -380,7 +380,7 @@ class Cylinder(_Curved):
         return out
 
     def collision_object(self):
-        """A ``coal.Cylinder`` of :data:`CYLINDER_LENGTH` about the axis; None for a pipe (:meth:`Surface.collision_object`)."""
+        """A ``coal.Cylinder`` of :data:`CYLINDER_LENGTH` about the axis; None for a pipe (see the base's)."""
         if self.inside:
             return None
         import coal

@@ -74,7 +74,7 @@ def tip_frames(model, tip_frame_id: int) -> set[int]:
     """The frames of "the tip": the tip frame and every frame fixed below it (same joint, parent chain through it)."""
     joint = model.frames[tip_frame_id].parentJoint
     out = set()
-    for fid, frame in enumerate(model.frames):
+    for fid, _frame in enumerate(model.frames):
         f, seen = fid, 0
         while model.frames[f].parentJoint == joint and seen <= len(model.frames):
             if f == tip_frame_id:

@@ -102,7 +102,8 @@ def simulate_watched(arm, plant, controller, q0, v0=None, duration: float = 1.0,
             m = first + 1
             rec = {key: val[:m] for key, val in rec.items()}
             internals = {key: val[:m] for key, val in internals.items()}
-            stopped = (float(rec["t"][first]), [n_ for n_, d in zip(check.link_names, D[hit[0]]) if d >= 0.0])
+            touching = [n_ for n_, d in zip(check.link_names, D[hit[0]], strict=True) if d >= 0.0]
+            stopped = (float(rec["t"][first]), touching)
         else:
             watch.update_depths(rec["t"][rows], D)
         recs.append(rec)
@@ -124,7 +125,7 @@ def simulate_watched(arm, plant, controller, q0, v0=None, duration: float = 1.0,
     internals = {}
     for key in keys:
         parts = []
-        for r_, i in zip(recs, ints):
+        for r_, i in zip(recs, ints, strict=True):
             if key in i:
                 parts.append(i[key])
             else:
