@@ -215,3 +215,28 @@ def test_cli_summary_block_line_and_stop(tmp_path, capsys):
     assert s2["message"].startswith("stopped at t = ") and s2["success"] is False
     assert s2["duration"] == pytest.approx(t_first, abs=1e-12)
     assert "the run stopped there" in text
+
+
+def test_a_collision_mesh_outside_the_robots_folder_is_one_line(tmp_path, capsys):
+    from softtip_pin.cli import main
+    from softtip_pin.exceptions import URDFError
+    from softtip_pin.robot.resources import shipped_urdf_path
+
+    outside = tmp_path / "outside.stl"
+    outside.write_text("solid x\nendsolid x\n")
+    robot = tmp_path / "robot"
+    robot.mkdir()
+    (robot / "m.stl").symlink_to(outside)  # inside by name, outside once resolved
+    text = shipped_urdf_path().read_text().replace(
+        '<collision name="link2_collision">',
+        '<collision name="evil"><geometry><mesh filename="m.stl"/></geometry></collision>\n'
+        '    <collision name="link2_collision">')
+    (robot / "a.urdf").write_text(text)
+    arm = load_arm(robot / "a.urdf")
+    with pytest.raises(URDFError):
+        collision_geometry(arm)
+    code = main(["run", "--urdf", str(robot / "a.urdf"), "--tip-frame", "tip", "--no-html", "--duration", "0.01",
+                 "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert code == 2 and "--no-link-check" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out" / "summary.json").exists()

@@ -139,6 +139,8 @@ def simulate_watched(arm, plant, controller, q0, v0=None, duration: float = 1.0,
     ok = status == "ok"
     out = build_rollout(rec, internals, kept, ok, message, *args)
     out.meta["backend"] = "kernel" if kernel else "python"
+    out.meta["controller_compiled"] = bool(getattr(loop, "compiled", False))
+    out.meta["extra_pieces"] = int(loop.state.extra_pieces if kernel else loop.extra_pieces)
     out.meta["wall_time"] = time.perf_counter() - wall
     out.meta["real_time_factor"] = out.duration / max(out.meta["wall_time"], 1e-12)
     out.meta["link_contacts"] = watch.events()
