@@ -422,6 +422,11 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
         if isinstance(failed, SimulationInterrupted):
             return 143 if was_terminated() else 130
         return 1
+    if r.message.startswith("stopped at"):  # --stop-on-link-contact: the run did what was asked
+        print(f"{r.message}; the partial rollout and its figures were written")
+        if args.view:
+            sv.serve(r)
+        return 0
     if not s.get("touched", True):
         gap = float(np.nanmin(-r.p)) * 1e3 if len(r) else float("nan")  # [mm]
         why = ("the damping controller applies no force to reach it" if args.controller == "damping"
