@@ -27,7 +27,8 @@ RUN_EPILOG = """\
 what it writes to --out DIR:
   rollout.npz     t, q, v, tau, f_n, f_t, f_n_des, f_t_des, p, theta_p, contact, slip, ... (softtip_pin.Rollout.load)
   summary.json    controller, duration, settling times, overshoot, final errors, real-time factor, parameters,
-                  the surface's shape, and a "contour" block after an exploration (arc, errors, shape recovered)
+                  the surface's shape, and a "contour" block after an exploration (arc, errors, shape recovered);
+                  "link_contacts": the links other than the tip that touched the surface (docs/scene.md)
   rollout.html    the Meshcat animation, self-contained and offline (open it in a browser)
   forces.png errors.png contact.png joints.png mifrenn.png
   contour.png     after an exploration (--scenario contour): the surface recovered by touch over the true one
