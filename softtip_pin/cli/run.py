@@ -45,6 +45,7 @@ examples:
   softtip run --scenario contour                follow an unknown cylinder by touch, recover its shape
   softtip run --urdf my_arm.urdf --tip-frame tool --tip-axis z   your own robot (docs/robots.md)
   softtip run --view                            and replay it in the browser until Ctrl-C
+  softtip run --robot ur5 --scenario tilt --stop-on-link-contact   end at the first link (not the tip) touching
 
 the default folder is named after the scenario, the robot, the controller and every parameter changed;
 a folder that holds a run made with other parameters is refused unless --force.
