@@ -240,3 +240,61 @@ def test_a_collision_mesh_outside_the_robots_folder_is_one_line(tmp_path, capsys
     err = capsys.readouterr().err
     assert code == 2 and "--no-link-check" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "out" / "summary.json").exists()
+
+
+def _point_mesh_distance(p, V, F):
+    """The distance from p to a triangle mesh (V vertices, F faces), brute force over every triangle."""
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+
+    def segment(a, b):
+        ab = b - a
+        t = np.clip(np.einsum("ij,ij->i", p - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+        return np.linalg.norm(p - (a + t[:, None] * ab), axis=1)
+
+    n = np.cross(b - a, c - a)
+    n /= np.linalg.norm(n, axis=1)[:, None]
+    h = np.einsum("ij,ij->i", p - a, n)
+    x = p - h[:, None] * n  # the projection on each triangle's plane
+    inside = np.ones(len(F), bool)
+    for u, v in ((a, b), (b, c), (c, a)):
+        inside &= np.einsum("ij,ij->i", np.cross(v - u, x - u), n) >= 0.0
+    edges = np.minimum(np.minimum(segment(a, b), segment(b, c)), segment(c, a))
+    return float(np.min(np.where(inside, np.abs(h), edges)))
+
+
+def test_a_mesh_link_against_a_ball_agrees_with_the_brute_force_distance():
+    import pinocchio as pin
+
+    from softtip_pin.physics.link_contacts import _longest_edge
+    from softtip_pin.robot.robots import load_robot
+
+    ur5 = load_robot("ur5")
+    ur5 = ur5[0] if isinstance(ur5, tuple) else ur5
+    g = collision_geometry(ur5)
+    i = g.links.index("wrist_3_link")
+    geom = g.model.geometryObjects[i].geometry
+    F = np.array([[geom.tri_indices(k)[j] for j in range(3)] for k in range(geom.num_tris)])
+    V0 = np.asarray(geom.vertices(), float)
+    e = _longest_edge(geom, V0)
+    q = ur5.neutral() + 0.3
+    data, gd = ur5.model.createData(), g.model.createData()
+    pin.framesForwardKinematics(ur5.model, data, q)
+    pin.updateGeometryPlacements(ur5.model, data, g.model, gd)
+    M = gd.oMg[i]
+    V = V0 @ np.asarray(M.rotation).T + np.asarray(M.translation)
+    rng = np.random.default_rng(7)
+    R = 0.03
+    touched = clear = 0
+    for _ in range(40):
+        u = rng.standard_normal(3)
+        c = V[rng.integers(len(V))] + rng.uniform(0.0, 0.08) * u / np.linalg.norm(u)
+        check = LinkCheck(ur5, Surface.sphere(c, R), g)
+        mine = dict(zip(check.link_names, check.depths(q), strict=True))["wrist_3_link"]
+        truth = R - _point_mesh_distance(c, V, F)  # the ball's depth into the mesh's surface
+        if truth > 1e-6:
+            touched += 1
+            assert mine >= 0.0 and truth - e - 1e-9 <= mine <= truth + 1e-6
+        elif truth < -1e-6:
+            clear += 1
+            assert mine < 0.0 and mine >= truth - 1e-6  # clear, never nearer than it is (GJK to its 1e-6)
+    assert touched >= 5 and clear >= 5
