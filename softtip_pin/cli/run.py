@@ -27,7 +27,8 @@ RUN_EPILOG = """\
 what it writes to --out DIR:
   rollout.npz     t, q, v, tau, f_n, f_t, f_n_des, f_t_des, p, theta_p, contact, slip, ... (softtip_pin.Rollout.load)
   summary.json    controller, duration, settling times, overshoot, final errors, real-time factor, parameters,
-                  the surface's shape, and a "contour" block after an exploration (arc, errors, shape recovered)
+                  the surface's shape, and a "contour" block after an exploration (arc, errors, shape recovered);
+                  "link_contacts": the links other than the tip that touched the surface (docs/scene.md)
   rollout.html    the Meshcat animation, self-contained and offline (open it in a browser)
   forces.png errors.png contact.png joints.png mifrenn.png
   contour.png     after an exploration (--scenario contour): the surface recovered by touch over the true one
@@ -44,6 +45,7 @@ examples:
   softtip run --scenario contour                follow an unknown cylinder by touch, recover its shape
   softtip run --urdf my_arm.urdf --tip-frame tip --tip-axis x    your own robot (docs/robots.md)
   softtip run --view                            and replay it in the browser until Ctrl-C
+  softtip run --robot ur5 --scenario tilt --stop-on-link-contact   end at the first link (not the tip) touching
 
 the default folder is named after the scenario, the robot, the controller and every parameter changed;
 a folder that holds a run made with other parameters is refused unless --force.
@@ -224,7 +226,12 @@ def run_identity(args, sc, changed: list[str]) -> dict:
     return {"scenario": sc.name, "robot": robot_label(sc), "controller": args.controller,
             "changed": list(changed), "tip_frame": frame, "tip_axis": axis,
             "integrator": args.integrator, "seed": args.seed, "backend": args.backend,
-            "log_every": args.log_every}
+            "log_every": args.log_every, **_link_identity(args)}
+
+
+def _link_identity(args) -> dict:
+    """The link check's part of a run's identity: only when it changes the rollout (an older run matches)."""
+    return {"stop_on_link_contact": True} if getattr(args, "stop_on_link_contact", False) else {}
 
 
 def default_folder(identity: dict, unseeded_changes: list[str], urdf: bool = False) -> str:
@@ -245,8 +252,9 @@ def default_folder(identity: dict, unseeded_changes: list[str], urdf: bool = Fal
         parts.append(_token(f"tip_frame={identity['tip_frame']}"))
     if identity["tip_axis"] is not None and not urdf:
         parts.append(_token("tip_axis=" + _axis_token(identity["tip_axis"])))
-    for key, default in (("integrator", "heun"), ("seed", None), ("backend", None), ("log_every", 1)):
-        if identity[key] != default:
+    for key, default in (("integrator", "heun"), ("seed", None), ("backend", None), ("log_every", 1),
+                         ("stop_on_link_contact", None)):
+        if identity.get(key) != default:
             parts.append(_token(f"{key}={identity[key]}"))
     name = "_".join([_token(head), *parts])
     if len(name) > MAX_FOLDER_NAME:
@@ -311,6 +319,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         from ..robot.mesh_paths import check_viewer_meshes
 
         check_viewer_meshes(arm)
+    check = _link_check(args, sc, arm)  # the links' collision geometry: its meshes checked before anything is written
     robot = robot_label(sc)
     identity = run_identity(args, sc, changed)
     out = prepare_out(args.out or default_folder(identity, unseeded, urdf=sc.urdf is not None))
@@ -318,7 +327,36 @@ def _cmd_run(args: argparse.Namespace) -> int:
         check_folder_run(out, identity, args.force)
         check_foreign_files(out, args)
         record = clear_previous_run(out)
-        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity, record)
+        return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity, record,
+                         check)
+
+
+def _link_check(args, sc, arm):
+    """The check of every link against the surface (docs/scene.md), or None with --no-link-check."""
+    if getattr(args, "no_link_check", False):
+        return None
+    from ..exceptions import URDFError
+    from ..physics.link_contacts import LinkCheck
+
+    try:
+        return LinkCheck(arm, sc.surface())
+    except URDFError as e:
+        raise URDFError(e.path, f"{e.fault.rstrip('.')} (read for the links' check against the surface); or run "
+                        "with --no-link-check") from e
+
+
+def _link_lines(events, check, stopped: bool) -> list[str]:
+    """One line per link that touched the surface (or one saying none did)."""
+    if check is None:
+        return []
+    if not events:
+        return [f"link contacts: none (checked {len(check.link_names)} links every control period; the tip "
+                f"({', '.join(check.geometry.tip_links) or '-'}) and the mount excluded)"]
+    lines = [f"link contact: '{e['link']}' touched the surface at t = {e['t_first']:.4f} s, "
+             f"{e['max_depth'] * 1e3:.3g} mm deep at most" for e in events]
+    if stopped:
+        lines[-1] += " (the run stopped there: --stop-on-link-contact)"
+    return lines
 
 
 def _is_softtip_run(out: Path) -> bool:
@@ -354,7 +392,8 @@ def check_foreign_files(out: Path, args) -> None:
                            "would replace them. Choose another --out, or add --force to replace them")
 
 
-def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity, record) -> int:
+def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity, record,
+              check=None) -> int:
     from ._signals import acknowledge, was_terminated
 
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
@@ -370,10 +409,13 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     for note in notes:
         print(f"  {note}", flush=True)
     failed = None
+    stop = bool(getattr(args, "stop_on_link_contact", False)) and check is not None
+    if stop:
+        from ..sim.link_watch import run_scenario_watched as run_scenario  # chunked, ends at the first contact
     try:
         r = run_scenario(sc, args.controller, arm=arm, progress=progress_printer("simulating"),
                          raise_on_error=True, integrator=args.integrator, backend=args.backend,
-                         log_every=args.log_every)
+                         log_every=args.log_every, **({"stop": True} if stop else {}))
     except SimulationError as e:  # a diverged or interrupted rollout: save what there is
         failed = e
         r = e.rollout
@@ -381,7 +423,13 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
             acknowledge()  # the signal is acted on: the partial results are saved, then exit 130/143
     r.meta["changed"] = changed
     r.meta["notes"] = notes
+    if check is not None and "link_contacts" not in r.meta:
+        from ..sim.link_watch import rollout_link_contacts
+
+        r.meta["link_contacts"] = rollout_link_contacts(r, arm, check=check)
     s = summarize(r)
+    if check is not None:
+        s["link_contacts"] = r.meta["link_contacts"]
     s.update(controller=args.controller, scenario=sc.name, wall_time=r.meta.get("wall_time"),
              surface=sc.surface().describe(),
              parameters=sc.as_dict(), seed=args.seed, integrator=args.integrator, robot=robot,
@@ -410,6 +458,8 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
         paths.append(record.add(sv.export_html(r, out / "rollout.html")))
     print()
     print_table(_summary_rows(s))
+    for line in _link_lines(s.get("link_contacts"), check, r.message.startswith("stopped at")):
+        print(line)
     print("\nwrote:")
     for p in paths:
         print(f"  {p}")
@@ -423,6 +473,11 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
         if isinstance(failed, SimulationInterrupted):
             return 143 if was_terminated() else 130
         return 1
+    if r.message.startswith("stopped at"):  # --stop-on-link-contact: the run did what was asked
+        print(f"{r.message}; the partial rollout and its figures were written")
+        if args.view:
+            sv.serve(r)
+        return 0
     if not s.get("touched", True):
         gap = float(np.nanmin(-r.p)) * 1e3 if len(r) else float("nan")  # [mm]
         why = ("the damping controller applies no force to reach it" if args.controller == "damping"
@@ -460,6 +515,10 @@ def add_command(sub) -> None:
     p.add_argument("--no-html", action="store_true", help="skip the Meshcat animation (faster)")
     p.add_argument("--backend", choices=("kernel", "python"), default=None,
                    help="the compiled kernel (default when installed) or the pure-Python reference loop")
+    p.add_argument("--stop-on-link-contact", action="store_true", help="end the run at the first control period "
+                   "where a link other than the tip touches the surface (docs/scene.md)")
+    p.add_argument("--no-link-check", action="store_true", help="do not check the links against the surface "
+                   "(summary.json then has no link_contacts)")
     p.add_argument("--log-every", type=positive_int, default=1, metavar="N",
                    help="keep every N-th sample in the rollout (long runs: less memory; default 1)")
     p.set_defaults(func=_cmd_run)
