@@ -564,6 +564,7 @@ class LiveServer:
         snap["realtime_factor"] = self.runner.realtime_factor()
         snap["timing"] = self.runner.timing(window)
         c = self.connections
+        c.prune()  # (the server's thread: GET /state) the count of the connections open now
         snap["server"] = {"clients": len(self.clients), "fps": self.fps, "frames_sent": self.frames_sent,
                           "frames_dropped": self.frames_dropped, "connections": len(c), "connection_cap": c.cap,
                           "connections_shed": c.shed, "connections_refused": c.refused}
