@@ -167,8 +167,9 @@ def table(rows: list[dict], duration: float | None) -> str:
                      f"{yes(r['runs']) if r['loads'] else '—'} | {yes(r['converged']) if r['runs'] else '—'} | "
                      f"{_cell(r['why'])} |")
     others = [c["file"] for c in map(classify, urdf_files()) if not c["arm"]]
-    lines += ["", f"The paper scenario for {duration or 5:g} s (MiFRENN, the scenario fitted to each robot: IK start pose, "
-              "gains from the model). Not serial arms, so not in the table: " + ", ".join(f"`{o}`" for o in others) + "."]
+    lines += ["", f"The paper scenario for {duration or 5:g} s (MiFRENN, the scenario fitted to each robot: IK start "
+              "pose, gains from the model). Not serial arms, so not in the table: "
+              + ", ".join(f"`{o}`" for o in others) + "."]
     return "\n".join(lines)
 
 
