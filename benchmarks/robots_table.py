@@ -154,7 +154,8 @@ def run_all(rows: list[dict], duration: float | None) -> list[dict]:
 
 
 def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+    """A reason as a table cell: paths below example-robot-data's robots/ relative (the same on any machine)."""
+    return text.replace(f"{_share()}/", "").replace("|", "\\|").replace("\n", " ")
 
 
 def table(rows: list[dict], duration: float | None) -> str:

@@ -99,7 +99,7 @@ def test_report_largest_deviation(capsys):
 # --- cross-checks on several robots ------------------------------------------------
 
 ROBOTS = {
-    "softtip_arm3": (None, "tip"),
+    "arm3": (None, "tip"),
     "ur5": (("ur_description", "ur5_robot.urdf"), "tool0"),
     "panda": (("panda_description", "panda.urdf"), "panda_hand"),
 }
