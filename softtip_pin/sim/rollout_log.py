@@ -92,8 +92,11 @@ class RolloutLog:
 
 
 def _robot_name(arm) -> str:
-    """The robot's name in a rollout: its URDF's ``<robot name>`` (the shipped arm's is ``arm3``, its name in
-    ``softtip robots`` and ``run_scenario``), else the file's stem; a scenario's meta names it as it was asked."""
+    """The robot's name in a rollout: its URDF's ``<robot name>``, else the file's stem.
+
+    The shipped arm's is ``arm3``, its name in ``softtip robots`` and ``run_scenario``; a scenario's meta
+    names the robot as it was asked.
+    """
     from pathlib import Path
 
     summary = getattr(arm, "summary", None)
@@ -106,7 +109,8 @@ def build_rollout(rec, internals, n, success, message, arm, tip, surface, dt, in
     """A :class:`~softtip_pin.Rollout` of the first ``n`` rows of the arrays, with the run's parameters in meta."""
     kw = {k: val[:n] for k, val in rec.items()}
     info = {
-        "robot": _robot_name(arm), "urdf": arm.urdf_path, "tip_frame": arm.tip_frame, "joint_names": list(arm.joint_names),
+        "robot": _robot_name(arm), "urdf": arm.urdf_path, "tip_frame": arm.tip_frame,
+        "joint_names": list(arm.joint_names),
         "tip": init_fields(tip), "surface": surface.describe(),
         "dt": dt, "integrator": integrator, "control_period": dt * every, "sensor": init_fields(sensor),
         "controller": getattr(controller, "name", getattr(controller, "__name__", type(controller).__name__)),
