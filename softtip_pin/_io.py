@@ -127,11 +127,52 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> Path:
     os.chmod(tmp_path, 0o666 & ~umask)  # mkstemp makes 0600; results are ordinary files
     try:
         write(tmp_path)
+        for hook in tuple(_WRITE_HOOKS):  # a folder's manifest enters the file before it appears
+            hook.before(path, tmp_path)
         os.replace(tmp_path, path)
     except BaseException:
         tmp_path.unlink(missing_ok=True)
         raise
+    for hook in tuple(_WRITE_HOOKS):
+        hook.after(path)
     return path
+
+
+_WRITE_HOOKS: list = []
+
+
+@contextlib.contextmanager
+def write_hook(hook) -> Iterator[None]:
+    """Within the block, :func:`atomic_write` calls ``hook.before(path, tmp)`` once ``tmp`` holds the whole
+    content and before it is renamed to ``path``, and ``hook.after(path)`` after the rename.
+
+    An output folder's manifest (softtip_pin.cli.output.OutputRecord) records each file so, with its content
+    hash, before it appears: a run killed at any moment leaves a manifest that proves every file it wrote.
+    """
+    _WRITE_HOOKS.append(hook)
+    try:
+        yield
+    finally:
+        _WRITE_HOOKS.remove(hook)
+
+
+def sha256_file(path: str | Path, chunk: int = 1 << 20) -> str:
+    """The SHA-256 of a file's content (hex), read in chunks, never through a link."""
+    import hashlib
+
+    h = hashlib.sha256()
+    fd = os.open(path, os.O_RDONLY | _NOFOLLOW | _CLOEXEC | os.O_NONBLOCK)
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise OSError(errno.EINVAL, "not a regular file")
+        while True:
+            b = os.read(fd, chunk)
+            if not b:
+                break
+            h.update(b)
+    finally:
+        os.close(fd)
+    return h.hexdigest()
 
 
 def atomic_write_text(path: Path, text: str) -> Path:

@@ -74,81 +74,190 @@ def folder_lock(out: Path):
 
 
 MANIFEST = ".softtip-files.json"
-"""The folder's record of the files softtip wrote there (name, size, modification time)."""
+"""The folder's record of the files softtip wrote there (name, content hash, size)."""
+MANIFEST_FORMAT = 2
+"""2: each file's SHA-256, entered before the file appears ("pending") and confirmed after ("written");
+1 (softtip 0.2 to 0.4): each file's size and modification time, entered after it was written."""
+MAX_MANIFEST_BYTES = 1 << 20
+"""Largest manifest read [bytes] (one of a run is about 1 kB)."""
+MAX_SUMMARY_BYTES = 16 << 20
+"""Largest summary.json read [bytes] (a paper run's is about 5 kB, a contour run's a few 100 kB)."""
 
 
-def _stat_entry(path: Path) -> dict | None:
+def own_names() -> tuple[str, ...]:
+    """Every name softtip writes in an output folder: only files of these names are ever removed."""
+    from softtip_viz.figures import FIGURES
+
+    return (*RUN_OUTPUTS, *FIGURES, "contour.png")
+
+
+def _file_name_schema():
+    from .._schema import Str
+
+    return Str(255)
+
+
+def manifest_schema():
+    """What a manifest may hold: format 2's entries (sha256, size, state) or format 1's (size, mtime_ns)."""
+    from .._schema import Int, Obj, Str
+
+    entry = Obj({"sha256": Str(64), "size": Int(0), "mtime_ns": Int(), "state": Str(16, ("pending", "written"))},
+                extra=None)
+    return Obj({"written_by": Str(64), "format": Int(1, 100), "files": Obj(extra=entry)}, required=("files",))
+
+
+def read_json_file(path: Path, max_bytes: int, schema, what: str):
+    """A JSON file of softtip's, read whole under bounds and checked against ``schema``.
+
+    Returns ``(value, None)``, or ``(None, fault)`` with one phrase saying what is wrong (absent, not a regular
+    file, too large, too deep, not JSON, a field of the wrong type...). Never follows a symbolic link.
+    """
+    from .._io import read_regular_file
+    from .._schema import SchemaFault, check, parse_json
+
+    try:
+        data = read_regular_file(path, max_bytes, lambda fault: SchemaFault("", fault), what, follow_symlinks=False)
+        return check(parse_json(data, max_bytes), schema), None
+    except SchemaFault as e:
+        return None, str(e).rstrip(".")
+
+
+def _regular_size(path: Path) -> int | None:
     try:
         st = os.lstat(path)
-    except OSError:
+    except (OSError, ValueError):
         return None
-    if not stat.S_ISREG(st.st_mode):
-        return None
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
+    return st.st_size if stat.S_ISREG(st.st_mode) else None
 
 
 class OutputRecord:
     """The manifest of an output folder: the files softtip wrote there, and only those are ever removed.
 
-    A run clears the files the previous command recorded (:meth:`clear`) and records each file as it
-    writes it (:meth:`add`, the manifest rewritten atomically each time, so a killed run leaves an exact
-    record). A recorded file is removed only while it is still the very file written (a regular file of
-    the recorded size and modification time): a file a user put there, or replaced ours with, is kept,
-    and so is everything in a folder without a manifest (a folder of softtip before 0.2, or your own).
-    Call it while holding the folder's lock.
+    Each file a command writes through :func:`~softtip_pin._io.atomic_write` inside :meth:`recording` is
+    entered with its content's SHA-256 *before* it is renamed into place (state "pending"), and confirmed
+    after ("written"): a run killed at any moment, by SIGKILL too, leaves a manifest that proves every file
+    it wrote, so the same run again replaces them. A file is softtip's (:meth:`ours`) only while its name
+    is one softtip writes (:func:`own_names`) and its content has the recorded hash: a file a user put
+    there, or replaced ours with, is kept, whatever a manifest claims of it; so is everything in a folder
+    without a manifest (a folder of softtip before 0.2, or your own). A manifest of format 1 (sizes and
+    times, no hashes) proves nothing: its files are replaced when the run rewrites them, never removed
+    (:attr:`legacy`). A damaged manifest (:attr:`fault`) proves nothing either. Call it while holding the
+    folder's lock.
     """
 
     def __init__(self, out: Path) -> None:
         self.out = Path(out)
-        self.files: dict[str, dict] = {}
+        self.fault: str | None = None
+        self.legacy = False
+        self.files: dict[str, dict] = self.recorded()
 
     def recorded(self) -> dict[str, dict]:
-        """The manifest's files ({} when there is none, or it is damaged)."""
-        from .._io import read_regular_file
-
-        try:
-            data = read_regular_file(self.out / MANIFEST, 1 << 20, lambda fault: ValueError(fault), "a manifest",
-                                     follow_symlinks=False)
-            files = json.loads(data.decode("utf-8")).get("files", {})
-        except (ValueError, AttributeError, UnicodeDecodeError):
+        """The manifest's files ({} when there is none, or it is damaged: then :attr:`fault` says why)."""
+        path = self.out / MANIFEST
+        if not os.path.lexists(path):
             return {}
-        return {k: v for k, v in files.items() if isinstance(k, str) and "/" not in k and isinstance(v, dict)}
+        value, fault = read_json_file(path, MAX_MANIFEST_BYTES, manifest_schema(), "a manifest softtip wrote")
+        if fault is not None:
+            self.fault = fault
+            return {}
+        files = {k: v for k, v in value["files"].items() if "/" not in k and "\0" not in k and k not in ("", ".", "..")}
+        self.legacy = value.get("format", 1) < MANIFEST_FORMAT or any("sha256" not in v for v in files.values())
+        return files
 
     def ours(self, name: str, recorded: dict[str, dict] | None = None) -> bool:
-        """True when ``name`` is still the very file softtip recorded."""
-        rec = (self.recorded() if recorded is None else recorded).get(name)
-        now = _stat_entry(self.out / name)
-        return rec is not None and now is not None and now == {"size": rec.get("size"), "mtime_ns": rec.get("mtime_ns")}
+        """True when ``name`` is one softtip writes and its content is what softtip recorded (its SHA-256)."""
+        from .._io import sha256_file
+
+        rec = (self.files if recorded is None else recorded).get(name)
+        if rec is None or "sha256" not in rec or name not in own_names():
+            return False
+        size = _regular_size(self.out / name)
+        if size is None or size != rec.get("size", size):
+            return False
+        try:
+            return sha256_file(self.out / name) == rec["sha256"]
+        except OSError:
+            return False
+
+    def replaceable(self, name: str) -> bool:
+        """A file the run may write over without ``--force``: proven ours, or a format-1 manifest's own (its
+        recorded size and modification time): the same run again refreshes what an older softtip wrote."""
+        if self.ours(name):
+            return True
+        rec = self.files.get(name)
+        if rec is None or "sha256" in rec or name not in own_names():
+            return False
+        try:
+            st = os.lstat(self.out / name)
+        except (OSError, ValueError):
+            return False
+        return stat.S_ISREG(st.st_mode) and (st.st_size, st.st_mtime_ns) == (rec.get("size"), rec.get("mtime_ns"))
 
     def clear(self, names=None) -> list[str]:
-        """Remove the recorded files (of ``names``, default all) that are still ours; returns their names."""
-        recorded = self.recorded()
+        """Remove the recorded files (of ``names``, default all) that are still ours; returns their names.
+
+        A file the manifest cannot prove softtip's (no hash, another content, a name softtip never writes)
+        is kept, and its entry is dropped unless a format-1 manifest's file is still as recorded.
+        """
         removed = []
-        for name in list(recorded):
+        for name in list(self.files):
             if names is not None and name not in names:
                 continue
-            if self.ours(name, recorded):
+            if self.ours(name):
                 with contextlib.suppress(FileNotFoundError):
                     (self.out / name).unlink()
                     removed.append(name)
-        self.files = {k: v for k, v in recorded.items() if k not in removed and self.ours(k, recorded)}
+        self.files = {k: v for k, v in self.files.items()
+                      if k not in removed and (self.ours(k) or (names is not None and k not in names)
+                                               or self.replaceable(k))}
         self._write()
         return removed
 
-    def add(self, path: Path) -> Path:
-        """Record ``path`` (a file just written in the folder) as softtip's; returns it."""
+    @contextlib.contextmanager
+    def recording(self):
+        """Within the block, each own-named file :func:`atomic_write` puts in the folder is entered first."""
+        from .._io import write_hook
+
+        with write_hook(self):
+            yield self
+
+    def _mine(self, path: Path) -> bool:
         path = Path(path)
-        entry = _stat_entry(path)
-        if entry is not None and path.parent.resolve() == self.out.resolve():
-            self.files[path.name] = entry
+        return path.name in own_names() and path.parent.resolve() == self.out.resolve()
+
+    def before(self, path: Path, tmp: Path) -> None:
+        """:func:`~softtip_pin._io.write_hook`'s: ``tmp`` holds the whole content of ``path``; enter it."""
+        from .._io import sha256_file
+
+        if self._mine(path):
+            self.files[Path(path).name] = {"sha256": sha256_file(tmp), "size": os.lstat(tmp).st_size,
+                                           "state": "pending"}
+            self._write()
+
+    def after(self, path: Path) -> None:
+        """:func:`~softtip_pin._io.write_hook`'s: ``path`` is in place; confirm its entry."""
+        entry = self.files.get(Path(path).name)
+        if self._mine(path) and entry is not None and entry.get("state") == "pending":
+            entry["state"] = "written"
+            self._write()
+
+    def add(self, path: Path) -> Path:
+        """Record ``path`` (a file just written in the folder) as softtip's, if :meth:`recording` did not yet."""
+        from .._io import sha256_file
+
+        path = Path(path)
+        entry = self.files.get(path.name)
+        if self._mine(path) and _regular_size(path) is not None and (entry is None or entry.get("state") != "written"):
+            self.files[path.name] = {"sha256": sha256_file(path), "size": os.lstat(path).st_size, "state": "written"}
             self._write()
         return path
 
     def _write(self) -> None:
         from .._io import atomic_write_text
 
-        atomic_write_text(self.out / MANIFEST, json.dumps({"written_by": "softtip", "files": self.files},
-                                                          indent=1) + "\n")
+        atomic_write_text(self.out / MANIFEST, json.dumps({"written_by": "softtip", "format": MANIFEST_FORMAT,
+                                                           "files": self.files}, indent=1) + "\n")
+        self.legacy = any("sha256" not in v for v in self.files.values())
 
 
 def clear_previous_run(out: Path) -> OutputRecord:
@@ -162,8 +271,14 @@ def clear_previous_run(out: Path) -> OutputRecord:
 
     from .._io import remove_stale_temporaries
 
-    remove_stale_temporaries(out, (*RUN_OUTPUTS, *FIGURES, MANIFEST))
+    remove_stale_temporaries(out, (*RUN_OUTPUTS, *FIGURES, "contour.png", MANIFEST))
     record = OutputRecord(out)
+    if record.fault is not None:
+        print(f"note: {out}/{MANIFEST} was damaged ({record.fault}); it proves no file softtip's, so none is "
+              "removed; a new one is written")
+    elif record.legacy:
+        print(f"note: {out}/{MANIFEST} is an older softtip's (sizes and times, no content hashes): it proves no file "
+              "softtip's, so none is removed; those this run writes again are replaced")
     record.clear()
     return record
 

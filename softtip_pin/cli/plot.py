@@ -21,14 +21,15 @@ def _cmd_plot(args) -> int:
         from .._io import remove_stale_temporaries
 
         remove_stale_temporaries(out, (*sv.FIGURES, "rollout.html", MANIFEST))
-        record = OutputRecord(out)
-        written = [record.add(w) for w in sv.plot_rollout(r, out)]
-        for path in written:
-            print(f"wrote {path}")
-        # another rollout's figure (mifrenn.png beside an oracle run): removed only if softtip wrote it
-        record.clear(set(sv.FIGURES) - {Path(w).name for w in written})
-        if args.html:
-            print(f"wrote {record.add(sv.export_html(r, out / 'rollout.html'))}")
+        record = OutputRecord(out)  # each figure entered, with its hash, before it appears
+        with record.recording():
+            written = [record.add(w) for w in sv.plot_rollout(r, out)]
+            for path in written:
+                print(f"wrote {path}")
+            # another rollout's figure (mifrenn.png beside an oracle run): removed only if softtip wrote it
+            record.clear(set(sv.FIGURES) - {Path(w).name for w in written})
+            if args.html:
+                print(f"wrote {record.add(sv.export_html(r, out / 'rollout.html'))}")
     return 0
 
 

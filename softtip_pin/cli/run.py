@@ -238,13 +238,12 @@ def check_folder_run(out: Path, identity: dict, force: bool) -> None:
     """
     from ..exceptions import SofttipError
 
-    summary_path = out / "summary.json"
-    if force or not summary_path.is_file():
+    if force:
         return
-    try:
-        stored = _stored_identity(json.loads(summary_path.read_text()))
-    except (OSError, ValueError, AttributeError):
-        return  # no summary softtip can read: nothing identifies a run to protect (clear_previous_run decides)
+    summary = _read_summary(out)
+    if summary is None:
+        return  # no summary softtip can read: nothing identifies a run to protect (check_foreign_files decides)
+    stored = _stored_identity(summary)
     if all(stored.get(k) == identity.get(k) for k in set(identity) | set(stored)):
         return
     raise SofttipError(f"{out} holds a run with other parameters ({_describe(stored)}); this run is "
@@ -279,13 +278,35 @@ def _cmd_run(args: argparse.Namespace) -> int:
         return _run_into(args, sc, arm, notes, changed, robot, out, run_scenario, summarize, identity, record)
 
 
+def _summary_schema():
+    """The fields of a summary.json that identify its run (the rest: bounded only)."""
+    from .._schema import Int, List, Nullable, Obj, OneOf, Str, Vec
+
+    text = Nullable(Str(1000))
+    changed = Nullable(List(Str(1000), 1000))
+    run = Obj({"scenario": text, "robot": text, "controller": text, "changed": changed, "tip_frame": text,
+               "tip_axis": Nullable(Vec(3)), "integrator": text, "seed": Nullable(Int()), "backend": text,
+               "log_every": Nullable(Int(1))})
+    return Obj({"run": run, "scenario": text, "robot": text, "controller": text, "changed": changed,
+                "integrator": text, "seed": Nullable(OneOf((Int(), Str(100))))})
+
+
+def _read_summary(out: Path) -> dict | None:
+    """The folder's summary.json read whole (bounded, checked); None when absent or not a softtip summary."""
+    import os
+
+    from .output import MAX_SUMMARY_BYTES, read_json_file
+
+    if not os.path.lexists(out / "summary.json"):
+        return None
+    summary, _ = read_json_file(out / "summary.json", MAX_SUMMARY_BYTES, _summary_schema(), "a summary.json")
+    return summary
+
+
 def _is_softtip_run(out: Path) -> bool:
     """A folder a softtip before the manifest wrote: its summary.json is a softtip summary."""
-    try:
-        s = json.loads((out / "summary.json").read_text(encoding="utf-8"))
-    except (OSError, ValueError, UnicodeDecodeError):
-        return False
-    return isinstance(s, dict) and isinstance(s.get("controller"), str) and ("run" in s or "scenario" in s)
+    s = _read_summary(out)
+    return s is not None and isinstance(s.get("controller"), str) and ("run" in s or "scenario" in s)
 
 
 def check_foreign_files(out: Path, args) -> None:
@@ -300,16 +321,16 @@ def check_foreign_files(out: Path, args) -> None:
     from .output import MANIFEST, OutputRecord
 
     record = OutputRecord(out)
-    recorded = record.recorded()
-    legacy = not (out / MANIFEST).exists() and _is_softtip_run(out)
+    no_manifest = not (out / MANIFEST).exists() and not (out / MANIFEST).is_symlink() and _is_softtip_run(out)
     names = [n for n in (*RUN_OUTPUTS, *FIGURES) if not (n == "rollout.html" and args.no_html)]
     foreign = [n for n in names if (out / n).exists() or (out / n).is_symlink()]
-    foreign = [n for n in foreign if not record.ours(n, recorded)]
-    if foreign and not legacy and not args.force:
+    foreign = [n for n in foreign if not record.replaceable(n)]
+    if foreign and not no_manifest and not args.force:
         from ._table import shown
 
-        raise SofttipError(f"{out} holds files softtip did not write ({shown(', '.join(foreign), 200)}); this run "
-                           "would replace them. Choose another --out, or add --force to replace them")
+        why = f" (its {MANIFEST} is damaged: {shown(record.fault, 120)})" if record.fault else ""
+        raise SofttipError(f"{out} holds files softtip did not write ({shown(', '.join(foreign), 200)}){why}; this "
+                           "run would replace them. Choose another --out, or add --force to replace them")
 
 
 def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity, record) -> int:
@@ -345,6 +366,13 @@ def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, sum
     contour = _contour(r, arm, sc)
     if contour is not None:
         s["contour"] = contour[0]
+    with record.recording():  # each file entered in the manifest, with its hash, before it appears
+        return _write_results(args, sc, r, s, out, record, contour, failed)
+
+
+def _write_results(args, sc, r, s, out: Path, record, contour, failed) -> int:
+    from ._signals import was_terminated
+
     paths = [record.add(r.save(out / "rollout.npz"))]
     from .._io import atomic_write_text
     from ..sim.rollout import _jsonable

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write
+from .._schema import Any_, Bool, Int, List, Nullable, Num, Obj, SchemaFault, Str, Vec, check, parse_json
 from ..exceptions import SofttipError
 
 __all__ = ["Rollout", "ARRAY_FIELDS", "FORMAT", "MAX_UNPACKED_BYTES"]
@@ -176,6 +177,10 @@ class Rollout:
                         nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
                         if nbytes > budget or nbytes > info.file_size:
                             raise damaged(f"{info.filename[:60]!r} claims {nbytes} bytes")
+                        if info.filename == "header_json.npy" and (dtype.kind != "U" or shape != () or
+                                                                   dtype.itemsize > 4 * MAX_HEADER_CHARS):
+                            raise damaged(f"its header is {dtype.itemsize // 4} characters of {dtype}, not one text "
+                                          f"of at most {MAX_HEADER_CHARS}")
                         budget -= nbytes
                     with zf.open(info) as fh:  # read_array after the checks: the CRC is checked at its end
                         arrays[info.filename[:-4]] = np.lib.format.read_array(fh, allow_pickle=False)
@@ -185,29 +190,29 @@ class Rollout:
                 TypeError, KeyError, IndexError, OverflowError, NotImplementedError, RuntimeError,
                 UnicodeDecodeError, SyntaxError) as e:
             raise damaged(f"{type(e).__name__}: {str(e)[:120]}") from None
+        if "header_json" not in arrays:
+            raise damaged("no header")
         try:
-            header = json.loads(str(arrays["header_json"][()]))
-            if not isinstance(header, dict) or not isinstance(header.get("meta"), dict):
-                raise ValueError("header")
-            success, message, meta = header["success"], header["message"], header["meta"]
-            if not isinstance(success, bool) or not isinstance(message, str):
-                raise ValueError("header")
-        except (KeyError, ValueError, TypeError, IndexError, RecursionError):
-            raise damaged("no valid header") from None
-        if header.get("format") != FORMAT:
-            raise SofttipError(f"{path}: a rollout of format {header.get('format')!r:.40}, this softtip-pin reads "
-                               f"format {FORMAT}; re-run the simulation to write it anew")
+            header = parse_json(str(arrays["header_json"][()]), MAX_HEADER_CHARS, max_text=MAX_META_TEXT)
+            if isinstance(header, dict) and header.get("format") != FORMAT:
+                raise SofttipError(f"{path}: a rollout of format {header.get('format')!r:.40}, this softtip-pin "
+                                   f"reads format {FORMAT}; re-run the simulation to write it anew")
+            check(header, HEADER_SCHEMA, "header")
+        except SchemaFault as e:
+            where = e.where.removeprefix("header.") if e.where != "header" else ""
+            raise damaged(f"{where or 'its header'} {e.what}") from None
+        success, message, meta = header["success"], header["message"], header["meta"]
         missing = [f for f in ARRAY_FIELDS if f not in arrays]
         if missing:
             raise damaged(f"missing {', '.join(missing[:5])}")
         t = arrays[ARRAY_FIELDS[0]]
-        if t.ndim != 1 or t.dtype.kind != "f" or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
-            raise damaged(f"'{ARRAY_FIELDS[0]}' is not a finite, non-decreasing time grid")
+        if t.ndim != 1 or t.dtype != np.float64 or not np.all(np.isfinite(t)) or np.any(np.diff(t) < 0):
+            raise damaged(f"'{ARRAY_FIELDS[0]}' is not a finite, non-decreasing float64 time grid")
         internals = {k[len("internal__"):]: v for k, v in arrays.items() if k.startswith("internal__")}
-        for name, arr in [*((f, arrays[f]) for f in ARRAY_FIELDS), *internals.items()]:
-            if arr.dtype.kind not in "biuf" or arr.ndim not in (1, 2) or arr.shape[0] != t.shape[0]:
-                raise damaged(f"'{name[:60]}' has shape {arr.shape} and type {arr.dtype}, not one numeric row "
-                              f"per sample of {t.shape[0]}")
+        unknown = [k for k in arrays if k not in ARRAY_FIELDS and k != "header_json" and not k.startswith("internal__")]
+        if unknown:
+            raise damaged(f"an array {unknown[0][:60]!r} that is not a rollout's")
+        _check_arrays(arrays, internals, damaged)
         _check_content(arrays, meta, damaged)
         kw = {f: arrays[f] for f in ARRAY_FIELDS}
         return cls(**kw, internals=internals, success=success, message=message, meta=meta)
@@ -227,35 +232,101 @@ MAX_TIME = 1e6
 """Latest time a rollout file may hold [s] (simulate() runs at most 1e5 s)."""
 MAX_META_TEXT = 100_000
 """Longest text a rollout's header may hold in one field [characters] (a controller's name, a URDF path)."""
+MAX_HEADER_CHARS = 2_000_000
+"""Longest header a rollout file may hold [characters]; a paper run's is about 5 000."""
+
+_POS = Num(0.0, low_open=True)
+_NONNEG = Num(0.0)
+_VEC3 = Vec(3)
+_AXIS = Vec(3, nonzero=True)
+_NAME = Str(256)
+_TIP = Obj({"radius": _POS, "young_modulus": _POS, "damping": _NONNEG, "friction": _NONNEG, "law": Str(64),
+            "axis": _AXIS})
+
+
+def _surface_kind(d: dict):
+    kind = d.get("kind", "plane")
+    if kind == "plane":
+        return None
+    return Obj({"center": _VEC3, "radius": _POS, "inside": Bool(), **({"axis": _AXIS} if kind == "cylinder" else {})},
+               required=("center", "radius", *(("axis",) if kind == "cylinder" else ())))
+
+
+_SURFACE = Obj({"kind": Str(16, ("plane", "sphere", "cylinder")), "point": _VEC3, "normal": _AXIS,
+                "bend_axis": _AXIS}, when=_surface_kind)
+_STEP = List(Num(finite=False), max_items=3, min_items=3)
+_SETPOINTS = Obj({"f_n": Num(), "f_t": Num(), "ramp": _NONNEG, "steps": List(_STEP, 10_000),
+                  "approach_speed": Num(finite=False), "slide_speed": Num(finite=False),
+                  "slide_start": Num(finite=False), "slide_period": Num(finite=False)})
+_SCENARIO = Obj({"name": _NAME, "description": Str(MAX_META_TEXT), "robot": Nullable(_NAME),
+                 "urdf": Nullable(Str(4096)), "tip_frame": Nullable(_NAME), "tip": _TIP, "surface_shape": _NAME,
+                 "nominal": Obj({"radius": _POS, "young_modulus": _POS, "normal": _AXIS, "axis": _AXIS,
+                                 "bend_axis": _AXIS}),
+                 "setpoints": _SETPOINTS, "mifrenn": Obj(), "gains": Obj(), "sensor": Obj(), "extras": Obj(),
+                 "duration": _NONNEG, "dt": _POS, "control_period": _POS})
+META_SCHEMA = Obj({
+    "urdf": Nullable(Str(4096)), "tip_frame": _NAME, "joint_names": List(_NAME, 1024), "tip": _TIP,
+    "surface": _SURFACE, "dt": _POS, "integrator": Str(64), "control_period": _POS, "sensor": Obj(),
+    "controller": Str(1000), "scenario": _SCENARIO, "notes": List(Str(10_000), 1000), "robot": Nullable(_NAME),
+    "changed": List(Str(1000), 1000), "backend": Str(64), "controller_compiled": Bool(),
+    "extra_pieces": Int(0), "wall_time": Num(finite=False), "loop_time": Num(finite=False),
+    "real_time_factor": Num(finite=False),
+})
+"""What a rollout's ``meta`` may hold: every field softtip reads, typed and bounded (others: bounded only)."""
+HEADER_SCHEMA = Obj({"success": Bool(), "message": Str(MAX_META_TEXT), "meta": META_SCHEMA, "format": Any_()},
+                    required=("success", "message", "meta"))
+
+BOOL_FIELDS = ("contact", "slip")
+WIDTHS = {"lam": 2, "wrench": 6, "o4": 3, "o5": 3, "op": 3}
+"""Columns of the 2-D fields of fixed width (q, v, tau: the robot's; the rest are one value a sample)."""
+
+
+def _check_arrays(arrays: dict, internals: dict, damaged) -> None:
+    """Every array's type and shape: float64 (contact, slip: bool), one row per sample of ``t``, fixed widths."""
+    n = arrays["t"].shape[0]
+    for name in ARRAY_FIELDS:
+        arr = arrays[name]
+        want = "bool" if name in BOOL_FIELDS else "float64"
+        if arr.dtype != np.dtype(want):
+            raise damaged(f"'{name}' is {arr.dtype}, not {want}")
+        ndim = 2 if name in ("q", "v", "tau") or name in WIDTHS else 1
+        if arr.ndim != ndim or arr.shape[0] != n or (name in WIDTHS and arr.shape[1] != WIDTHS[name]):
+            cols = f" of {WIDTHS[name]} columns" if name in WIDTHS else ""
+            raise damaged(f"'{name}' has shape {arr.shape}, not {ndim}-D{cols} with one row per sample of {n}")
+    for name, arr in internals.items():
+        if arr.dtype.kind not in "biuf" or arr.ndim not in (1, 2) or arr.shape[0] != n:
+            raise damaged(f"'{name[:60]}' has shape {arr.shape} and type {arr.dtype}, not one numeric row "
+                          f"per sample of {n}")
 
 
 def _check_content(arrays: dict, meta: dict, damaged) -> None:
     """What a rollout file must hold beyond its shapes.
 
-    Float64 states, finite q and v, times a simulation can have, q/v/tau widths of one robot, and a header
-    whose fields have their types.
+    Times a simulation can have, finite q and v, q/v/tau widths of one robot, as many joint names as
+    velocities, and a surface the physics can build.
     """
     t = arrays["t"]
     if len(t) == 0:
         raise damaged("no samples")
     if t[0] < 0.0 or t[-1] > MAX_TIME:
         raise damaged(f"times from {t[0]:.3g} s to {t[-1]:.3g} s, outside [0, {MAX_TIME:g}] s")
-    for name in ("t", "q", "v", "tau", "p", "f_n", "f_t", "wrench"):
-        if name in arrays and arrays[name].dtype != np.float64:
-            raise damaged(f"'{name}' is {arrays[name].dtype}, not float64")
     q, v, tau = arrays["q"], arrays["v"], arrays["tau"]
-    if q.ndim != 2 or v.ndim != 2 or tau.ndim != 2 or v.shape[1] != tau.shape[1] or not \
-            v.shape[1] <= q.shape[1] <= 2 * v.shape[1] + 1:
+    if v.shape[1] != tau.shape[1] or not v.shape[1] <= q.shape[1] <= 2 * v.shape[1] + 1:
         raise damaged(f"q, v and tau of {q.shape[1:]}, {v.shape[1:]} and {tau.shape[1:]} columns do not describe "
                       "one robot")
     if not (np.isfinite(q).all() and np.isfinite(v).all()):
         raise damaged("q or v is not finite (NaN or inf)")
-    for key in ("surface", "tip", "sensor", "scenario"):
-        if key in meta and not isinstance(meta[key], dict):
-            raise damaged(f"meta '{key}' is a {type(meta[key]).__name__}, not a description")
-    for key, val in meta.items():
-        if isinstance(val, str) and len(val) > MAX_META_TEXT:
-            raise damaged(f"meta '{str(key)[:40]}' is {len(val)} characters long, over {MAX_META_TEXT}")
+    names = meta.get("joint_names")
+    if names is not None and len(names) != v.shape[1]:
+        raise damaged(f"meta.joint_names has {len(names)} names for {v.shape[1]} joint velocities")
+    for key in ("surface",):
+        if key in meta:
+            from ..physics.surface import Surface
+
+            try:
+                Surface.from_description(meta[key])
+            except (ValueError, TypeError, KeyError, ArithmeticError) as e:  # SofttipError/ParameterError too
+                raise damaged(f"meta.{key} is not a surface ({str(e)[:120]})") from None
 
 
 def _normalised(meta: dict) -> dict:
