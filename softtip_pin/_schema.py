@@ -43,6 +43,7 @@ class SchemaFault(ValueError):
     """A file's value that fails its schema: ``where`` (a dotted path) and ``what`` (one phrase)."""
 
     def __init__(self, where: str, what: str) -> None:
+        where = where if len(where) <= 120 else where[:119] + "…"
         self.where, self.what = where, what
         super().__init__(f"{where} {what}" if where else what)
 
@@ -101,22 +102,22 @@ def parse_json(text: str | bytes, max_chars: int, *, max_depth: int = MAX_DEPTH,
             raise
         raise SchemaFault("", f"is not valid JSON ({str(e)[:80]})") from None
     nodes = 0
-    stack = [value]
+    stack: list = [(value, "")]
     while stack:
-        x = stack.pop()
+        x, where = stack.pop()
         nodes += 1
         if nodes > max_nodes:
             raise SchemaFault("", f"holds more than {max_nodes} values")
         if isinstance(x, str):
             if len(x) > max_text:
-                raise SchemaFault("", f"holds a text of {len(x)} characters (at most {max_text})")
+                raise SchemaFault(where, f"is a text of {len(x)} characters (at most {max_text})")
         elif isinstance(x, list):
-            stack.extend(x)
+            stack.extend((v, f"{where}[{i}]") for i, v in enumerate(x))
         elif isinstance(x, dict):
             for k, v in x.items():
                 if len(k) > max_text:
-                    raise SchemaFault("", f"holds a key of {len(k)} characters (at most {max_text})")
-                stack.append(v)
+                    raise SchemaFault(where, f"has a key of {len(k)} characters (at most {max_text})")
+                stack.append((v, f"{where}.{k}" if where else k))
     return value
 
 

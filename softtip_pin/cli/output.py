@@ -160,7 +160,11 @@ class OutputRecord:
         if fault is not None:
             self.fault = fault
             return {}
-        files = {k: v for k, v in value["files"].items() if "/" not in k and "\0" not in k and k not in ("", ".", "..")}
+        files = value["files"]
+        bad = next((k for k in files if "/" in k or "\0" in k or k in ("", ".", "..") or len(k) > 255), None)
+        if bad is not None:
+            self.fault = f"files holds {bad[:40]!r}, not a file name"
+            return {}
         self.legacy = value.get("format", 1) < MANIFEST_FORMAT or any("sha256" not in v for v in files.values())
         return files
 
