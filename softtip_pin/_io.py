@@ -143,10 +143,10 @@ _WRITE_HOOKS: list = []
 
 @contextlib.contextmanager
 def write_hook(hook) -> Iterator[None]:
-    """Within the block, :func:`atomic_write` calls ``hook.before(path, tmp)`` once ``tmp`` holds the whole
-    content and before it is renamed to ``path``, and ``hook.after(path)`` after the rename.
+    """Within the block, :func:`atomic_write` calls ``hook.before(path, tmp)`` and ``hook.after(path)``.
 
-    An output folder's manifest (softtip_pin.cli.output.OutputRecord) records each file so, with its content
+    ``before`` once ``tmp`` holds the whole content and before it is renamed to ``path``, ``after`` after
+    the rename. An output folder's manifest (softtip_pin.cli.output.OutputRecord) records each file so, with its content
     hash, before it appears: a run killed at any moment leaves a manifest that proves every file it wrote.
     """
     _WRITE_HOOKS.append(hook)

@@ -169,7 +169,9 @@ class Num(Schema):
             if self.finite:
                 raise SchemaFault(where, f"is {f}, not {self._what()}")
             return
-        ok = (f > self.low if self.low_open else f >= self.low) and (f < self.high if self.high_open else f <= self.high)
+        above = f > self.low if self.low_open else f >= self.low
+        below = f < self.high if self.high_open else f <= self.high
+        ok = above and below
         if not ok:
             raise SchemaFault(where, f"is {f:g}, not {self._what()}")
 

@@ -165,7 +165,8 @@ def test_own_controller_and_empty_meta_rollouts_still_load(arm, tmp_path):
     def mine(t, q, v, sensors):
         return np.zeros(arm.nv)
 
-    r = st.simulate(arm, sc.tip, sc.surface(), mine, sc.q0, duration=0.02, meta={"experiment": {"id": 7, "tags": ["a"]}})
+    r = st.simulate(arm, sc.tip, sc.surface(), mine, sc.q0, duration=0.02,
+                    meta={"experiment": {"id": 7, "tags": ["a"]}})
     assert Rollout.load(r.save(tmp_path / "mine.npz")).equals(r)
     bare = Rollout(**{f: getattr(r, f) for f in ("t", "q", "v", "tau", "p", "theta_p", "f_n", "f_t", "f_t2", "f_c",
                                                  "lam", "wrench", "contact", "slip", "cone_ratio", "o4", "o5", "op",

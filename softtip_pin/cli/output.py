@@ -184,8 +184,11 @@ class OutputRecord:
             return False
 
     def replaceable(self, name: str) -> bool:
-        """A file the run may write over without ``--force``: proven ours, or a format-1 manifest's own (its
-        recorded size and modification time): the same run again refreshes what an older softtip wrote."""
+        """A file the run may write over without ``--force``: proven ours, or a format-1 manifest's own.
+
+        A format-1 entry counts while the file has its recorded size and modification time: the same run
+        again refreshes what an older softtip wrote (it never removes it: :meth:`clear`).
+        """
         if self.ours(name):
             return True
         rec = self.files.get(name)

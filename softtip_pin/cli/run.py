@@ -334,7 +334,7 @@ def check_foreign_files(out: Path, args) -> None:
 
 
 def _run_into(args, sc, arm, notes, changed, robot, out: Path, run_scenario, summarize, identity, record) -> int:
-    from ._signals import acknowledge, was_terminated
+    from ._signals import acknowledge
 
     print(f"softtip run: {sc.name} scenario on {_robot_line(sc, arm)}, {args.controller} controller, "
           f"{sc.duration:g} s at dt = {sc.dt:g} s ({args.integrator}), control at {1 / sc.control_period:g} Hz",
