@@ -327,3 +327,14 @@ def test_plot_of_a_hostile_rollout_ends_on_sigterm(kind, good_arrays, tmp_path):
     # 2: refused before the signal came; 143: the signal ended it; -15: it came before the handler was installed
     assert proc.returncode in (2, 143, -signal.SIGTERM), err
     assert "Traceback" not in err and "internal error" not in err, err
+
+
+def test_plot_keeps_the_runs_files_in_the_manifest(tmp_path, capsys):
+    """`softtip plot` into a run's folder keeps rollout.npz and summary.json recorded: the run can be re-run."""
+    out = tmp_path / "D"
+    assert main([*RUN, "--out", str(out)]) == 0
+    assert main(["plot", str(out)]) == 0
+    names = set(json.loads((out / ".softtip-files.json").read_text())["files"])
+    assert {"rollout.npz", "summary.json", "forces.png"} <= names
+    capsys.readouterr()
+    assert main([*RUN, "--out", str(out)]) == 0, capsys.readouterr().err
