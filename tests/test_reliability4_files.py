@@ -338,3 +338,16 @@ def test_plot_keeps_the_runs_files_in_the_manifest(tmp_path, capsys):
     assert {"rollout.npz", "summary.json", "forces.png"} <= names
     capsys.readouterr()
     assert main([*RUN, "--out", str(out)]) == 0, capsys.readouterr().err
+
+
+def test_bounded_parse_counts_depth_outside_strings_and_bounds_every_value():
+    from softtip_pin._schema import SchemaFault, parse_json
+
+    assert parse_json('{"a": "[[[[[[", "b": [[1], {"c": [2]}]}', 1000, max_depth=4) == \
+        {"a": "[[[[[[", "b": [[1], {"c": [2]}]}  # brackets inside a string are not nesting
+    for text, needle in [("[" * 40 + "]" * 40, "levels deep"), ('{"x": ' + "9" * 400 + "}", "digits"),
+                         (json.dumps({"a": [{"b": "x" * 200_001}]}), "a[0].b is a text of 200001"),
+                         (json.dumps(list(range(200_000))), "more than"), ("[1,", "not valid JSON"),
+                         (b"\xff", "not UTF-8")]:
+        with pytest.raises(SchemaFault, match=needle.replace("[", r"\[").replace("]", r"\]")):
+            parse_json(text, 10**7)
