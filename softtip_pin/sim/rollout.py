@@ -137,8 +137,11 @@ class Rollout:
         over :data:`MAX_ROLLOUT_FILE_BYTES`, not a zip of ``.npy`` arrays, or whose arrays would
         unpack to more than :data:`MAX_UNPACKED_BYTES` (each array's header is read first, so a
         4 MB file that unpacks to 4 GB is refused in milliseconds); then a truncated or bit-flipped
-        member (CRC), an object array, a missing field of :data:`ARRAY_FIELDS`, a field that is
-        not numeric, not 1-D or 2-D, or not one row per sample of ``t``, or a damaged header.
+        member (CRC), an object array, a missing field of :data:`ARRAY_FIELDS`, a field not of its
+        type (float64; ``contact``, ``slip``: bool) or shape (one row per sample of ``t``, fixed widths),
+        an array that is not a rollout's, or a header that fails :data:`HEADER_SCHEMA` (read whole under
+        the bounds of :func:`softtip_pin._schema.parse_json`: size, depth, values, every nested text).
+        The message names the first field that fails.
         """
         import io
         import zipfile
