@@ -12,6 +12,7 @@ import numpy as np
 from .._io import atomic_write
 from .._schema import Any_, Bool, Int, List, Nullable, Num, Obj, SchemaFault, Str, Vec, check, parse_json
 from ..exceptions import SofttipError
+from ..physics.surface import SURFACE_KINDS
 
 __all__ = ["Rollout", "ARRAY_FIELDS", "FORMAT", "MAX_UNPACKED_BYTES"]
 
@@ -248,14 +249,15 @@ _TIP = Obj({"radius": _POS, "young_modulus": _POS, "damping": _NONNEG, "friction
 
 
 def _surface_kind(d: dict):
+    """A curved kind's own fields (another kind's are checked by ``Surface.from_description`` in _check_content)."""
     kind = d.get("kind", "plane")
-    if kind == "plane":
+    if kind not in ("sphere", "cylinder"):
         return None
     return Obj({"center": _VEC3, "radius": _POS, "inside": Bool(), **({"axis": _AXIS} if kind == "cylinder" else {})},
                required=("center", "radius", *(("axis",) if kind == "cylinder" else ())))
 
 
-_SURFACE = Obj({"kind": Str(16, ("plane", "sphere", "cylinder")), "point": _VEC3, "normal": _AXIS,
+_SURFACE = Obj({"kind": Str(16, SURFACE_KINDS), "point": _VEC3, "normal": _AXIS,
                 "bend_axis": _AXIS}, when=_surface_kind)
 _STEP = List(Num(finite=False), max_items=3, min_items=3)
 _SETPOINTS = Obj({"f_n": Num(), "f_t": Num(), "ramp": _NONNEG, "steps": List(_STEP, 10_000),
