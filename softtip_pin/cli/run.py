@@ -73,6 +73,9 @@ def _summary_rows(s: dict) -> list[tuple[str, str]]:
     ]
     if s.get("changed"):
         rows.append(("changed parameters", ", ".join(s["changed"])))
+    if "normal_identified" in s:  # a plane-learning controller (docs/mifrenn.md §10)
+        rows.append(("surface normal identified", "yes" if s["normal_identified"] else
+                     f"NO: {s.get('normal_identified_why')} (its own errors are no evidence)"))
     if not touched:
         return rows + [
             ("converged (both errors < 2 % of f_d)", "n/a: never touched the surface"),
