@@ -164,7 +164,6 @@ void expose_controllers(nb::module_ &m) {
         g["travel"] = d.travel;
         g["rejected"] = d.rejected;
         g["p_roll"] = std::isnan(d.p_roll) ? nb::none() : nb::cast(d.p_roll);
-        g["p_abs"] = std::isnan(d.p_abs) ? nb::none() : nb::cast(d.p_abs);
         g["slide_mu"] = d.slide_mu;
         g["omega"] = Eigen::Vector3d(d.omega);
         g["F_world"] = Eigen::Vector3d(d.F_world);

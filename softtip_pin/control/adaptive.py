@@ -70,8 +70,7 @@ class GeometryLearningController(ForceController):
         self._path = 0.0  # the path input: the tip centre's travel along the estimated tangent, in contact [m]
         self._travel = 0.0  # the identifying motion learned from: sum of |s_psi| dt rolling, |v_c| dt sliding [m]
         self._rejected = 0.0  # the normal motion rejected as no plane within the bound explains it [m]
-        self._p_roll: float | None = None  # the nominal depth at the last rolling sample (from the measured N)
-        self._p_abs: float | None = None  # ... and from the measured force's magnitude (the slide detector's)
+        self._p_roll: float | None = None  # the nominal depth at the last rolling sample
         self._omega = np.zeros(3)
         self._F = np.zeros(3)
         self._slide_mu = math.nan  # the friction the last accepted slide measured
@@ -215,24 +214,19 @@ class GeometryLearningController(ForceController):
         d = self._d_hat
         wxn = (w[1] * n[2] - w[2] * n[1], w[2] * n[0] - w[0] * n[2], w[0] * n[1] - w[1] * n[0])
         v4 = self._v4
+        vc = np.array([v4[0] + pdot_hat * n[0] - d * wxn[0], v4[1] + pdot_hat * n[1] - d * wxn[1],
+                       v4[2] + pdot_hat * n[2] - d * wxn[2]])
+        speed = math.sqrt(vc[0] * vc[0] + vc[1] * vc[1] + vc[2] * vc[2])
         F = self._F
         f_abs = math.sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2])
-        # the speed along the surface, free of the estimate: the tip centre's speed less the rolling, with the
-        # pressing (|pdot|, from the force's magnitude through the nominal stiffness) removed in quadrature
-        p_abs = math.sqrt(f_abs / (math.pi * st.young_modulus))
-        pdot_abs = (p_abs - self._p_abs) / dt if self._p_abs is not None and dt > 0.0 else 0.0
-        self._p_abs = p_abs
-        u = (v4[0] - d * wxn[0], v4[1] - d * wxn[1], v4[2] - d * wxn[2])
-        v_t = math.sqrt(max(0.0, u[0] * u[0] + u[1] * u[1] + u[2] * u[2] - pdot_abs * pdot_abs))
         # the force gate against the current (ramped) target: the slide's direction needs a force, not the full
         # one, and the first press slides from the start of the ramp past atan(mu)
-        if v_t < max(st.slide_speed, st.slide_ratio * abs(pdot_abs)) or f_abs < st.learn_force * self.targets[0]:
+        if (speed < max(st.slide_speed, st.slide_ratio * abs(pdot_hat))
+                or f_abs < st.learn_force * self.targets[0]):
             return False
-        vc = np.array([u[0] + pdot_hat * n[0], u[1] + pdot_hat * n[1], u[2] + pdot_hat * n[2]])
-        speed = math.sqrt(vc[0] * vc[0] + vc[1] * vc[1] + vc[2] * vc[2])
         n_m, mu = slide_normal(F, vc)
-        if not mu > 0.0:  # the friction does not oppose the motion: not a Coulomb slide (nor is it a roll)
-            return True
+        if not mu > 0.0:  # the friction does not oppose the motion: not a Coulomb slide
+            return False
         self._slide_mu = mu
         n0, t10 = self._n0, self._t10
         psi_m = math.atan2(n_m[0] * t10[0] + n_m[1] * t10[1] + n_m[2] * t10[2],

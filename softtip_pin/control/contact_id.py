@@ -116,7 +116,7 @@ class MiFRENNSettings:
     # learning from the slide (docs/mifrenn.md §10): the Yoshikawa-Sudou normal n ~ f - (f.v)v while the tip slides
     slide_identify: bool = True  # the learners take it as a measurement of the plane (force-velocity: always)
     slide_speed: float = 1e-3  # [m/s] the contact point's speed along the surface that counts as a slide ...
-    slide_ratio: float = 0.5  # [-] ... and at least this fraction of the depth's rate (not a press read wrong)
+    slide_ratio: float = 2.0  # [-] ... and at least this many times the depth's rate (no press explains it)
     # the inputs the plane angle psi_hat reads (of `inputs`; docs/mifrenn.md §9): geometry, where the contact is, not
     # how hard it is pressed; the lever delta_hat reads every input (the penetration grows with the force)
     plane_inputs: tuple[str, ...] = ("angle", "path")

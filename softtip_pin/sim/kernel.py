@@ -235,7 +235,6 @@ def _sync_back(ctrl, kc, n_rules: int, internals: dict, n_logged: int) -> None:
         ctrl._eps, ctrl._eta, ctrl._m_hold, ctrl._hold = float(g["eps"]), float(g["eta"]), float(g["m_hold"]), g["hold"]
         ctrl._path, ctrl._p_hat = float(g["path"]), g["p_hat"]
         ctrl._travel, ctrl._rejected, ctrl._p_roll = float(g["travel"]), float(g["rejected"]), g["p_roll"]
-        ctrl._p_abs = g["p_abs"]
         ctrl._slide_mu, ctrl._omega, ctrl._F = float(g["slide_mu"]), np.asarray(g["omega"]), np.asarray(g["F_world"])
         if _kind(ctrl) in (4, 5):
             ctrl._theta[:] = g["theta"]

@@ -64,7 +64,7 @@ struct GeometrySettings {
   double normal_prior_bound = 0.0, learn_travel = 2e-4;
   // learning from the slide (GeometryLearningController.learn_slide): the Yoshikawa-Sudou normal
   bool slide_identify = true;
-  double slide_speed = 1e-3, slide_ratio = 0.5;
+  double slide_speed = 1e-3, slide_ratio = 2.0;
 };
 
 // The network's inputs (MiFRENNSettings.inputs): 0 the angle against the assumed normal, 1 |F|, 2 the path:
@@ -121,7 +121,6 @@ struct ControllerData {
   double travel = 0.0;     // the identifying motion learned from: |s_psi| dt rolling, |v_c| dt sliding [m]
   double rejected = 0.0;   // the normal motion rejected as no plane within the bound explains it [m]
   double p_roll = NaN;     // the nominal depth at the last rolling sample (NaN: none yet)
-  double p_abs = NaN;      // ... from the measured force's magnitude (the slide detector's)
   double slide_mu = NaN;   // the friction the last accepted slide measured
   Vec3 F_world = Vec3::Zero(), omega = Vec3::Zero();
   // the geometry-learning state (GeometryLearningController)
@@ -238,25 +237,19 @@ inline bool geometry_learn_from_slide(const ControllerModel &cm, ControllerData 
   const Vec3 &n = cd.n_l, &w = cd.omega, &v4 = cd.v4, &F = cd.F_world;
   const double d = cd.d_hat;
   const double wxn[3] = {w[1] * n[2] - w[2] * n[1], w[2] * n[0] - w[0] * n[2], w[0] * n[1] - w[1] * n[0]};
-  const double f_abs = std::sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2]);
-  // the speed along the surface, free of the estimate: the rolling removed, the pressing removed in quadrature
-  const double p_abs = std::sqrt(f_abs / (M_PI * st.young_modulus));
-  const double pdot_abs = (!std::isnan(cd.p_abs) && dt > 0.0) ? (p_abs - cd.p_abs) / dt : 0.0;
-  cd.p_abs = p_abs;
-  const double u[3] = {v4[0] - d * wxn[0], v4[1] - d * wxn[1], v4[2] - d * wxn[2]};
-  const double v_t = std::sqrt(std::max(0.0, u[0] * u[0] + u[1] * u[1] + u[2] * u[2] - pdot_abs * pdot_abs));
-  if (v_t < std::max(st.slide_speed, st.slide_ratio * std::abs(pdot_abs)) || f_abs < st.learn_force * cd.targets[0])
-    return false;
   double vc[3];
-  for (int i = 0; i < 3; ++i) vc[i] = u[i] + pdot_hat * n[i];
+  for (int i = 0; i < 3; ++i) vc[i] = v4[i] + pdot_hat * n[i] - d * wxn[i];
   const double speed = std::sqrt(vc[0] * vc[0] + vc[1] * vc[1] + vc[2] * vc[2]);
+  const double f_abs = std::sqrt(F[0] * F[0] + F[1] * F[1] + F[2] * F[2]);
+  if (speed < std::max(st.slide_speed, st.slide_ratio * std::abs(pdot_hat)) || f_abs < st.learn_force * cd.targets[0])
+    return false;
   const double vh[3] = {vc[0] / speed, vc[1] / speed, vc[2] / speed};
   const double fv = F[0] * vh[0] + F[1] * vh[1] + F[2] * vh[2];
   const double wv[3] = {F[0] - fv * vh[0], F[1] - fv * vh[1], F[2] - fv * vh[2]};
   const double nw = std::sqrt(wv[0] * wv[0] + wv[1] * wv[1] + wv[2] * wv[2]);
   const double nm[3] = {wv[0] / nw, wv[1] / nw, wv[2] / nw};
   const double mu = -fv / nw;
-  if (!(mu > 0.0)) return true;  // the friction does not oppose the motion: not a Coulomb slide (nor a roll)
+  if (!(mu > 0.0)) return false;  // the friction does not oppose the motion: not a Coulomb slide
   cd.slide_mu = mu;
   const Vec3 &n0 = cm.n_hat, &t10 = cm.t1_hat;
   const double psi_m = std::atan2(nm[0] * t10[0] + nm[1] * t10[1] + nm[2] * t10[2],
