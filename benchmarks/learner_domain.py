@@ -45,9 +45,8 @@ def cell(r) -> dict:
     if "psi_hat" in ints and len(ints["psi_hat"]):
         e = float(r.meta["scenario"]["surface_tilt"])
         out["psi_err"] = abs(float(ints["psi_hat"][-1]) + e)  # psi = -e for a tilt e about the bend axis
-    ident = r.meta.get("normal_identified")
-    if ident is not None:
-        out["normal_identified"] = ident
+    if "normal_identified" in s:  # the learners' own word (metrics.normal_identification)
+        out["normal_identified"] = s["normal_identified"]
     return out
 
 
@@ -86,7 +85,8 @@ def main(argv=None) -> None:
             print("| " + " | ".join(row) + " |")
     gaps = [k for k, x in res.items() if k[2] != "oracle" and not x["converged"]
             and res.get((k[0], k[1], "oracle"), {}).get("converged")]
-    print(f"\nlearner cells that fail where the oracle converges: {len(gaps)}"
+    by = {c: sum(1 for k in gaps if k[2] == c) for c in ctrls if c != "oracle"}
+    print(f"\nlearner cells that fail where the oracle converges: {len(gaps)} ({by})"
           + "".join(f"\n  μ={k[0]:g} e={k[1]:+.3f} {k[2]}" for k in gaps))
     if args.json:
         with open(args.json, "w") as f:
