@@ -163,7 +163,8 @@ def edge_section(rows) -> str:
              f"The prior's command f_d n̂ + λ_d t̂ leaves the true cone past e* = {e_star(1.0):.2f} rad "
              f"(μ = 1; {e_star(0.8):.2f} at μ = 0.8); a force along the assumed normal alone past atan μ = "
              f"{math.atan(1.0):.3f} rad. The learners hold their tangential set-point inside the cone of every "
-             "plane within `normal_prior_bound` (default 1.2 rad) of the learned one until the plane is learned, and the "
+             "plane within `normal_prior_bound` (default 1.2 rad) of the learned one until the plane is learned, "
+             "and the "
              "network's plane angle does not read the force (docs/mifrenn.md §9).", *out, ""]
     lines.append("`adaptive` and `mifrenn` converge on the same cells: on a plane the network's extra inputs "
                  "have nothing to represent, so the edge is not the network's merit." if same else
