@@ -207,7 +207,7 @@ def test_controller_state_copied_back(monkeypatch):
     rk, rp = ctrl_k.record(), ctrl_p.record()
     assert sorted(rk) == sorted(rp)
     for key in rp:
-        assert np.allclose(rk[key], rp[key], rtol=1e-9, atol=0), key
+        assert np.allclose(rk[key], rp[key], rtol=1e-9, atol=0, equal_nan=True), key  # slide_friction: NaN, no slide
 
 
 def test_kernel_plant_built_once_and_kept_off_the_python_objects(arm):
