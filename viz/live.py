@@ -156,7 +156,7 @@ class LiveScene:
         w.recorded = []
         s0, n, t1, t2 = _plane(snap["surface"])
         key = tuple(s0) + tuple(n)
-        if key != self._surface_key:
+        if key != self._surface_key and v._surface().kind not in ("mesh", "heightmap"):  # a mesh stays put
             v.place_surface(v.vis, s0, n, t1, t2, self.centre)
             self._surface_key = key
         v.pviz.display(np.asarray(snap["q"], float))

@@ -317,7 +317,11 @@ class Viewer:
         if getattr(self, "_surface_cache", None) is None:
             from softtip_pin.physics.surface import Surface
 
-            self._surface_cache = Surface.from_description(self.rollout.meta.get("surface", {}))
+            d = self.rollout.meta.get("surface", {})
+            if d.get("kind") in ("mesh", "heightmap") and not d.get("file"):
+                # a mesh built in memory cannot be rebuilt from the meta: its reference tangent plane is drawn
+                d = {"kind": "plane", "point": d["point"], "normal": d["normal"], "bend_axis": d["bend_axis"]}
+            self._surface_cache = Surface.from_description(d)
         return self._surface_cache
 
     def _local(self, o4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -372,7 +376,12 @@ class Viewer:
         side = max(0.3, 2.0 * span + 0.2)  # [m]
         surf = self._surface()
         grey = 0x9FA8B3
-        if surf.kind == "sphere" and not surf.inside:  # a ball
+        if surf.kind in ("mesh", "heightmap"):  # the triangles themselves (world frame), as the plant sees them
+            vis["surface"].set_object(g.TriangularMeshGeometry(np.asarray(surf.vertices, np.float32),
+                                                               np.asarray(surf.faces, np.uint32)),
+                                      g.MeshLambertMaterial(color=grey, opacity=0.5, transparent=True))
+            vis["surface"].set_transform(_tf())
+        elif surf.kind == "sphere" and not surf.inside:  # a ball
             vis["surface"].set_object(g.Sphere(surf.radius), g.MeshLambertMaterial(color=grey, opacity=0.45))
             vis["surface"].set_transform(_tf(p=np.array(surf.center)))
         elif surf.kind == "sphere":  # a bowl: the half of the sphere below its centre (along -normal)

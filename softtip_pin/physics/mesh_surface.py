@@ -555,8 +555,10 @@ def load_heightmap_file(path, z_scale: float | None = None) -> np.ndarray:
     if ext == ".npy":
         try:
             with open(real, "rb") as fh:
-                version = np.lib.format.read_magic(fh)
-                shape, _, dtype = np.lib.format._read_array_header(fh, version)
+                fmt = np.lib.format
+                version = fmt.read_magic(fh)
+                read = fmt.read_array_header_1_0 if version == (1, 0) else fmt.read_array_header_2_0
+                shape, _, dtype = read(fh)
             if len(shape) != 2 or dtype.kind not in "fiu":
                 raise SurfaceFileError(p, f"a {dtype} array of shape {shape}; a 2-D array of heights [m]")
             _bound_check(2 * max(shape[0] - 1, 0) * max(shape[1] - 1, 0), "height map")
@@ -611,7 +613,11 @@ def from_mesh_description(d: dict) -> MeshSurface:
                              "a surface loaded from a file, to be rebuilt from its description")
     bend = tuple(d.get("bend_axis", (0.0, 1.0, 0.0)))
     turn = float(d.get("max_concave_turn", MAX_CONCAVE_TURN))
-    if kind == "mesh":
+    if turn == MAX_CONCAVE_TURN and bend == (0.0, 1.0, 0.0):  # the defaults: the scenario's cache serves it
+        s = cached_surface(kind, path, tuple(d.get("position", d.get("origin", (0.0, 0.0, 0.0)))),
+                           tuple(d.get("rpy", (0.0, 0.0, 0.0))), float(d.get("scale", 1.0)),
+                           tuple(d["spacing"]) if kind == "heightmap" else None, d.get("z_scale"))
+    elif kind == "mesh":
         s = make_mesh(path, d.get("position", (0, 0, 0)), d.get("rpy", (0, 0, 0)), d.get("scale", 1.0),
                       max_concave_turn=turn, bend_axis=bend)
     else:

@@ -197,7 +197,9 @@ class Plant:
                 if self.vector_space else pin.randomConfiguration(self.model)
             J = pin.computeFrameJacobian(self.model, d, q, self.fid, pin.LOCAL_WORLD_ALIGNED)
             dist = self.r * rng.uniform(0.2, 1.0)
-            if self.curved:  # the basis where the normal at this O4 puts it
+            # the basis where the normal at this O4 puts it; a mesh's facets tilt n out of a planar arm's plane
+            # (a height map's diagonals break its mirror symmetry), so its reference plane's basis decides
+            if self.curved and self.surface.kind not in ("mesh", "heightmap"):
                 T, TNx = self.local_basis(self.surface.local(d.oMf[self.fid].translation)[1])[:2]
                 A = self.rolling_rows(J, dist, T, TNx)
             else:
