@@ -65,8 +65,8 @@ def test_sphere_mesh_against_the_sphere(rng):
 def test_cylinder_mesh_against_the_cylinder(rng):
     R, c = 0.05, np.array([0.0, 0.0, 0.0])
     m = trimesh.creation.cylinder(radius=R, height=0.4, sections=256)  # axis z, closed by caps at ±0.2
-    s = st.Surface.mesh(m, position=c, rpy=(math.pi / 2, 0.0, 0.0))  # the axis along −y... ±y
-    V, F = np.asarray(m.vertices), np.asarray(m.faces)
+    s = st.Surface.mesh(m, position=c, rpy=(math.pi / 2, 0.0, 0.0))  # roll 90°: the axis along y
+    V = np.asarray(m.vertices)
     side = np.abs(np.hypot(V[:, 0], V[:, 1]) - R) < 1e-12
     assert side.sum() > 0
     theta = 2 * math.pi / 256
@@ -360,3 +360,26 @@ def test_cli_bad_mesh_is_one_line_and_exit_2(tmp_path, content):
                cwd=tmp_path)
     assert res.returncode == 2 and res.stderr.startswith("softtip: error:") and res.stderr.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.skipif(not kernel.available(), reason="compiled kernel unavailable")
+@pytest.mark.parametrize("controller,law,mu,integrator", [("mifrenn", "seed", 1.0, "heun"),
+                                                          ("oracle", "energy", 0.3, "rk4"),
+                                                          ("adaptive", "energy", math.inf, "euler"),
+                                                          ("nominal", "seed", 0.0, "heun")])
+def test_kernel_rollout_on_a_mesh_equals_python(tmp_path, controller, law, mu, integrator):
+    """The paper scenario on a 5 120-face ball: every logged field of the two backends within 1e-12 (relative)."""
+    from softtip_pin.sim.rollout import ARRAY_FIELDS
+    from softtip_pin.sim.scenario import PAPER, run_scenario
+
+    _ico(4, 0.06).export(tmp_path / "ball.stl")
+    sc = PAPER.with_(surface_shape="mesh", surface_file=str(tmp_path / "ball.stl"), surface_position=(0.55, 0.0, -0.06),
+                     tip=st.SoftTip(law=law, friction=mu))
+    a, b = (run_scenario(sc, controller, backend=bk, duration=0.4, integrator=integrator) for bk in ("kernel", "python"))
+    assert a.meta["backend"] == "kernel" and b.meta["backend"] == "python"
+    assert (a.success, a.message) == (b.success, b.message) and a.contact.any()
+    for f in ARRAY_FIELDS:
+        x, y = np.asarray(getattr(a, f), float), np.asarray(getattr(b, f), float)
+        both = np.isfinite(x) & np.isfinite(y)
+        assert (np.isnan(x) == np.isnan(y)).all(), f
+        assert np.all(np.abs(x[both] - y[both]) <= 1e-12 * np.maximum(1.0, np.abs(y[both]))), f

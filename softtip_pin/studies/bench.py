@@ -271,10 +271,10 @@ def run_bench(duration: float = 5.0, repeat: int = 5, python_duration: float | N
     if python_duration is not None:
         python_duration = check_range("python_duration", python_duration, 0.0, 3600.0, low_open=True, unit="s")
     from ..physics.plant import Plant
+    from ..physics.surface import Surface
     from ..robot.model import load_arm
     from ..sim import kernel
     from ..sim.scenario import PAPER, PRESS_SPHERE
-    from ..physics.surface import Surface
     from ..sim.simulate import DEFAULT_DT, simulate
 
     if not kernel.available():

@@ -135,6 +135,6 @@ def contour_summary(r: Rollout, arm, radius: float, young_modulus: float) -> dic
         "recovered_points": int(len(pts)),
         "recovered_radius": fit["radius"],
         "recovered_center": fit["center"],
-        "true_radius": getattr(surface, "radius", None),
-        "true_center": list(surface.center) if surface.curved else None,
+        "true_radius": getattr(surface, "radius", None) if hasattr(surface, "center") else None,  # not a mesh's
+        "true_center": list(surface.center) if hasattr(surface, "center") else None,
     }
