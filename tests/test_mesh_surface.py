@@ -383,3 +383,19 @@ def test_kernel_rollout_on_a_mesh_equals_python(tmp_path, controller, law, mu, i
         both = np.isfinite(x) & np.isfinite(y)
         assert (np.isnan(x) == np.isnan(y)).all(), f
         assert np.all(np.abs(x[both] - y[both]) <= 1e-12 * np.maximum(1.0, np.abs(y[both]))), f
+
+
+def test_the_scene_draws_the_triangles(tmp_path):
+    """rollout.html's and softtip live's scene: the mesh's own vertices and faces as one buffer geometry."""
+    from softtip_pin.sim.scenario import PAPER, run_scenario
+    from softtip_viz.live import _recording_window
+    from softtip_viz.scene import Viewer
+
+    _ico(3, 0.06).export(tmp_path / "ball.stl")
+    sc = PAPER.with_(surface_shape="mesh", surface_file=str(tmp_path / "ball.stl"), surface_position=(0.55, 0.0, -0.06))
+    r = run_scenario(sc, "oracle", duration=0.05, backend="python")
+    w = _recording_window()
+    Viewer(r, live=False, window=w)
+    nv, nf = 642, 1280  # an icosphere of 3 subdivisions
+    sizes = [len(c) for c in w.scene() if b"BufferGeometry" in c and b"surface" in c]
+    assert sizes and max(sizes) >= 12 * (nv + nf)  # float32 vertices and uint32 faces
