@@ -6,3 +6,5 @@ events inside a step (:mod:`.events`), the fixed-step integrators (:mod:`.integr
 real arm measures, the wrist force/torque sensor (:mod:`.sensors`). It imports the robot layer
 below it, never the controllers or the simulation loop.
 """
+
+from . import mesh_surface  # noqa: E402, F401 - registers Surface.mesh and Surface.heightmap

@@ -52,6 +52,7 @@ from typing import ClassVar
 import numpy as np
 
 from ..exceptions import ParameterError, SofttipError
+from . import surface as _surface_module
 from .surface import Surface
 
 __all__ = ["MeshSurface", "HeightMapSurface", "SurfaceFileError", "MAX_TRIANGLES", "MAX_CONCAVE_TURN",
@@ -654,3 +655,6 @@ def cached_surface(kind: str, path, position, rpy, scale, spacing, z_scale) -> M
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[key] = s
     return s
+
+
+_surface_module._FROM_DATA.update(mesh=make_mesh, heightmap=make_heightmap, description=from_mesh_description)

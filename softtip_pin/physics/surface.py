@@ -62,6 +62,9 @@ __all__ = ["Surface", "Sphere", "Cylinder", "SURFACE_KINDS", "PARALLEL_TOL", "RH
 SURFACE_KINDS = ("plane", "sphere", "cylinder", "mesh", "heightmap")
 PARALLEL_TOL = 1e-6
 """|b × n| under which the tangent basis falls back from the bend axis to a world axis."""
+_FROM_DATA: dict = {}
+"""The builders of the surfaces from data (mesh, heightmap, description), filled in by
+:mod:`softtip_pin.physics.mesh_surface` when the package is imported (it subclasses Surface: no cycle)."""
 RHO_MIN = 1e-9
 """[m] Distance from a sphere's centre (a cylinder's axis) under which the normal is undefined; there
 the reference normal is used (only reached far from any contact: the centre of a bowl, deep inside a ball)."""
@@ -165,16 +168,12 @@ class Surface:
         Its vertices are scaled by ``scale``, turned by roll-pitch-yaw ``rpy`` [rad] and moved to ``position``
         [m] (the world frame). The exact distance to the triangles (:mod:`softtip_pin.physics.mesh_surface`).
         """
-        from .mesh_surface import make_mesh
-
-        return make_mesh(path_or_trimesh, position, rpy, scale, **kw)
+        return _FROM_DATA["mesh"](path_or_trimesh, position, rpy, scale, **kw)
 
     @staticmethod
     def heightmap(z, spacing=(1e-3, 1e-3), origin=(0.0, 0.0, 0.0), **kw):
         """A height map: ``z[i, j]`` [m] is the height at (x0 + i·dx, y0 + j·dy), the tip above it."""
-        from .mesh_surface import make_heightmap
-
-        return make_heightmap(z, spacing, origin, **kw)
+        return _FROM_DATA["heightmap"](z, spacing, origin, **kw)
 
     # --- the interface the plant reads -----------------------------------------------------------
     def phi(self, x) -> float:
@@ -234,9 +233,7 @@ class Surface:
             return Surface.cylinder(d["center"], d["axis"], d["radius"], bool(d.get("inside", False)),
                                     normal=normal, bend_axis=bend)
         if kind in ("mesh", "heightmap"):
-            from .mesh_surface import from_mesh_description
-
-            return from_mesh_description(d)
+            return _FROM_DATA["description"](d)
         if kind != "plane":
             raise ParameterError("surface kind", kind, f"one of {SURFACE_KINDS}")
         return Surface(point=tuple(d.get("point", (0.0, 0.0, 0.0))), normal=normal, bend_axis=bend)
