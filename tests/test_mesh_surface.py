@@ -399,3 +399,15 @@ def test_the_scene_draws_the_triangles(tmp_path):
     nv, nf = 642, 1280  # an icosphere of 3 subdivisions
     sizes = [len(c) for c in w.scene() if b"BufferGeometry" in c and b"surface" in c]
     assert sizes and max(sizes) >= 12 * (nv + nf)  # float32 vertices and uint32 faces
+
+
+def test_pickled_as_its_triangles(rng):
+    """Worker processes: a mesh pickles as its triangles, the tree rebuilt, the same field."""
+    import pickle
+
+    s = st.Surface.mesh(_ico(2, 0.05), position=(0.1, 0.0, 0.0))
+    t = pickle.loads(pickle.dumps(s))
+    for _ in range(20):
+        x = np.array([0.1, 0.0, 0.0]) + rng.normal(size=3) * 0.05
+        a, b = s.local(x), t.local(x)
+        assert a[0] == b[0] and np.array_equal(a[1], b[1]) and np.array_equal(a[2], b[2])

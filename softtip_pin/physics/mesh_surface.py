@@ -411,6 +411,11 @@ class MeshSurface(Surface):
         return (c(self.vertices, float), c(self.faces, np.int64), c(self._face_normals, float),
                 c(self._edge_normals, float), c(self._vertex_normals, float), c(self._edge_neighbors, np.int64))
 
+    def __reduce__(self):
+        """Pickled as its triangles (coal's tree is rebuilt on the other side: worker processes)."""
+        return (_rebuild, (type(self), np.array(self.vertices), np.array(self.faces), dict(self.source),
+                           float(self.max_concave_turn), tuple(self.bend_axis)))
+
     # --- for others: the geometry ------------------------------------------------------------
     def coal_geometry(self):
         """The surface's coal collision object (a ``coal.BVHModelOBBRSS`` in the world frame, identity pose).
@@ -428,6 +433,10 @@ class MeshSurface(Surface):
 
 
 _POINT = None
+
+
+def _rebuild(cls, V, F, source, turn, bend):
+    return cls(vertices=V, faces=F, source=source, max_concave_turn=turn, bend_axis=bend)
 
 
 def _point():

@@ -37,13 +37,9 @@ normal is ``normal`` (world +z by default: the top of a sphere, the bottom of a 
 plane a scenario places it against ("the tip touches it at the start, as on the plane"), and what
 ``Surface.n``/``s0``/``tilt`` mean for it; the plant never reads them for a curved shape.
 
-What a mesh or a Coal shape would need to follow (not built): ``phi``/``normal_at`` from a signed
-distance query (Coal 3.0.3's ``coal.distance`` between a small sphere and the shape gives the signed
-distance and the nearest points; it does not return a normal for every pair, so n would be taken as
-the unit vector between the nearest points, or the face normal), ``hessian`` zero on the faces (a
-flat patch), and its edges and vertices said to be outside the model (the normal jumps there, the
-rolling drift has no ṅ). A C++ twin in ``surface.hpp`` would be needed for the kernel; until then
-``kernel_plant`` refuses the shape with one line and the Python backend runs it.
+A mesh or a height map (``Surface.mesh``, ``Surface.heightmap``) is the exact distance to its
+triangles, in :mod:`softtip_pin.physics.mesh_surface` (coal's point query, the region's n and H),
+with its kernel twin in ``kernel/include/softtip/mesh_surface.hpp``.
 """
 
 from __future__ import annotations
