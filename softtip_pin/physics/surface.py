@@ -37,13 +37,9 @@ normal is ``normal`` (world +z by default: the top of a sphere, the bottom of a 
 plane a scenario places it against ("the tip touches it at the start, as on the plane"), and what
 ``Surface.n``/``s0``/``tilt`` mean for it; the plant never reads them for a curved shape.
 
-What a mesh or a Coal shape would need to follow (not built): ``phi``/``normal_at`` from a signed
-distance query (Coal 3.0.3's ``coal.distance`` between a small sphere and the shape gives the signed
-distance and the nearest points; it does not return a normal for every pair, so n would be taken as
-the unit vector between the nearest points, or the face normal), ``hessian`` zero on the faces (a
-flat patch), and its edges and vertices said to be outside the model (the normal jumps there, the
-rolling drift has no ṅ). A C++ twin in ``surface.hpp`` would be needed for the kernel; until then
-``kernel_plant`` refuses the shape with one line and the Python backend runs it.
+A mesh or a height map (``Surface.mesh``, ``Surface.heightmap``) is the exact distance to its
+triangles, in :mod:`softtip_pin.physics.mesh_surface` (coal's point query, the region's n and H),
+with its kernel twin in ``kernel/include/softtip/mesh_surface.hpp``.
 """
 
 from __future__ import annotations
@@ -65,6 +61,9 @@ PARALLEL_TOL = 1e-6
 CYLINDER_LENGTH = 20.0
 """[m] The length of the finite coal.Cylinder that stands for an infinite cylinder in the links' check
 (centred on ``center``: 10 m each way, beyond any arm's reach)."""
+_FROM_DATA: dict = {}
+"""The builders of the surfaces from data (mesh, heightmap, description), filled in by
+:mod:`softtip_pin.physics.mesh_surface` when the package is imported (it subclasses Surface: no cycle)."""
 RHO_MIN = 1e-9
 """[m] Distance from a sphere's centre (a cylinder's axis) under which the normal is undefined; there
 the reference normal is used (only reached far from any contact: the centre of a bowl, deep inside a ball)."""
@@ -168,16 +167,12 @@ class Surface:
         Its vertices are scaled by ``scale``, turned by roll-pitch-yaw ``rpy`` [rad] and moved to ``position``
         [m] (the world frame). The exact distance to the triangles (:mod:`softtip_pin.physics.mesh_surface`).
         """
-        from .mesh_surface import make_mesh
-
-        return make_mesh(path_or_trimesh, position, rpy, scale, **kw)
+        return _FROM_DATA["mesh"](path_or_trimesh, position, rpy, scale, **kw)
 
     @staticmethod
     def heightmap(z, spacing=(1e-3, 1e-3), origin=(0.0, 0.0, 0.0), **kw):
         """A height map: ``z[i, j]`` [m] is the height at (x0 + i·dx, y0 + j·dy), the tip above it."""
-        from .mesh_surface import make_heightmap
-
-        return make_heightmap(z, spacing, origin, **kw)
+        return _FROM_DATA["heightmap"](z, spacing, origin, **kw)
 
     # --- the interface the plant reads -----------------------------------------------------------
     def phi(self, x) -> float:
@@ -252,9 +247,7 @@ class Surface:
             return Surface.cylinder(d["center"], d["axis"], d["radius"], bool(d.get("inside", False)),
                                     normal=normal, bend_axis=bend)
         if kind in ("mesh", "heightmap"):
-            from .mesh_surface import from_mesh_description
-
-            return from_mesh_description(d)
+            return _FROM_DATA["description"](d)
         if kind != "plane":
             raise ParameterError("surface kind", kind, f"one of {SURFACE_KINDS}")
         return Surface(point=tuple(d.get("point", (0.0, 0.0, 0.0))), normal=normal, bend_axis=bend)

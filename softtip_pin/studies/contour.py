@@ -186,11 +186,15 @@ def contour_summary(r: Rollout, arm, radius: float, young_modulus: float) -> dic
         "shape_error_max": float(np.max(np.abs(err))) if len(err) else None,
         "recovered_points": int(len(pts)),
         "recovered_curvature": (1.0 / fit["radius"]) if fit["radius"] else None,
-        "true_curvature": (1.0 / float(surface.radius)) if surface.curved else 0.0,
+        "true_curvature": ((1.0 / float(surface.radius)) if hasattr(surface, "center") else None)
+        if surface.curved else 0.0,  # a mesh: no one curvature to compare with
     }
-    if surface.curved:
+    if surface.curved and hasattr(surface, "center"):
         block.update(fit=fit["kind"], recovered_radius=fit["radius"], recovered_center=fit["center"],
                      true_radius=float(surface.radius), true_center=[float(x) for x in surface.center])
+    elif surface.curved:  # a mesh or a height map: the circle fitted, no true radius or centre to hold it to
+        block.update(fit=fit["kind"], recovered_radius=fit["radius"], recovered_center=fit["center"],
+                     true_radius=None, true_center=None)
     else:  # a plane: no radius to recover, a flat fit against the true plane
         n_true = np.asarray(surface.normal, float)
         flat = fit_plane(pts, n_true)
