@@ -48,7 +48,7 @@ from .sim.batch import BatchRun, simulate_batch
 from .sim.rollout import Rollout
 from .sim.simulate import DEFAULT_DT, INTEGRATORS, simulate, zero_torque
 
-__version__ = "0.4.0"  # = pyproject.toml's [project] version (tests/test_release.py)
+__version__ = "0.5.0"  # = pyproject.toml's [project] version (tests/test_release.py)
 
 _compat.install()  # the module paths of 0.1-0.3 (softtip_pin.contact, ...) still import, with a DeprecationWarning
 
