@@ -3,6 +3,7 @@
 // simulate.cpp's `run` for a compiled controller; the calling thread keeps the GIL only to report
 // finished jobs to Python (`on_done`) and to check for Ctrl-C/SIGTERM, every 20 ms.
 #include <string>
+#include <unordered_map>
 #include <unordered_set>
 #include <vector>
 
@@ -138,7 +139,7 @@ nb::dict outcome(const BatchJob &j) {
 // finished meanwhile are still reported, then it is raised.
 void run_batch(nb::object supply, int threads, nb::object on_done) {
   std::deque<BatchJob> jobs;
-  std::vector<nb::object> keep;               // each job's dict: its arrays stay alive while it runs
+  std::unordered_map<long, nb::object> keep;  // each job's dict: its arrays stay alive while it runs
   std::unordered_set<const void *> owners;  // the running jobs' plant and controller data: no two share one
   PyObject *err_type = nullptr, *err_value = nullptr, *err_tb = nullptr;
   auto hold_error = [&]() {  // with the GIL, a Python error set: keep the first, drop the others
@@ -147,6 +148,7 @@ void run_batch(nb::object supply, int threads, nb::object on_done) {
     else
       PyErr_Clear();
   };
+  long n_supplied = 0;
   auto next_job = [&](BatchJob &out) -> int {
     nb::gil_scoped_acquire locked;
     try {
@@ -155,7 +157,7 @@ void run_batch(nb::object supply, int threads, nb::object on_done) {
       out = make_job(nb::cast<nb::dict>(spec));
       if (!owners.insert(out.pd).second || !owners.insert(out.cd).second)
         throw nb::value_error("two jobs of a batch share a plant or a controller; give each job its own");
-      keep.push_back(spec);
+      keep[n_supplied++] = spec;
       return 1;
     } catch (nb::python_error &e) {
       e.restore();
@@ -169,21 +171,22 @@ void run_batch(nb::object supply, int threads, nb::object on_done) {
     hold_error();
     return -1;
   };
-  auto report = [&](const std::vector<long> &done) {
+  auto report = [&](const BatchDone &done) {
     nb::gil_scoped_acquire locked;
     bool go = true;
-    for (long i : done) {
-      if (jobs[i].result.status == INTERRUPTED) continue;
-      try {
-        on_done(i, outcome(jobs[i]));
-      } catch (nb::python_error &e) {
-        e.restore();
-        hold_error();
-        go = false;
+    for (const auto &[i, job] : done) {
+      owners.erase(job->pd);  // a finished job's data may be freed, and its address reused
+      owners.erase(job->cd);
+      if (job->result.status != INTERRUPTED) {
+        try {
+          on_done(i, outcome(*job));
+        } catch (nb::python_error &e) {
+          e.restore();
+          hold_error();
+          go = false;
+        }
       }
-      keep[i] = nb::object();  // its arrays are the caller's now (or garbage)
-      owners.erase(jobs[i].pd);  // a finished job's data may be freed, and its address reused
-      owners.erase(jobs[i].cd);
+      keep.erase(i);  // its arrays are the caller's now (or garbage)
     }
     if (go && PyErr_CheckSignals() != 0) {  // Ctrl-C, or SIGTERM's handler raising
       hold_error();
@@ -191,9 +194,18 @@ void run_batch(nb::object supply, int threads, nb::object on_done) {
     }
     return go && err_type == nullptr;
   };
-  {
+  if (threads < 1) throw nb::value_error("threads must be >= 1");
+  try {
     nb::gil_scoped_release unlocked;
     run_batch_jobs(jobs, threads, next_job, report);
+  } catch (const BatchThreadError &e) {  // no job was supplied: nothing else to report
+    if (err_type) {
+      Py_XDECREF(err_type);
+      Py_XDECREF(err_value);
+      Py_XDECREF(err_tb);
+    }
+    PyErr_SetString(PyExc_RuntimeError, (std::string("softtip batch: ") + e.what()).c_str());
+    throw nb::python_error();
   }
   if (err_type) {
     PyErr_Restore(err_type, err_value, err_tb);

@@ -21,11 +21,17 @@ def _cmd_sweep(args) -> int:
     float_flag(args, "duration", 0.0, 1e5, "s", low_open=True)
     for flag in ("kp", "ki"):
         float_flag(args, flag, 0.0, 1e6)
-    if args.processes is not None and not 1 <= args.processes <= 1024:
-        raise ParameterError("--processes", args.processes, "an integer in [1, 1024]")
+    if args.processes is not None:  # capped by cores and memory (sim/resources.py), before the folder is made
+        from ..sim.resources import check_processes, check_threads
+
+        (check_threads if args.backend in ("auto", "threads") else check_processes)("--processes", args.processes)
     if args.scheduler is not None and args.backend != "dask":
         raise ParameterError("--scheduler", args.scheduler, "given with --backend dask (the processes backend has no "
                              "scheduler)")
+    if args.scheduler is not None:
+        from ..studies.sweep import check_scheduler
+
+        args.scheduler = check_scheduler(args.scheduler)
     base = SCENARIOS[args.scenario].with_(**robot_changes(args))
     check_rollout_fits(args.duration if args.duration is not None else base.duration, base.dt, "each rollout")
     knowledge, kvs = grid_values(args.knowledge, "--knowledge"), grid_values(args.kv, "--kv")

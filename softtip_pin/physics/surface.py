@@ -67,13 +67,27 @@ RHO_MIN = 1e-9
 the reference normal is used (only reached far from any contact: the centre of a bowl, deep inside a ball)."""
 
 
-def _vec3(name: str, value, *, unit: bool = False) -> np.ndarray:
-    v = np.asarray(value, float)
+MAX_COORDINATE = 1e7
+"""[m] Largest |coordinate| of a curved shape's centre (|x − c|² of a farther one overflows: a sphere at
+(1e308, 0, 0) ended in a ZeroDivisionError in ``tangents``)."""
+
+
+def _vec3(name: str, value, *, unit: bool = False, bound: float | None = None) -> np.ndarray:
+    try:
+        v = np.asarray(value, float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, value, "a finite 3-vector") from None
     if v.shape != (3,) or not np.all(np.isfinite(v)):
         raise ParameterError(name, value, "a finite 3-vector")
+    if bound is not None and float(np.max(np.abs(v))) > bound:
+        raise ParameterError(name, value, f"a 3-vector with |coordinates| <= {bound:g} [m]")
     if unit:
+        scale = float(np.max(np.abs(v)))  # scaled first: the norm of (0, 1e308, 1e308) overflows to inf
+        if not scale > 0.0:
+            raise ParameterError(name, value, "a non-zero 3-vector")
+        v = v / scale
         nv = float(np.linalg.norm(v))
-        if nv < 1e-9:
+        if nv * scale < 1e-9:
             raise ParameterError(name, value, "a non-zero 3-vector")
         v = v / nv
     return v
@@ -193,6 +207,8 @@ class Surface:
             e0, e1, e2 = (1.0 if k == 0 else 0.0), (1.0 if k == 1 else 0.0), (1.0 if k == 2 else 0.0)
             m0, m1, m2 = e1 * n2 - e2 * n1, e2 * n0 - e0 * n2, e0 * n1 - e1 * n0
             mm = math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        if not mm > 0.0:  # n is not a unit normal (0 or NaN): refuse rather than divide by zero
+            raise ParameterError("surface normal", tuple(float(x) for x in n[:3]), "a finite unit 3-vector")
         t10, t11, t12 = m0 / mm, m1 / mm, m2 / mm
         t1 = np.array([t10, t11, t12])
         t2 = np.array([n1 * t12 - n2 * t11, n2 * t10 - n0 * t12, n0 * t11 - n1 * t10])
@@ -205,19 +221,33 @@ class Surface:
 
     @staticmethod
     def from_description(d: dict) -> Surface:
-        """The surface :meth:`describe` wrote (a rollout's ``meta["surface"]``; a plane when the kind is absent)."""
+        """The surface :meth:`describe` wrote (a rollout's ``meta["surface"]``; a plane when the kind is absent).
+
+        Each field checked where it enters: a missing one named (not a KeyError), ``inside`` a real
+        boolean (the string "false" made a bowl before).
+        """
+        if not isinstance(d, dict):
+            raise ParameterError("surface", type(d).__name__, "a dict (Surface.describe()'s)")
         kind = d.get("kind", "plane")
-        bend = tuple(d.get("bend_axis", (0.0, 1.0, 0.0)))
-        normal = tuple(d.get("normal", (0.0, 0.0, 1.0)))
-        if kind == "sphere":
-            return Surface.sphere(d["center"], d["radius"], bool(d.get("inside", False)), normal=normal,
-                                  bend_axis=bend)
-        if kind == "cylinder":
-            return Surface.cylinder(d["center"], d["axis"], d["radius"], bool(d.get("inside", False)),
-                                    normal=normal, bend_axis=bend)
-        if kind != "plane":
+        if kind not in SURFACE_KINDS:
             raise ParameterError("surface kind", kind, f"one of {SURFACE_KINDS}")
-        return Surface(point=tuple(d.get("point", (0.0, 0.0, 0.0))), normal=normal, bend_axis=bend)
+        need = {"sphere": ("center", "radius"), "cylinder": ("center", "axis", "radius")}.get(kind, ())
+        for key in need:
+            if key not in d:
+                raise ParameterError(f"surface {key}", None, f"a {kind}'s {key} (a {kind} needs {', '.join(need)})")
+        bend = _vec3("bend_axis", d.get("bend_axis", (0.0, 1.0, 0.0)))
+        normal = _vec3("surface normal", d.get("normal", (0.0, 0.0, 1.0)))
+        inside = d.get("inside", False)
+        if not isinstance(inside, (bool, np.bool_)):
+            raise ParameterError("surface inside", inside, "true or false (a JSON boolean, not a string)")
+        if kind == "sphere":
+            return Surface.sphere(_vec3("sphere center", d["center"]), d["radius"], bool(inside),
+                                  normal=tuple(normal), bend_axis=tuple(bend))
+        if kind == "cylinder":
+            return Surface.cylinder(_vec3("cylinder center", d["center"]), _vec3("cylinder axis", d["axis"]),
+                                    d["radius"], bool(inside), normal=tuple(normal), bend_axis=tuple(bend))
+        return Surface(point=tuple(_vec3("surface point", d.get("point", (0.0, 0.0, 0.0)))), normal=tuple(normal),
+                       bend_axis=tuple(bend))
 
     # --- the plane's own -----------------------------------------------------------------------
     @property
@@ -273,7 +303,7 @@ class Sphere(_Curved):
     curved: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        c = _vec3("sphere center", self.center)
+        c = _vec3("sphere center", self.center, bound=MAX_COORDINATE)
         R = _radius_of(self)
         ref = _vec3("sphere normal", self.normal, unit=True)
         b = _vec3("bend_axis", self.bend_axis, unit=True)
@@ -317,7 +347,7 @@ class Cylinder(_Curved):
     curved: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        c = _vec3("cylinder center", self.center)
+        c = _vec3("cylinder center", self.center, bound=MAX_COORDINATE)
         a = _vec3("cylinder axis", self.axis, unit=True)
         R = _radius_of(self)
         b = _vec3("bend_axis", self.bend_axis, unit=True)

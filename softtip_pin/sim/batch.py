@@ -16,8 +16,17 @@ a thread without the GIL: :func:`~softtip_pin.studies.sweep.run_jobs` keeps its 
 for those.
 
 The runs are prepared one by one (their log arrays allocated) while the threads run the previous ones:
-about two a thread wait at any time, so a batch's memory is that of the rollouts kept (none with
-``keep=False``, as a sweep runs it), not of the whole batch.
+at most two a thread are prepared and not yet handed back (waiting, running or finished; the finished
+are handed back before more are prepared, even when preparing is slower than running), so a batch's
+memory is that of the rollouts kept (none with ``keep=False``, as a sweep runs it), not of the whole
+batch (before round 4 a generator of short runs was prepared whole before any was handed back: 174 →
+557 MB after 1090 runs).
+
+What a caller asks for is capped or estimated up front (docs/reliability.md, round 4): ``threads`` at
+:func:`~softtip_pin.sim.resources.thread_cap` (refused above it, in one line); each run's log checked
+against the memory budget as :func:`~softtip_pin.simulate` checks it; with ``keep=True`` the rollouts kept
+together: a sized input (a list) is estimated whole before anything runs, a generator is refused at the
+first run that would pass the budget, the rollouts finished until then on the error's ``rollouts``.
 
 Ctrl-C or SIGTERM stops a batch within about 20 ms: the runs in progress are dropped, those finished
 have been handed to ``on_result``, and the interruption is raised.
@@ -33,7 +42,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._validate import as_vector, check_range
-from ..exceptions import ParameterError, SimulationError
+from ..exceptions import ParameterError, SimulationError, SofttipError
 from ..physics.events import SUBSTEP_TOL
 from ..physics.integrators import INTEGRATORS
 from ..physics.plant import Plant
@@ -115,6 +124,9 @@ class _Prepared:
         why = batch_supported(run.controller, arm)
         if why:
             raise ParameterError("controller", type(run.controller).__name__, f"a built-in controller ({why})")
+        from .simulate import _check_memory
+
+        _check_memory(arm, run.controller, self.duration, dt, int(le), "kernel", run.sensor)  # simulate()'s check
         q = as_vector("q0", run.q0, arm.nq)
         v = np.zeros(arm.nv) if run.v0 is None else as_vector("v0", run.v0, arm.nv)
         plant = self.plant = run.plant or Plant(arm, run.tip, run.surface)
@@ -209,21 +221,42 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
 
     """
     from . import kernel
+    from .resources import check_threads, thread_cap
+    from .rollout_log import rollout_budget
 
     if not kernel.available():
         raise ParameterError("backend", "kernel", f"'python' here: {kernel.unavailable_reason()}")
-    threads = int(threads or os.cpu_count() or 1)
-    if threads < 1:
-        raise ParameterError("threads", threads, "an integer >= 1")
+    threads = check_threads("threads", threads) if threads is not None else min(os.cpu_count() or 1, thread_cap()[0])
+    if not isinstance(keep, (bool, np.bool_)):
+        raise ParameterError("keep", keep, "True or False")
+    budget = rollout_budget()
+    if keep and hasattr(runs, "__len__") and hasattr(runs, "__getitem__"):  # a sized input: estimated whole first
+        runs = list(runs)
+        total = 0.0
+        for i, run in enumerate(runs):
+            total += _kept_memory(_checked_run(i, run))
+        if total > budget:
+            raise ParameterError("runs", f"{len(runs)} runs",
+                                 f"a batch whose kept rollouts fit in memory: about {total / 1e9:.3g} GB kept, over "
+                                 f"the {budget / 1e9:.2g} GB budget; pass keep=False with on_result (each rollout "
+                                 "handed over as it finishes), or fewer runs, a larger log_every or shorter runs")
     source = iter(runs)
     seen: set[int] = set()
     pending: dict[int, _Prepared] = {}
     out: list = []
+    kept = [0.0]
+    end = object()
 
     def supply():
-        run = next(source, None)
-        if run is None:
+        run = next(source, end)
+        if run is end:
             return None
+        run = _checked_run(len(out), run)
+        if keep:
+            need = _kept_memory(run)
+            if kept[0] + need > budget:
+                raise _OverBudget(len(out), kept[0], need, budget)
+            kept[0] += need
         for obj, what in ((run.controller, "controller"), (run.plant, "plant")):
             if obj is None:
                 continue
@@ -244,5 +277,49 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
         if on_result is not None:
             on_result(i, r)
 
-    kernel._load().run_batch(supply, threads, done)
+    try:
+        kernel._load().run_batch(supply, threads, done)
+    except _OverBudget as e:
+        err = ParameterError(f"runs[{e.index}]", "one run more",
+                             f"a batch whose kept rollouts fit in memory: the {e.index} before it keep about "
+                             f"{e.kept / 1e9:.3g} GB and it adds {e.need / 1e9:.3g} GB, over the "
+                             f"{e.budget / 1e9:.2g} GB budget; pass keep=False with on_result, or split the batch "
+                             "(the rollouts finished are on this error's .rollouts)")
+        err.rollouts = out
+        raise err from None
+    except RuntimeError as e:
+        if str(e).startswith("softtip batch:"):
+            raise SofttipError(f"{str(e)[len('softtip batch: '):]}; ask for fewer threads (threads=N)") from None
+        raise
     return out if keep else None
+
+
+class _OverBudget(Exception):
+    """A generator's next run would take the kept rollouts over the memory budget (simulate_batch turns it)."""
+
+    def __init__(self, index: int, kept: float, need: float, budget: float) -> None:
+        super().__init__(index)
+        self.index, self.kept, self.need, self.budget = index, kept, need, budget
+
+
+def _checked_run(i: int, run) -> BatchRun:
+    """``run`` when it is a :class:`BatchRun` (else a ParameterError naming its index: None was taken for the end)."""
+    if not isinstance(run, BatchRun):
+        raise ParameterError(f"runs[{i}]", run if run is None or isinstance(run, (int, float, str)) else
+                             type(run).__name__, "a BatchRun (every item of runs)")
+    return run
+
+
+def _kept_memory(run: BatchRun) -> float:
+    """[bytes] The rollout ``run`` keeps (its logged samples: simulate's estimate), checked as _Prepared checks it."""
+    from .rollout_log import rollout_memory
+    from .simulate import _logged_width
+
+    arm = run.arm
+    dt = check_range("dt", run.dt, 0.0, 0.05, low_open=True, unit="s")
+    duration = check_range("duration", run.duration, 0.0, 1e5, low_open=True, unit="s")
+    le = run.log_every
+    if isinstance(le, bool) or not isinstance(le, (int, np.integer)) or not 1 <= le <= 10**9:
+        raise ParameterError("log_every", le, "an integer >= 1")
+    samples = int(round(duration / dt)) + 1
+    return rollout_memory(-(-samples // int(le)), int(arm.nq), int(arm.nv), _logged_width(run.controller))

@@ -159,6 +159,31 @@ def _check_memory(arm, controller, duration, dt, log_every, backend, sensor) -> 
                          f"memory); {remedy}")
 
 
+def check_advance(n_steps, arm, controller, log_every: int, dt: float) -> int:
+    """``n_steps`` of a resumable loop's ``advance`` checked on both backends: a whole number >= 0 whose log fits.
+
+    The Python loop took ``advance(-5)`` for "ok" and set its step counter to −5 (the kernel refused it);
+    ``advance(10**10)`` allocated until MemoryError (74.5 GiB) on both. Refused here, before anything is
+    allocated, with the estimate (one sentence, a remedy).
+    """
+    from .rollout_log import rollout_budget, rollout_memory
+
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+        raise ParameterError("n_steps", n_steps, "a whole number of steps >= 0")
+    n_steps = int(n_steps)
+    rows = n_steps // max(1, int(log_every)) + 2
+    need = rollout_memory(rows, arm.nq, arm.nv, _logged_width(controller), copies=1.0)
+    if need <= 2**26:  # 64 MB: no budget to read (a live session advances a few steps 60 times a second)
+        return n_steps
+    budget = rollout_budget()
+    if need > budget:
+        raise ParameterError("n_steps", n_steps,
+                             f"a step count whose log fits in memory: {n_steps} steps ({n_steps * dt:g} s at dt = "
+                             f"{dt:g} s) log about {rows:.3g} samples, about {need / 1e9:.3g} GB, over the "
+                             f"{budget / 1e9:.2g} GB budget; advance in chunks (a loop resumes where it stopped)")
+    return n_steps
+
+
 def _rollout(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta, every,
              log_every, sensor, substep_tol, backend) -> Rollout:
     """The rollout of :func:`simulate` (arguments checked there), on ``backend``."""
@@ -314,6 +339,7 @@ class PythonLoop:
 
         arm, plant, controller, dt, every, le = self.arm, self.plant, self.controller, self.dt, self.every, \
             self.log_every
+        n_steps = check_advance(n_steps, arm, controller, le, dt)
         nq, nv = arm.nq, arm.nv
         k0 = self.k
         k_end = k0 + n_steps

@@ -29,6 +29,8 @@ __all__ = ["Job", "run_job", "run_batch", "batches", "run_jobs", "stability_map_
            "cell_id", "SweepBusyError", "StaleResultsError", "BACKENDS"]
 
 BACKENDS = ("auto", "threads", "processes", "dask")
+CONNECT_TIMEOUT = 10.0
+"""[s] How long ``--scheduler`` waits for a Dask scheduler's handshake before giving up (one line)."""
 """Where :func:`run_jobs` runs the cells."""
 
 MAX_GRID = 10000
@@ -341,12 +343,18 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
         why = _threads_cannot_run(tasks)
         if why:
             raise ParameterError("backend", "threads", f"'processes' ({why})")
+        from ..sim.resources import check_threads, thread_cap
+
+        n = check_threads("processes", processes) if processes is not None else min(os.cpu_count() or 1,
+                                                                                      thread_cap()[0])
         try:
-            _run_threads(tasks, processes or os.cpu_count() or 1, collect)
+            _run_threads(tasks, n, collect)
         finally:
             _fsync(results)  # the lines since the last fsync, interrupted or not
     elif backend == "processes":
-        n = processes or os.cpu_count() or 1
+        from ..sim.resources import check_processes
+
+        n = check_processes("processes", processes) if processes is not None else os.cpu_count() or 1
         if n <= 1 or len(todo) <= 1:
             collect(_run_cell(t) for t in tasks)
         else:
@@ -358,13 +366,19 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
             raise BackendNotFoundError("the dask backend", "dask[distributed]", "dask") from None
         from .._interrupts import deferred, raise_pending
 
+        if scheduler is not None:
+            scheduler = check_scheduler(scheduler)
+        elif processes is not None:
+            from ..sim.resources import check_processes
+
+            check_processes("processes", processes)
         # signals recorded, not raised, while Dask runs (an exception inside its start or its event loop printed
         # a 27-line traceback); the loop below polls them and ends cleanly: the cluster closed, exit 143/130
         with deferred(), _quiet_dask():
             try:
                 # a local cluster on loopback only: scheduler, workers and the dashboard (distributed serves the
                 # dashboard on 0.0.0.0:8787 otherwise; dashboard_address=None does not turn it off through Client)
-                client = Client(scheduler) if scheduler else Client(
+                client = _connect(scheduler) if scheduler else Client(
                     processes=True, n_workers=processes or os.cpu_count(), host="127.0.0.1",
                     dashboard_address="127.0.0.1:0")
             except (OSError, TimeoutError, ValueError) as e:
@@ -399,6 +413,70 @@ def _run_locked(jobs, results: Path, processes, backend, progress, scheduler, an
             if interrupted is not None:
                 raise interrupted
     return [latest[(j.label, cells[j.label])] for j in jobs]
+
+
+def check_scheduler(address) -> str:
+    """A ``--scheduler`` address, checked where it enters: ``tcp://HOST:PORT`` (or ``HOST:PORT``), else one line.
+
+    Only ``tcp://`` works here: ``tls://`` needs certificates softtip passes none of, ``ucx://`` a library
+    not installed, and either ended in an internal error.
+    """
+    import re
+
+    if not isinstance(address, str) or len(address) > 300:
+        raise ParameterError("--scheduler", address, "a Dask scheduler's address tcp://HOST:PORT")
+    m = re.fullmatch(r"(?:(?P<scheme>[A-Za-z][A-Za-z0-9+.-]*)://)?(?P<host>\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)"
+                     r":(?P<port>[0-9]{1,5})/?", address.strip())
+    scheme = (m.group("scheme") or "tcp").lower() if m else None
+    if m is None or scheme != "tcp" or not 1 <= int(m.group("port")) <= 65535:
+        why = (f" ({scheme}:// is not supported here: tls:// needs certificates softtip does not pass, ucx:// a "
+               "library not installed)" if m is not None and scheme != "tcp" else "")
+        raise ParameterError("--scheduler", address, f"a Dask scheduler's address tcp://HOST:PORT{why}")
+    return f"tcp://{m.group('host')}:{int(m.group('port'))}"
+
+
+def _connect(address: str, timeout: float | None = None):
+    """A Dask ``Client`` on the scheduler at ``address``, within ``timeout`` (:data:`CONNECT_TIMEOUT`), in one line.
+
+    The connection is made on a helper thread while this one polls for SIGTERM/Ctrl-C every 0.1 s (a
+    scheduler that accepts and never answers held the process for over 60 s, SIGTERM ignored); whatever
+    distributed raises (a server that is no Dask scheduler: an HTTP reply or a 2⁴⁰-byte frame header read
+    as a frame, MemoryError; a refused or timed-out connection) becomes one line naming the address.
+    """
+    import threading
+    import time
+
+    from dask.distributed import Client
+
+    from .._interrupts import raise_pending
+
+    timeout = CONNECT_TIMEOUT if timeout is None else float(timeout)
+    box: dict = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = Client(address, timeout=timeout)
+        except BaseException as e:  # noqa: BLE001 - reported below, in one line
+            box["error"] = e
+
+    th = threading.Thread(target=connect, name="softtip-dask-connect", daemon=True)
+    th.start()
+    deadline = time.monotonic() + timeout + 2.0
+    while th.is_alive() and time.monotonic() < deadline:
+        raise_pending()  # SIGTERM/Ctrl-C: within 0.1 s (the helper thread is a daemon: it dies with the process)
+        th.join(0.1)
+    raise_pending()
+    if "client" in box:
+        return box["client"]
+    e = box.get("error")
+    if e is None:
+        what = f"no answer in {timeout:g} s"
+    elif isinstance(e, MemoryError):
+        what = "it sent a message too large to read: it is not a Dask scheduler"
+    else:
+        what = f"{type(e).__name__}: {' '.join(str(e).split())[:160]}"
+    raise SofttipError(f"cannot connect to the Dask scheduler at {address} ({what}); check the address "
+                       "(tcp://HOST:PORT of a running `dask scheduler`), or leave --scheduler out for a local cluster")
 
 
 @contextlib.contextmanager

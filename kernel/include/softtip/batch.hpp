@@ -10,6 +10,9 @@
 #include <deque>
 #include <exception>
 #include <mutex>
+#include <stdexcept>
+#include <system_error>
+#include <utility>
 #include <string>
 #include <thread>
 #include <vector>
@@ -84,11 +87,24 @@ inline void run_batch_job(BatchJob &j, const std::atomic<bool> &stop) {
 // Runs the jobs `supply` gives on `threads` threads, each job taken by the first free thread. The calling
 // thread runs none: it keeps up to `threads` jobs waiting (`supply(job)` fills one and returns 1, returns
 // 0 when there are no more, -1 on an error, which stops the batch), and calls `poll(finished)` every
-// `poll_ms` milliseconds and whenever jobs finish, with the indices (into `jobs`, in the order supplied)
-// finished since its last call, in the order they finished. So a job is prepared while the others run.
+// `poll_ms` milliseconds and whenever jobs finish, with the jobs finished since its last call (their index
+// in the order supplied, and the job), in the order they finished. So a job is prepared while the others
+// run. At most 2 × `threads` jobs are supplied and not yet polled (waiting, running or finished): when
+// preparing a job is slower than running one, the finished ones are still reported as they finish, and a
+// batch's memory stays that of a few jobs whatever its length (each job polled is dropped from `jobs`
+// once those before it are too: `jobs` holds the window in flight, not the whole batch).
 // `poll` returning false stops the batch: the running jobs end INTERRUPTED, those waiting are not run
 // (status -2), and `poll` is called once more with the jobs that finished meanwhile. A std::deque, grown
-// under the lock: appending keeps the jobs already running in place.
+// and shrunk at its ends under the lock: the jobs running stay in place.
+// A thread that cannot be started (std::system_error: no memory for its stack, a process limit) stops
+// the batch before any job is supplied: the threads started are joined and BatchThreadError is thrown
+// (never std::terminate, which a std::thread destroyed unjoined calls).
+struct BatchThreadError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+using BatchDone = std::vector<std::pair<long, BatchJob *>>;
+
 template <class Supply, class Poll>
 void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Poll &&poll, int poll_ms = 20) {
   jobs.clear();
@@ -96,9 +112,13 @@ void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Po
   std::mutex mu;
   std::condition_variable work_cv, done_cv;
   std::deque<long> waiting, finished;
+  std::deque<char> polled;  // for each job in `jobs`: polled already (dropped when those before it are too)
+  long base = 0;            // the index of jobs.front() in the order supplied
+  long in_flight = 0;       // supplied and not yet polled (the caller's only)
   bool supplied_all = false;
   const int n_threads = std::max(1, threads);
-  long running = n_threads;
+  const long max_in_flight = 2L * n_threads;
+  long running = 0;
   auto worker = [&]() {
     for (;;) {
       long i;
@@ -109,7 +129,7 @@ void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Po
         if (stop.load() || waiting.empty()) break;
         i = waiting.front();
         waiting.pop_front();
-        job = &jobs[i];  // under the lock: the caller appends to the deque
+        job = &jobs[i - base];  // under the lock: the caller appends to and drops from the deque
       }
       done_cv.notify_one();  // one fewer waiting: the caller may supply another
       run_batch_job(*job, stop);
@@ -127,18 +147,45 @@ void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Po
   };
   std::vector<std::thread> pool;
   pool.reserve(n_threads);
-  for (int t = 0; t < n_threads; ++t) pool.emplace_back(worker);
-  std::vector<long> batch;
+  std::string thread_error;
+  for (int t = 0; t < n_threads; ++t) {
+    try {
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        ++running;
+      }
+      pool.emplace_back(worker);
+    } catch (const std::system_error &e) {
+      std::lock_guard<std::mutex> lock(mu);
+      --running;
+      thread_error = "cannot start thread " + std::to_string(t + 1) + " of " + std::to_string(n_threads) + " (" +
+                     e.what() + ")";
+      break;
+    }
+  }
+  if (!thread_error.empty()) {
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      stop.store(true);
+      supplied_all = true;
+    }
+    work_cv.notify_all();
+    for (std::thread &t : pool) t.join();
+    throw BatchThreadError(thread_error);
+  }
+  BatchDone batch;
   bool go = true;
   for (;;) {
-    // keep `threads` jobs waiting; supply() runs while the workers run (jobs.size() grows only here)
-    while (go && !supplied_all) {
+    // keep `threads` jobs waiting; supply() runs while the workers run (jobs grows only here)
+    while (go && !supplied_all && in_flight < max_in_flight) {
       long n_waiting;
+      bool any_finished;
       {
         std::lock_guard<std::mutex> lock(mu);
         n_waiting = static_cast<long>(waiting.size());
+        any_finished = !finished.empty();
       }
-      if (n_waiting >= n_threads) break;
+      if (n_waiting >= n_threads || any_finished) break;  // report the finished before preparing more
       BatchJob next;
       int got = 0;
       try {
@@ -150,7 +197,9 @@ void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Po
       if (got == 1) {
         next.result.status = -2;  // not run (yet)
         jobs.push_back(std::move(next));
-        waiting.push_back(static_cast<long>(jobs.size()) - 1);
+        polled.push_back(0);
+        waiting.push_back(base + static_cast<long>(jobs.size()) - 1);
+        ++in_flight;
       } else {
         supplied_all = true;
         if (got < 0) {
@@ -161,12 +210,14 @@ void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Po
       work_cv.notify_all();
     }
     bool all_done;
+    batch.clear();
     {
       std::unique_lock<std::mutex> lock(mu);
       done_cv.wait_for(lock, std::chrono::milliseconds(poll_ms), [&] {
-        return !finished.empty() || running == 0 || (!supplied_all && static_cast<long>(waiting.size()) < n_threads);
+        return !finished.empty() || running == 0 ||
+               (!supplied_all && in_flight < max_in_flight && static_cast<long>(waiting.size()) < n_threads);
       });
-      batch.assign(finished.begin(), finished.end());
+      for (long i : finished) batch.emplace_back(i, &jobs[i - base]);
       finished.clear();
       all_done = running == 0;
     }
@@ -180,6 +231,16 @@ void run_batch_jobs(std::deque<BatchJob> &jobs, int threads, Supply &&supply, Po
       }
     } else if (!batch.empty()) {
       poll(batch);  // after a stop: report what finished meanwhile
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu);  // drop the polled jobs at the front (none is running)
+      in_flight -= static_cast<long>(batch.size());
+      for (const auto &d : batch) polled[d.first - base] = 1;
+      while (!polled.empty() && polled.front()) {
+        polled.pop_front();
+        jobs.pop_front();
+        ++base;
+      }
     }
     if (all_done) break;
   }
