@@ -245,6 +245,7 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
     pending: dict[int, _Prepared] = {}
     out: list = []
     kept = [0.0]
+    over: list[_OverBudget] = []
     end = object()
 
     def supply():
@@ -254,8 +255,9 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
         run = _checked_run(len(out), run)
         if keep:
             need = _kept_memory(run)
-            if kept[0] + need > budget:
-                raise _OverBudget(len(out), kept[0], need, budget)
+            if kept[0] + need > budget:  # no more runs: those in flight finish, then the refusal (below)
+                over.append(_OverBudget(len(out), kept[0], need, budget))
+                return None
             kept[0] += need
         for obj, what in ((run.controller, "controller"), (run.plant, "plant")):
             if obj is None:
@@ -279,18 +281,19 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
 
     try:
         kernel._load().run_batch(supply, threads, done)
-    except _OverBudget as e:
+    except RuntimeError as e:
+        if str(e).startswith("softtip batch:"):
+            raise SofttipError(f"{str(e)[len('softtip batch: '):]}; ask for fewer threads (threads=N)") from None
+        raise
+    if over:
+        e = over[0]
         err = ParameterError(f"runs[{e.index}]", "one run more",
                              f"a batch whose kept rollouts fit in memory: the {e.index} before it keep about "
                              f"{e.kept / 1e9:.3g} GB and it adds {e.need / 1e9:.3g} GB, over the "
                              f"{e.budget / 1e9:.2g} GB budget; pass keep=False with on_result, or split the batch "
                              "(the rollouts finished are on this error's .rollouts)")
-        err.rollouts = out
-        raise err from None
-    except RuntimeError as e:
-        if str(e).startswith("softtip batch:"):
-            raise SofttipError(f"{str(e)[len('softtip batch: '):]}; ask for fewer threads (threads=N)") from None
-        raise
+        err.rollouts = out  # the rollouts of the runs before it, all finished
+        raise err
     return out if keep else None
 
 
@@ -321,5 +324,8 @@ def _kept_memory(run: BatchRun) -> float:
     le = run.log_every
     if isinstance(le, bool) or not isinstance(le, (int, np.integer)) or not 1 <= le <= 10**9:
         raise ParameterError("log_every", le, "an integer >= 1")
+    from .simulate import _check_memory
+
+    _check_memory(arm, run.controller, duration, dt, int(le), "kernel", run.sensor)  # one run: simulate()'s check
     samples = int(round(duration / dt)) + 1
     return rollout_memory(-(-samples // int(le)), int(arm.nq), int(arm.nv), _logged_width(run.controller))
