@@ -230,11 +230,18 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
     if not isinstance(keep, (bool, np.bool_)):
         raise ParameterError("keep", keep, "True or False")
     budget = rollout_budget()
-    if keep and hasattr(runs, "__len__") and hasattr(runs, "__getitem__"):  # a sized input: estimated whole first
+    if hasattr(runs, "__len__") and hasattr(runs, "__getitem__"):  # a sized input: checked whole first
         runs = list(runs)
         total = 0.0
+        owners: set[int] = set()
         for i, run in enumerate(runs):
-            total += _kept_memory(_checked_run(i, run))
+            run = _checked_run(i, run)
+            for obj, what in ((run.controller, "controller"), (run.plant, "plant")):
+                if obj is not None and id(obj) in owners:  # all alive in the list: an id is one object
+                    raise ParameterError(what, type(obj).__name__, f"one {what} object per run (runs[{i}] shares "
+                                         "one with an earlier run; a batch runs them at once)")
+                owners.add(id(obj))
+            total += _kept_memory(run) if keep else 0.0
         if total > budget:
             raise ParameterError("runs", f"{len(runs)} runs",
                                  f"a batch whose kept rollouts fit in memory: about {total / 1e9:.3g} GB kept, over "
