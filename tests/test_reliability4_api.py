@@ -50,8 +50,8 @@ def _child(code: str, *, address_space: int | None = None, timeout: float = 240)
     if address_space is not None:
         pre = textwrap.dedent(f"""
             import resource
-            from softtip_pin.sim.resources import _vm_size
-            lim = _vm_size() + {int(address_space)}
+            vm = [int(x.split()[1]) * 1024 for x in open("/proc/self/status") if x.startswith("VmSize:")][0]
+            lim = vm + {int(address_space)}
             resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
         """)
     return subprocess.run([sys.executable, "-c", "import softtip_pin.sim.batch, softtip_pin.cli.main\n" + pre +
@@ -111,15 +111,19 @@ def test_thread_start_failure_raises_and_joins_instead_of_aborting():
 def test_thread_start_failure_through_simulate_batch_is_a_softtip_error():
     r = _child("""
         from softtip_pin.robot.model import load_arm
-        from softtip_pin.sim import resources
         from softtip_pin.sim.batch import simulate_batch
         from softtip_pin.sim.scenario import PAPER, scenario_run
         from softtip_pin.exceptions import SofttipError
         arm = load_arm()
         run = scenario_run(PAPER.with_(duration=0.01), "mifrenn", arm=arm)
-        resources.thread_cap = lambda: (4096, "patched")  # past the cap: the C++ failure path itself
+        try:
+            from softtip_pin.sim import resources
+            resources.thread_cap = lambda: (4096, "patched")  # past the cap: the C++ failure path itself
+        except ImportError:  # main before round 4: no cap
+            pass
         import resource
-        lim = resources._vm_size() + 400 * 1024**2
+        vm = [int(x.split()[1]) * 1024 for x in open("/proc/self/status") if x.startswith("VmSize:")][0]
+        lim = vm + 400 * 1024**2
         resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
         try:
             simulate_batch([run], threads=4000)
@@ -144,6 +148,7 @@ def test_sweep_processes_1024_under_a_4gb_limit_is_one_line(tmp_path):
 
 
 def test_sweep_processes_above_the_cap_is_refused_on_every_backend(tmp_path, capsys):
+    """Held before (the old fixed [1, 1024]); now the cap of sim/resources.py, on every backend."""
     for backend in ("threads", "processes"):
         assert main([*SWEEP, "--backend", backend, "--processes", "5000", "--out", str(tmp_path / backend)]) == 2
         err = capsys.readouterr().err
@@ -277,7 +282,7 @@ def test_a_silent_scheduler_times_out_in_one_line(tmp_path, capsys, monkeypatch)
     pytest.importorskip("distributed")
     import softtip_pin.studies.sweep as sw
 
-    monkeypatch.setattr(sw, "CONNECT_TIMEOUT", 1.0)
+    monkeypatch.setattr(sw, "CONNECT_TIMEOUT", 1.0, raising=False)
     srv = _FakeServer(None)
     try:
         code = main([*SWEEP, "--backend", "dask", "--scheduler", f"tcp://127.0.0.1:{srv.port}", "--out",
@@ -450,9 +455,11 @@ def test_a_run_too_long_for_memory_is_refused_up_front_as_simulate_refuses_it(ar
 def _budget_for(monkeypatch, arm, n_runs: float) -> float:
     """Set the rollout budget to hold ``n_runs`` kept 0.01 s rollouts (one run alone always fits)."""
     import softtip_pin.sim.rollout_log as rl
-    from softtip_pin.sim.batch import _kept_memory
+    from softtip_pin.sim.simulate import _logged_width
 
-    one = _kept_memory(_run(arm))
+    run = _run(arm)
+    one = rl.rollout_memory(int(round(run.duration / run.dt)) + 1, arm.nq, arm.nv, _logged_width(run.controller),
+                            copies=1.0)
     monkeypatch.setattr(rl, "rollout_budget", lambda: int(n_runs * one))
     return one
 

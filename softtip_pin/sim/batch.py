@@ -204,11 +204,20 @@ def simulate_batch(runs: Iterable[BatchRun], *, threads: int | None = None,
     Args:
         runs: The rollouts (any iterable: each is prepared, in this thread, while the previous ones run);
             each its own controller object and plant (none shared between two runs).
-        threads: Threads (default ``os.cpu_count()``).
+        threads: Threads (default: the cores, within the cap); above
+            :func:`~softtip_pin.sim.resources.thread_cap` (8 a core, at least 64, and what the memory left
+            holds) a :class:`~softtip_pin.exceptions.ParameterError`. A thread that cannot start anyway is a
+            :class:`~softtip_pin.exceptions.SofttipError`.
         on_result: Called as ``on_result(i, rollout)`` in this thread as each run finishes (in the order they
             finish): a sweep writes each result as it arrives.
         keep: False: return None and keep no rollout (each goes to ``on_result`` only): a long batch's memory
             is then a few rollouts' whatever its length.
+
+    Each item of ``runs`` must be a :class:`BatchRun` (else a ParameterError naming its index). Memory is
+    checked up front: each run's log as :func:`~softtip_pin.simulate` checks it; with ``keep=True`` a list's
+    kept rollouts together before anything runs, a generator's as they come (at the first run that would
+    pass the budget no more runs are pulled, those in flight finish, and the ParameterError carries the
+    rollouts finished on ``.rollouts``).
 
     A run that fails returns its partial rollout with ``success=False`` (as ``simulate(...,
     raise_on_error=False)``). Ctrl-C/SIGTERM: the runs finished have been given to ``on_result``, then the
