@@ -458,8 +458,7 @@ def _budget_for(monkeypatch, arm, n_runs: float) -> float:
     from softtip_pin.sim.simulate import _logged_width
 
     run = _run(arm)
-    one = rl.rollout_memory(int(round(run.duration / run.dt)) + 1, arm.nq, arm.nv, _logged_width(run.controller),
-                            copies=1.0)
+    one = rl.rollout_memory(int(round(run.duration / run.dt)) + 1, arm.nq, arm.nv, _logged_width(run.controller))
     monkeypatch.setattr(rl, "rollout_budget", lambda: int(n_runs * one))
     return one
 
