@@ -305,7 +305,8 @@ def main():
                 rows = json.loads(cache.read_text())
             else:
                 rows = run_grid(sc, "mifrenn", "basin", EDGE_TILTS, KV_NORMAL, processes=args.processes,
-                                prior="normal", basin_start="rest", progress=lambda d, n, r, k=key: print(f"  {k}: [{d}/{n}]", flush=True))
+                                prior="normal", basin_start="rest",
+                                progress=lambda d, n, r, k=key: print(f"  {k}: [{d}/{n}]", flush=True))
                 cache.parent.mkdir(parents=True, exist_ok=True)
                 cache.write_text(json.dumps(rows))
             write_csv(rows, "basin", FIG / "stability" / f"{key}_basin.csv")

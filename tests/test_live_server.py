@@ -345,7 +345,7 @@ def test_duration_stops_it_cleanly():
     assert r.returncode == 0, r.stderr
     assert re.fullmatch(r"http://127\.0\.0\.1:\d+/\?token=[A-Za-z0-9_-]+\n", r.stdout)
     t_stop = float(re.search(r"stopped at t = ([0-9.]+) s", r.stderr).group(1))
-    assert 0.5 <= t_stop < 0.5 + 2 * 0.05 * 2 + 0.05  # checked every 50 ms of wall time, at 2x
+    assert t_stop == 0.5  # the loop never steps past --duration, however loaded the machine (printed to 0.01 s)
     assert "leaked" not in r.stderr and "Traceback" not in r.stderr
 
 

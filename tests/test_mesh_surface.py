@@ -375,7 +375,8 @@ def test_kernel_rollout_on_a_mesh_equals_python(tmp_path, controller, law, mu, i
     _ico(4, 0.06).export(tmp_path / "ball.stl")
     sc = PAPER.with_(surface_shape="mesh", surface_file=str(tmp_path / "ball.stl"), surface_position=(0.55, 0.0, -0.06),
                      tip=st.SoftTip(law=law, friction=mu))
-    a, b = (run_scenario(sc, controller, backend=bk, duration=0.4, integrator=integrator) for bk in ("kernel", "python"))
+    a, b = (run_scenario(sc, controller, backend=bk, duration=0.4, integrator=integrator)
+            for bk in ("kernel", "python"))
     assert a.meta["backend"] == "kernel" and b.meta["backend"] == "python"
     assert (a.success, a.message) == (b.success, b.message) and a.contact.any()
     for f in ARRAY_FIELDS:
@@ -387,9 +388,10 @@ def test_kernel_rollout_on_a_mesh_equals_python(tmp_path, controller, law, mu, i
 
 def test_the_scene_draws_the_triangles(tmp_path):
     """rollout.html's and softtip live's scene: the mesh's own vertices and faces as one buffer geometry."""
-    from softtip_pin.sim.scenario import PAPER, run_scenario
     from softtip_viz.live import _recording_window
     from softtip_viz.scene import Viewer
+
+    from softtip_pin.sim.scenario import PAPER, run_scenario
 
     _ico(3, 0.06).export(tmp_path / "ball.stl")
     sc = PAPER.with_(surface_shape="mesh", surface_file=str(tmp_path / "ball.stl"), surface_position=(0.55, 0.0, -0.06))

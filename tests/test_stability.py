@@ -70,7 +70,7 @@ def test_the_spectral_map_and_the_basin_agree_where_both_are_defined(arm):
     kvs = [0.01, 1.0, 10.0, 20.0]
     sp = run_grid(PAPER, "mifrenn", "spectral", [1.0], kvs, settle=5.0, processes=2)
     ba = run_grid(PAPER, "mifrenn", "basin", [1.0], kvs, settle=5.0, processes=2)
-    both = [(a, b) for a, b in zip(sp, ba) if a.get("rho") is not None and b.get("basin") is not None]
+    both = [(a, b) for a, b in zip(sp, ba, strict=True) if a.get("rho") is not None and b.get("basin") is not None]
     assert len(both) == len(kvs)  # every cell of this grid has an equilibrium
     for a, b in both:
         assert (a["rho"] < 1.0) == (b["basin"] > 0.0), (a["kv"], a["rho"], b["basin"])
@@ -160,8 +160,9 @@ def test_only_stable_side_near_one_eigenvalues_are_dropped():
 
 
 def test_no_equilibrium_is_a_cell_not_an_exception(arm):
-    # mifrenn diverges at tilt +0.8 (past atan mu, issue 18): the cell says so
-    out = spectral_radius(PAPER.with_(surface_tilt=0.8), "mifrenn", arm, settle=2.0)
+    # the nominal controller (no learning) diverges at tilt +0.8 (past atan mu, issue 18): the cell says so
+    # (mifrenn, since the slide learns the normal (issue 28), is still moving there after 2 s: not at rest)
+    out = spectral_radius(PAPER.with_(surface_tilt=0.8), "nominal", arm, settle=2.0)
     assert out["equilibrium"] is False and np.isnan(out["rho"]) and out["why"].startswith("no equilibrium")
     assert "diverged" in out["why"]
     # a settle run cut short is not at rest: refused, its speed and residual recorded
@@ -219,8 +220,8 @@ def test_stability_command_normal_prior_marks_no_equilibrium(tmp_path, capsys):
 
     from softtip_pin.cli import main
 
-    assert main(["stability", "--prior", "normal", "--knowledge", "0,0.8", "--kv", "1", "--settle", "1.5",
-                 "--processes", "1", "--out", str(tmp_path)]) == 0
+    assert main(["stability", "--prior", "normal", "--controller", "nominal", "--knowledge", "0,0.8", "--kv", "1",
+                 "--settle", "1.5", "--processes", "1", "--out", str(tmp_path)]) == 0
     rows = {float(r["knowledge"]): r for r in csv.DictReader(open(tmp_path / "spectral.csv"))}
     assert float(rows[0.0]["rho"]) < 1.0 and rows[0.8]["rho"] == ""
     assert "diverged" in capsys.readouterr().err  # the cell's reason, in one line

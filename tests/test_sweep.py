@@ -287,7 +287,8 @@ def test_a_failed_cell_is_reported_as_failed_never_timed(tmp_path, capsys):
 
     from softtip_pin.cli import main
 
-    assert main(["sweep", "--knowledge", "1", "--kv", "1,10", "--duration", "1", "--out", str(tmp_path)]) == 0
+    assert main(["sweep", "--prior", "lever", "--knowledge", "1", "--kv", "1,10", "--duration", "1",
+                 "--out", str(tmp_path)]) == 0
     captured = capsys.readouterr()
     err = captured.err
     assert "1 failed" in captured.out

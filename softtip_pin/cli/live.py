@@ -128,6 +128,7 @@ def _start(args: argparse.Namespace):
     sc = scenario_from_args(args)
     print(f"softtip live: {sc.name} scenario, {args.controller} controller, preparing...", file=sys.stderr, flush=True)
     session = LiveSession(sc, args.controller, backend=args.backend, integrator=args.integrator, speed=args.speed)
+    session.stop_at = stop_after  # the loop stops there exactly (the serve loop only notices it)
     import softtip_viz.live as vl
 
     scene = vl.LiveScene(session)

@@ -118,7 +118,7 @@ def _cmd_sweep(args) -> int:
 
 
 def cell_status(row: dict) -> str:
-    """``settled``, ``not settled`` (ran its whole duration) or ``failed`` (the rollout stopped early, or could not run)."""
+    """``settled``, ``not settled`` (ran its whole duration) or ``failed`` (stopped early, or could not run)."""
     if not row.get("success"):
         return "failed"
     return "settled" if row.get("converged") else "not settled"

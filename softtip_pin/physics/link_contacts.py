@@ -12,7 +12,7 @@ the clearance where only the broad phase ran). Two tests, chosen by the surface'
   each link's object and the surface's :meth:`~softtip_pin.physics.surface.Surface.collision_object`, after a
   broad phase: a link whose bounding sphere (centre c, radius ρ) has φ(c) > ρ cannot touch (φ is a distance,
   1-Lipschitz) and is not asked. For a mesh link inside a convex solid, coal's depth is its estimate (a
-  penetrating mesh query stops at the first overlapping triangle, ECOSYSTEM.md), the touch itself is exact.
+  penetrating mesh query stops at the first overlapping triangle, coal#357), the touch itself is exact.
 
 :class:`LinkContacts` gathers the events over a run: for each link its first time and its deepest depth.
 """

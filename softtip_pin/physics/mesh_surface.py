@@ -1,11 +1,11 @@
-r"""Surfaces from data: a triangle mesh or a height map, as the exact distance to the polyhedron (MODEL.md §6).
+r"""Surfaces from data: a triangle mesh or a height map, as the exact distance to the polyhedron (docs/model.md).
 
 **The field.** φ(x) is the signed distance from x to the triangles, n = ∇φ and H = ∇²φ of that one
 field, so the energy law's force stays a gradient (passive) and the rolling drift's ṅ = H v_O4 is right:
 
 * coal (Pinocchio's collision library) finds the closest triangle to the point x: a point query
   (``coal.Sphere(0)`` against a ``coal.BVHModelOBBRSS`` of the triangles; never a penetrating sphere
-  query, which stops at the first overlapping triangle, ECOSYSTEM.md fourth round). Its triangle id
+  query, which stops at the first overlapping triangle: coal#357, fcl#491). Its triangle id
   (``b1``, the tree given first) is all this module takes from coal;
 * the closest point c on that triangle and its Voronoi region (the face, one of the three edges, one
   of the three vertices) come from Ericson's barycentric test (*Real-Time Collision Detection* §5.1.5),

@@ -455,7 +455,7 @@ class KernelLoop:
         Returns the :class:`LoopChunk` of what was logged; a failure (divergence, a bad torque) leaves the
         loop where it stopped (its message says why); Ctrl-C is the status ``"interrupted"``.
         """
-        from .simulate import check_advance
+        from .rollout_log import check_advance
 
         n_steps = check_advance(n_steps, self.arm, self.controller, self.log_every, self.dt)
         k, st = self._k, self.state

@@ -237,6 +237,7 @@ class LiveSession:
         self._chart: collections.deque = collections.deque(maxlen=int(round(1.5 * CHART_SPAN / CHART_PERIOD)))
         self._chart_seq = 0  # the sequence number of the next chart point
         self.epoch = 0  # counts resets: a page clears its charts when it changes
+        self.stop_at: float | None = None  # [s] the simulated time the session stops at (softtip live --duration)
         self.changes = 0  # requests applied
         self._start()
 
@@ -437,6 +438,8 @@ class LiveSession:
         and only a ``reset`` starts it again.
         """
         self.apply_pending()
+        if self.stop_at is not None:  # softtip live --duration: never past it, however late the pacing wakes
+            n_steps = min(int(n_steps), max(0, int(round((self.stop_at - self.loop.t) / self.dt))))
         if self.error is not None or n_steps <= 0:
             return None
         self._push_torque()

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..exceptions import ParameterError
 from ..physics.contact import signed_angle
 from ..physics.events import cone_ratio
 from ..physics.plant import SLIP
@@ -129,3 +130,31 @@ def thinned(r: Rollout, every: int) -> Rollout:
                    message=r.message, meta=r.meta)
 
 
+def _logged_width(controller) -> int:
+    """The controller's logged signals a sample (the built-ins' internals; a network's consequents)."""
+    net = getattr(controller, "network", None)
+    rules = getattr(net, "n_rules", 0) * getattr(net, "n_outputs", 1) if net is not None else 0
+    return 16 + (int(rules) if isinstance(rules, (int, np.integer)) else 0)
+
+
+def check_advance(n_steps, arm, controller, log_every: int, dt: float) -> int:
+    """``n_steps`` of a resumable loop's ``advance`` checked on both backends: a whole number >= 0 whose log fits.
+
+    The Python loop took ``advance(-5)`` for "ok" and set its step counter to −5 (the kernel refused it);
+    ``advance(10**10)`` allocated until MemoryError (74.5 GiB) on both. Refused here, before anything is
+    allocated, with the estimate (one sentence, a remedy).
+    """
+    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
+        raise ParameterError("n_steps", n_steps, "a whole number of steps >= 0")
+    n_steps = int(n_steps)
+    rows = n_steps // max(1, int(log_every)) + 2
+    need = rollout_memory(rows, arm.nq, arm.nv, _logged_width(controller), copies=1.0)
+    if need <= 2**26:  # 64 MB: no budget to read (a live session advances a few steps 60 times a second)
+        return n_steps
+    budget = rollout_budget()
+    if need > budget:
+        raise ParameterError("n_steps", n_steps,
+                             f"a step count whose log fits in memory: {n_steps} steps ({n_steps * dt:g} s at dt = "
+                             f"{dt:g} s) log about {rows:.3g} samples, about {need / 1e9:.3g} GB, over the "
+                             f"{budget / 1e9:.2g} GB budget; advance in chunks (a loop resumes where it stopped)")
+    return n_steps

@@ -40,7 +40,7 @@ from ..physics.sensors import Sensors, SensorState, WristSensor, pinned_array, t
 from ..robot.model import Arm
 from .messages import V_MAX, angle_message, divergence_message, final_progress, setpoint_pair, setpoints_message
 from .rollout import Rollout
-from .rollout_log import RolloutLog, thinned
+from .rollout_log import RolloutLog, _logged_width, check_advance, thinned  # the last two: below both loops
 
 __all__ = ["Sensors", "simulate", "start_loop", "PythonLoop", "INTEGRATORS", "BACKENDS", "DEFAULT_DT", "zero_torque",
            "resolve_backend",
@@ -120,13 +120,6 @@ def simulate(arm: Arm, tip: SoftTip, surface: Surface, controller: Callable, q0,
                         every, int(log_every), sensor, substep_tol, backend)
 
 
-def _logged_width(controller) -> int:
-    """The controller's logged signals a sample (the built-ins' internals; a network's consequents)."""
-    net = getattr(controller, "network", None)
-    rules = getattr(net, "n_rules", 0) * getattr(net, "n_outputs", 1) if net is not None else 0
-    return 16 + (int(rules) if isinstance(rules, (int, np.integer)) else 0)
-
-
 def _check_memory(arm, controller, duration, dt, log_every, backend, sensor) -> None:
     """Refuse a rollout whose log would not fit in memory, before anything is allocated (one sentence, a remedy)."""
     from .rollout_log import MAX_ROLLOUT_MEMORY, rollout_budget, rollout_memory
@@ -157,31 +150,6 @@ def _check_memory(arm, controller, duration, dt, log_every, backend, sensor) -> 
                          f"about {per:.0f} bytes (nq = {arm.nq}, nv = {arm.nv}), about {need / 1e9:.3g} GB, over the "
                          f"{budget / 1e9:.2g} GB budget (min of {MAX_ROLLOUT_MEMORY / 1e9:.2g} GB and half the free "
                          f"memory); {remedy}")
-
-
-def check_advance(n_steps, arm, controller, log_every: int, dt: float) -> int:
-    """``n_steps`` of a resumable loop's ``advance`` checked on both backends: a whole number >= 0 whose log fits.
-
-    The Python loop took ``advance(-5)`` for "ok" and set its step counter to −5 (the kernel refused it);
-    ``advance(10**10)`` allocated until MemoryError (74.5 GiB) on both. Refused here, before anything is
-    allocated, with the estimate (one sentence, a remedy).
-    """
-    from .rollout_log import rollout_budget, rollout_memory
-
-    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 0:
-        raise ParameterError("n_steps", n_steps, "a whole number of steps >= 0")
-    n_steps = int(n_steps)
-    rows = n_steps // max(1, int(log_every)) + 2
-    need = rollout_memory(rows, arm.nq, arm.nv, _logged_width(controller), copies=1.0)
-    if need <= 2**26:  # 64 MB: no budget to read (a live session advances a few steps 60 times a second)
-        return n_steps
-    budget = rollout_budget()
-    if need > budget:
-        raise ParameterError("n_steps", n_steps,
-                             f"a step count whose log fits in memory: {n_steps} steps ({n_steps * dt:g} s at dt = "
-                             f"{dt:g} s) log about {rows:.3g} samples, about {need / 1e9:.3g} GB, over the "
-                             f"{budget / 1e9:.2g} GB budget; advance in chunks (a loop resumes where it stopped)")
-    return n_steps
 
 
 def _rollout(arm, plant, controller, q, v, duration, dt, integrator, raise_on_error, progress, meta, every,

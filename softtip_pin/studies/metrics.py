@@ -105,7 +105,8 @@ def summarize(r: Rollout, band: float = BAND) -> dict:
         final_f_n=float(np.nanmean(np.where(r.contact, r.f_n, 0.0)[tail])),
         final_f_t=float(np.nanmean(np.where(r.contact, r.f_t, 0.0)[tail])),
         contact_fraction=float(np.mean(r.contact)), slip_fraction=float(np.mean(r.slip)) if touched else None,
-        cone_held=bool(np.all(r.cone_ratio[r.contact] <= 1.0 + 1e-9)) if r.contact.any() else None,
+        # the cone is tested only where it carries a force: a touch of 4e-17 m (rounding) has none
+        cone_held=bool(np.all(r.cone_ratio[r.contact] <= 1.0 + 1e-9)) if pressed else None,
         max_cone_ratio_rolling=float(np.nanmax(r.cone_ratio[contact])) if contact.any() else float("nan"),
     )
     if not has_sp:

@@ -46,6 +46,7 @@ from ..physics.plant import STICK, Plant
 from ..physics.sensors import Sensors, SensorState, true_wrench
 from ..sim.scenario import Scenario, run_scenario
 from .metrics import summarize
+from .priors import PRIORS, prior_scenario
 
 __all__ = ["period_map", "fd_jacobian", "spectral_radius", "neutral_eigenvalues", "prior_scenario", "PRIORS",
            "basin_radius", "POSE_STEP", "PENETRATION_STEP", "PUSH", "MIN_PUSH", "BASIN_STARTS"]
@@ -378,10 +379,13 @@ def _pushed(scenario: Scenario, controller: str, arm, settle: float, kv: float, 
 
 
 def _returns(trial: dict, ref: dict) -> bool:
-    """Did a pushed loop come back? Both force errors inside 2 % of f_d over the last 0.5 s, and its
-    distance from the unpushed loop (the same x*, no push: what x* does alone) not growing from the window
-    0.5–1 s after the push to the last 0.5 s. The band alone would pass a slow instability (ρ = 1.001) for
-    seconds; the distance from the unpushed loop removes x*'s own residual drift, so it decides."""
+    """Did a pushed loop come back.
+
+    Both force errors inside 2 % of f_d over the last 0.5 s, and its distance from the unpushed loop (the
+    same x*, no push: what x* does alone) not growing from the window 0.5–1 s after the push to the last
+    0.5 s. The band alone would pass a slow instability (ρ = 1.001) for seconds; the distance from the
+    unpushed loop removes x*'s own residual drift, so it decides.
+    """
     from .metrics import BAND
 
     t = trial["t"]
@@ -429,40 +433,6 @@ def _basin_about_equilibrium(scenario: Scenario, controller: str, arm, settle: f
 
 
 MEASURES = ("spectral", "basin")
-
-PRIORS = {
-    "lever": "knowledge w (lever prior: 0 rigid, 1 nominal soft)",
-    "normal": "normal error e [rad] (true plane tilted by e, assumed flat)",
-    "normal-assumed": "normal error e [rad] (assumed plane tilted by -e, true flat)",
-    "curvature": "true curvature 1/R [1/m] (assumed a plane; > 0 a cylinder, < 0 inside one)",
-}
-"""The knowledge axes of :func:`run_grid`: what the controller's prior gets wrong (docs/results.md).
-
-``lever``: MiFRENN's knowledge w of the rolling lever. ``normal``: the error e between the assumed
-and the true normal, as the true plane tilted by e (``surface_tilt``) under the assumed flat one;
-``normal-assumed``: the same e the other way round, the assumed normal turned by −e on a flat truth
-(the controllers' ``nominal.normal``), so that the true normal is e from the assumed one in both.
-``curvature``: the controller assumes a plane and the truth is a cylinder about the bend axis of
-radius 1/|κ| touching it at the contact point (κ < 0: the tip inside it); κ = 0 the plane."""
-
-
-def prior_scenario(scenario: Scenario, axis: str, value: float) -> Scenario:
-    """The scenario with the prior's error ``value`` on ``axis`` (:data:`PRIORS`)."""
-    v = float(value)
-    if axis == "lever":
-        return scenario.with_(**{"mifrenn.knowledge": v})
-    if axis == "normal":
-        return scenario.with_(surface_tilt=v)
-    if axis == "normal-assumed":  # the true normal at +e from the assumed one: the assumed turned by -e
-        return scenario.with_(**{"nominal.normal": (math.sin(v), 0.0, math.cos(v))})
-    if axis == "curvature":
-        if v == 0.0:
-            return scenario.with_(surface_shape="plane")
-        return scenario.with_(surface_shape="cylinder", surface_radius=1.0 / abs(v), surface_inside=v < 0.0)
-    from ..exceptions import ParameterError
-
-    raise ParameterError("prior axis", axis, f"one of {', '.join(PRIORS)}")
-
 
 def _cell(args: tuple) -> dict:
     """One grid cell of :func:`run_grid` (run in a worker)."""

@@ -651,7 +651,7 @@ def stability_map_jobs(base: Scenario, knowledge: Iterable[float], kv: Iterable[
     (once in all on the lever axis, which leaves the plant alone): every cell of a row starts from the
     same pose with the same other gains, and varies Kv only.
     """
-    from .stability import PRIORS, prior_scenario
+    from .priors import PRIORS, prior_scenario
 
     if prior not in PRIORS:
         raise ParameterError("prior axis", prior, f"one of {', '.join(PRIORS)}")
