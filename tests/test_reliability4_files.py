@@ -341,7 +341,7 @@ def test_plot_keeps_the_runs_files_in_the_manifest(tmp_path, capsys):
 
 
 def test_bounded_parse_counts_depth_outside_strings_and_bounds_every_value():
-    from softtip_pin._schema import SchemaFault, parse_json
+    from softtip_pin._validate import SchemaFault, parse_json
 
     assert parse_json('{"a": "[[[[[[", "b": [[1], {"c": [2]}]}', 1000, max_depth=4) == \
         {"a": "[[[[[[", "b": [[1], {"c": [2]}]}  # brackets inside a string are not nesting

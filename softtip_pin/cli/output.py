@@ -92,14 +92,14 @@ def own_names() -> tuple[str, ...]:
 
 
 def _file_name_schema():
-    from .._schema import Str
+    from .._validate import Str
 
     return Str(255)
 
 
 def manifest_schema():
     """What a manifest may hold: format 2's entries (sha256, size, state) or format 1's (size, mtime_ns)."""
-    from .._schema import Int, Obj, Str
+    from .._validate import Int, Obj, Str
 
     entry = Obj({"sha256": Str(64), "size": Int(0), "mtime_ns": Int(), "state": Str(16, ("pending", "written"))},
                 extra=None)
@@ -113,7 +113,7 @@ def read_json_file(path: Path, max_bytes: int, schema, what: str):
     file, too large, too deep, not JSON, a field of the wrong type...). Never follows a symbolic link.
     """
     from .._io import read_regular_file
-    from .._schema import SchemaFault, check, parse_json
+    from .._validate import SchemaFault, check, parse_json
 
     try:
         data = read_regular_file(path, max_bytes, lambda fault: SchemaFault("", fault), what, follow_symlinks=False)

@@ -363,7 +363,7 @@ def _link_lines(events, check, stopped: bool) -> list[str]:
 
 def _summary_schema():
     """The fields of a summary.json that identify its run (the rest: bounded only)."""
-    from .._schema import Int, List, Nullable, Obj, OneOf, Str, Vec
+    from .._validate import Int, List, Nullable, Obj, OneOf, Str, Vec
 
     text = Nullable(Str(1000))
     changed = Nullable(List(Str(1000), 1000))

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write
-from .._schema import Any_, Bool, Int, List, Nullable, Num, Obj, SchemaFault, Str, Vec, check, parse_json
+from .._validate import Any_, Bool, Int, List, Nullable, Num, Obj, SchemaFault, Str, Vec, check, parse_json
 from ..exceptions import SofttipError
 from ..physics.surface import SURFACE_KINDS
 
@@ -141,7 +141,7 @@ class Rollout:
         member (CRC), an object array, a missing field of :data:`ARRAY_FIELDS`, a field not of its
         type (float64; ``contact``, ``slip``: bool) or shape (one row per sample of ``t``, fixed widths),
         an array that is not a rollout's, or a header that fails :data:`HEADER_SCHEMA` (read whole under
-        the bounds of :func:`softtip_pin._schema.parse_json`: size, depth, values, every nested text).
+        the bounds of :func:`softtip_pin._validate.parse_json`: size, depth, values, every nested text).
         The message names the first field that fails.
         """
         import io
