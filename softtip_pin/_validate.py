@@ -81,7 +81,8 @@ def as_vector(name: str, x: object, size: int) -> np.ndarray:
 
 
 # --- files read whole: a bounded JSON parse and a declarative schema ---------------------------------
-__all__ = ["check_range", "as_vector", "SchemaFault", "parse_json", "check", "Any_", "Num", "Int", "Bool", "Str", "List", "Vec", "Obj",
+__all__ = ["check_range", "as_vector", "SchemaFault", "parse_json", "check", "Any_", "Num", "Int", "Bool", "Str",
+           "List", "Vec", "Obj",
            "OneOf", "Nullable", "MAX_DEPTH", "MAX_NODES", "MAX_TEXT"]
 
 MAX_DEPTH = 32
