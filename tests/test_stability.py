@@ -220,9 +220,12 @@ def test_stability_command_normal_prior_marks_no_equilibrium(tmp_path, capsys):
 
     from softtip_pin.cli import main
 
-    assert main(["stability", "--prior", "normal", "--controller", "nominal", "--knowledge", "0,0.8", "--kv", "1",
-                 "--settle", "1.5", "--processes", "1", "--out", str(tmp_path)]) == 0
+    assert main(["stability", "--prior", "normal", "--knowledge", "0,0.8", "--kv", "1", "--settle", "1.5",
+                 "--processes", "1", "--out", str(tmp_path)]) == 0
     rows = {float(r["knowledge"]): r for r in csv.DictReader(open(tmp_path / "spectral.csv"))}
     assert float(rows[0.0]["rho"]) < 1.0 and rows[0.8]["rho"] == ""
-    assert "diverged" in capsys.readouterr().err  # the cell's reason, in one line
+    # the cell's reason, in one line (since issue 28 mifrenn is still moving there: "not at rest"; the
+    # diverging reason is test_no_equilibrium_is_a_cell_not_an_exception's, on the nominal controller)
+    line = [x for x in capsys.readouterr().err.splitlines() if "normal=+0.8" in x]
+    assert len(line) == 1 and "rho = no equilibrium: " in line[0]
     assert (tmp_path / "spectral.png").stat().st_size > 0
