@@ -308,16 +308,21 @@ def basin_radius(scenario: Scenario, controller: str = "mifrenn", arm=None, sett
 
     if ok(1.0):
         return {"basin": 1.0, "equilibrium": True, "start": "rest", "theta_star": theta_star, "p_star": p_star}
-    lo, hi = 0.0, 1.0
     if not ok(0.0):
         return {"basin": 0.0, "equilibrium": True, "start": "rest", "theta_star": theta_star, "p_star": p_star}
+    return {"basin": _bisect(ok, 0.0, 1.0, iterations), "equilibrium": True, "start": "rest",
+            "theta_star": theta_star, "p_star": p_star}
+
+
+def _bisect(ok, lo: float, hi: float, iterations: int) -> float:
+    """The largest s found in [lo, hi] with ``ok(s)`` (``ok(lo)`` true, ``ok(hi)`` false): ``iterations`` halvings."""
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
         if ok(mid):
             lo = mid
         else:
             hi = mid
-    return {"basin": lo, "equilibrium": True, "start": "rest", "theta_star": theta_star, "p_star": p_star}
+    return lo
 
 
 PUSH = 0.02
@@ -422,14 +427,7 @@ def _basin_about_equilibrium(scenario: Scenario, controller: str, arm, settle: f
         return {"basin": 0.0, **base}
     if ok(1.0):
         return {"basin": 1.0, **base}
-    lo, hi = MIN_PUSH, 1.0
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        if ok(mid):
-            lo = mid
-        else:
-            hi = mid
-    return {"basin": lo, **base}
+    return {"basin": _bisect(ok, MIN_PUSH, 1.0, iterations), **base}
 
 
 MEASURES = ("spectral", "basin")
