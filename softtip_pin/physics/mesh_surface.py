@@ -347,13 +347,7 @@ class MeshSurface(Surface):
             g0, g1, g2 = pb[0] - pa[0], pb[1] - pa[1], pb[2] - pa[2]
             gg = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
             e = (g0 / gg, g1 / gg, g2 / gg)
-        for i in range(3):
-            for j in range(3):
-                h = (1.0 if i == j else 0.0) - n[i] * n[j]
-                if e is not None:
-                    h = h - e[i] * e[j]
-                H[i, j] = h * inv
-        return phi, np.array(n), H
+        return phi, np.array(n), _surface_module.projector_hessian(n, e, inv)
 
     def _settle(self, n, tri: int, region: int) -> int:
         """The region on its boundary, where Ericson's test names an edge or a vertex of a flat patch.

@@ -479,6 +479,15 @@ def _finish(s, w0: float, w1: float, w2: float, rho: float, phi: float, a) -> tu
         n0, n1, n2 = w0 / rho, w1 / rho, w2 / rho
         inv = 1.0 / rho
     n = (n0, n1, n2)
+    return phi, np.array(n), projector_hessian(n, a, inv)
+
+
+def projector_hessian(n, a, inv: float) -> np.ndarray:
+    r"""``(I − n nᵀ − a aᵀ) · inv`` written out in the kernel's order (a None: ``(I − n nᵀ) · inv``).
+
+    The Hessian of a distance to a line of direction a (a cylinder's axis, a mesh edge) or to a point
+    (a sphere's centre, a mesh vertex), with inv = ±1/ρ.
+    """
     H = np.empty((3, 3))
     for i in range(3):
         for j in range(3):
@@ -486,4 +495,4 @@ def _finish(s, w0: float, w1: float, w2: float, rho: float, phi: float, a) -> tu
             if a is not None:
                 h = h - a[i] * a[j]
             H[i, j] = h * inv
-    return phi, np.array(n), H
+    return H

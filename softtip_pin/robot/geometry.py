@@ -39,10 +39,9 @@ def collision_urdf_text(urdf_path, package_dirs=()) -> str:
     """
     from lxml import etree
 
-    from .mesh_paths import MAX_TOTAL_MESH_BYTES, _locked_parser, check_mesh_file, mesh_roots, resolve_mesh
+    from .mesh_paths import _locked_parser, check_mesh_elements, mesh_roots
     from .urdf_check import read_urdf_text
 
-    where = str(urdf_path)
     root = etree.fromstring(read_urdf_text(urdf_path).encode("utf-8"), _locked_parser())
     for link in root.iter("link"):
         visuals = link.findall("visual")
@@ -56,17 +55,8 @@ def collision_urdf_text(urdf_path, package_dirs=()) -> str:
                         coll.append(copy.deepcopy(child))
         for vis in visuals:
             link.remove(vis)
-    roots = mesh_roots(urdf_path, package_dirs)
-    total, checked = 0, {}
-    for me in root.iter("mesh"):
-        path = resolve_mesh(me.get("filename") or "", urdf_path, package_dirs)
-        if path not in checked:
-            checked[path] = check_mesh_file(where, path, roots)
-            total += checked[path]
-        if total > MAX_TOTAL_MESH_BYTES:
-            raise URDFError(where, f"its collision meshes add up to more than {MAX_TOTAL_MESH_BYTES} bytes "
-                            f"({len(checked)} files so far); simplify them, or run without the link check.")
-        me.set("filename", str(path))
+    check_mesh_elements(root, urdf_path, package_dirs, mesh_roots(urdf_path, package_dirs),
+                        "; simplify them, or run without the link check", "collision meshes")
     return etree.tostring(root, encoding="unicode")
 
 

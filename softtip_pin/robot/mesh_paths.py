@@ -332,6 +332,25 @@ def check_mesh_file(where: str, path: Path, roots: tuple[Path, ...]) -> int:
     return size
 
 
+def check_mesh_elements(root, urdf_path, package_dirs, roots, remedy: str, what: str) -> None:
+    """Every ``<mesh>`` of ``root`` resolved, checked (:func:`check_mesh_file`) and set to its absolute path.
+
+    Together they may stand for at most :data:`MAX_TOTAL_MESH_BYTES`; past it one line names ``what``
+    and the ``remedy``. The viewer's URDF and the links' collision URDF both go through here.
+    """
+    where = str(urdf_path)
+    total, checked = 0, {}
+    for me in root.iter("mesh"):
+        path = resolve_mesh(me.get("filename") or "", urdf_path, package_dirs)
+        if path not in checked:
+            checked[path] = check_mesh_file(where, path, roots)
+            total += checked[path]
+        if total > MAX_TOTAL_MESH_BYTES:
+            raise URDFError(where, f"its {what} add up to more than {MAX_TOTAL_MESH_BYTES} bytes ({len(checked)} "
+                            f"files so far){remedy}.")
+        me.set("filename", str(path))
+
+
 def viewer_urdf_text(urdf_path: str | Path, package_dirs=()) -> str:
     """The URDF for the viewer: visual meshes as checked absolute paths, no collision geometry.
 
@@ -342,22 +361,13 @@ def viewer_urdf_text(urdf_path: str | Path, package_dirs=()) -> str:
 
     from .urdf_check import read_urdf_text
 
-    where = str(urdf_path)
     text = read_urdf_text(urdf_path)
     root = etree.fromstring(text.encode("utf-8"), _locked_parser())
     roots = mesh_roots(urdf_path, package_dirs)
     for coll in list(root.iter("collision")):
         coll.getparent().remove(coll)
-    total, checked = 0, {}
-    for me in root.iter("mesh"):
-        path = resolve_mesh(me.get("filename") or "", urdf_path, package_dirs)
-        if path not in checked:
-            checked[path] = check_mesh_file(where, path, roots)
-            total += checked[path]
-        if total > MAX_TOTAL_MESH_BYTES:
-            raise URDFError(where, f"its meshes add up to more than {MAX_TOTAL_MESH_BYTES} bytes ({len(checked)} files "
-                            "so far), over what the viewer builds a page from; simplify them, or run with --no-html.")
-        me.set("filename", str(path))
+    check_mesh_elements(root, urdf_path, package_dirs, roots,
+                        ", over what the viewer builds a page from; simplify them, or run with --no-html", "meshes")
     return etree.tostring(root, encoding="unicode")
 
 
